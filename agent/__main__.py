@@ -1,0 +1,40 @@
+"""``python -m agent --id I --connect ENDPOINT``: one swarm agent in its own process."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+
+from mesh.transport import add_transport_args, transport_from_args
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m agent", description=__doc__)
+    p.add_argument("--id", type=int, required=True, help="this agent's id (0..n-1)")
+    p.add_argument("--run", default="main", help="run id of the swarm to join")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=float, default=20.0, help="control rate in Hz")
+    p.add_argument("--mode", default=None, help="override the mission's behaviour")
+    p.add_argument("--neighbour-timeout", type=float, default=0.6,
+                   help="seconds of radio silence before a neighbour is dropped")
+    p.add_argument("-v", "--verbose", action="store_true")
+    add_transport_args(p, role="client")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format=f"%(asctime)s agent{args.id} %(levelname)s %(message)s")
+    from agent.node import AgentConfig, AgentNode
+    cfg = AgentConfig(id=args.id, run=args.run, seed=args.seed, rate=args.rate, mode=args.mode,
+                      neighbour_timeout=args.neighbour_timeout)
+    node = AgentNode(cfg, transport_from_args(args, role="client"))
+
+    def on_signal(signum, frame):
+        node.stop_event.set()
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    return node.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

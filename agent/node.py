@@ -1,0 +1,199 @@
+"""The agent process shell: Zenoh session, liveliness, inboxes and the fixed-rate loop.
+
+Per tick: drain sensor and radio inboxes (validating every message), update the neighbour
+table, run the mission's behaviour, publish the velocity command and one radio broadcast.
+Never subscribes to world truth. If the world goes away it holds still and waits; the
+client session reconnects when the router is back.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+import zenoh
+
+from mesh.codec import MAX_ID, CodecError, Rejections, decode, encode
+from mesh.keys import Keys
+from mesh.messages import Cmd, Heartbeat, Mission, Obs, Status
+from mesh.rng import stream
+from mesh.transport import Transport
+from agent.modes import MODES, Decision, View
+from agent.neighbours import NeighbourTable
+
+log = logging.getLogger("agent")
+INBOX = 4096
+
+
+@dataclass
+class AgentConfig:
+    id: int
+    run: str = "main"
+    seed: int = 0
+    rate: float = 20.0              # Hz
+    neighbour_timeout: float = 0.6  # s of silence before a neighbour is dropped
+    hold_after: float = 0.5         # s without sensor data before holding still
+    status_every: float = 1.0       # s
+    mode: str | None = None         # override the mission's mode
+    extra: dict = field(default_factory=dict)
+
+
+class AgentNode:
+    def __init__(self, cfg: AgentConfig, transport: Transport):
+        self.cfg = cfg
+        self.transport = transport
+        self.keys = Keys(cfg.run)
+        self.stop_event = threading.Event()
+        self.rejections = Rejections(f"agent{cfg.id}.rejected")
+        self.rx: collections.deque = collections.deque(maxlen=INBOX)
+        self.rx_overflow = 0
+        self.obs_raw: bytes | None = None
+        self.mission_raw: bytes | None = None
+        self.neighbours = NeighbourTable(cfg.id, cfg.neighbour_timeout)
+        self.rng = stream(cfg.seed, "agent", cfg.id, "decide")
+        self.behaviour = None
+        self.behaviour_mode = None
+        self.mission: Mission | None = None
+        self.max_id = MAX_ID + 1
+        self.seq = 0
+        self.lat_ms: list[float] = []
+        self.outputs: list = []         # (seq, vx, vy, heading) when recording decisions
+
+    # -- zenoh callbacks: keep them trivial, decode in the loop
+    def _on_rx(self, sample: zenoh.Sample) -> None:
+        if len(self.rx) == INBOX:
+            self.rx_overflow += 1
+        self.rx.append((time.time(), sample.payload.to_bytes()))
+
+    def _on_obs(self, sample: zenoh.Sample) -> None:
+        self.obs_raw = sample.payload.to_bytes()
+
+    def _on_mission(self, sample: zenoh.Sample) -> None:
+        self.mission_raw = sample.payload.to_bytes()
+
+    def run(self) -> int:
+        cfg, keys = self.cfg, self.keys
+        session = self.transport.open(retry_s=-1, should_stop=self.stop_event.is_set)
+        token = session.liveliness().declare_token(keys.alive(cfg.id))
+        subs = [session.declare_subscriber(keys.radio_rx(cfg.id), self._on_rx),
+                session.declare_subscriber(keys.obs(cfg.id), self._on_obs),
+                session.declare_subscriber(keys.mission(cfg.id), self._on_mission)]
+        pub_cmd = session.declare_publisher(keys.cmd(cfg.id), express=True)
+        pub_tx = session.declare_publisher(keys.radio_tx(cfg.id), express=True)
+        pub_status = session.declare_publisher(keys.status(cfg.id))
+        log.info("agent %d up (run %s)", cfg.id, cfg.run)
+        try:
+            self._loop(pub_cmd, pub_tx, pub_status)
+        finally:
+            for s in subs:
+                s.undeclare()
+            token.undeclare()
+            session.close()
+        return 0
+
+    def _take_obs(self) -> Obs | None:
+        raw, self.obs_raw = self.obs_raw, None
+        if raw is None:
+            return None
+        try:
+            o = decode(raw, expect=Obs)
+        except CodecError as e:
+            self.rejections.reject(e, "obs")
+            return None
+        if o.id != self.cfg.id:
+            self.rejections.add("spoofed", f"obs for {o.id}", "obs")
+            return None
+        self.max_id = o.n
+        return o
+
+    def _take_mission(self) -> None:
+        raw, self.mission_raw = self.mission_raw, None
+        if raw is None:
+            return
+        try:
+            m = decode(raw, expect=Mission)
+        except CodecError as e:
+            self.rejections.reject(e, "mission")
+            return
+        if m.id != self.cfg.id:
+            self.rejections.add("spoofed", f"mission for {m.id}", "mission")
+            return
+        self.mission = m
+        mode = self.cfg.mode or m.mode
+        if mode != self.behaviour_mode:
+            cls = MODES.get(mode)
+            if cls is None:
+                self.rejections.add("range", f"unknown mode {mode!r}", "mission")
+                return
+            self.behaviour = cls(self.cfg.id, stream(self.cfg.seed, "agent", self.cfg.id, mode))
+            self.behaviour_mode = mode
+
+    def _drain_rx(self, now: float) -> None:
+        while self.rx:
+            t_recv, raw = self.rx.popleft()
+            try:
+                hb = decode(raw, expect=Heartbeat, max_id=self.max_id)
+            except CodecError as e:
+                self.rejections.reject(e, "rx")
+                continue
+            if hb.id == self.cfg.id:
+                self.rejections.add("spoofed", "packet claims our own id", "rx")
+                continue
+            if self.neighbours.update(hb, t_recv) and len(self.lat_ms) < 2000:
+                self.lat_ms.append((t_recv - hb.t) * 1000.0)
+
+    def decide(self, obs: Obs, now: float) -> Decision:
+        view = View(self.cfg.id, now, obs.x, obs.y, obs.vx, obs.vy, obs.scan, obs.scan_range,
+                    self.neighbours, self.mission, self.rng)
+        return self.behaviour.step(view)
+
+    def _loop(self, pub_cmd, pub_tx, pub_status) -> None:
+        cfg = self.cfg
+        period = 1.0 / cfg.rate
+        next_t = time.monotonic()
+        last_obs: Obs | None = None
+        last_obs_t = 0.0
+        last_status = time.time()
+        status_seq = 0
+        heading = 0.0
+        while not self.stop_event.is_set():
+            now = time.time()
+            self._take_mission()
+            o = self._take_obs()
+            if o is not None:
+                last_obs, last_obs_t = o, now
+            self._drain_rx(now)
+            self.neighbours.expire(now)
+            fresh = last_obs is not None and now - last_obs_t <= cfg.hold_after
+            if fresh and self.behaviour is not None and self.mission is not None:
+                d = self.decide(last_obs, now)
+                if not (math.isfinite(d.vx) and math.isfinite(d.vy)):
+                    d = Decision(0.0, 0.0, heading)
+                heading = d.heading
+                self.seq += 1
+                pub_cmd.put(encode(Cmd(id=cfg.id, seq=self.seq, t=now, vx=d.vx, vy=d.vy)))
+                pub_tx.put(encode(Heartbeat(id=cfg.id, seq=self.seq, t=time.time(),
+                                            x=last_obs.x, y=last_obs.y, vx=last_obs.vx,
+                                            vy=last_obs.vy, heading=heading, ext=d.ext)))
+            if now - last_status >= cfg.status_every:
+                status_seq += 1
+                rej = self.rejections.snapshot()
+                if self.rx_overflow:
+                    rej["overflow"] = self.rx_overflow
+                pub_status.put(encode(Status(id=cfg.id, seq=status_seq, t=now,
+                                             neighbours=self.neighbours.ids(), rejected=rej,
+                                             lat_ms=self.lat_ms[:1000], heading=heading,
+                                             ext={"gaps": self.neighbours.gaps,
+                                                  "sent": self.seq})))
+                self.lat_ms = []
+                last_status = now
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                self.stop_event.wait(delay)
+            else:
+                next_t = time.monotonic()   # fell behind: skip, do not burst

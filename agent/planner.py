@@ -1,0 +1,143 @@
+"""Path planning for an agent that is given the map (the single-agent baseline).
+
+A* on an occupancy grid (8-connected, obstacles grown by the agent's radius plus a margin),
+then line-of-sight shortcutting of the grid path (string pulling), so the path is close to
+the true shortest path rather than a staircase.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+
+Point = tuple[float, float]
+
+
+def _point_in_poly(x: np.ndarray, y: np.ndarray, poly: list[Point]) -> np.ndarray:
+    inside = np.zeros(x.shape, dtype=bool)
+    n = len(poly)
+    for k in range(n):
+        x0, y0 = poly[k]
+        x1, y1 = poly[(k + 1) % n]
+        cond = (y0 > y) != (y1 > y)
+        xint = (x1 - x0) * (y - y0) / ((y1 - y0) if y1 != y0 else 1e-12) + x0
+        inside ^= cond & (x < xint)
+    return inside
+
+
+def _dist_to_poly(x: np.ndarray, y: np.ndarray, poly: list[Point]) -> np.ndarray:
+    d = np.full(x.shape, np.inf)
+    n = len(poly)
+    for k in range(n):
+        x0, y0 = poly[k]
+        x1, y1 = poly[(k + 1) % n]
+        dx, dy = x1 - x0, y1 - y0
+        L2 = dx * dx + dy * dy or 1e-12
+        t = np.clip(((x - x0) * dx + (y - y0) * dy) / L2, 0, 1)
+        d = np.minimum(d, np.hypot(x - (x0 + t * dx), y - (y0 + t * dy)))
+    d[_point_in_poly(x, y, poly)] = 0.0
+    return d
+
+
+class GridMap:
+    """Occupancy grid of a walled arena with polygonal obstacles, grown by ``clearance``."""
+
+    def __init__(self, arena: Point, obstacles: list[list[Point]], clearance: float,
+                 resolution: float = 0.1):
+        self.res = resolution
+        self.w, self.h = arena
+        self.nx = int(math.ceil(self.w / resolution))
+        self.ny = int(math.ceil(self.h / resolution))
+        xs = (np.arange(self.nx) + 0.5) * resolution
+        ys = (np.arange(self.ny) + 0.5) * resolution
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        blocked = (X < clearance) | (Y < clearance) | (X > self.w - clearance) | (Y > self.h - clearance)
+        for poly in obstacles:
+            blocked |= _dist_to_poly(X, Y, [tuple(p) for p in poly]) < clearance
+        self.blocked = blocked
+
+    def cell(self, p: Point) -> tuple[int, int]:
+        return (min(self.nx - 1, max(0, int(p[0] / self.res))),
+                min(self.ny - 1, max(0, int(p[1] / self.res))))
+
+    def center(self, c: tuple[int, int]) -> Point:
+        return ((c[0] + 0.5) * self.res, (c[1] + 0.5) * self.res)
+
+    def free_line(self, a: Point, b: Point) -> bool:
+        L = math.dist(a, b)
+        steps = max(2, int(L / (self.res * 0.5)))
+        for s in range(steps + 1):
+            t = s / steps
+            c = self.cell((a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t))
+            if self.blocked[c]:
+                return False
+        return True
+
+
+def astar(grid: GridMap, start: Point, goal: Point) -> list[Point] | None:
+    """Grid A* (octile heuristic); returns cell centres from start to goal, or None."""
+    s, g = grid.cell(start), grid.cell(goal)
+    if grid.blocked[s] or grid.blocked[g]:
+        return None
+    moves = [(dx, dy, math.hypot(dx, dy)) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
+
+    def h(c):
+        dx, dy = abs(c[0] - g[0]), abs(c[1] - g[1])
+        return (dx + dy) + (math.sqrt(2) - 2) * min(dx, dy)
+    best = {s: 0.0}
+    prev: dict = {}
+    heap = [(h(s), 0.0, s)]
+    while heap:
+        _, cost, c = heapq.heappop(heap)
+        if c == g:
+            path = [c]
+            while c in prev:
+                c = prev[c]
+                path.append(c)
+            return [grid.center(x) for x in reversed(path)]
+        if cost > best.get(c, math.inf):
+            continue
+        for dx, dy, w in moves:
+            n = (c[0] + dx, c[1] + dy)
+            if not (0 <= n[0] < grid.nx and 0 <= n[1] < grid.ny) or grid.blocked[n]:
+                continue
+            if dx and dy and (grid.blocked[c[0] + dx, c[1]] or grid.blocked[c[0], c[1] + dy]):
+                continue   # no corner cutting
+            nc = cost + w
+            if nc < best.get(n, math.inf):
+                best[n] = nc
+                prev[n] = c
+                heapq.heappush(heap, (nc + h(n), nc, n))
+    return None
+
+
+def shortcut(grid: GridMap, path: list[Point]) -> list[Point]:
+    """Greedy string pulling: from each kept point jump to the farthest visible one."""
+    if len(path) <= 2:
+        return list(path)
+    out = [path[0]]
+    i = 0
+    while i < len(path) - 1:
+        j = len(path) - 1
+        while j > i + 1 and not grid.free_line(path[i], path[j]):
+            j -= 1
+        out.append(path[j])
+        i = j
+    return out
+
+
+def plan(arena: Point, obstacles: list[list[Point]], start: Point, goal: Point,
+         clearance: float, resolution: float = 0.1) -> list[Point] | None:
+    """Waypoints from start to goal (start and goal included), or None if unreachable."""
+    grid = GridMap(arena, obstacles, clearance, resolution)
+    raw = astar(grid, start, goal)
+    if raw is None:
+        return None
+    raw[0], raw[-1] = tuple(start), tuple(goal)
+    return shortcut(grid, raw)
+
+
+def path_length(path: list[Point]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(path, path[1:]))

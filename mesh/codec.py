@@ -1,0 +1,280 @@
+"""A validating msgpack codec: bytes off the bus become typed messages, or a counted rejection.
+
+Nothing from the network is trusted. ``decode`` checks size, version, kind, field names and
+types, finiteness, ranges and sender ids before a message is built; every failure is a
+``CodecError`` carrying a short ``reason`` that callers count (``Rejections``) and log. It never
+raises anything else, whatever the bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import threading
+from typing import Any, Callable
+
+import msgpack
+
+from mesh import PROTOCOL_VERSION
+
+MAX_MESSAGE_BYTES = 256 * 1024
+MAX_ID = 4095
+MAX_STR = 256
+MAX_LIST = 4096
+MAX_EXT_DEPTH = 5
+MAX_EXT_ITEMS = 4096
+MAX_EXT_BYTES = 64 * 1024
+
+REASONS = ("oversize", "malformed", "version", "kind", "schema", "type", "nonfinite",
+           "range", "unknown_id", "spoofed", "unauthorized")
+
+log = logging.getLogger("mesh.codec")
+
+
+class CodecError(ValueError):
+    """A rejected message. ``reason`` is one of ``REASONS``; ``detail`` says what was wrong."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+        self.detail = detail
+
+
+# --- field validators: each takes (name, value) and returns the value or raises ----------
+
+def _f(lo: float = -1e9, hi: float = 1e9) -> Callable[[str, Any], float]:
+    def check(name: str, v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise CodecError("type", f"{name} must be a number, got {type(v).__name__}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise CodecError("nonfinite", f"{name} is {v}")
+        if not lo <= v <= hi:
+            raise CodecError("range", f"{name}={v} outside [{lo}, {hi}]")
+        return v
+    return check
+
+
+def _i(lo: int = 0, hi: int = 2**53) -> Callable[[str, Any], int]:
+    def check(name: str, v: Any) -> int:
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise CodecError("type", f"{name} must be an int, got {type(v).__name__}")
+        if not lo <= v <= hi:
+            raise CodecError("range", f"{name}={v} outside [{lo}, {hi}]")
+        return v
+    return check
+
+
+def _s(maxlen: int = MAX_STR) -> Callable[[str, Any], str]:
+    def check(name: str, v: Any) -> str:
+        if not isinstance(v, str):
+            raise CodecError("type", f"{name} must be a string, got {type(v).__name__}")
+        if len(v) > maxlen:
+            raise CodecError("range", f"{name} longer than {maxlen}")
+        return v
+    return check
+
+
+def _b(maxlen: int = MAX_EXT_BYTES) -> Callable[[str, Any], bytes]:
+    def check(name: str, v: Any) -> bytes:
+        if not isinstance(v, (bytes, bytearray)):
+            raise CodecError("type", f"{name} must be bytes, got {type(v).__name__}")
+        if len(v) > maxlen:
+            raise CodecError("range", f"{name} longer than {maxlen} bytes")
+        return bytes(v)
+    return check
+
+
+def _l(item: Callable[[str, Any], Any], maxlen: int = MAX_LIST, minlen: int = 0):
+    def check(name: str, v: Any) -> list:
+        if not isinstance(v, (list, tuple)):
+            raise CodecError("type", f"{name} must be a list, got {type(v).__name__}")
+        if not minlen <= len(v) <= maxlen:
+            raise CodecError("range", f"{name} has {len(v)} items, expected {minlen}..{maxlen}")
+        return [item(name, x) for x in v]
+    return check
+
+
+def _opt(inner: Callable[[str, Any], Any]):
+    def check(name: str, v: Any):
+        return None if v is None else inner(name, v)
+    return check
+
+
+def _ext(name: str, v: Any) -> dict:
+    """A bounded free-form map for mechanism payloads (bids, map deltas, ...)."""
+    if not isinstance(v, dict):
+        raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
+    budget = [MAX_EXT_ITEMS]
+
+    def walk(x: Any, depth: int, path: str) -> Any:
+        budget[0] -= 1
+        if budget[0] < 0:
+            raise CodecError("range", f"{name} has more than {MAX_EXT_ITEMS} items")
+        if depth > MAX_EXT_DEPTH:
+            raise CodecError("range", f"{path} nested deeper than {MAX_EXT_DEPTH}")
+        if x is None or isinstance(x, bool):
+            return x
+        if isinstance(x, int):
+            if abs(x) > 2**53:
+                raise CodecError("range", f"{path} integer too large")
+            return x
+        if isinstance(x, float):
+            if not math.isfinite(x):
+                raise CodecError("nonfinite", f"{path} is {x}")
+            return x
+        if isinstance(x, str):
+            if len(x) > MAX_STR * 16:
+                raise CodecError("range", f"{path} string too long")
+            return x
+        if isinstance(x, (bytes, bytearray)):
+            if len(x) > MAX_EXT_BYTES:
+                raise CodecError("range", f"{path} bytes too long")
+            return bytes(x)
+        if isinstance(x, (list, tuple)):
+            return [walk(e, depth + 1, path) for e in x]
+        if isinstance(x, dict):
+            out = {}
+            for k, e in x.items():
+                if not isinstance(k, str) or len(k) > 64:
+                    raise CodecError("type", f"{path} has a non-string or long key")
+                out[k] = walk(e, depth + 1, f"{path}.{k}")
+            return out
+        raise CodecError("type", f"{path} has unsupported type {type(x).__name__}")
+
+    return walk(v, 0, name)
+
+
+F = _f()
+ANGLE = _f(-1e3, 1e3)
+TIME = _f(0.0, 1e11)
+SEQ = _i(0, 2**53)
+AGENT_ID = _i(0, MAX_ID)
+
+_REGISTRY: dict[str, type] = {}
+
+
+def message(_kind: str, **spec: Callable[[str, Any], Any]):
+    """Class decorator: register a dataclass as wire message ``kind`` with per-field checks."""
+    def wrap(cls):
+        cls = dataclasses.dataclass(cls)
+        names = [f.name for f in dataclasses.fields(cls)]
+        missing = set(names) ^ set(spec)
+        if missing:
+            raise TypeError(f"{cls.__name__}: spec and fields differ on {sorted(missing)}")
+        required = {f.name for f in dataclasses.fields(cls)
+                    if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
+        cls.KIND = _kind
+        cls.SPEC = spec
+        cls.FIELDS = tuple(names)
+        cls.REQUIRED = frozenset(required)
+        if _kind in _REGISTRY:
+            raise TypeError(f"message kind {_kind!r} registered twice")
+        _REGISTRY[_kind] = cls
+        return cls
+    return wrap
+
+
+def kinds() -> dict[str, type]:
+    return dict(_REGISTRY)
+
+
+def encode(msg: Any) -> bytes:
+    """Message -> msgpack bytes (a map with ``v`` version and ``k`` kind)."""
+    d = {"v": PROTOCOL_VERSION, "k": msg.KIND}
+    for name in msg.FIELDS:
+        d[name] = getattr(msg, name)
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def to_dict(msg: Any) -> dict:
+    """Message -> plain dict (with ``k``), for JSON logs and recordings."""
+    d = {"k": msg.KIND}
+    for name in msg.FIELDS:
+        d[name] = getattr(msg, name)
+    return d
+
+
+def decode(data: Any, expect: type | tuple[type, ...] | None = None,
+           max_id: int | None = None) -> Any:
+    """Validate and build a message; raise ``CodecError`` on anything wrong.
+
+    ``expect`` restricts the kind(s) accepted on this topic; ``max_id`` (exclusive) bounds
+    every agent id field to the ids this run knows.
+    """
+    try:
+        if not isinstance(data, (bytes, bytearray, memoryview)):
+            raise CodecError("type", f"payload must be bytes, got {type(data).__name__}")
+        if len(data) > MAX_MESSAGE_BYTES:
+            raise CodecError("oversize", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+        try:
+            d = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True,
+                                max_str_len=MAX_MESSAGE_BYTES, max_bin_len=MAX_MESSAGE_BYTES,
+                                max_array_len=MAX_EXT_ITEMS * 4, max_map_len=MAX_EXT_ITEMS)
+        except Exception as e:  # msgpack raises many kinds of errors
+            raise CodecError("malformed", f"not msgpack: {type(e).__name__}") from None
+        if not isinstance(d, dict):
+            raise CodecError("malformed", f"top level must be a map, got {type(d).__name__}")
+        if d.get("v") != PROTOCOL_VERSION:
+            raise CodecError("version", f"version {d.get('v')!r} != {PROTOCOL_VERSION}")
+        kind = d.get("k")
+        cls = _REGISTRY.get(kind) if isinstance(kind, str) else None
+        if cls is None:
+            raise CodecError("kind", f"unknown kind {kind!r}")
+        if expect is not None:
+            allowed = expect if isinstance(expect, tuple) else (expect,)
+            if cls not in allowed:
+                raise CodecError("kind", f"kind {kind!r} not accepted here")
+        fields = {}
+        for name, value in d.items():
+            if name in ("v", "k"):
+                continue
+            check = cls.SPEC.get(name) if isinstance(name, str) else None
+            if check is None:
+                raise CodecError("schema", f"unknown field {name!r} in {kind}")
+            fields[name] = check(name, value)
+        absent = cls.REQUIRED - fields.keys()
+        if absent:
+            raise CodecError("schema", f"{kind} lacks {sorted(absent)}")
+        if max_id is not None:
+            for name in getattr(cls, "ID_FIELDS", ()):
+                ids = fields.get(name)
+                for i in (ids if isinstance(ids, list) else [ids]):
+                    if i is not None and i >= max_id:
+                        raise CodecError("unknown_id", f"{name}={i} not in this run (< {max_id})")
+        return cls(**fields)
+    except CodecError:
+        raise
+    except Exception as e:  # last line of defence: never let odd input escape as a crash
+        raise CodecError("malformed", f"{type(e).__name__}: {e}") from None
+
+
+class Rejections:
+    """Thread-safe counts of rejected messages by reason, with rate-limited logging."""
+
+    def __init__(self, name: str, log_every: int = 1000):
+        self.name = name
+        self.counts: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self._log_every = log_every
+        self._logger = logging.getLogger(name)
+
+    def add(self, reason: str, detail: str = "", source: str = "") -> None:
+        with self._lock:
+            n = self.counts.get(reason, 0) + 1
+            self.counts[reason] = n
+        if n == 1 or n % self._log_every == 0:
+            self._logger.warning("rejected %s #%d from %s: %s", reason, n, source or "?", detail)
+
+    def reject(self, err: CodecError, source: str = "") -> None:
+        self.add(err.reason, err.detail, source)
+
+    @property
+    def total(self) -> int:
+        with self._lock:
+            return sum(self.counts.values())
+
+    def snapshot(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self.counts)

@@ -1,0 +1,97 @@
+"""Key expressions, in one place, so no process spells a topic by hand.
+
+Everything of a run lives under ``swarm/<run>/``: two swarms sharing one router never mix.
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "swarm"
+_RUN_RE = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+
+
+def check_run(run: str) -> str:
+    """A run id is one key chunk: letters, digits, ``_`` and ``-`` only."""
+    if not isinstance(run, str) or not _RUN_RE.match(run):
+        raise ValueError(f"bad run id {run!r}: use 1-64 of [A-Za-z0-9_-]")
+    return run
+
+
+class Keys:
+    """The key expressions of one run. ``Keys("r1").radio_tx(3) == "swarm/r1/radio/tx/3"``."""
+
+    def __init__(self, run: str):
+        self.run = check_run(run)
+        self.base = f"{ROOT}/{run}"
+
+    # everything of the run (recorder)
+    @property
+    def all(self) -> str:
+        return f"{self.base}/**"
+
+    # world -> agent i (sensors; only that agent may read them)
+    def obs(self, i: int | str) -> str:
+        return f"{self.base}/agent/{i}/obs"
+
+    # world -> agent i: mission (map, goal, mode); re-sent periodically
+    def mission(self, i: int | str) -> str:
+        return f"{self.base}/agent/{i}/mission"
+
+    # agent i -> world: desired velocity
+    def cmd(self, i: int | str) -> str:
+        return f"{self.base}/agent/{i}/cmd"
+
+    # agent i -> anyone: periodic status (estimates, counters)
+    def status(self, i: int | str) -> str:
+        return f"{self.base}/agent/{i}/status"
+
+    # agent i -> radio model
+    def radio_tx(self, i: int | str) -> str:
+        return f"{self.base}/radio/tx/{i}"
+
+    # radio model -> agent j
+    def radio_rx(self, j: int | str) -> str:
+        return f"{self.base}/radio/rx/{j}"
+
+    # liveliness token of agent i
+    def alive(self, i: int | str) -> str:
+        return f"{self.base}/alive/{i}"
+
+    # world telemetry and ground truth (never subscribed by agents)
+    @property
+    def truth(self) -> str:
+        return f"{self.base}/world/truth"
+
+    @property
+    def telemetry(self) -> str:
+        return f"{self.base}/world/telemetry"
+
+    @property
+    def summary(self) -> str:
+        return f"{self.base}/world/summary"
+
+    @property
+    def scene(self) -> str:
+        return f"{self.base}/world/scene"
+
+    # faults process -> anyone: fault events; -> supervisors: control requests
+    @property
+    def fault_event(self) -> str:
+        return f"{self.base}/faults/event"
+
+    def control(self, target: str) -> str:
+        """Requests to a supervisor (``world`` or a host launcher) or to the radio model."""
+        return f"{self.base}/control/{target}"
+
+    def agent_id_from(self, key: str) -> int | None:
+        """The agent id in ``.../tx/<id>``, ``.../agent/<id>/...`` or ``.../alive/<id>``."""
+        parts = str(key).split("/")
+        try:
+            if len(parts) >= 5 and parts[2] == "radio":
+                return int(parts[4])
+            if len(parts) >= 4 and parts[2] in ("agent", "alive"):
+                return int(parts[3])
+        except ValueError:
+            return None
+        return None

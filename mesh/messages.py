@@ -1,0 +1,170 @@
+"""Wire message types. One dataclass per kind; each field has a validator in its spec.
+
+Times: ``t`` is the sender's clock in seconds (wall clock for agents, Unix epoch; sim time
+is ``sim_t``). Positions in metres, velocities in m/s, angles in radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import field
+
+from mesh.codec import (AGENT_ID, ANGLE, F, SEQ, TIME, _b, _ext, _f, _i, _l, _opt, _s,
+                        message)
+
+POINT = _l(F, maxlen=2, minlen=2)
+POLYGON = _l(POINT, maxlen=64, minlen=3)
+
+
+@message("hb", id=AGENT_ID, seq=SEQ, t=TIME, x=F, y=F, vx=F, vy=F, heading=ANGLE, ext=_ext)
+class Heartbeat:
+    """One radio packet per agent per tick: liveness + the estimates neighbours need.
+
+    ``ext`` carries mechanism payloads (bids, map deltas, ...) keyed by mechanism name.
+    """
+    id: int
+    seq: int
+    t: float
+    x: float
+    y: float
+    vx: float
+    vy: float
+    heading: float
+    ext: dict = field(default_factory=dict)
+
+    ID_FIELDS = ("id",)
+
+
+@message("obs", id=AGENT_ID, seq=SEQ, t=TIME, sim_t=TIME, x=F, y=F, vx=F, vy=F,
+         scan=_l(_f(0.0, 1e6), maxlen=360), scan_range=_f(0.0, 1e6), n=_i(0, 4096),
+         ext=_ext)
+class Obs:
+    """Sensor reading for one agent (noisy GPS-like pose and velocity, range scan).
+
+    ``scan[k]`` is the free distance along world-frame angle ``2*pi*k/len(scan)``, capped at
+    ``scan_range``. ``n`` is the number of agent slots in the run (ids are ``0..n-1``).
+    """
+    id: int
+    seq: int
+    t: float
+    sim_t: float
+    x: float
+    y: float
+    vx: float
+    vy: float
+    scan: list
+    scan_range: float
+    n: int
+    ext: dict = field(default_factory=dict)
+
+    ID_FIELDS = ("id",)
+
+
+@message("cmd", id=AGENT_ID, seq=SEQ, t=TIME, vx=F, vy=F)
+class Cmd:
+    """The velocity an agent wants; the world turns it into bounded forces."""
+    id: int
+    seq: int
+    t: float
+    vx: float
+    vy: float
+
+    ID_FIELDS = ("id",)
+
+
+@message("mission", id=AGENT_ID, mode=_s(32), arena=POINT, obstacles=_l(POLYGON, maxlen=256),
+         goal=_opt(POINT), radius=_f(0.0, 100.0), vmax=_f(0.0, 1e3), params=_ext)
+class Mission:
+    """What the world tells an agent about its task. ``mode`` names the behaviour
+    (``flock``, ``goto`` ...). ``obstacles`` is only filled when the scenario grants the map
+    (the single-agent baseline); swarm agents get an empty list and must sense."""
+    id: int
+    mode: str
+    arena: list
+    obstacles: list
+    goal: list | None
+    radius: float
+    vmax: float
+    params: dict = field(default_factory=dict)
+
+    ID_FIELDS = ("id",)
+
+
+@message("status", id=AGENT_ID, seq=SEQ, t=TIME, neighbours=_l(AGENT_ID, maxlen=4096),
+         rejected=_ext, lat_ms=_l(_f(0.0, 1e7), maxlen=4096), heading=ANGLE, ext=_ext)
+class Status:
+    """An agent's periodic self-report (about 1 Hz): neighbour table, rejected-input counts,
+    radio latencies it measured since the last report, its consensus heading."""
+    id: int
+    seq: int
+    t: float
+    neighbours: list
+    rejected: dict
+    lat_ms: list
+    heading: float
+    ext: dict = field(default_factory=dict)
+
+    ID_FIELDS = ("id",)
+
+
+@message("truth", seq=SEQ, t=TIME, sim_t=TIME, ids=_l(AGENT_ID), x=_l(F), y=_l(F),
+         vx=_l(F), vy=_l(F))
+class Truth:
+    """Ground truth of every live body. Published by the world for recorders and judges only."""
+    seq: int
+    t: float
+    sim_t: float
+    ids: list
+    x: list
+    y: list
+    vx: list
+    vy: list
+
+
+@message("telemetry", seq=SEQ, t=TIME, sim_t=TIME, order=_f(0.0, 1.0), degree=_f(0.0, 1e4),
+         deliveries=_i(0, 2**53), alive=_i(0, 4096), rtf=_f(0.0, 1e6), ext=_ext)
+class Telemetry:
+    """World metrics at a low rate (order parameter, mean degree, deliveries this tick, ...)."""
+    seq: int
+    t: float
+    sim_t: float
+    order: float
+    degree: float
+    deliveries: int
+    alive: int
+    rtf: float
+    ext: dict = field(default_factory=dict)
+
+
+@message("control", seq=SEQ, t=TIME, op=_s(32), agents=_l(AGENT_ID, maxlen=4096),
+         args=_ext, origin=_s(64))
+class Control:
+    """A request to a supervisor or the radio model (kill, stop, cont, respawn, radio ...)."""
+    seq: int
+    t: float
+    op: str
+    agents: list
+    args: dict
+    origin: str
+
+    ID_FIELDS = ("agents",)
+
+
+@message("fault", seq=SEQ, t=TIME, kind=_s(32), agents=_l(AGENT_ID, maxlen=4096), args=_ext,
+         phase=_s(16))
+class FaultEvent:
+    """A fault that was injected (``phase`` = ``start`` or ``end``), for the record."""
+    seq: int
+    t: float
+    kind: str
+    agents: list
+    args: dict
+    phase: str
+
+    ID_FIELDS = ("agents",)
+
+
+@message("summary", t=TIME, data=_ext)
+class Summary:
+    """The run's final summary JSON, published once when the world ends."""
+    t: float
+    data: dict

@@ -1,0 +1,81 @@
+"""``python -m world --agents 12``: run a swarm (world + router + agent processes)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+
+from mesh.transport import add_transport_args, transport_from_args
+from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m world", description=__doc__)
+    p.add_argument("--agents", type=int, default=12, help="number of agents (default 12)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="seconds of simulated time (default: until Ctrl-C or the scenario's end)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scenario", default="flock", help="scenario name or TOML path (default flock)")
+    p.add_argument("--radio-range", type=float, default=None, help="radio range in m")
+    p.add_argument("--radio-loss", type=float, default=None, help="base loss probability")
+    p.add_argument("--radio-edge-loss", type=float, default=None,
+                   help="extra loss probability at the edge of the range")
+    p.add_argument("--radio-delay-ms", type=float, default=None)
+    p.add_argument("--radio-jitter-ms", type=float, default=None)
+    p.add_argument("--eta", type=float, default=None, help="heading noise width, rad")
+    p.add_argument("--rate", type=float, default=20.0, help="agent control / sensor rate in Hz")
+    p.add_argument("--run", default="main", help="run id (namespaces every key)")
+    p.add_argument("--summary", default=None, metavar="PATH", help="write the summary JSON here")
+    p.add_argument("--no-spawn", action="store_true",
+                   help="do not start agents; wait for agents started elsewhere")
+    p.add_argument("--start-timeout", type=float, default=None,
+                   help="seconds to wait for every agent's liveliness (default 30 + 0.5 per agent)")
+    p.add_argument("--no-progress", action="store_true", help="no live progress line")
+    p.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
+                   help="extra flag passed to every spawned agent (repeatable)")
+    p.add_argument("-v", "--verbose", action="store_true")
+    add_transport_args(p, role="router")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from world.node import World, print_table
+
+    sc = Scenario.load(args.scenario)
+    if args.eta is not None:
+        sc.eta = args.eta
+    radio = RadioConfig(range=args.radio_range if args.radio_range is not None else sc.radio_range)
+    for flag, attr in (("radio_loss", "base_loss"), ("radio_edge_loss", "edge_loss"),
+                       ("radio_delay_ms", "delay_ms"), ("radio_jitter_ms", "jitter_ms")):
+        if getattr(args, flag) is not None:
+            setattr(radio, attr, getattr(args, flag))
+    if args.agents < 1:
+        raise SystemExit("--agents must be >= 1")
+    run = RunConfig(agents=args.agents, duration=args.duration, seed=args.seed, run=args.run,
+                    rate=args.rate, spawn=not args.no_spawn, summary=args.summary,
+                    progress=not args.no_progress, agent_args=args.agent_arg,
+                    start_timeout=args.start_timeout if args.start_timeout is not None
+                    else 30.0 + 0.5 * args.agents)
+    world = World(run, sc, PhysicsConfig(), radio, transport_from_args(args, role="router"))
+
+    def on_signal(signum, frame):
+        world.stop_event.set()
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    summary = world.run()
+    print_table(summary)
+    if args.summary:
+        with open(args.summary, "w") as f:
+            json.dump(summary, f, indent=1)
+        print(f"summary written to {args.summary}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,431 @@
+"""The world process: physics, sensors, the radio channel, supervision and truth metrics.
+
+Fixed pipeline per physics step: commands -> physics; per control tick: truth snapshot ->
+sensors -> radio snapshot -> metrics -> telemetry. It is also the swarm's embedded Zenoh
+router. Agents never see what the world publishes as truth.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from mesh import PROTOCOL_VERSION
+from mesh.codec import CodecError, Rejections, decode, encode
+from mesh.keys import Keys
+from mesh.messages import Cmd, Mission, Obs, Status, Summary, Telemetry, Truth
+from mesh.rng import stream
+from mesh.transport import Transport
+from world.broker import RadioBroker
+from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
+from world.metrics import order_parameter, percentiles, steady_mean
+from world.physics import Arena
+from world.radio import RadioModel
+from world.shortest import shortest_path
+from world.spatial import Snapshot
+from world.supervisor import Supervisor
+
+log = logging.getLogger("world")
+GOAL_TOLERANCE = 0.3          # m
+SERIES_EVERY = 0.5            # s between order-parameter series samples
+
+
+class World:
+    def __init__(self, run: RunConfig, scenario: Scenario, phys: PhysicsConfig,
+                 radio: RadioConfig, transport: Transport):
+        self.cfg = run
+        self.sc = scenario
+        self.phys = phys
+        self.radio_cfg = radio
+        self.transport = transport
+        self.keys = Keys(run.run)
+        self.n = run.agents
+        self.rejections = Rejections("world.rejected")
+        self.stop_event = threading.Event()
+        self.alive: set[int] = set()
+        self.alive_since: dict[int, float] = {}
+        self.liveliness_events: list[dict] = []
+        self.cmds: dict[int, tuple[float, float, float]] = {}   # id -> (vx, vy, recv time)
+        self.status: dict[int, Status] = {}
+        self.agent_latency_ms: list[float] = []
+        self.sim_t = 0.0
+        self.started_wall: float | None = None
+        self.hooks_tick: list = []        # callables(world, snapshot) per control tick
+        self.summary_extra: dict = {}
+        self._lock = threading.Lock()
+
+    # ---------------------------------------------------------------- callbacks (zenoh threads)
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            c = decode(sample.payload.to_bytes(), expect=Cmd, max_id=self.n)
+        except CodecError as e:
+            self.rejections.reject(e, key)
+            return
+        if c.id != self.keys.agent_id_from(key):
+            self.rejections.add("spoofed", f"cmd says id {c.id}", key)
+            return
+        self.cmds[c.id] = (c.vx, c.vy, time.time())
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            s = decode(sample.payload.to_bytes(), expect=Status, max_id=self.n)
+        except CodecError as e:
+            self.rejections.reject(e, key)
+            return
+        if s.id != self.keys.agent_id_from(key):
+            self.rejections.add("spoofed", f"status says id {s.id}", key)
+            return
+        with self._lock:
+            self.status[s.id] = s
+            if self.started_wall is not None:
+                self.agent_latency_ms.extend(s.lat_ms[:1000])
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        i = self.keys.agent_id_from(str(sample.key_expr))
+        if i is None or not 0 <= i < self.n:
+            self.rejections.add("unknown_id", "liveliness token", str(sample.key_expr))
+            return
+        now = time.time()
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.alive.add(i)
+                self.alive_since[i] = now
+                self.liveliness_events.append({"agent": i, "event": "up", "t": now})
+            else:
+                self.alive.discard(i)
+                self.liveliness_events.append({"agent": i, "event": "down", "t": now})
+        log.info("agent %d %s", i, "up" if sample.kind == zenoh.SampleKind.PUT else "down")
+
+    # ---------------------------------------------------------------- helpers
+    def run_time(self) -> float:
+        return self.sim_t
+
+    def agent_argv(self, i: int) -> list[str]:
+        ep = self.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
+        argv = ["--id", str(i), "--connect", ep, "--run", self.keys.run,
+                "--seed", str(self.cfg.seed), "--rate", str(self.cfg.rate)]
+        return argv + list(self.cfg.agent_args)
+
+    def mission_for(self, i: int) -> Mission:
+        sc = self.sc
+        return Mission(id=i, mode=sc.mode, arena=list(sc.arena),
+                       obstacles=[[list(p) for p in o] for o in sc.obstacles] if sc.grant_map else [],
+                       goal=list(sc.goal) if sc.goal else None, radius=self.phys.radius,
+                       vmax=sc.speed, params={"eta": sc.eta, "speed": sc.speed, **sc.params})
+
+    # ---------------------------------------------------------------- main
+    def run(self) -> dict:
+        cfg, sc, phys = self.cfg, self.sc, self.phys
+        log.info("config: %s", json.dumps(self.resolved_config()))
+        session = self.transport.open()
+        self.session = session
+        keys = self.keys
+        rng_spawn = stream(cfg.seed, "world", "spawn")
+        rng_sense = stream(cfg.seed, "world", "sensors")
+        self.arena = arena = Arena(sc, phys)
+        spawn = arena.spawn_positions(self.n, rng_spawn)
+        for i, p in enumerate(spawn):
+            arena.add_agent(i, p)
+        self.spawn = spawn
+        self.last_pos = {i: p for i, p in enumerate(spawn)}
+        self.model = RadioModel(self.radio_cfg, stream(cfg.seed, "world", "radio"))
+        self.broker = RadioBroker(session, keys, self.model, self.n, self.rejections, self.run_time)
+        pub_obs = {i: session.declare_publisher(keys.obs(i), express=True,
+                                                congestion_control=zenoh.CongestionControl.DROP)
+                   for i in range(self.n)}
+        pub_mission = {i: session.declare_publisher(keys.mission(i)) for i in range(self.n)}
+        pub_truth = session.declare_publisher(keys.truth)
+        pub_tel = session.declare_publisher(keys.telemetry)
+        subs = [session.declare_subscriber(keys.cmd("*"), self._on_cmd),
+                session.declare_subscriber(keys.status("*"), self._on_status),
+                session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
+                                                        history=True)]
+        self.subs = subs
+        log_dir = Path("runs") / "logs" / f"{keys.run}-{int(time.time())}"
+        self.supervisor = sup = Supervisor(self.agent_argv, log_dir if cfg.spawn else None,
+                                           cfg.python)
+        for hook in getattr(self, "on_start", []):
+            hook(self)
+        try:
+            if cfg.spawn:
+                for i in range(self.n):
+                    sup.spawn(i)
+            self._wait_for_agents(pub_mission)
+            return self._loop(arena, rng_sense, pub_obs, pub_mission, pub_truth, pub_tel)
+        finally:
+            sup.shutdown()
+            self.broker.close()
+            for s in subs:
+                try:
+                    s.undeclare()
+                except zenoh.ZError:
+                    pass
+            session.close()
+
+    def _wait_for_agents(self, pub_mission) -> None:
+        t0 = time.monotonic()
+        timeout = self.cfg.start_timeout
+        last_note = 0.0
+        while not self.stop_event.is_set():
+            with self._lock:
+                up = len(self.alive)
+            if up >= self.n:
+                break
+            if time.monotonic() - t0 > timeout:
+                log.warning("only %d/%d agents alive after %.0f s; starting anyway", up, self.n,
+                            timeout)
+                break
+            if time.monotonic() - last_note > 0.5:
+                for i, pub in pub_mission.items():
+                    pub.put(encode(self.mission_for(i)))
+                last_note = time.monotonic()
+                if self.cfg.progress:
+                    self._progress(f"waiting for agents: {up}/{self.n} alive")
+            self.supervisor.poll()
+            time.sleep(0.02)
+        self.startup_s = time.monotonic() - t0
+        log.info("%d/%d agents alive after %.2f s", len(self.alive), self.n, self.startup_s)
+
+    def _progress(self, line: str) -> None:
+        if sys.stderr.isatty():
+            sys.stderr.write("\r\x1b[2K" + line)
+        else:
+            sys.stderr.write(line + "\n")
+        sys.stderr.flush()
+
+    def _loop(self, arena, rng_sense, pub_obs, pub_mission, pub_truth, pub_tel) -> dict:
+        cfg, sc, phys = self.cfg, self.sc, self.phys
+        dt = 1.0 / phys.hz
+        steps_per_tick = max(1, int(round(phys.hz / cfg.rate)))
+        duration = cfg.duration if cfg.duration is not None else sc.duration
+        order_series: list[tuple[float, float]] = []
+        degree_samples: list[float] = []
+        components_samples: list[int] = []
+        tick_ms: list[float] = []
+        alive_dead: set[int] = set()
+        seq = 0
+        goal = {"reached": False, "time_s": None, "path_length": 0.0}
+        prev_pos0 = None
+        last_series = -1e9
+        last_tel = 0.0
+        last_mission = 0.0
+        wall0 = time.monotonic()
+        self.started_wall = time.time()
+        self.broker.enabled = True
+        self.epoch = self.started_wall
+        k = 0
+        snap = None
+        while not self.stop_event.is_set():
+            tick_start = time.perf_counter()
+            # commands -> physics (hold still when an agent's command is stale)
+            now_w = time.time()
+            for i, (vx, vy, tr) in list(self.cmds.items()):
+                if i in arena.bodies:
+                    if now_w - tr > 0.5:
+                        arena.command(i, 0.0, 0.0)
+                    else:
+                        arena.command(i, vx, vy)
+            arena.step(dt)
+            k += 1
+            self.sim_t = k * dt
+            if k % steps_per_tick == 0:
+                seq += 1
+                self._sync_bodies()
+                ids, pos, vel = arena.state()
+                snap = Snapshot(self.sim_t, ids, pos, vel)
+                self.snapshot = snap
+                self.broker.snapshot = snap
+                wall = time.time()
+                for idx, i in enumerate(ids):
+                    if i not in self.alive:
+                        continue
+                    nx, ny = rng_sense.normal(0.0, phys.gps_sigma, 2)
+                    nvx, nvy = rng_sense.normal(0.0, phys.vel_sigma, 2)
+                    o = Obs(id=i, seq=seq, t=wall, sim_t=self.sim_t,
+                            x=float(pos[idx, 0] + nx), y=float(pos[idx, 1] + ny),
+                            vx=float(vel[idx, 0] + nvx), vy=float(vel[idx, 1] + nvy),
+                            scan=arena.scan(i), scan_range=phys.scan_range, n=self.n)
+                    pub_obs[i].put(encode(o))
+                pub_truth.put(encode(Truth(seq=seq, t=wall, sim_t=self.sim_t, ids=ids,
+                                           x=pos[:, 0].tolist(), y=pos[:, 1].tolist(),
+                                           vx=vel[:, 0].tolist(), vy=vel[:, 1].tolist())))
+                phi = order_parameter(vel)
+                deg = snap.mean_degree(self.radio_cfg.range)
+                degree_samples.append(deg)
+                if self.sim_t - last_series >= SERIES_EVERY - 1e-9:
+                    order_series.append((round(self.sim_t, 3), round(phi, 4)))
+                    components_samples.append(snap.components(self.radio_cfg.range))
+                    last_series = self.sim_t
+                for hook in self.hooks_tick:
+                    hook(self, snap)
+                if sc.mode == "goto" and 0 in arena.bodies:
+                    p0 = tuple(arena.bodies[0].position)
+                    if prev_pos0 is not None:
+                        goal["path_length"] += math.dist(p0, prev_pos0)
+                    prev_pos0 = p0
+                    if not goal["reached"] and sc.goal and math.dist(p0, sc.goal) < GOAL_TOLERANCE:
+                        goal["reached"] = True
+                        goal["time_s"] = round(self.sim_t, 3)
+                        log.info("goal reached at %.2f s", self.sim_t)
+                        self.stop_event.set()
+                if wall - last_mission > 2.0:
+                    for i, pub in pub_mission.items():
+                        pub.put(encode(self.mission_for(i)))
+                    last_mission = wall
+                if wall - last_tel >= 1.0:
+                    rtf = self.sim_t / max(1e-9, time.monotonic() - wall0)
+                    c = self.model.counters
+                    pub_tel.put(encode(Telemetry(seq=seq, t=wall, sim_t=self.sim_t, order=min(1.0, phi),
+                                                 degree=deg, deliveries=c.delivered,
+                                                 alive=len(self.alive), rtf=rtf)))
+                    if cfg.progress:
+                        self._progress(
+                            f"t={self.sim_t:6.1f}s order={phi:.3f} degree={deg:4.1f} "
+                            f"alive={len(self.alive)}/{self.n} delivered={c.delivered} "
+                            f"rtf={rtf:.2f} rejected={self.rejections.total}")
+                    last_tel = wall
+            self.supervisor.poll()
+            tick_ms.append((time.perf_counter() - tick_start) * 1000.0)
+            if duration is not None and self.sim_t >= duration - 1e-9:
+                break
+            # sleep to the deadline of the next physics step (catch up without sleeping)
+            delay = wall0 + k * dt - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+        wall_s = time.monotonic() - wall0
+        if cfg.progress and sys.stderr.isatty():
+            sys.stderr.write("\n")
+        return self._summary(order_series, degree_samples, components_samples, tick_ms, wall_s,
+                             goal)
+
+    def _sync_bodies(self) -> None:
+        """Bodies follow liveliness: a dead agent's drone leaves the arena; a rejoining one
+        comes back where it was."""
+        arena = self.arena
+        with self._lock:
+            alive = set(self.alive)
+        for i in list(arena.bodies):
+            if i not in alive and i not in self.supervisor.stopped:
+                self.last_pos[i] = tuple(arena.bodies[i].position)
+                arena.remove_agent(i)
+                self.cmds.pop(i, None)
+        for i in alive:
+            if i not in arena.bodies:
+                x, y = self.last_pos.get(i, (self.sc.arena[0] / 2, self.sc.arena[1] / 2))
+                if not arena.free_at(x, y, self.phys.radius * 1.5):
+                    x, y = arena.spawn_positions(1, stream(self.cfg.seed, "respawn", i,
+                                                           len(self.liveliness_events)))[0]
+                arena.add_agent(i, (x, y))
+
+    def resolved_config(self) -> dict:
+        return {"run": dataclasses.asdict(self.cfg), "scenario": dataclasses.asdict(self.sc),
+                "physics": dataclasses.asdict(self.phys), "radio": dataclasses.asdict(self.radio_cfg),
+                "protocol": PROTOCOL_VERSION}
+
+    def _summary(self, order_series, degree_samples, components_samples, tick_ms, wall_s,
+                 goal) -> dict:
+        c = self.model.counters
+        n_mean = max(1, self.n)
+        rounds = c.sent / n_mean if c.sent else 0
+        deg = float(np.mean(degree_samples)) if degree_samples else 0.0
+        with self._lock:
+            agent_lat = list(self.agent_latency_ms)
+            statuses = dict(self.status)
+        agent_rejected: dict[str, int] = {}
+        for s in statuses.values():
+            for reason, count in s.rejected.items():
+                if isinstance(count, int):
+                    agent_rejected[reason] = agent_rejected.get(reason, 0) + count
+        rejected_world = self.rejections.snapshot()
+        summary = {
+            "agents": self.n,
+            "scenario": self.sc.name,
+            "seed": self.cfg.seed,
+            "run": self.keys.run,
+            "duration_s": round(self.sim_t, 3),
+            "wall_s": round(wall_s, 3),
+            "real_time_factor": round(self.sim_t / wall_s, 4) if wall_s > 0 else None,
+            "startup_s": round(getattr(self, "startup_s", 0.0), 3),
+            "agent_pids": list(self.supervisor.pids_ever),
+            "order_parameter": {
+                "final": order_series[-1][1] if order_series else None,
+                "steady_mean": steady_mean(order_series),
+                "series": order_series,
+            },
+            "radio": {
+                **c.as_dict(),
+                "range": self.radio_cfg.range,
+                "mean_degree": round(deg, 3),
+                "deliveries_per_round": round(c.delivered / rounds, 2) if rounds else 0.0,
+                "n_times_degree": round(self.n * deg, 2),
+                "all_to_all_per_round": self.n * (self.n - 1),
+                "connected_fraction": round(float(np.mean([x == 1 for x in components_samples])), 4)
+                if components_samples else None,
+                "latency_ms": percentiles(agent_lat),
+                "broker_latency_ms": percentiles(self.broker.latency_ms),
+            },
+            "collisions": dict(self.arena.collisions),
+            "rejected_messages": sum(rejected_world.values()) + sum(agent_rejected.values()),
+            "rejected": {"world": rejected_world, "agents": agent_rejected},
+            "agents_alive_end": len(self.alive),
+            "liveliness_events": self.liveliness_events,
+            "world_tick_ms": percentiles(tick_ms),
+            "params": {"eta": self.sc.eta, "speed": self.sc.speed,
+                       "density_per_m2": round(self.n / (self.sc.arena[0] * self.sc.arena[1]), 5),
+                       "rate_hz": self.cfg.rate},
+        }
+        if self.sc.mode == "goto":
+            length, _ = shortest_path(self.arena_start(0), tuple(self.sc.goal), self.sc.obstacles,
+                                      self.phys.radius, self.sc.arena)
+            summary["goal"] = {"reached": goal["reached"], "time_s": goal["time_s"],
+                               "path_length": round(goal["path_length"], 3),
+                               "shortest_length": round(length, 3),
+                               "ratio": round(goal["path_length"] / length, 4) if goal["reached"] else None}
+        summary.update(self.summary_extra)
+        return summary
+
+    def arena_start(self, i: int) -> tuple[float, float]:
+        return self.spawn[i]
+
+
+def print_table(s: dict, out=sys.stdout) -> None:
+    op = s["order_parameter"]
+    r = s["radio"]
+    rows = [
+        ("agents / scenario / seed", f"{s['agents']} / {s['scenario']} / {s['seed']}"),
+        ("duration (sim s) / RTF", f"{s['duration_s']} / {s['real_time_factor']}"),
+        ("order parameter final / steady", f"{op['final']} / {op['steady_mean']}"),
+        ("mean radio degree / connected", f"{r['mean_degree']} / {r['connected_fraction']}"),
+        ("deliveries per round", f"{r['deliveries_per_round']} (n*d={r['n_times_degree']}, "
+                                 f"n(n-1)={r['all_to_all_per_round']})"),
+        ("radio sent / delivered", f"{r['sent']} / {r['delivered']} (range drop "
+                                   f"{r['dropped_range']}, loss {r['dropped_loss']})"),
+        ("radio latency ms p50 / p99", f"{r['latency_ms']['p50']} / {r['latency_ms']['p99']}"),
+        ("collisions agent-agent / obstacle", f"{s['collisions']['agent_agent']} / "
+                                              f"{s['collisions']['agent_obstacle']}"),
+        ("rejected messages", str(s["rejected_messages"])),
+        ("agents alive at end", str(s["agents_alive_end"])),
+    ]
+    if "goal" in s:
+        g = s["goal"]
+        rows.append(("goal reached / time s", f"{g['reached']} / {g['time_s']}"))
+        rows.append(("path / shortest (m)", f"{g['path_length']} / {g['shortest_length']} "
+                                            f"(ratio {g['ratio']})"))
+    w = max(len(a) for a, _ in rows)
+    print("-" * (w + 40), file=out)
+    for a, b in rows:
+        print(f"{a:<{w}}  {b}", file=out)
+    print("-" * (w + 40), file=out)
