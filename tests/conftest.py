@@ -1,0 +1,118 @@
+"""Shared fixtures: free ports, real world/agent processes, and cleanup by pid.
+
+Every process a test starts is in its own process group and is killed (group and pid) when
+the test ends, pass or fail; tests then assert that none of the pids is still alive.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:   # a zombie is not alive
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+class Procs:
+    """Starts real processes and guarantees they are gone afterwards."""
+
+    def __init__(self, tmp: Path):
+        self.tmp = tmp
+        self.procs: list[subprocess.Popen] = []
+
+    def start(self, args: list[str], name: str = "proc", env: dict | None = None,
+              **kw) -> subprocess.Popen:
+        log = open(self.tmp / f"{name}-{len(self.procs)}.log", "wb")
+        p = subprocess.Popen([sys.executable, *args], cwd=kw.pop("cwd", ROOT), stdout=log,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             start_new_session=True, env={**os.environ, **(env or {})}, **kw)
+        p.log_path = log.name
+        self.procs.append(p)
+        return p
+
+    def world(self, *extra: str, port: int | None = None, run: str | None = None,
+              summary: Path | None = None) -> tuple[subprocess.Popen, Path, int, str]:
+        port = port or free_port()
+        run = run or f"t{uuid.uuid4().hex[:8]}"
+        summary = summary or self.tmp / f"summary-{run}.json"
+        p = self.start(["-m", "world", "--listen", f"tcp/127.0.0.1:{port}", "--run", run,
+                        "--summary", str(summary), "--no-progress", *extra], name="world")
+        return p, summary, port, run
+
+    def wait(self, p: subprocess.Popen, timeout: float) -> int:
+        try:
+            return p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            tail = Path(p.log_path).read_text(errors="replace")[-3000:]
+            raise AssertionError(f"process {p.args} did not finish in {timeout}s:\n{tail}")
+
+    def log(self, p: subprocess.Popen) -> str:
+        return Path(p.log_path).read_text(errors="replace")
+
+    def cleanup(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGCONT)
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 5
+        for p in self.procs:
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(timeout=5)
+
+
+@pytest.fixture
+def procs(tmp_path):
+    ps = Procs(tmp_path)
+    yield ps
+    ps.cleanup()
+
+
+def load_summary(path: Path) -> dict:
+    with open(path) as f:
+        return json.load(f)
+
+
+def assert_no_orphans(pids, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    alive = [p for p in pids if pid_alive(p)]
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.1)
+        alive = [p for p in pids if pid_alive(p)]
+    assert not alive, f"processes left behind: {alive}"
