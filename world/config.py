@@ -28,6 +28,7 @@ class Scenario:
     grant_map: bool = False                              # agents are given the obstacle map
     duration: float | None = None                        # s, the scenario's own end
     params: dict = field(default_factory=dict)           # extra mission parameters
+    layout: str = "random"                               # start/goal layout (world/layouts.py)
 
     @classmethod
     def load(cls, name_or_path: str) -> "Scenario":

@@ -62,6 +62,10 @@ class World:
         self.sim_t = 0.0
         self.started_wall: float | None = None
         self.hooks_tick: list = []        # callables(world, snapshot) per control tick
+        self.hooks_step: list = []        # callables(world, dt) after every physics step
+        self.hooks_end: list = []         # callables(world, summary) before the summary is final
+        self.on_start: list = []          # callables(world) once the arena exists
+        self.goals: list | None = None    # per-agent goals from the layout, if any
         self.summary_extra: dict = {}
         self._lock = threading.Lock()
 
@@ -121,9 +125,10 @@ class World:
 
     def mission_for(self, i: int) -> Mission:
         sc = self.sc
+        goal = self.goals[i] if self.goals else sc.goal
         return Mission(id=i, mode=sc.mode, arena=list(sc.arena),
                        obstacles=[[list(p) for p in o] for o in sc.obstacles] if sc.grant_map else [],
-                       goal=list(sc.goal) if sc.goal else None, radius=self.phys.radius,
+                       goal=list(goal) if goal else None, radius=self.phys.radius,
                        vmax=sc.speed, params={"eta": sc.eta, "speed": sc.speed, **sc.params})
 
     # ---------------------------------------------------------------- main
@@ -136,7 +141,10 @@ class World:
         rng_spawn = stream(cfg.seed, "world", "spawn")
         rng_sense = stream(cfg.seed, "world", "sensors")
         self.arena = arena = Arena(sc, phys)
-        spawn = arena.spawn_positions(self.n, rng_spawn)
+        from world.layouts import LAYOUTS
+        if sc.layout not in LAYOUTS:
+            raise SystemExit(f"unknown layout {sc.layout!r}; known: {sorted(LAYOUTS)}")
+        spawn, self.goals = LAYOUTS[sc.layout](sc, self.n, rng_spawn, arena)
         for i, p in enumerate(spawn):
             arena.add_agent(i, p)
         self.spawn = spawn
@@ -157,7 +165,7 @@ class World:
         log_dir = Path("runs") / "logs" / f"{keys.run}-{int(time.time())}"
         self.supervisor = sup = Supervisor(self.agent_argv, log_dir if cfg.spawn else None,
                                            cfg.python)
-        for hook in getattr(self, "on_start", []):
+        for hook in self.on_start:
             hook(self)
         try:
             if cfg.spawn:
@@ -241,6 +249,8 @@ class World:
             arena.step(dt)
             k += 1
             self.sim_t = k * dt
+            for hook in self.hooks_step:
+                hook(self, dt)
             if k % steps_per_tick == 0:
                 seq += 1
                 self._sync_bodies()
@@ -395,6 +405,8 @@ class World:
                                "shortest_length": round(length, 3),
                                "ratio": round(goal["path_length"] / length, 4) if goal["reached"] else None}
         summary.update(self.summary_extra)
+        for hook in self.hooks_end:
+            hook(self, summary)
         return summary
 
     def arena_start(self, i: int) -> tuple[float, float]:
