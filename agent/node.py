@@ -51,8 +51,9 @@ class AgentNode:
         self.rejections = Rejections(f"agent{cfg.id}.rejected")
         self.rx: collections.deque = collections.deque(maxlen=INBOX)
         self.rx_overflow = 0
-        self.obs_raw: bytes | None = None
-        self.mission_raw: bytes | None = None
+        self.obs_in: collections.deque = collections.deque(maxlen=256)
+        self.mission_in: collections.deque = collections.deque(maxlen=64)
+        self.obs_overflow = 0
         self.neighbours = NeighbourTable(cfg.id, cfg.neighbour_timeout)
         self.rng = stream(cfg.seed, "agent", cfg.id, "decide")
         self.behaviour = None
@@ -70,10 +71,14 @@ class AgentNode:
         self.rx.append((time.time(), sample.payload.to_bytes()))
 
     def _on_obs(self, sample: zenoh.Sample) -> None:
-        self.obs_raw = sample.payload.to_bytes()
+        if len(self.obs_in) == self.obs_in.maxlen:
+            self.obs_overflow += 1
+        self.obs_in.append(sample.payload.to_bytes())
 
     def _on_mission(self, sample: zenoh.Sample) -> None:
-        self.mission_raw = sample.payload.to_bytes()
+        if len(self.mission_in) == self.mission_in.maxlen:
+            self.obs_overflow += 1
+        self.mission_in.append(sample.payload.to_bytes())
 
     def run(self) -> int:
         cfg, keys = self.cfg, self.keys
@@ -96,31 +101,38 @@ class AgentNode:
         return 0
 
     def _take_obs(self) -> Obs | None:
-        raw, self.obs_raw = self.obs_raw, None
-        if raw is None:
-            return None
-        try:
-            o = decode(raw, expect=Obs)
-        except CodecError as e:
-            self.rejections.reject(e, "obs")
-            return None
-        if o.id != self.cfg.id:
-            self.rejections.add("spoofed", f"obs for {o.id}", "obs")
-            return None
-        self.max_id = o.n
-        return o
+        """Validate every queued reading (so each bad one is counted); keep the newest good."""
+        newest = None
+        while self.obs_in:
+            raw = self.obs_in.popleft()
+            try:
+                o = decode(raw, expect=Obs)
+            except CodecError as e:
+                self.rejections.reject(e, "obs")
+                continue
+            if o.id != self.cfg.id:
+                self.rejections.add("spoofed", f"obs for {o.id}", "obs")
+                continue
+            if newest is None or o.seq >= newest.seq:
+                newest = o
+        if newest is not None:
+            self.max_id = newest.n
+        return newest
 
     def _take_mission(self) -> None:
-        raw, self.mission_raw = self.mission_raw, None
-        if raw is None:
-            return
-        try:
-            m = decode(raw, expect=Mission)
-        except CodecError as e:
-            self.rejections.reject(e, "mission")
-            return
-        if m.id != self.cfg.id:
-            self.rejections.add("spoofed", f"mission for {m.id}", "mission")
+        m = None
+        while self.mission_in:
+            raw = self.mission_in.popleft()
+            try:
+                cand = decode(raw, expect=Mission)
+            except CodecError as e:
+                self.rejections.reject(e, "mission")
+                continue
+            if cand.id != self.cfg.id:
+                self.rejections.add("spoofed", f"mission for {cand.id}", "mission")
+                continue
+            m = cand
+        if m is None:
             return
         self.mission = m
         mode = self.cfg.mode or m.mode
@@ -182,8 +194,8 @@ class AgentNode:
             if now - last_status >= cfg.status_every:
                 status_seq += 1
                 rej = self.rejections.snapshot()
-                if self.rx_overflow:
-                    rej["overflow"] = self.rx_overflow
+                if self.rx_overflow or self.obs_overflow:
+                    rej["overflow"] = self.rx_overflow + self.obs_overflow
                 pub_status.put(encode(Status(id=cfg.id, seq=status_seq, t=now,
                                              neighbours=self.neighbours.ids(), rejected=rej,
                                              lat_ms=self.lat_ms[:1000], heading=heading,

@@ -1,0 +1,109 @@
+"""The wire codec: round trips, and every kind of bad input is a counted CodecError."""
+
+import math
+
+import msgpack
+import pytest
+
+from mesh.codec import MAX_MESSAGE_BYTES, CodecError, Rejections, decode, encode, to_dict
+from mesh.messages import Cmd, Heartbeat, Mission, Obs, Status, Truth
+
+
+def hb(**kw):
+    base = dict(id=3, seq=7, t=1700000000.5, x=1.0, y=2.0, vx=0.1, vy=-0.2, heading=0.3)
+    base.update(kw)
+    return Heartbeat(**base)
+
+
+def raw(d):
+    return msgpack.packb(d, use_bin_type=True)
+
+
+def good_dict():
+    return {"v": 1, "k": "hb", "id": 3, "seq": 7, "t": 1.0, "x": 1.0, "y": 2.0, "vx": 0.0,
+            "vy": 0.0, "heading": 0.0}
+
+
+def test_round_trip_every_kind():
+    msgs = [hb(ext={"cbba": {"bids": [1.5, 2.0], "w": [1, 2]}, "blob": b"\x00\x01"}),
+            Obs(id=1, seq=2, t=3.0, sim_t=0.5, x=1, y=2, vx=0, vy=0, scan=[1.0] * 8,
+                scan_range=4.0, n=12),
+            Cmd(id=1, seq=2, t=3.0, vx=0.5, vy=0.0),
+            Mission(id=0, mode="goto", arena=[20.0, 12.0], obstacles=[[[0, 0], [1, 0], [1, 1]]],
+                    goal=[1.0, 2.0], radius=0.25, vmax=1.0),
+            Status(id=2, seq=1, t=1.0, neighbours=[1, 3], rejected={"malformed": 2},
+                   lat_ms=[0.5, 0.7], heading=0.1),
+            Truth(seq=1, t=1.0, sim_t=0.05, ids=[0, 1], x=[0.0, 1.0], y=[0.0, 1.0],
+                  vx=[0.0, 0.0], vy=[0.0, 0.0])]
+    for m in msgs:
+        back = decode(encode(m))
+        assert type(back) is type(m)
+        assert to_dict(back) == to_dict(m)          # ints in float fields come back as floats
+        assert encode(decode(encode(back))) == encode(back)
+
+
+@pytest.mark.parametrize("data,reason", [
+    (b"\xc1\xc1\xc1", "malformed"),                       # never-used msgpack byte
+    (b"", "malformed"),
+    (raw([1, 2, 3]), "malformed"),                         # not a map
+    (raw({**good_dict(), "v": 99}), "version"),
+    (raw({**good_dict(), "k": "nope"}), "kind"),
+    (raw({**good_dict(), "extra": 1}), "schema"),
+    (raw({k: v for k, v in good_dict().items() if k != "x"}), "schema"),
+    (raw({**good_dict(), "x": "1.0"}), "type"),
+    (raw({**good_dict(), "id": 1.5}), "type"),
+    (raw({**good_dict(), "id": True}), "type"),
+    (raw({**good_dict(), "x": float("nan")}), "nonfinite"),
+    (raw({**good_dict(), "x": float("inf")}), "nonfinite"),
+    (raw({**good_dict(), "x": 1e300}), "range"),
+    (raw({**good_dict(), "id": -1}), "range"),
+    (raw({**good_dict(), "seq": 2**63}), "range"),
+    (raw({**good_dict(), "ext": {"a": float("nan")}}), "nonfinite"),
+    (raw({**good_dict(), "ext": {"a": [[[[[[[1]]]]]]]}}), "range"),
+    (raw({**good_dict(), "ext": {1: 2}}), "malformed"),   # non-string map key
+    (b"\x00" * (MAX_MESSAGE_BYTES + 1), "oversize"),
+    ("not bytes", "type"),
+])
+def test_rejects_bad_input(data, reason):
+    with pytest.raises(CodecError) as e:
+        decode(data)
+    assert e.value.reason == reason
+
+
+def test_unknown_sender_id_and_kind_restriction():
+    data = encode(hb(id=40))
+    assert decode(data, max_id=41).id == 40
+    with pytest.raises(CodecError) as e:
+        decode(data, max_id=12)
+    assert e.value.reason == "unknown_id"
+    with pytest.raises(CodecError) as e:
+        decode(data, expect=Cmd)
+    assert e.value.reason == "kind"
+
+
+def test_random_bytes_never_escape_as_other_errors():
+    import random
+    rnd = random.Random(1)
+    good = encode(hb(ext={"k": [1, 2, 3]}))
+    for _ in range(5000):
+        b = bytearray(good)
+        for _ in range(rnd.randint(1, 6)):
+            b[rnd.randrange(len(b))] = rnd.randrange(256)
+        try:
+            m = decode(bytes(b))
+        except CodecError:
+            continue
+        for f in ("t", "x", "y", "vx", "vy", "heading"):
+            assert math.isfinite(getattr(m, f))
+
+
+def test_rejections_count_by_reason():
+    r = Rejections("test")
+    for data in (b"\xc1", raw({**good_dict(), "v": 2}), b"\xc1"):
+        try:
+            decode(data)
+        except CodecError as e:
+            r.reject(e)
+    r.add("spoofed")
+    assert r.snapshot() == {"malformed": 2, "version": 1, "spoofed": 1}
+    assert r.total == 4
