@@ -28,6 +28,7 @@ class View:
     neighbours: NeighbourTable
     mission: object
     rng: np.random.Generator
+    sensed: dict = field(default_factory=dict)   # extra sensor readings (Obs.ext), e.g. tasks
 
 
 @dataclass
@@ -106,3 +107,7 @@ class Idle:
 
 
 MODES = {"flock": Flock, "goto": GoTo, "idle": Idle}
+
+# coordination behaviours (issue 6): task allocation, coverage, map fusion, combined mission
+from agent.missions import COORDINATION_MODES  # noqa: E402  (they use View/Decision above)
+MODES.update(COORDINATION_MODES)

@@ -160,8 +160,13 @@ class AgentNode:
 
     def decide(self, obs: Obs, now: float) -> Decision:
         view = View(self.cfg.id, now, obs.x, obs.y, obs.vx, obs.vy, obs.scan, obs.scan_range,
-                    self.neighbours, self.mission, self.rng)
+                    self.neighbours, self.mission, self.rng, sensed=obs.ext)
         return self.behaviour.step(view)
+
+    def _behaviour_report(self) -> dict:
+        """What the behaviour reports in Status ext (e.g. its map, for scoring by the world)."""
+        report = getattr(self.behaviour, "report", None)
+        return report() if report is not None else {}
 
     def _loop(self, pub_cmd, pub_tx, pub_status) -> None:
         cfg = self.cfg
@@ -200,7 +205,8 @@ class AgentNode:
                                              neighbours=self.neighbours.ids(), rejected=rej,
                                              lat_ms=self.lat_ms[:1000], heading=heading,
                                              ext={"gaps": self.neighbours.gaps,
-                                                  "sent": self.seq})))
+                                                  "sent": self.seq,
+                                                  **self._behaviour_report()})))
                 self.lat_ms = []
                 last_status = now
             next_t += period

@@ -67,6 +67,8 @@ class World:
         self.on_start: list = []          # callables(world) once the arena exists
         self.goals: list | None = None    # per-agent goals from the layout, if any
         self.summary_extra: dict = {}
+        self.hooks_obs: list = []         # callables(world, id, snapshot index, snap) -> dict
+                                          # merged into that agent's Obs.ext (extra sensors)
         self._lock = threading.Lock()
 
     # ---------------------------------------------------------------- callbacks (zenoh threads)
@@ -165,6 +167,8 @@ class World:
         log_dir = Path("runs") / "logs" / f"{keys.run}-{int(time.time())}"
         self.supervisor = sup = Supervisor(self.agent_argv, log_dir if cfg.spawn else None,
                                            cfg.python)
+        from world.coordination import install as install_coordination
+        install_coordination(self)        # tasks / coverage / mapping hooks, by scenario
         for hook in self.on_start:
             hook(self)
         try:
@@ -267,7 +271,8 @@ class World:
                     o = Obs(id=i, seq=seq, t=wall, sim_t=self.sim_t,
                             x=float(pos[idx, 0] + nx), y=float(pos[idx, 1] + ny),
                             vx=float(vel[idx, 0] + nvx), vy=float(vel[idx, 1] + nvy),
-                            scan=arena.scan(i), scan_range=phys.scan_range, n=self.n)
+                            scan=arena.scan(i), scan_range=phys.scan_range, n=self.n,
+                            ext=self._obs_ext(i, idx, snap))
                     pub_obs[i].put(encode(o))
                 pub_truth.put(encode(Truth(seq=seq, t=wall, sim_t=self.sim_t, ids=ids,
                                            x=pos[:, 0].tolist(), y=pos[:, 1].tolist(),
@@ -408,6 +413,12 @@ class World:
         for hook in self.hooks_end:
             hook(self, summary)
         return summary
+
+    def _obs_ext(self, i: int, idx: int, snap: Snapshot) -> dict:
+        ext: dict = {}
+        for hook in self.hooks_obs:
+            ext.update(hook(self, i, idx, snap))
+        return ext
 
     def arena_start(self, i: int) -> tuple[float, float]:
         return self.spawn[i]

@@ -1,0 +1,2 @@
+"""Coordination behaviours (filled in below)."""
+COORDINATION_MODES: dict = {}
