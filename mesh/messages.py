@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from dataclasses import field
 
-from mesh.codec import (AGENT_ID, ANGLE, F, SEQ, TIME, _b, _ext, _f, _i, _l, _opt, _s,
-                        message)
+from mesh.codec import (AGENT_ID, ANGLE, F, MAX_LIST, MAX_MESSAGE_BYTES, SEQ, TIME, _b, _ext,
+                        _f, _i, _l, _opt, _s, message)
 
 POINT = _l(F, maxlen=2, minlen=2)
 POLYGON = _l(POINT, maxlen=64, minlen=3)
@@ -59,14 +59,20 @@ class Obs:
     ID_FIELDS = ("id",)
 
 
-@message("cmd", id=AGENT_ID, seq=SEQ, t=TIME, vx=F, vy=F)
+@message("cmd", id=AGENT_ID, seq=SEQ, t=TIME, vx=F, vy=F, obs_seq=SEQ, rx_n=SEQ)
 class Cmd:
-    """The velocity an agent wants; the world turns it into bounded forces."""
+    """The velocity an agent wants; the world turns it into bounded forces.
+
+    ``obs_seq`` (the sensor reading this decision used) and ``rx_n`` (radio packets taken
+    from the inbox so far) say what the decision was based on, so a recording can feed the
+    same inputs to a fresh agent tick by tick (``python -m recorder replay-agent``)."""
     id: int
     seq: int
     t: float
     vx: float
     vy: float
+    obs_seq: int = 0
+    rx_n: int = 0
 
     ID_FIELDS = ("id",)
 
@@ -107,9 +113,12 @@ class Status:
 
 
 @message("truth", seq=SEQ, t=TIME, sim_t=TIME, ids=_l(AGENT_ID), x=_l(F), y=_l(F),
-         vx=_l(F), vy=_l(F))
+         vx=_l(F), vy=_l(F), hits_aa=_i(0, 2**53), hits_ao=_i(0, 2**53))
 class Truth:
-    """Ground truth of every live body. Published by the world for recorders and judges only."""
+    """Ground truth of every live body. Published by the world for recorders and judges only.
+
+    ``hits_aa`` / ``hits_ao``: agent-agent / agent-obstacle contacts that began since the
+    previous Truth, so collisions can be recounted from a recording."""
     seq: int
     t: float
     sim_t: float
@@ -118,6 +127,8 @@ class Truth:
     y: list
     vx: list
     vy: list
+    hits_aa: int = 0
+    hits_ao: int = 0
 
 
 @message("telemetry", seq=SEQ, t=TIME, sim_t=TIME, order=_f(0.0, 1.0), degree=_f(0.0, 1e4),
@@ -168,3 +179,58 @@ class Summary:
     """The run's final summary JSON, published once when the world ends."""
     t: float
     data: dict
+
+
+@message("arena", t=TIME, size=POINT, obstacles=_l(POLYGON, maxlen=256), radio_range=_f(0.0, 1e6),
+         radius=_f(0.0, 100.0), config=_ext)
+class ArenaInfo:
+    """The arena (walled rectangle ``size``, convex obstacle polygons) and the run's resolved
+    config, published by the world about once per second on ``world/arena`` for recorders and
+    viewers (agents never read it: swarm agents must sense obstacles)."""
+    t: float
+    size: list
+    obstacles: list
+    radio_range: float
+    radius: float
+    config: dict = field(default_factory=dict)
+
+
+@message("recstats", seq=SEQ, t=TIME, path=_s(4096), messages=_i(0, 2**62), bytes=_i(0, 2**62),
+         gaps=_i(0, 2**62), lost=_i(0, 2**62), rejected=_i(0, 2**62), final=_i(0, 1), ext=_ext)
+class RecorderStats:
+    """The recorder's running account (about 1 Hz, and once with ``final=1`` when the file is
+    complete): messages and bytes written, sequence gaps seen per sender (summed in ``gaps``,
+    per stream in ``ext``), messages it could not keep (``lost``) and undecodable ones kept raw
+    (``rejected``)."""
+    seq: int
+    t: float
+    path: str
+    messages: int
+    bytes: int
+    gaps: int
+    lost: int
+    rejected: int
+    final: int = 0
+    ext: dict = field(default_factory=dict)
+
+
+@message("step", seq=SEQ, now=TIME, obs=_opt(_b(MAX_MESSAGE_BYTES)),
+         mission=_opt(_b(MAX_MESSAGE_BYTES)), rx=_l(_b(MAX_MESSAGE_BYTES), maxlen=MAX_LIST))
+class ReplayStep:
+    """One control tick for an agent in lockstep (replay) mode: the tick's clock ``now`` and
+    the raw inputs it takes in that tick (a new sensor reading and mission, if any, and the
+    radio packets), exactly as they crossed the bus."""
+    seq: int
+    now: float
+    obs: bytes | None
+    mission: bytes | None
+    rx: list
+
+
+@message("stepout", seq=SEQ, cmd=_opt(_b(MAX_MESSAGE_BYTES)), tx=_opt(_b(MAX_MESSAGE_BYTES)))
+class ReplayOut:
+    """What a lockstep agent produced for one ``ReplayStep``: its Cmd and radio Heartbeat
+    bytes (None when it held still without deciding)."""
+    seq: int
+    cmd: bytes | None
+    tx: bytes | None
