@@ -58,6 +58,24 @@ class Keys:
     def alive(self, i: int | str) -> str:
         return f"{self.base}/alive/{i}"
 
+    # lockstep (replay) ticks for agent i: a queryable that answers a ReplayStep
+    def replay_step(self, i: int | str) -> str:
+        return f"{self.base}/agent/{i}/step"
+
+    # the recorder: liveliness token once it is subscribed; its running account
+    @property
+    def recorder_alive(self) -> str:
+        return f"{self.base}/recorder/alive"
+
+    @property
+    def recorder_stats(self) -> str:
+        return f"{self.base}/recorder/stats"
+
+    # world -> recorders, viewers: the arena and the resolved config (about 1 Hz)
+    @property
+    def arena(self) -> str:
+        return f"{self.base}/world/arena"
+
     # world telemetry and ground truth (never subscribed by agents)
     @property
     def truth(self) -> str:
@@ -83,6 +101,10 @@ class Keys:
     def control(self, target: str) -> str:
         """Requests to a supervisor (``world`` or a host launcher) or to the radio model."""
         return f"{self.base}/control/{target}"
+
+    # liveliness token of a compose host launcher (the router of one host's agents)
+    def host_alive(self, host: str) -> str:
+        return f"{self.base}/host/{host}"
 
     def agent_id_from(self, key: str) -> int | None:
         """The agent id in ``.../tx/<id>``, ``.../agent/<id>/...`` or ``.../alive/<id>``."""
