@@ -19,6 +19,9 @@ def main(argv=None) -> int:
     p.add_argument("--mode", default=None, help="override the mission's behaviour")
     p.add_argument("--neighbour-timeout", type=float, default=0.6,
                    help="seconds of radio silence before a neighbour is dropped")
+    p.add_argument("--lockstep", action="store_true",
+                   help="replay mode: tick only on ReplayStep queries (python -m recorder "
+                        "replay-agent starts agents this way)")
     p.add_argument("-v", "--verbose", action="store_true")
     add_transport_args(p, role="client")
     args = p.parse_args(argv)
@@ -26,7 +29,7 @@ def main(argv=None) -> int:
                         format=f"%(asctime)s agent{args.id} %(levelname)s %(message)s")
     from agent.node import AgentConfig, AgentNode
     cfg = AgentConfig(id=args.id, run=args.run, seed=args.seed, rate=args.rate, mode=args.mode,
-                      neighbour_timeout=args.neighbour_timeout)
+                      neighbour_timeout=args.neighbour_timeout, lockstep=args.lockstep)
     node = AgentNode(cfg, transport_from_args(args, role="client"))
 
     def on_signal(signum, frame):

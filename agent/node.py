@@ -39,6 +39,7 @@ class AgentConfig:
     hold_after: float = 0.5         # s without sensor data before holding still
     status_every: float = 1.0       # s
     mode: str | None = None         # override the mission's mode
+    lockstep: bool = False          # replay mode: tick on ReplayStep queries (agent/lockstep.py)
     extra: dict = field(default_factory=dict)
 
 
@@ -63,6 +64,8 @@ class AgentNode:
         self.seq = 0
         self.lat_ms: list[float] = []
         self.outputs: list = []         # (seq, vx, vy, heading) when recording decisions
+        self.rx_taken = 0               # radio packets taken from the inbox (Cmd.rx_n)
+        self.lockstep = None            # agent.lockstep.Lockstep when driven by a replay
 
     # -- zenoh callbacks: keep them trivial, decode in the loop
     def _on_rx(self, sample: zenoh.Sample) -> None:
@@ -90,6 +93,10 @@ class AgentNode:
         pub_cmd = session.declare_publisher(keys.cmd(cfg.id), express=True)
         pub_tx = session.declare_publisher(keys.radio_tx(cfg.id), express=True)
         pub_status = session.declare_publisher(keys.status(cfg.id))
+        if cfg.lockstep:    # replay: ticks come from ReplayStep queries, not the wall clock
+            from agent.lockstep import Lockstep
+            self.lockstep = Lockstep(self, session)
+            pub_cmd, pub_tx, pub_status = self.lockstep.publishers()
         log.info("agent %d up (run %s)", cfg.id, cfg.run)
         try:
             self._loop(pub_cmd, pub_tx, pub_status)
@@ -147,6 +154,7 @@ class AgentNode:
     def _drain_rx(self, now: float) -> None:
         while self.rx:
             t_recv, raw = self.rx.popleft()
+            self.rx_taken += 1
             try:
                 hb = decode(raw, expect=Heartbeat, max_id=self.max_id)
             except CodecError as e:
@@ -155,7 +163,8 @@ class AgentNode:
             if hb.id == self.cfg.id:
                 self.rejections.add("spoofed", "packet claims our own id", "rx")
                 continue
-            if self.neighbours.update(hb, t_recv) and len(self.lat_ms) < 2000:
+            # heard at the tick that takes it: one clock per tick keeps decisions replayable
+            if self.neighbours.update(hb, now) and len(self.lat_ms) < 2000:
                 self.lat_ms.append((t_recv - hb.t) * 1000.0)
 
     def decide(self, obs: Obs, now: float) -> Decision:
@@ -178,7 +187,9 @@ class AgentNode:
         status_seq = 0
         heading = 0.0
         while not self.stop_event.is_set():
-            now = time.time()
+            now = time.time() if self.lockstep is None else self.lockstep.next_tick()
+            if now is None:
+                break
             self._take_mission()
             o = self._take_obs()
             if o is not None:
@@ -192,11 +203,13 @@ class AgentNode:
                     d = Decision(0.0, 0.0, heading)
                 heading = d.heading
                 self.seq += 1
-                pub_cmd.put(encode(Cmd(id=cfg.id, seq=self.seq, t=now, vx=d.vx, vy=d.vy)))
+                pub_cmd.put(encode(Cmd(id=cfg.id, seq=self.seq, t=now, vx=d.vx, vy=d.vy,
+                                       obs_seq=last_obs.seq, rx_n=self.rx_taken)))
                 pub_tx.put(encode(Heartbeat(id=cfg.id, seq=self.seq, t=time.time(),
                                             x=last_obs.x, y=last_obs.y, vx=last_obs.vx,
                                             vy=last_obs.vy, heading=heading, ext=d.ext)))
-            if now - last_status >= cfg.status_every:
+            if (now - last_status >= cfg.status_every if self.lockstep is None
+                    else self.lockstep.status_due):
                 status_seq += 1
                 rej = self.rejections.snapshot()
                 if self.rx_overflow or self.obs_overflow:
@@ -209,6 +222,8 @@ class AgentNode:
                                                   **self._behaviour_report()})))
                 self.lat_ms = []
                 last_status = now
+            if self.lockstep is not None:
+                continue
             next_t += period
             delay = next_t - time.monotonic()
             if delay > 0:

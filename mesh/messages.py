@@ -215,16 +215,19 @@ class RecorderStats:
 
 
 @message("step", seq=SEQ, now=TIME, obs=_opt(_b(MAX_MESSAGE_BYTES)),
-         mission=_opt(_b(MAX_MESSAGE_BYTES)), rx=_l(_b(MAX_MESSAGE_BYTES), maxlen=MAX_LIST))
+         mission=_opt(_b(MAX_MESSAGE_BYTES)), rx=_l(_b(MAX_MESSAGE_BYTES), maxlen=MAX_LIST),
+         status=_i(0, 1))
 class ReplayStep:
     """One control tick for an agent in lockstep (replay) mode: the tick's clock ``now`` and
     the raw inputs it takes in that tick (a new sensor reading and mission, if any, and the
-    radio packets), exactly as they crossed the bus."""
+    radio packets), exactly as they crossed the bus; ``status`` = 1 when the recorded agent
+    also published its Status in that tick."""
     seq: int
     now: float
     obs: bytes | None
     mission: bytes | None
     rx: list
+    status: int = 0
 
 
 @message("stepout", seq=SEQ, cmd=_opt(_b(MAX_MESSAGE_BYTES)), tx=_opt(_b(MAX_MESSAGE_BYTES)))
