@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mesh import metrics as mesh_metrics
+
 
 class Snapshot:
     """Immutable positions and velocities of the live agents at one instant."""
@@ -35,24 +37,8 @@ class Snapshot:
 
     def mean_degree(self, r: float) -> float:
         """Average number of other agents within r (from truth)."""
-        n = len(self.ids)
-        if n < 2:
-            return 0.0
-        return 2.0 * len(self.tree.query_pairs(r)) / n
+        return mesh_metrics.mean_degree(self.pos, r, self.tree)
 
     def components(self, r: float) -> int:
         """Connected components of the disc graph of radius r."""
-        n = len(self.ids)
-        parent = list(range(n))
-
-        def find(a):
-            while parent[a] != a:
-                parent[a] = parent[parent[a]]
-                a = parent[a]
-            return a
-        if n and self.tree is not None:
-            for a, b in self.tree.query_pairs(r):
-                ra, rb = find(a), find(b)
-                if ra != rb:
-                    parent[ra] = rb
-        return len({find(a) for a in range(n)})
+        return mesh_metrics.components(self.pos, r, self.tree)
