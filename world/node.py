@@ -65,6 +65,8 @@ class World:
         self.hooks_step: list = []        # callables(world, dt) after every physics step
         self.hooks_end: list = []         # callables(world, summary) before the summary is final
         self.on_start: list = []          # callables(world) once the arena exists
+        self.on_end: list = []            # callables(world, summary) once it is final and
+                                          # published, session still open (the recorder)
         self.goals: list | None = None    # per-agent goals from the layout, if any
         self.summary_extra: dict = {}
         self.hooks_obs: list = []         # callables(world, id, snapshot index, snap) -> dict
@@ -176,7 +178,11 @@ class World:
                 for i in range(self.n):
                     sup.spawn(i)
             self._wait_for_agents(pub_mission)
-            return self._loop(arena, rng_sense, pub_obs, pub_mission, pub_truth, pub_tel)
+            summary = self._loop(arena, rng_sense, pub_obs, pub_mission, pub_truth, pub_tel)
+            self._publish_summary(summary)
+            for hook in self.on_end:
+                hook(self, summary)
+            return summary
         finally:
             sup.shutdown()
             self.broker.close()
@@ -274,9 +280,13 @@ class World:
                             scan=arena.scan(i), scan_range=phys.scan_range, n=self.n,
                             ext=self._obs_ext(i, idx, snap))
                     pub_obs[i].put(encode(o))
+                hits = (arena.collisions["agent_agent"], arena.collisions["agent_obstacle"])
+                prev_hits, self._hits_published = getattr(self, "_hits_published", (0, 0)), hits
                 pub_truth.put(encode(Truth(seq=seq, t=wall, sim_t=self.sim_t, ids=ids,
                                            x=pos[:, 0].tolist(), y=pos[:, 1].tolist(),
-                                           vx=vel[:, 0].tolist(), vy=vel[:, 1].tolist())))
+                                           vx=vel[:, 0].tolist(), vy=vel[:, 1].tolist(),
+                                           hits_aa=hits[0] - prev_hits[0],
+                                           hits_ao=hits[1] - prev_hits[1])))
                 phi = order_parameter(vel)
                 deg = snap.mean_degree(self.radio_cfg.range)
                 degree_samples.append(deg)
@@ -352,6 +362,7 @@ class World:
 
     def _summary(self, order_series, degree_samples, components_samples, tick_ms, wall_s,
                  goal) -> dict:
+        routed = self.broker.freeze()     # counters final; routed_upto marks where they end
         c = self.model.counters
         n_mean = max(1, self.n)
         rounds = c.sent / n_mean if c.sent else 0
@@ -382,6 +393,7 @@ class World:
             },
             "radio": {
                 **c.as_dict(),
+                "routed_upto": {str(i): q for i, q in sorted(routed.items())},
                 "range": self.radio_cfg.range,
                 "mean_degree": round(deg, 3),
                 "deliveries_per_round": round(c.delivered / rounds, 2) if rounds else 0.0,
@@ -419,6 +431,14 @@ class World:
         for hook in self.hooks_obs:
             ext.update(hook(self, i, idx, snap))
         return ext
+
+    def _publish_summary(self, summary: dict) -> None:
+        """The final summary on ``world/summary`` (as JSON types), for the recording."""
+        try:
+            data = json.loads(json.dumps(summary, default=str))
+            self.session.put(self.keys.summary, encode(Summary(t=time.time(), data=data)))
+        except (TypeError, ValueError, zenoh.ZError) as e:
+            log.warning("summary not published: %s", e)
 
     def arena_start(self, i: int) -> tuple[float, float]:
         return self.spawn[i]
