@@ -67,6 +67,8 @@ class RadioBroker:
         if snap is None or not self.enabled:
             return
         with self._lock:
+            if not self.enabled:      # frozen while we waited: the run's counts are final
+                return
             routes = self.model.route(hb.id, snap, self.clock())
             self.last_seq[hb.id] = hb.seq
         now = time.time()
@@ -101,6 +103,13 @@ class RadioBroker:
                     self._pubs[j].put(data)
                 except zenoh.ZError:
                     log.warning("delivery to %d failed", j)
+
+    def freeze(self) -> dict[int, int]:
+        """Stop routing (the run is over) and return the last routed sequence number per
+        sender: the exact end of what the counters count, so a recording can recount them."""
+        with self._lock:
+            self.enabled = False
+            return dict(self.last_seq)
 
     def close(self) -> None:
         with self._cv:
