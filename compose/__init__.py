@@ -1,0 +1,1 @@
+"""``python -m compose``: one swarm across several hosts, from one swarm file."""
