@@ -111,3 +111,7 @@ MODES = {"flock": Flock, "goto": GoTo, "idle": Idle}
 # coordination behaviours (issue 6): task allocation, coverage, map fusion, combined mission
 from agent.missions import COORDINATION_MODES  # noqa: E402  (they use View/Decision above)
 MODES.update(COORDINATION_MODES)
+
+# collision avoidance (issue 7): ORCA to the goal, and the no-avoidance baseline
+from agent.orca import Direct, OrcaMode  # noqa: E402
+MODES.update({"orca": OrcaMode, "direct": Direct})

@@ -22,3 +22,70 @@ def layout(name: str):
 @layout("random")
 def random_spawn(scenario, n, rng, arena):
     return arena.spawn_positions(n, rng), None
+
+
+# --- collision avoidance scenarios (issue 7) ----------------------------------------------
+def _spaced(rng, n, box, min_d, taken=(), tries=200000):
+    """n seeded points in box (x0, y0, x1, y1), pairwise >= min_d apart and from ``taken``."""
+    x0, y0, x1, y1 = box
+    out: list[tuple[float, float]] = []
+    for _ in range(tries):
+        if len(out) == n:
+            return out
+        x, y = float(rng.uniform(x0, x1)), float(rng.uniform(y0, y1))
+        if all((x - a) ** 2 + (y - b) ** 2 >= min_d * min_d for a, b in (*out, *taken)):
+            out.append((x, y))
+    raise SystemExit(f"cannot place {n} points {min_d} m apart in {box}")
+
+
+@layout("antipodal")
+def antipodal(scenario, n, rng, arena):
+    """n agents evenly on a circle (``params.circle_radius``, default fits the arena) around
+    the arena's centre; each one's goal is the opposite point: every path crosses the centre."""
+    import math
+    w, h = scenario.arena
+    R = float(scenario.params.get("circle_radius", 0.5 * min(w, h) - 1.5))
+    cx, cy = w / 2, h / 2
+    starts, goals = [], []
+    for i in range(n):
+        a = 2 * math.pi * i / n
+        starts.append((cx + R * math.cos(a), cy + R * math.sin(a)))
+        goals.append((cx - R * math.cos(a), cy - R * math.sin(a)))
+    return starts, goals
+
+
+@layout("crossing")
+def crossing(scenario, n, rng, arena):
+    """Two groups cross at right angles: the first half starts in a column on the west side
+    and goes east, the second in a row on the south side and goes north (``params.gap``
+    spacing in m)."""
+    w, h = scenario.arena
+    gap = float(scenario.params.get("gap", 1.0))
+    na, nb = (n + 1) // 2, n // 2
+    starts, goals = [], []
+    cols = max(1, int(scenario.params.get("columns", 2)))
+    for k in range(na):
+        c, r = divmod(k, -(-na // cols))
+        y = h / 2 + (r - (-(-na // cols) - 1) / 2) * gap
+        starts.append((1.0 + c * gap, y))
+        goals.append((w - 1.0 - c * gap, y))
+    for k in range(nb):
+        c, r = divmod(k, -(-nb // cols))
+        x = w / 2 + (r - (-(-nb // cols) - 1) / 2) * gap
+        starts.append((x, 1.0 + c * gap))
+        goals.append((x, h - 1.0 - c * gap))
+    return starts, goals
+
+
+@layout("dense")
+def dense(scenario, n, rng, arena):
+    """Seeded random starts and random goals over the whole arena (1 m from the walls), each
+    set at least ``params.min_spacing`` (default 4 radii) apart: the packing density is
+    n / area, stated in the summary."""
+    w, h = scenario.arena
+    r = arena.cfg.radius
+    d = float(scenario.params.get("min_spacing", 4 * r))
+    box = (1.0, 1.0, w - 1.0, h - 1.0)
+    starts = _spaced(rng, n, box, d)
+    goals = _spaced(rng, n, box, d)
+    return starts, goals

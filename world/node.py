@@ -69,6 +69,8 @@ class World:
                                           # published, session still open (the recorder)
         self.goals: list | None = None    # per-agent goals from the layout, if any
         self.summary_extra: dict = {}
+        from world.judge import attach as attach_judge   # fcl collision judge (issue 7)
+        self.on_start.append(attach_judge)
         self.hooks_obs: list = []         # callables(world, id, snapshot index, snap) -> dict
                                           # merged into that agent's Obs.ext (extra sensors)
         self._lock = threading.Lock()

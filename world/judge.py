@@ -1,0 +1,318 @@
+"""An independent collision judge: continuous collision checks with python-fcl.
+
+Why: pymunk's contact callbacks count what the solver happened to resolve, at the samples it
+took. The judge asks a different library a different question: did two discs' swept volumes
+between consecutive physics poses ever touch? So a fast pair that passes *through* each other
+between two samples (tunnelling) still counts, and the count does not depend on pymunk.
+
+Per physics step: candidate pairs come from a KD-tree over the step's start positions
+(``world.spatial.Snapshot``; radius = both discs plus both displacements, never all pairs);
+each candidate is checked with ``fcl.continuousCollide`` (translation motion, conservative
+advancement, spheres in the z=0 plane are the discs). Bodies vs obstacles (convex polygons and
+the four walls as fcl convex prisms) use a KD-tree over the obstacles' bounding circles. A
+collision is an *event per pair*: counted when a pair that was apart comes into contact, not
+again while it stays in contact (it must separate by ``release`` first). The minimum
+separation (gap between disc edges, closest approach along the linear motion) over the run
+gives near misses.
+
+The pure part, ``Judge.step(ids, p0, p1)``, takes positions and needs no world, so its tests
+feed it known trajectories; ``attach(world)`` wires it to a running world.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import fcl
+import numpy as np
+from scipy.spatial import cKDTree
+
+from world.spatial import Snapshot
+
+log = logging.getLogger("world.judge")
+
+_CCD = fcl.ContinuousCollisionRequest(
+    num_max_iterations=10, ccd_motion_type=fcl.CCDMotionType.CCDM_TRANS,
+    ccd_solver_type=fcl.CCDSolverType.CCDC_CONSERVATIVE_ADVANCEMENT)
+NEAR_MISS = 0.25        # m: gaps below this (but > 0) are counted as near misses
+
+
+def _prism(poly, half_h: float = 1.0) -> fcl.CollisionObject:
+    """A convex polygon (CCW or CW) extruded to a prism around z=0."""
+    P = np.asarray(poly, dtype=float)
+    n = len(P)
+    area2 = float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
+    if area2 < 0:
+        P = P[::-1]
+    verts = np.vstack([np.c_[P, -half_h * np.ones(n)], np.c_[P, half_h * np.ones(n)]])
+    faces = [n, *range(n - 1, -1, -1), n, *range(n, 2 * n)]
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [4, i, j, n + j, n + i]
+    return fcl.CollisionObject(fcl.Convex(verts, 2 + n, np.array(faces, dtype=np.int64)),
+                               fcl.Transform())
+
+
+def _seg_point_dist(ax, ay, bx, by, px, py) -> float:
+    ex, ey = bx - ax, by - ay
+    L = ex * ex + ey * ey
+    t = 0.0 if L == 0 else max(0.0, min(1.0, ((px - ax) * ex + (py - ay) * ey) / L))
+    return math.hypot(ax + t * ex - px, ay + t * ey - py)
+
+
+def _poly_dist(poly, x, y) -> float:
+    """Distance from (x, y) to a convex polygon (0 inside)."""
+    n = len(poly)
+    inside = True
+    sign = None
+    d = math.inf
+    for k in range(n):
+        ax, ay = poly[k]
+        bx, by = poly[(k + 1) % n]
+        c = (bx - ax) * (y - ay) - (by - ay) * (x - ax)
+        s = c >= 0
+        if sign is None:
+            sign = s
+        elif s != sign:
+            inside = False
+        d = min(d, _seg_point_dist(ax, ay, bx, by, x, y))
+    return 0.0 if inside else d
+
+
+def closest_approach(p0a, p1a, p0b, p1b) -> float:
+    """Minimum centre distance of two points moving linearly over [0, 1]."""
+    rx, ry = p0b[0] - p0a[0], p0b[1] - p0a[1]
+    vx = (p1b[0] - p0b[0]) - (p1a[0] - p0a[0])
+    vy = (p1b[1] - p0b[1]) - (p1a[1] - p0a[1])
+    vv = vx * vx + vy * vy
+    t = 0.0 if vv < 1e-18 else max(0.0, min(1.0, -(rx * vx + ry * vy) / vv))
+    return math.hypot(rx + t * vx, ry + t * vy)
+
+
+class Judge:
+    """Continuous collision judge over discs of one radius and static convex obstacles."""
+
+    def __init__(self, radius: float, obstacles=(), arena: tuple[float, float] | None = None,
+                 wall: float = 0.05, release: float = 0.02):
+        self.r = float(radius)
+        self.release = release
+        self.sphere = fcl.Sphere(self.r)
+        self.polys: list[list[tuple[float, float]]] = [[tuple(map(float, p)) for p in o]
+                                                       for o in obstacles]
+        if arena is not None:
+            w, h = arena
+            t = wall
+            self.polys += [[(-t, -t), (w + t, -t), (w + t, t), (-t, t)],        # bottom
+                           [(-t, h - t), (w + t, h - t), (w + t, h + t), (-t, h + t)],
+                           [(-t, -t), (t, -t), (t, h + t), (-t, h + t)],        # left
+                           [(w - t, -t), (w + t, -t), (w + t, h + t), (w - t, h + t)]]
+        self.obj_obst = [_prism(p) for p in self.polys]
+        if self.polys:
+            cs = np.array([np.mean(np.asarray(p, float), axis=0) for p in self.polys])
+            self.obst_r = np.array([max(math.dist(c, q) for q in p)
+                                    for c, p in zip(cs, self.polys)])
+            self.obst_tree = cKDTree(cs)
+            self.obst_rmax = float(self.obst_r.max())
+        else:
+            self.obst_tree = None
+        self._a = fcl.CollisionObject(self.sphere, fcl.Transform())
+        self._b = fcl.CollisionObject(self.sphere, fcl.Transform())
+        self.in_contact: set = set()        # pairs (i, j) i<j, or (i, "o", k)
+        self.agent_agent = 0
+        self.agent_obstacle = 0
+        self.events: list[dict] = []        # first 1000 events: t, kind, who, where
+        self.min_separation = math.inf      # m, gap between disc edges, agent-agent
+        self.min_obstacle_separation = math.inf
+        self.near_misses = 0                # pair-events with 0 < gap < NEAR_MISS
+        self._near: set = set()
+        self.agent_steps = 0
+        self.steps = 0
+        self.checks = 0                     # fcl continuous checks run (work done)
+        self.disagreements = 0              # fcl said otherwise than closest approach
+
+    # -- fcl
+    def _ccd_pair(self, a0, a1, b0, b1) -> float | None:
+        self._a.setTranslation(np.array([a0[0], a0[1], 0.0]))
+        self._b.setTranslation(np.array([b0[0], b0[1], 0.0]))
+        res = fcl.ContinuousCollisionResult()
+        self.checks += 1
+        fcl.continuousCollide(self._a, fcl.Transform(np.array([a1[0], a1[1], 0.0])), self._b,
+                              fcl.Transform(np.array([b1[0], b1[1], 0.0])), _CCD, res)
+        return res.time_of_contact if res.is_collide else None
+
+    def _ccd_obst(self, a0, a1, k) -> float | None:
+        self._a.setTranslation(np.array([a0[0], a0[1], 0.0]))
+        ob = self.obj_obst[k]
+        res = fcl.ContinuousCollisionResult()
+        self.checks += 1
+        fcl.continuousCollide(self._a, fcl.Transform(np.array([a1[0], a1[1], 0.0])), ob,
+                              fcl.Transform(), _CCD, res)
+        return res.time_of_contact if res.is_collide else None
+
+    def _event(self, t, kind, who, where):
+        if len(self.events) < 1000:
+            self.events.append({"t": round(t, 3), "kind": kind, "who": who,
+                                "at": [round(float(where[0]), 3), round(float(where[1]), 3)]})
+
+    # -- one step
+    def step(self, ids: list[int], p0: np.ndarray, p1: np.ndarray, t: float = 0.0,
+             dt: float = 0.0) -> None:
+        """Judge the motion of bodies ``ids`` from positions ``p0`` to ``p1`` (n x 2) over one
+        physics step that ends at time ``t``."""
+        n = len(ids)
+        self.steps += 1
+        self.agent_steps += n
+        if n == 0:
+            return
+        p0 = np.asarray(p0, dtype=float).reshape(-1, 2)
+        p1 = np.asarray(p1, dtype=float).reshape(-1, 2)
+        disp = np.hypot(*(p1 - p0).T)
+        dmax = float(disp.max()) if n else 0.0
+        still: set = set()
+        if n > 1:
+            snap = Snapshot(t, ids, p0, p1 - p0)
+            reach = 2 * self.r + 2 * dmax + max(NEAR_MISS, self.release) + 1e-6
+            for a, b in snap.tree.query_pairs(reach):
+                i, j = ids[a], ids[b]
+                key = (i, j) if i < j else (j, i)
+                dmin = closest_approach(p0[a], p1[a], p0[b], p1[b])
+                gap = dmin - 2 * self.r
+                end_gap = math.dist(p1[a], p1[b]) - 2 * self.r
+                if gap < self.min_separation:
+                    self.min_separation = gap
+                if 0.0 < gap < NEAR_MISS and key not in self._near:
+                    self.near_misses += 1
+                    self._near.add(key)
+                elif gap >= NEAR_MISS:
+                    self._near.discard(key)
+                if key in self.in_contact:
+                    if end_gap > self.release:
+                        continue                    # separated: may collide again later
+                    still.add(key)
+                    continue
+                toc = self._ccd_pair(p0[a], p1[a], p0[b], p1[b])
+                if (toc is not None and gap > 1e-3) or (toc is None and gap < -1e-3):
+                    self.disagreements += 1         # fcl vs the analytic closest approach
+                if toc is not None:
+                    self.agent_agent += 1
+                    still.add(key)
+                    where = p0[a] + toc * (p1[a] - p0[a])
+                    self._event(t - dt * (1 - toc), "agent_agent", [int(i), int(j)], where)
+        if self.obst_tree is not None:
+            reach = self.r + dmax + self.obst_rmax + NEAR_MISS
+            for a, cand in enumerate(self.obst_tree.query_ball_point(p0, reach)):
+                i = ids[a]
+                for k in cand:
+                    key = (i, "o", k)
+                    gap = _poly_dist(self.polys[k], p1[a][0], p1[a][1]) - self.r
+                    if gap > disp[a] + NEAR_MISS:
+                        continue        # it cannot have come within reach during the step
+                    self.min_obstacle_separation = min(self.min_obstacle_separation, gap)
+                    if key in self.in_contact:
+                        if gap > self.release:
+                            continue
+                        still.add(key)
+                        continue
+                    toc = self._ccd_obst(p0[a], p1[a], k)
+                    if toc is not None:
+                        self.min_obstacle_separation = min(self.min_obstacle_separation, 0.0)
+                        self.agent_obstacle += 1
+                        still.add(key)
+                        where = p0[a] + toc * (p1[a] - p0[a])
+                        self._event(t - dt * (1 - toc), "agent_obstacle", [int(i), int(k)],
+                                    where)
+        self.in_contact = still
+
+    def report(self) -> dict:
+        def r(x):
+            return None if not math.isfinite(x) else round(x, 4)
+        return {"judge_agent_agent": self.agent_agent,
+                "judge_agent_obstacle": self.agent_obstacle,
+                "judge_near_misses": self.near_misses,
+                "judge_min_separation": r(self.min_separation),
+                "judge_min_obstacle_separation": r(self.min_obstacle_separation),
+                "judge_agent_steps": self.agent_steps,
+                "judge_checks": self.checks,
+                "judge_disagreements": self.disagreements,
+                "judge_events": self.events[:200]}
+
+
+# ------------------------------------------------------------------ wiring into the world
+GOAL_TOLERANCE = 0.3     # m (the world's goal tolerance)
+
+
+class Watch:
+    """The judge plus goal completion for one world run (hooks: step, tick, end)."""
+
+    def __init__(self, world):
+        self.world = world
+        sc, phys = world.sc, world.phys
+        self.judge = Judge(phys.radius, sc.obstacles, tuple(sc.arena))
+        self.prev: dict[int, tuple[float, float]] = {}
+        self.completed = False
+        self.completion_time: float | None = None
+        self.first_arrival: dict[int, float] = {}
+        self.stop_on_complete = bool(sc.params.get("stop_on_complete", True))
+
+    def on_step(self, world, dt: float) -> None:
+        bodies = world.arena.bodies
+        ids = [i for i in sorted(bodies) if i in self.prev]
+        p1 = np.array([tuple(bodies[i].position) for i in ids], dtype=float).reshape(-1, 2)
+        p0 = np.array([self.prev[i] for i in ids], dtype=float).reshape(-1, 2)
+        self.judge.step(ids, p0, p1, world.sim_t, dt)
+        self.prev = {i: tuple(b.position) for i, b in bodies.items()}
+
+    def on_tick(self, world, snap) -> None:
+        goals = world.goals
+        if not goals or self.completed:
+            return
+        all_in = len(snap.ids) == world.n
+        for k, i in enumerate(snap.ids):
+            g = goals[i]
+            if g is None:
+                continue
+            inside = math.dist(snap.pos[k], g) < GOAL_TOLERANCE
+            if inside and i not in self.first_arrival:
+                self.first_arrival[i] = world.sim_t
+            all_in = all_in and inside
+        if all_in:
+            self.completed = True
+            self.completion_time = world.sim_t
+            log.info("every agent at its goal at %.2f s", world.sim_t)
+            if self.stop_on_complete:
+                world.stop_event.set()
+
+    def on_end(self, world, summary: dict) -> None:
+        j = self.judge
+        summary.setdefault("collisions", {}).update(
+            {k: v for k, v in j.report().items() if k != "judge_events"})
+        summary["collisions"]["counted_by"] = "judge (fcl continuous); agent_agent/agent_obstacle are pymunk contact begins"
+        collisions = j.agent_agent + j.agent_obstacle
+        arrivals = list(self.first_arrival.values())
+        summary["avoidance"] = {
+            "completed": self.completed,
+            "completion_time_s": round(self.completion_time, 3) if self.completed else None,
+            "min_separation": None if not math.isfinite(j.min_separation)
+            else round(j.min_separation, 4),
+            "collision_rate": collisions / j.agent_steps if j.agent_steps else 0.0,
+            "collisions": collisions,
+            "agent_steps": j.agent_steps,
+            "agent_steps_are": "bodies x physics steps",
+            "arrived": len(arrivals),
+            "mean_arrival_s": round(float(np.mean(arrivals)), 3) if arrivals else None,
+            "density_per_m2": round(world.n / (world.sc.arena[0] * world.sc.arena[1]), 5),
+            "area_fraction": round(world.n * math.pi * world.phys.radius ** 2
+                                   / (world.sc.arena[0] * world.sc.arena[1]), 5),
+            "events": j.events[:200],
+        }
+
+
+def attach(world) -> None:
+    """``World.on_start`` hook: judge every run; goal completion when the layout has goals."""
+    w = Watch(world)
+    w.prev = {i: tuple(b.position) for i, b in world.arena.bodies.items()}
+    world.judge = w
+    world.hooks_step.append(w.on_step)
+    world.hooks_tick.append(w.on_tick)
+    world.hooks_end.append(w.on_end)
