@@ -14,8 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+import os
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 from compose import netns
@@ -43,6 +45,9 @@ def cmd_config(args) -> int:
         print(json.dumps(plan.to_dict(), indent=1))
         return 0
     rt = make_runtime(plan, RUNS / plan.name, prefix="swc-xxxxxx")
+    shaped = any(h.link.shaped for h in plan.hosts.values())
+    if plan.backend == "netns" and shaped and os.geteuid() == 0:
+        rt.netem = netns.netem_available(f"swc-{uuid.uuid4().hex[:6]}")
     print(f"# swarm {plan.name!r} from {plan.source}: run id {plan.run!r}, {plan.n_agents} agents, "
           f"scenario {plan.scenario}, seed {plan.seed}, duration {plan.duration} s, rate {plan.rate} Hz")
     if plan.radio:
@@ -56,7 +61,13 @@ def cmd_config(args) -> int:
         print(f"#   {h.name:<6} {h.backend:<6} {h.address:<15} agents [{ids}] link shaping: {shaping}")
     if plan.backend == "netns":
         print("# namespaces (prefix swc-<random> picked at up; shown as swc-xxxxxx):")
-        for c in netns.setup_commands(plan, rt.prefix):
+        if shaped:
+            print(f"# link shaping: {'tc netem' if rt.netem else 'no tc netem in this kernel: delay/jitter by compose.shaper relays, rate by tbf'}")
+        try:
+            cmds = netns.setup_commands(plan, rt.prefix, rt.netem)
+        except ValueError as e:
+            raise PlanError(str(e)) from None
+        for c in cmds:
             print("  " + shlex.join(c))
     if rt.ports:
         print(f"# local ports are picked free at up; example: {rt.ports}")

@@ -96,8 +96,8 @@ class Launcher:
         a = self.args
         argv = ["--id", str(i), "--connect", self.agent_ep.replace("0.0.0.0", "127.0.0.1"),
                 "--run", a.run, "--seed", str(a.seed), "--rate", str(a.rate)]
-        if a.agent_credentials:
-            argv += ["--credentials", a.agent_credentials]
+        if a.agent_credentials_dir:
+            argv += ["--credentials", str(Path(a.agent_credentials_dir) / f"agent-{i}.cred")]
         return argv + list(a.agent_arg) + list(extra)
 
     def spawn(self, i: int, extra: list[str] = ()) -> int:
@@ -239,8 +239,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", default=".", help="agent logs go here")
     p.add_argument("--state", default="", help="write the launcher's state JSON here")
     p.add_argument("--agent-arg", action="append", default=[], metavar="ARG")
-    p.add_argument("--agent-credentials", default="", metavar="FILE",
-                   help="credentials file the agents use for the local router")
+    p.add_argument("--agent-credentials-dir", default="", metavar="DIR",
+                   help="DIR/agent-<i>.cred: each agent's credentials for this host's router "
+                        "(which checks them against its --cfg usrpwd dictionary_file)")
     p.add_argument("-v", "--verbose", action="store_true")
     add_transport_args(p, role="router")
     return p

@@ -50,7 +50,27 @@ def netem_args(link: Link) -> list[str]:
     return args
 
 
-def setup_commands(plan: Plan, prefix: str) -> list[list[str]]:
+def tbf_args(rate: str) -> list[str]:
+    """``tc qdisc ... tbf`` arguments for a bandwidth limit (kernels without netem)."""
+    return ["tbf", "rate", rate, "burst", "64kb", "latency", "100ms"]
+
+
+def kernel_shaping(link: Link, netem: bool) -> list[str]:
+    """The qdisc for a host's link: netem does everything; without it only the rate is the
+    kernel's (tbf) and delay/jitter go to ``compose.shaper``; loss is refused."""
+    if netem:
+        return netem_args(link)
+    if link.loss:
+        raise ValueError("link.loss needs tc netem (kernel module sch_netem), which this kernel "
+                         "lacks; cut a link with `python -m compose link FILE HOST down` instead")
+    return tbf_args(link.rate) if link.rate else []
+
+
+def needs_relay(link: Link, netem: bool) -> bool:
+    return not netem and bool(link.delay_ms or link.jitter_ms)
+
+
+def setup_commands(plan: Plan, prefix: str, netem: bool = True) -> list[list[str]]:
     """The ``ip``/``tc`` commands that build the plan's namespaces, in order."""
     if not PREFIX_RE.match(prefix):
         raise ValueError(f"bad namespace prefix {prefix!r}")
@@ -70,10 +90,10 @@ def setup_commands(plan: Plan, prefix: str) -> list[list[str]]:
                  ["ip", "-n", sw, "link", "set", h.name, "up"],
                  ["ip", "-n", ns, "addr", "add", f"{h.address}/{plen}", "dev", "eth0"],
                  ["ip", "-n", ns, "link", "set", "eth0", "up"]]
-        netem = netem_args(h.link)
-        if netem:
-            cmds += [["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", "eth0", "root", *netem],
-                     ["ip", "netns", "exec", sw, "tc", "qdisc", "add", "dev", h.name, "root", *netem]]
+        qdisc = kernel_shaping(h.link, netem)
+        if qdisc:
+            cmds += [["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", "eth0", "root", *qdisc],
+                     ["ip", "netns", "exec", sw, "tc", "qdisc", "add", "dev", h.name, "root", *qdisc]]
     return cmds
 
 
@@ -103,12 +123,24 @@ def _run(cmd: list[str], check: bool = True) -> subprocess.CompletedProcess:
     return r
 
 
-def apply(plan: Plan, prefix: str) -> None:
+def netem_available(prefix: str) -> bool:
+    """Whether this kernel has ``tc netem`` (tried on the loopback of a throw-away namespace)."""
+    ns = f"{prefix}-probe"
+    _run(["ip", "netns", "add", ns])
+    try:
+        r = _run(["ip", "netns", "exec", ns, "tc", "qdisc", "add", "dev", "lo", "root", "netem",
+                  "delay", "1ms"], check=False)
+        return r.returncode == 0
+    finally:
+        _run(["ip", "netns", "del", ns], check=False)
+
+
+def apply(plan: Plan, prefix: str, netem: bool = True) -> None:
     """Build the namespaces; on any failure delete what was made and re-raise."""
     if os.geteuid() != 0:
         raise PermissionError("the netns backend needs root (ip netns, veth, tc)")
     try:
-        for cmd in setup_commands(plan, prefix):
+        for cmd in setup_commands(plan, prefix, netem):
             _run(cmd)
     except BaseException:
         teardown(prefix)

@@ -80,7 +80,7 @@ class Plan:
     agent_args: list[str] = field(default_factory=list)
     subnet: str = DEFAULT_SUBNET
     tls: bool = False
-    secure: bool = False       # per-run credentials (only if the world supports them)
+    insecure: bool = False     # open bus: no credentials, no ACL (the world's --insecure)
     start_timeout: float = 60.0
     world_host: str = ""
     world_port: int = WORLD_PORT
@@ -199,7 +199,7 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
                 start_timeout=_num(run_t, "start_timeout", f"{source} [run]", 1.0, 3600.0, 60.0))
 
     net = _table(raw, "network", source)
-    _unknown(net, {"subnet", "tls", "secure"}, f"{source} [network]")
+    _unknown(net, {"subnet", "tls", "insecure"}, f"{source} [network]")
     plan.subnet = net.get("subnet", DEFAULT_SUBNET)
     try:
         subnet = ipaddress.ip_network(plan.subnet)
@@ -208,11 +208,11 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
     if not subnet.is_private or subnet.version != 4 or subnet.num_addresses < 4:
         raise PlanError(f"{source} [network].subnet: {plan.subnet} must be a private IPv4 "
                         f"network with room for hosts (e.g. {DEFAULT_SUBNET})")
-    for k in ("tls", "secure"):
+    for k in ("tls", "insecure"):
         if not isinstance(net.get(k, False), bool):
             raise PlanError(f"{source} [network].{k}: expected true or false")
     plan.tls = net.get("tls", False)
-    plan.secure = net.get("secure", False)
+    plan.insecure = net.get("insecure", False)
 
     hosts_t = _table(raw, "hosts", source)
     if not hosts_t:
@@ -337,6 +337,10 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
                         f"world's port on the same host")
     if plan.world_port:
         check_endpoint(plan.world_endpoint(), f"{source} [world]")
+    if wh.backend == "ssh" and not plan.insecure:
+        raise PlanError(f"{source} [network]: a world on an ssh host generates the run's "
+                        f"credentials remotely, which compose cannot fetch yet; set "
+                        f"[network] insecure = true for ssh worlds")
     rec = _table(raw, "recorder", source)
     if rec:
         _unknown(rec, {"host", "args"}, f"{source} [recorder]")
@@ -348,6 +352,9 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
         _unknown(flt, {"host", "plan"}, f"{source} [faults]")
         plan.faults_host = _known_host(plan, flt.get("host", plan.world_host),
                                        f"{source} [faults].host")
+        if plan.faults_host != plan.world_host:
+            raise PlanError(f"{source} [faults].host: the faults process runs beside the world "
+                            f"(the world's --chaos PLAN starts it): use host = {plan.world_host!r}")
         fp = flt.get("plan", "")
         if not isinstance(fp, str) or not fp:
             raise PlanError(f"{source} [faults].plan: expected the path of a faults plan")

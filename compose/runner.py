@@ -193,6 +193,40 @@ class Up:
             if time.monotonic() > deadline:
                 raise UpError(f"timed out after {timeout:.0f} s waiting for {what}")
 
+    def share_credentials(self, timeout: float = 30.0) -> None:
+        """Wait for the world to generate the run's credentials, then give each host its
+        share (its router's, its agents' and a dictionary of just those) in its own run
+        dir, mode 0600. Secrets go in files, never on command lines."""
+        plan = self.plan
+        src = Path(self.rt.run_dir) / "hosts" / plan.world_host / "creds"
+        need = ["users.txt", "observer.cred", "router.cred"] + [f"agent-{i}.cred"
+                                                                 for i in range(plan.n_agents)]
+        deadline = time.monotonic() + timeout
+        while not all((src / f).exists() and (src / f).stat().st_size for f in need):
+            world = self.procs["world"]
+            if world.poll() is not None:
+                raise UpError(f"world exited with {world.returncode}:\n{tail(self.spec('world').log)}")
+            if time.monotonic() > deadline:
+                raise UpError(f"the world wrote no credentials in {src} within {timeout:.0f} s")
+            time.sleep(0.05)
+        time.sleep(0.05)       # the last file may still be being written
+        users = dict(line.split(":", 1) for line in (src / "users.txt").read_text().splitlines()
+                     if ":" in line)
+        for h in plan.hosts.values():
+            if h.name == plan.world_host:
+                continue
+            dst = Path(self.rt.run_dir) / "hosts" / h.name / "creds"
+            dst.mkdir(parents=True, exist_ok=True)
+            os.chmod(dst, 0o700)
+            files = {"router.cred": (src / "router.cred").read_text(),
+                     "users.txt": "".join(f"agent-{i}:{users[f'agent-{i}']}\n" for i in h.agents)}
+            for i in h.agents:
+                files[f"agent-{i}.cred"] = (src / f"agent-{i}.cred").read_text()
+            for name, text in files.items():
+                fd = os.open(dst / name, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+                with os.fdopen(fd, "w") as f:
+                    f.write(text)
+
     def spec(self, name: str) -> Spec:
         return next(s for s in self.specs if s.name == name)
 
@@ -217,12 +251,26 @@ class Up:
                 tlsgen.make_certs(self.rt.tls_dir, plan.hosts[plan.world_host].address)
             if plan.backend == "netns":
                 self.say(f"creating namespaces {self.rt.prefix}-{{{','.join(plan.hosts)},sw}}")
-                netns.apply(plan, self.rt.prefix)
+                self.rt.netem = netns.netem_available(self.rt.prefix)
+                self.specs = process_specs(plan, self.rt)
+                self.timing["shaping"] = "netem" if self.rt.netem else "tbf+compose.shaper"
+                if any(h.link.shaped for h in plan.hosts.values()) and not self.rt.netem:
+                    self.say("this kernel has no tc netem: link delay/jitter by compose.shaper "
+                             "relays, rate by tbf")
+                try:
+                    netns.apply(plan, self.rt.prefix, self.rt.netem)
+                except ValueError as e:
+                    raise UpError(str(e)) from None
             self.say(f"starting world on {plan.world_host}")
             self.start(self.spec("world"))
+            if not plan.insecure:
+                self.share_credentials()
             self.start(self.spec("monitor"))
             self._wait(self.connected, 30.0, "the world's router", ["world", "monitor"])
             self.timing["world_listening_s"] = round(time.monotonic() - self.t0, 3)
+            for s in self.specs:
+                if s.name.startswith("shaper-"):
+                    self.start(s)
             if plan.recorder_host:
                 self.start(self.spec("recorder"))
             t_launch = time.monotonic()
@@ -237,8 +285,6 @@ class Up:
             self.timing["up_s"] = round(time.monotonic() - self.t0, 3)
             self.say(f"all {plan.n_agents} agents alive {self.timing['agents_alive_s']:.2f} s "
                      f"after the launchers started ({self.timing['up_s']:.2f} s after up)")
-            if plan.faults_host:
-                self.start(self.spec("faults"))
             save_state(self.state())
         except BaseException as e:
             self.say(f"up failed: {e}" if not isinstance(e, KeyboardInterrupt) else "interrupted")
@@ -327,7 +373,7 @@ def down(name: str, out=sys.stderr, quiet: bool = False) -> dict | None:
         return None
     procs = {p["name"]: p for p in state["procs"]}
     order = ["world", "faults", "recorder"] + sorted(n for n in procs if n.startswith("launcher-")) \
-        + ["monitor"]
+        + sorted(n for n in procs if n.startswith("shaper-")) + ["monitor"]
     for n in order:
         p = procs.get(n)
         if p is None or not p.get("pid"):

@@ -28,6 +28,7 @@ class Runtime:
     ports: dict[str, int] = field(default_factory=dict)   # "world", host name -> port
     tls_dir: str = ""                  # run's certificates (plan.tls)
     credentials: dict[str, str] = field(default_factory=dict)  # role -> credentials file
+    netem: bool = True                 # the kernel has tc netem; else delays use compose.shaper
 
 
 @dataclass
@@ -38,6 +39,20 @@ class Spec:
     args: list[str]
     log: str              # local log file
     files: dict[str, str] = field(default_factory=dict)   # remote path -> local file (ssh)
+
+
+SHAPER_PORT = 7449
+
+
+def relay_delay(plan: Plan, rt: Runtime, h: Host) -> tuple[float, float] | None:
+    """(delay, jitter) ms the relay of host ``h`` adds, or None when no relay is needed.
+    All cross-host traffic goes through the world's router, so the path from ``h`` to the
+    world crosses ``h``'s link and the world host's link: their delays add."""
+    if h.backend != "netns" or rt.netem or h.name == plan.world_host:
+        return None
+    w = plan.hosts[plan.world_host].link
+    d, j = h.link.delay_ms + w.delay_ms, h.link.jitter_ms + w.jitter_ms
+    return (d, j) if d or j else None
 
 
 def world_port(plan: Plan, rt: Runtime) -> int:
@@ -72,12 +87,11 @@ def tls_args(plan: Plan, rt: Runtime, h: Host, server: bool) -> list[str]:
 
 
 def cred_args(plan: Plan, rt: Runtime, h: Host, role: str) -> list[str]:
-    path = rt.credentials.get(role)
-    if not path:
+    """The role's credentials file in the host's own run dir (written there by ``up`` once
+    the world has generated the run's credentials); never the secret itself."""
+    if plan.insecure:
         return []
-    if h.backend == "ssh":
-        path = f"{host_dir(plan, rt, h)}/{Path(path).name}"
-    return [f"--credentials={path}"]
+    return [f"--credentials={host_dir(plan, rt, h)}/creds/{role}.cred"]
 
 
 def process_specs(plan: Plan, rt: Runtime) -> list[Spec]:
@@ -98,11 +112,14 @@ def process_specs(plan: Plan, rt: Runtime) -> list[Spec]:
         world += ["--duration", f"{plan.duration:g}"]
     for k, v in plan.radio.items():
         world += [RADIO_FLAGS[k], f"{v:g}"]
-    world += tls_args(plan, rt, wh, server=True) + cred_args(plan, rt, wh, "world")
+    world += tls_args(plan, rt, wh, server=True)
+    world += ["--insecure"] if plan.insecure else ["--credentials-dir", f"{wdir}/creds"]
+    if plan.faults_host:
+        world += ["--chaos", plan.faults_plan]
     specs = [Spec("world", wh.name, "world", world, str(logs / "world.log")),
              Spec("monitor", wh.name, "compose.monitor",
                   ["--run", plan.run, "--connect", wep, "--timeout", "30",
-                   *tls_args(plan, rt, wh, server=False), *cred_args(plan, rt, wh, "monitor")],
+                   *tls_args(plan, rt, wh, server=False), *cred_args(plan, rt, wh, "observer")],
                   str(logs / "monitor.log"))]
     if plan.recorder_host:
         rh = plan.hosts[plan.recorder_host]
@@ -113,36 +130,53 @@ def process_specs(plan: Plan, rt: Runtime) -> list[Spec]:
                            *cred_args(plan, rt, rh, "recorder"), *plan.recorder_args],
                           str(logs / "recorder.log")))
     for h in plan.agent_hosts():
+        relay = relay_delay(plan, rt, h)
+        if relay is None:
+            continue
+        wport = world_port(plan, rt)
+        specs.append(Spec(f"shaper-{h.name}", h.name, "compose.shaper",
+                          ["--listen", f"127.0.0.1:{SHAPER_PORT}",
+                           "--to", f"{wh.address}:{wport}", "--delay-ms", f"{relay[0]:g}",
+                           "--jitter-ms", f"{relay[1]:g}", "--seed", str(plan.seed)],
+                          str(logs / f"shaper-{h.name}.log")))
+    for h in plan.agent_hosts():
         d = host_dir(plan, rt, h)
+        connect = wep if relay_delay(plan, rt, h) is None else \
+            f"{plan.scheme}/127.0.0.1:{SHAPER_PORT}"
         args = ["--host", h.name, "--run", plan.run, "--agents", ",".join(map(str, h.agents)),
                 "--seed", str(plan.seed), "--rate", f"{plan.rate:g}",
-                "--listen", f"tcp/127.0.0.1:{router_port(h, rt)}", "--connect", wep,
+                "--listen", f"tcp/127.0.0.1:{router_port(h, rt)}", "--connect", connect,
                 "--log-dir", f"{d}/agents", "--state", f"{d}/launcher.json"]
         args += [f"--agent-arg={a}" for a in plan.agent_args]
-        args += tls_args(plan, rt, h, server=False) + cred_args(plan, rt, h, "launcher")
-        if rt.credentials.get("agent"):
-            path = rt.credentials["agent"] if h.backend != "ssh" else \
-                f"{d}/{Path(rt.credentials['agent']).name}"
-            args += [f"--agent-credentials={path}"]
+        args += tls_args(plan, rt, h, server=False) + cred_args(plan, rt, h, "router")
+        if not plan.insecure:      # agents authenticate to their host's router
+            args += [f"--agent-credentials-dir={d}/creds",
+                     f"--cfg=transport/auth/usrpwd/dictionary_file:\"{d}/creds/users.txt\""]
         specs.append(Spec(f"launcher-{h.name}", h.name, "compose.launcher", args,
                           str(logs / f"launcher-{h.name}.log")))
-    if plan.faults_host:
-        fh = plan.hosts[plan.faults_host]
-        specs.append(Spec("faults", fh.name, "faults",
-                          ["--connect", wep, "--run", plan.run, "--plan", plan.faults_plan,
-                           *tls_args(plan, rt, fh, server=False),
-                           *cred_args(plan, rt, fh, "faults")],
-                          str(logs / "faults.log")))
     for s in specs:
         h = plan.hosts[s.host]
         if h.backend == "ssh":
             d = host_dir(plan, rt, h)
-            for role, path in rt.credentials.items():
-                s.files[f"{d}/{Path(path).name}"] = path
+            if not plan.insecure:
+                local = Path(rt.run_dir) / "hosts" / h.name / "creds"
+                for f in host_cred_files(plan, h, s.name):
+                    s.files[f"{d}/creds/{f}"] = str(local / f)
             if plan.tls:
                 for f in ("ca.pem",) + (("world.key", "world.pem") if s.name == "world" else ()):
                     s.files[f"{d}/tls/{f}"] = f"{rt.tls_dir}/{f}"
     return specs
+
+
+def host_cred_files(plan: Plan, h: Host, proc: str) -> list[str]:
+    """The credential files a process on host ``h`` needs (its host's share only)."""
+    if proc == "monitor":
+        return ["observer.cred"]
+    if proc == "recorder":
+        return ["recorder.cred"]
+    if proc.startswith("launcher-"):
+        return ["router.cred", "users.txt"] + [f"agent-{i}.cred" for i in h.agents]
+    return []
 
 
 def ssh_base(h: Host) -> list[str]:

@@ -29,7 +29,7 @@ def make_certs(directory: str, address: str, days: int = 2) -> dict[str, str]:
     ca_key, ca, key, csr, crt = (str(d / n) for n in ("ca.key", "ca.pem", "world.key",
                                                       "world.csr", "world.pem"))
     ext = d / "ext.cnf"
-    ext.write_text(f"subjectAltName={_san(address)}\nbasicConstraints=CA:FALSE\n"
+    ext.write_text(f"subjectAltName={_san(address)},IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
                    "keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth\n")
     run = lambda *a: subprocess.run(["openssl", *a], check=True, capture_output=True, timeout=60)
     old = os.umask(0o077)
