@@ -22,6 +22,15 @@ def main(argv=None) -> int:
     p.add_argument("--lockstep", action="store_true",
                    help="replay mode: tick only on ReplayStep queries (python -m recorder "
                         "replay-agent starts agents this way)")
+    p.add_argument("--consensus", choices=("mean", "wmsr", "median"), default=None,
+                   help="heading aggregator of the flock (default: the mission's, else mean)")
+    p.add_argument("--F", type=int, default=None,
+                   help="W-MSR: extreme neighbour headings dropped on each side")
+    p.add_argument("--byzantine", default=None,
+                   choices=("fixed", "random", "drift", "collude", "position"),
+                   help="chaos: broadcast lies with this strategy (agent/byzantine.py)")
+    p.add_argument("--byzantine-value", type=float, default=None,
+                   help="chaos: the heading colluders push (rad)")
     p.add_argument("-v", "--verbose", action="store_true")
     add_transport_args(p, role="client")
     args = p.parse_args(argv)
@@ -30,6 +39,11 @@ def main(argv=None) -> int:
     from agent.node import AgentConfig, AgentNode
     cfg = AgentConfig(id=args.id, run=args.run, seed=args.seed, rate=args.rate, mode=args.mode,
                       neighbour_timeout=args.neighbour_timeout, lockstep=args.lockstep)
+    params = {k: v for k, v in (("consensus", args.consensus), ("F", args.F)) if v is not None}
+    if params:
+        cfg.extra["params"] = params
+    if args.byzantine:
+        cfg.extra["byzantine"] = {"strategy": args.byzantine, "value": args.byzantine_value}
     node = AgentNode(cfg, transport_from_args(args, role="client"))
 
     def on_signal(signum, frame):

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agent.consensus import vicsek_heading, wrap
+from agent.resilient import aggregate, consensus_choice, local_robustness, wmsr_trim
 from agent.neighbours import NeighbourTable
 from agent.planner import plan
 from agent.steering import clamp_speed, scan_repulsion
@@ -56,7 +57,16 @@ class Flock:
         eta = float(m.params.get("eta", 0.3))
         speed = float(m.params.get("speed", m.vmax))
         heard = [n.heading for n in v.neighbours.values()]
-        h = vicsek_heading(self.heading, heard, eta, v.rng)
+        method, F = consensus_choice(m.params)
+        if method == "mean":
+            h = vicsek_heading(self.heading, heard, eta, v.rng)
+            trimmed = 0
+        else:   # resilient aggregators (issue 4): agent/resilient.py
+            trimmed = wmsr_trim(self.heading, heard, F)[1] if method == "wmsr" else 0
+            h = wrap(aggregate(self.heading, heard, method, F)
+                     + (v.rng.uniform(-eta / 2, eta / 2) if eta > 0 else 0.0))
+        self.robustness = {"consensus": method,
+                           **local_robustness(len(heard), F, trimmed).as_ext()}
         rx, ry = scan_repulsion(v.scan, self.SAFE)
         if rx or ry:
             dx, dy = math.cos(h) + self.PUSH * rx, math.sin(h) + self.PUSH * ry

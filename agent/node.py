@@ -66,6 +66,10 @@ class AgentNode:
         self.outputs: list = []         # (seq, vx, vy, heading) when recording decisions
         self.rx_taken = 0               # radio packets taken from the inbox (Cmd.rx_n)
         self.lockstep = None            # agent.lockstep.Lockstep when driven by a replay
+        self.byzantine = None           # agent.byzantine.Byzantine when told to lie (chaos)
+        if cfg.extra.get("byzantine"):
+            from agent.byzantine import Byzantine
+            self.byzantine = Byzantine(seed=cfg.seed, agent_id=cfg.id, **cfg.extra["byzantine"])
 
     # -- zenoh callbacks: keep them trivial, decode in the loop
     def _on_rx(self, sample: zenoh.Sample) -> None:
@@ -141,6 +145,8 @@ class AgentNode:
             m = cand
         if m is None:
             return
+        if self.cfg.extra.get("params"):     # CLI overrides (e.g. --consensus wmsr --F 2)
+            m.params = {**m.params, **self.cfg.extra["params"]}
         self.mission = m
         mode = self.cfg.mode or m.mode
         if mode != self.behaviour_mode:
@@ -177,6 +183,22 @@ class AgentNode:
         report = getattr(self.behaviour, "report", None)
         return report() if report is not None else {}
 
+    def _resilience_report(self, now: float) -> dict:
+        """Status ext of issue 4: the local robustness this agent sees, the neighbours it
+        dropped lately (id, wall time: the world turns them into detection latencies), and
+        whether it was told to lie."""
+        out = {}
+        stats = getattr(self.behaviour, "robustness", None)
+        if stats:
+            out["robust"] = stats
+        dropped = [[i, round(t, 3)] for i, t in self.neighbours.dropped if now - t < 10.0]
+        if dropped:
+            out["dropped"] = dropped[-64:]
+        del self.neighbours.dropped[:-64]
+        if self.byzantine is not None:
+            out["byzantine"] = self.byzantine.strategy
+        return out
+
     def _loop(self, pub_cmd, pub_tx, pub_status) -> None:
         cfg = self.cfg
         period = 1.0 / cfg.rate
@@ -202,11 +224,17 @@ class AgentNode:
                 if not (math.isfinite(d.vx) and math.isfinite(d.vy)):
                     d = Decision(0.0, 0.0, heading)
                 heading = d.heading
+                bx, by = last_obs.x, last_obs.y
+                if self.byzantine is not None:      # chaos: a compromised agent lies
+                    lie = self.byzantine.step(now, heading,
+                                              [n.heading for n in self.neighbours.values()],
+                                              bx, by)
+                    heading, bx, by = lie.heading, lie.x, lie.y
                 self.seq += 1
                 pub_cmd.put(encode(Cmd(id=cfg.id, seq=self.seq, t=now, vx=d.vx, vy=d.vy,
                                        obs_seq=last_obs.seq, rx_n=self.rx_taken)))
                 pub_tx.put(encode(Heartbeat(id=cfg.id, seq=self.seq, t=time.time(),
-                                            x=last_obs.x, y=last_obs.y, vx=last_obs.vx,
+                                            x=bx, y=by, vx=last_obs.vx,
                                             vy=last_obs.vy, heading=heading, ext=d.ext)))
             if (now - last_status >= cfg.status_every if self.lockstep is None
                     else self.lockstep.status_due):
@@ -219,7 +247,8 @@ class AgentNode:
                                              lat_ms=self.lat_ms[:1000], heading=heading,
                                              ext={"gaps": self.neighbours.gaps,
                                                   "sent": self.seq,
-                                                  **self._behaviour_report()})))
+                                                  **self._behaviour_report(),
+                                                  **self._resilience_report(now)})))
                 self.lat_ms = []
                 last_status = now
             if self.lockstep is not None:

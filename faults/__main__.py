@@ -1,0 +1,74 @@
+"""``python -m faults --plan PLAN.toml --connect ENDPOINT --run RUN``: break a live run.
+
+Faults can also be given on the command line, one ``--fault`` each, as ``KIND AT k=v ...``
+(e.g. ``--fault "crash 5 count=2"``, ``--fault "byzantine 4 agents=[3] strategy='fixed'"``);
+values are TOML. Started by ``python -m world --chaos PLAN.toml`` for that run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+import tomllib
+
+from mesh.transport import add_transport_args, transport_from_args
+
+
+def parse_fault(text: str) -> dict:
+    parts = text.split()
+    if len(parts) < 2:
+        raise SystemExit(f"--fault expects 'KIND AT k=v ...', got {text!r}")
+    d = {"kind": parts[0], "at": float(parts[1])}
+    body = "\n".join(parts[2:])
+    try:
+        d.update(tomllib.loads(body))
+    except tomllib.TOMLDecodeError as e:
+        raise SystemExit(f"--fault {text!r}: {e}")
+    return d
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m faults", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--plan", default=None, help="TOML fault plan")
+    p.add_argument("--fault", action="append", default=[], metavar="'KIND AT k=v ...'",
+                   help="a fault given inline (repeatable; added to the plan's)")
+    p.add_argument("--run", default="main", help="run id of the swarm to break")
+    p.add_argument("--seed", type=int, default=None, help="override the plan's seed")
+    p.add_argument("--wait", type=float, default=120.0,
+                   help="seconds to wait for the run's telemetry")
+    p.add_argument("-v", "--verbose", action="store_true")
+    add_transport_args(p, role="client")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s faults %(levelname)s %(message)s")
+    from faults.plan import Plan, PlanError, parse
+    from faults.runner import FaultsRunner
+    try:
+        raw = {}
+        if args.plan:
+            with open(args.plan, "rb") as f:
+                raw = tomllib.load(f)
+        raw.setdefault("fault", [])
+        raw["fault"] = list(raw["fault"]) + [parse_fault(t) for t in args.fault]
+        if args.seed is not None:
+            raw["seed"] = args.seed
+        plan = parse(raw)
+    except (PlanError, OSError, tomllib.TOMLDecodeError) as e:
+        raise SystemExit(f"bad plan: {e}")
+    runner = FaultsRunner(plan, transport_from_args(args, role="client"), args.run)
+
+    def on_signal(signum, frame):
+        runner.stop_event.set()
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    rc = runner.run(wait_s=args.wait)
+    for item in runner.log:
+        print(item)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())
