@@ -1,0 +1,160 @@
+"""``python -m recorder VERB ...``: record a run to MCAP; inspect, play, replay, re-score and
+render a recording.
+
+  record        subscribe to swarm/<run>/** and write everything to an MCAP file
+  info          duration, messages and rates per topic, agents, faults, losses
+  play          republish a recording onto Zenoh with its original timing (scaled)
+  replay-agent  feed a fresh agent process one agent's recorded inputs; compare its commands
+  metrics       recompute the run's metrics from the log; compare with the live summary
+  render        trajectories over the arena + order parameter and degree over time (PNG/GIF)
+  recover       rewrite the readable part of a broken (killed) recording as a valid file
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+
+from mesh.transport import add_transport_args, transport_from_args
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m recorder", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-v", "--verbose", action="store_true")
+    sub = p.add_subparsers(dest="verb", required=True)
+
+    r = sub.add_parser("record", help="record a run")
+    r.add_argument("--run", default="main", help="run id to record (swarm/<run>/**)")
+    r.add_argument("-o", "--output", default=None, help="MCAP file (default runs/<run>-<time>.mcap)")
+    r.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    r.add_argument("--flush-every", type=float, default=0.5,
+                   help="close a chunk at least this often, in s (bounds what a crash loses)")
+    add_transport_args(r, role="client")
+
+    i = sub.add_parser("info", help="what is in a recording")
+    i.add_argument("file")
+    i.add_argument("--json", action="store_true", help="print the report as JSON")
+
+    pl = sub.add_parser("play", help="republish a recording onto Zenoh")
+    pl.add_argument("file")
+    pl.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
+    pl.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
+                    help="only these channels (e.g. /world/truth /radio/tx)")
+    pl.add_argument("--loop", action="store_true", help="start again at the end")
+    pl.add_argument("--run", dest="new_run", default=None, metavar="NEW_ID",
+                    help="publish under swarm/NEW_ID/ (default: the recorded run id)")
+    pl.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                    help="be a router listening here instead of connecting to one")
+    pl.add_argument("--start-delay", type=float, default=0.5,
+                    help="seconds to wait after connecting before the first message")
+    add_transport_args(pl, role="client")
+
+    ra = sub.add_parser("replay-agent", help="replay one agent's inputs into a fresh agent")
+    ra.add_argument("file")
+    ra.add_argument("--id", type=int, required=True, help="the agent to replay")
+    ra.add_argument("--max-steps", type=int, default=None, help="stop after this many ticks")
+    ra.add_argument("--json", action="store_true")
+
+    m = sub.add_parser("metrics", help="recompute the run's metrics from the log")
+    m.add_argument("file")
+    m.add_argument("--json", action="store_true", help="print the metrics as JSON")
+
+    rd = sub.add_parser("render", help="picture of a run")
+    rd.add_argument("file")
+    rd.add_argument("-o", "--output", required=True, help="PNG path")
+    rd.add_argument("--gif", default=None, metavar="PATH", help="also an animated GIF")
+    rd.add_argument("--fps", type=float, default=10.0)
+
+    rc = sub.add_parser("recover", help="rewrite a broken recording's readable part")
+    rc.add_argument("file")
+    rc.add_argument("-o", "--output", required=True)
+    return p
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s recorder %(levelname)s %(message)s")
+    from recorder.logfile import LogError
+    try:
+        return _run(args)
+    except LogError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+
+
+def _run(args) -> int:
+    if args.verb == "record":
+        from recorder.record import Recorder, default_path
+        path = args.output or default_path(args.run)
+        rec = Recorder(args.run, path, transport_from_args(args, role="client"),
+                       flush_every=args.flush_every)
+
+        def on_signal(signum, frame):
+            rec.stop_event.set()
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
+        print(f"recording swarm/{args.run}/** to {path}", flush=True)
+        acc = rec.run(duration=args.duration)
+        print(f"recorded {acc.get('messages')} messages to {path} (gaps {acc.get('gaps')}, "
+              f"lost {acc.get('lost')}, rejected {acc.get('rejected')})", flush=True)
+        return 0
+    if args.verb == "info":
+        from recorder.info import info, print_info
+        rep = info(args.file)
+        if args.json:
+            print(json.dumps(rep, indent=1))
+        else:
+            print_info(rep)
+        return 0
+    if args.verb == "recover":
+        from recorder.recover import recover
+        rep = recover(args.file, args.output)
+        print(f"recovered {rep['messages']} messages from {args.file} into {args.output}"
+              + (f" ({rep['problem']})" if rep["problem"] else " (source was complete)"))
+        return 0
+    if args.verb == "metrics":
+        from recorder.metrics import compare, metrics_from_log, print_metrics
+        res = metrics_from_log(args.file)
+        cmp = compare(res["metrics"], res["summary"]) if res["summary"] else None
+        if args.json:
+            print(json.dumps({"metrics": res["metrics"], "comparison": cmp,
+                              "notes": res["notes"]}, indent=1))
+        else:
+            print_metrics(res, cmp)
+        return 0 if not cmp or all(c["match"] for c in cmp) else 1
+    if args.verb == "replay-agent":
+        from recorder.replay import print_report, replay_agent
+        rep = replay_agent(args.file, args.id, max_steps=args.max_steps)
+        if args.json:
+            print(json.dumps(rep, indent=1))
+        else:
+            print_report(rep)
+        return 0 if rep["identical"] else 1
+    if args.verb == "play":
+        from recorder.play import play
+        from mesh.transport import Transport
+        if args.listen:
+            transport = Transport(mode="router", listen=list(args.listen))
+        else:
+            transport = transport_from_args(args, role="client")
+        rep = play(args.file, transport, rate=args.rate, topics=args.topics, loop=args.loop,
+                   new_run=args.new_run, start_delay=args.start_delay)
+        print(f"played {rep['published']} messages in {rep['wall_s']:.2f} s")
+        return 0
+    if args.verb == "render":
+        from recorder.render import render
+        rep = render(args.file, args.output, gif=args.gif, fps=args.fps)
+        print(f"wrote {', '.join(rep['files'])}")
+        return 0
+    raise SystemExit(f"unknown verb {args.verb}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

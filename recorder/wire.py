@@ -1,0 +1,128 @@
+"""Bus messages <-> MCAP JSON channels: which channel a key belongs to, its JSON Schema, and
+the lossless conversion both ways.
+
+Foxglove cannot show msgpack, so every decoded message is written as ``json`` with a
+``jsonschema`` schema generated from its dataclass in ``mesh.messages``. One channel per key
+family: the numeric chunks of a key are the agent id, not part of the family
+(``swarm/r/agent/3/obs`` -> ``/agent/obs`` with ``agent`` = 3). Bytes become
+``{"base64": ...}`` and come back as bytes, so ``to_wire(from_wire(x))`` re-encodes a message
+exactly as ``mesh.codec.encode`` produced it.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import json
+
+from mesh.codec import encode, kinds
+
+RAW_TOPIC = "/raw"          # undecodable messages, kept byte for byte
+ALIVE_TOPIC = "/alive"      # liveliness changes (agent up / down)
+SCENE_TOPIC = "/scene"      # foxglove.SceneUpdate built from truth + arena
+
+# fields whose sequence numbers count one stream per sender (gap accounting): family -> how
+# the sender is named. radio/rx is not here: its gaps are the radio's losses, not ours.
+SEQ_STREAMS = {"/radio/tx": "id", "/agent/cmd": "id", "/agent/status": "id",
+               "/agent/obs": "id", "/world/truth": None}
+
+
+def family(key: str, run_prefix: str) -> tuple[str, int | None, str]:
+    """``(topic, numeric id in the key or None, the rest of the key)`` for one bus key."""
+    rest = key[len(run_prefix):] if key.startswith(run_prefix) else key
+    parts = [p for p in rest.split("/") if p]
+    ident = None
+    named = []
+    for p in parts:
+        if p.isdigit() and ident is None:
+            ident = int(p)
+        else:
+            named.append(p)
+    return "/" + "/".join(named), ident, rest
+
+
+def _jsonable(x):
+    if isinstance(x, (bytes, bytearray, memoryview)):
+        return {"base64": base64.b64encode(bytes(x)).decode("ascii")}
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
+def _unjson(x):
+    if isinstance(x, dict):
+        if len(x) == 1 and "base64" in x and isinstance(x["base64"], str):
+            return base64.b64decode(x["base64"])
+        return {k: _unjson(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_unjson(v) for v in x]
+    return x
+
+
+def message_json(msg, extra: dict | None = None) -> bytes:
+    """A decoded message as JSON bytes (with ``k`` = kind, plus ``extra`` fields)."""
+    d = {"k": msg.KIND}
+    for name in msg.FIELDS:
+        d[name] = getattr(msg, name)
+    if extra:
+        d.update(extra)
+    try:
+        return json.dumps(d, separators=(",", ":"), allow_nan=False).encode()
+    except TypeError:       # bytes somewhere (ext payloads, replay steps)
+        return json.dumps(_jsonable(d), separators=(",", ":"), allow_nan=False).encode()
+
+
+def from_json(data: bytes) -> dict:
+    return _unjson(json.loads(data))
+
+
+def to_wire(d: dict) -> bytes | None:
+    """JSON dict (as written by ``message_json``) back to the msgpack bytes of the message."""
+    cls = kinds().get(d.get("k"))
+    if cls is None:
+        return None
+    fields = {f: d[f] for f in cls.FIELDS if f in d}
+    return encode(cls(**fields))
+
+
+_TYPES = {"float": {"type": "number"}, "int": {"type": "integer"}, "str": {"type": "string"},
+          "bool": {"type": "boolean"}, "list": {"type": "array"}, "dict": {"type": "object"}}
+
+
+def json_schema(cls, extra: dict | None = None) -> bytes:
+    """A JSON Schema for message class ``cls`` from its dataclass annotations."""
+    props = {"k": {"type": "string", "const": cls.KIND}}
+    for f in dataclasses.fields(cls):
+        ann = str(f.type).replace(" ", "")
+        opts = [a for a in ann.split("|") if a != "None"]
+        base = opts[0] if opts else "object"
+        if base == "bytes":
+            spec = {"type": "object", "properties": {"base64": {"type": "string",
+                                                                 "contentEncoding": "base64"}}}
+        else:
+            spec = dict(_TYPES.get(base, {}))
+        if "None" in ann.split("|"):
+            spec = {"anyOf": [spec, {"type": "null"}]}
+        props[f.name] = spec
+    for name, spec in (extra or {}).items():
+        props[name] = spec
+    schema = {"title": f"swarm.{cls.__name__}", "description": (cls.__doc__ or "").strip(),
+              "type": "object", "properties": props,
+              "required": ["k"] + sorted(cls.REQUIRED)}
+    return json.dumps(schema).encode()
+
+
+RAW_SCHEMA = json.dumps({
+    "title": "swarm.Raw", "type": "object",
+    "description": "A message the codec rejected (or one of no known kind), kept byte for byte",
+    "properties": {"key": {"type": "string"}, "reason": {"type": "string"},
+                   "detail": {"type": "string"},
+                   "data": {"type": "string", "contentEncoding": "base64"}}}).encode()
+
+ALIVE_SCHEMA = json.dumps({
+    "title": "swarm.Alive", "type": "object",
+    "description": "A liveliness token appeared (up) or disappeared (down)",
+    "properties": {"key": {"type": "string"}, "agent": {"type": ["integer", "null"]},
+                   "event": {"type": "string", "enum": ["up", "down"]}}}).encode()

@@ -1,0 +1,155 @@
+"""The world's side of recording: the recorder is up before any agent, and its account ends
+up in the summary.
+
+``python -m world`` records by default (``--no-record`` turns it off). At start this starts
+``python -m recorder record`` as a child process (it gets SIGTERM if the world dies, so it
+still finishes its file), waits for the recorder's liveliness token -- it declares it once
+subscribed -- and only then lets the world spawn agents, so the recording holds every message
+of the run. Each second it publishes the arena and the resolved config (``ArenaInfo``) for
+the recording's scene and metadata. At the end, after the world has published its summary,
+it stops the recorder with SIGTERM, waits for the file to be complete, and puts the
+recorder's final account (messages, sequence gaps, losses) into the summary as ``recording``.
+No recorder code is imported: the two talk over Zenoh like every other process.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from mesh.codec import CodecError, decode, encode
+from mesh.messages import ArenaInfo, RecorderStats
+
+log = logging.getLogger("world.recording")
+PR_SET_PDEATHSIG = 1
+ARENA_EVERY = 1.0       # s
+
+
+def default_path(run: str) -> Path:
+    return Path("runs") / f"{run}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+
+
+def _term_with_parent() -> None:
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    except OSError:
+        pass
+
+
+class Recording:
+    def __init__(self, path: str | Path, ready_timeout: float = 30.0, stop_timeout: float = 60.0):
+        self.path = Path(path)
+        self.ready_timeout = ready_timeout
+        self.stop_timeout = stop_timeout
+        self.proc: subprocess.Popen | None = None
+        self.stats: RecorderStats | None = None
+        self._ready = threading.Event()
+        self._final = threading.Event()
+        self._last_arena = 0.0
+        self._subs: list = []
+
+    def attach(self, world) -> "Recording":
+        world.on_start.append(self.start)
+        world.hooks_tick.append(self.tick)
+        world.on_end.append(self.stop)
+        return self
+
+    # -- zenoh callbacks
+    def _on_stats(self, sample: zenoh.Sample) -> None:
+        try:
+            s = decode(sample.payload.to_bytes(), expect=RecorderStats)
+        except CodecError as e:
+            log.warning("bad recorder stats: %s", e)
+            return
+        self.stats = s
+        if s.final:
+            self._final.set()
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._ready.set()
+
+    def _arena(self, world) -> None:
+        cfg = json.loads(json.dumps(world.resolved_config(), default=str))
+        sc = world.sc
+        msg = ArenaInfo(t=time.time(), size=[float(v) for v in sc.arena],
+                        obstacles=[[[float(a), float(b)] for a, b in poly] for poly in sc.obstacles],
+                        radio_range=float(world.radio_cfg.range), radius=float(world.phys.radius),
+                        config=cfg)
+        try:
+            world.session.put(world.keys.arena, encode(msg))
+        except zenoh.ZError as e:
+            log.warning("arena not published: %s", e)
+
+    # -- hooks
+    def start(self, world) -> None:
+        keys, session = world.keys, world.session
+        self._subs = [session.declare_subscriber(keys.recorder_stats, self._on_stats),
+                      session.liveliness().declare_subscriber(keys.recorder_alive,
+                                                              self._on_token, history=True)]
+        ep = world.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
+        log_dir = getattr(world.supervisor, "log_dir", None)
+        out = open(Path(log_dir) / "recorder.log", "ab") if log_dir else subprocess.DEVNULL
+        argv = [world.cfg.python or sys.executable, "-m", "recorder", "record", "--run", keys.run,
+                "-o", str(self.path), "--connect", ep]
+        creds = getattr(world, "creds", None)      # secure bus (world/access.py): our role file
+        if creds is not None:
+            argv += ["--credentials", str(creds.file_for("recorder"))]
+        self.proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, preexec_fn=_term_with_parent,
+                                     env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        if out is not subprocess.DEVNULL:
+            out.close()
+        print(f"recording to {self.path}", flush=True)
+        deadline = time.monotonic() + self.ready_timeout
+        while not self._ready.wait(0.05):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                log.warning("recorder not ready (exit code %s); running without a recording",
+                            self.proc.poll())
+                break
+        self._arena(world)
+        self._last_arena = time.monotonic()
+
+    def tick(self, world, snap) -> None:
+        if time.monotonic() - self._last_arena >= ARENA_EVERY:
+            self._arena(world)
+            self._last_arena = time.monotonic()
+
+    def stop(self, world, summary: dict) -> None:
+        rec = {"path": str(self.path), "pid": self.proc.pid if self.proc else None}
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                rec["exit_code"] = self.proc.wait(timeout=self.stop_timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                rec["exit_code"] = self.proc.wait(timeout=5)
+                log.warning("recorder did not finish in %.0f s: killed", self.stop_timeout)
+        elif self.proc is not None:
+            rec["exit_code"] = self.proc.poll()
+        self._final.wait(1.0)
+        s = self.stats
+        if s is not None:
+            rec.update({"complete": bool(s.final), "messages": s.messages, "bytes": s.bytes,
+                        "file_bytes": s.ext.get("file_bytes"), "gaps": s.gaps, "lost": s.lost,
+                        "rejected": s.rejected, "streams": s.ext.get("streams", {})})
+        else:
+            rec.update({"complete": False, "messages": None, "gaps": None, "lost": None})
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except zenoh.ZError:
+                pass
+        summary["recording"] = rec
+        print(f"recorded to {self.path}: {rec.get('messages')} messages, gaps {rec.get('gaps')}, "
+              f"lost {rec.get('lost')}", flush=True)
