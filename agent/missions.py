@@ -1,2 +1,274 @@
-"""Coordination behaviours (filled in below)."""
-COORDINATION_MODES: dict = {}
+"""Coordination behaviours (stages 2-4): task allocation (CBBA), coverage, map fusion, and the
+combined mission. Each is a thin shell over pure mechanisms (``agent/cbba.py``,
+``agent/coverage.py``, ``agent/fusion.py``): it reads the agent's local view (own sensors,
+what neighbours broadcast), steps the mechanism, and returns a velocity plus the radio payload
+for this tick. Nothing here sees ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agent import cbba
+from agent.coverage import CoverageGrid, choose_target
+from agent.fusion import MapFusion
+from agent.steering import clamp_speed, scan_repulsion
+
+SAFE = 0.8            # m, scan distance that pushes an agent off walls and others
+PUSH = 1.2
+
+
+def drive_to(v, tx: float, ty: float, speed: float, slow_within: float = 0.0):
+    """Velocity towards (tx, ty) with reactive scan repulsion; slows down on arrival."""
+    dx, dy = tx - v.x, ty - v.y
+    d = math.hypot(dx, dy)
+    if d < 0.03:
+        return 0.0, 0.0, math.atan2(v.vy, v.vx) if (v.vx or v.vy) else 0.0
+    s = speed if d > slow_within else max(0.15, speed * d / max(slow_within, 1e-6))
+    ux, uy = dx / d, dy / d
+    rx, ry = scan_repulsion(v.scan, SAFE)
+    if d > 0.6 and (rx or ry):
+        ux, uy = ux + PUSH * rx, uy + PUSH * ry
+        n = math.hypot(ux, uy) or 1.0
+        ux, uy = ux / n, uy / n
+    vx, vy = clamp_speed(s * ux, s * uy, v.mission.vmax)
+    return vx, vy, math.atan2(uy, ux)
+
+
+def _new_heard(last_seq: dict, v, key: str):
+    """(neighbour, payload) for neighbours whose newest packet we have not used yet."""
+    out = []
+    for n in v.neighbours.values():
+        if last_seq.get(n.id) == n.seq:
+            continue
+        last_seq[n.id] = n.seq
+        if key in n.ext:
+            out.append((n, n.ext[key]))
+    return out
+
+
+class Allocate:
+    """CBBA over the radio, then drive the agreed path and service each task.
+
+    Tasks are learned from the own task sensor (``View.sensed["tasks"]``) and from neighbours'
+    CBBA messages. The agent moves once its winners and bundle have been stable for
+    ``settle_s`` (a local notion of convergence); it keeps bidding while it moves, so late
+    news still re-allocates."""
+
+    def __init__(self, agent_id: int, rng: np.random.Generator):
+        self.id = agent_id
+        self.st: cbba.CbbaState | None = None
+        self.last_seq: dict[int, int] = {}
+        self.stable_since: float | None = None
+        self.at_task_since: float | None = None
+        self.heading = 0.0
+        self.bad = 0
+
+    def _params(self, m):
+        p = m.params
+        return cbba.CbbaParams(capacity=int(p.get("capacity", 1)),
+                               speed=float(p.get("speed", m.vmax)),
+                               reward=float(p.get("reward", 100.0)),
+                               discount=float(p.get("discount", 0.95)))
+
+    def cbba_tick(self, v) -> bool:
+        m = v.mission
+        if self.st is None:
+            self.st = cbba.CbbaState(self.id, self._params(m))
+        st = self.st
+        sensed = v.sensed.get("tasks") if isinstance(v.sensed, dict) else None
+        if isinstance(sensed, list):
+            good = [t for t in sensed if isinstance(t, list) and len(t) == 4]
+            st.learn(cbba.decode_msg(self.id, {"ids": [], "y": [], "z": [], "sa": [], "st": [],
+                                               "tasks": good}).tasks if good else [])
+        msgs = []
+        for n, payload in _new_heard(self.last_seq, v, "cbba"):
+            msg = cbba.decode_msg(n.id, payload) if isinstance(payload, dict) else None
+            if msg is None:
+                self.bad += 1
+                continue
+            msgs.append(msg)
+        changed = cbba.step(st, (v.x, v.y), msgs, v.now)
+        if changed or self.stable_since is None:
+            self.stable_since = v.now
+        return changed
+
+    def allocation_ext(self) -> dict:
+        st = self.st
+        d = cbba.encode_msg(cbba.make_msg(st), st.path, st.done)
+        return d
+
+    def drive(self, v, speed: float):
+        """Visit the path in order; service each task by staying on it for its service time."""
+        m = v.mission
+        st = self.st
+        settle = float(m.params.get("settle_s", 1.0))
+        tol = float(m.params.get("service_tol", 0.3))
+        todo = [j for j in st.path if j not in st.done]
+        if not todo or v.now - self.stable_since < settle:
+            self.at_task_since = None
+            return None
+        t = st.tasks[todo[0]]
+        d = math.hypot(t.x - v.x, t.y - v.y)
+        if d < tol * 0.6:
+            if self.at_task_since is None:
+                self.at_task_since = v.now
+            if v.now - self.at_task_since >= t.service + 0.3:
+                st.done.add(t.id)
+                self.at_task_since = None
+        elif d > tol:
+            self.at_task_since = None
+        return drive_to(v, t.x, t.y, speed, slow_within=1.0)
+
+    def step(self, v):
+        from agent.modes import Decision
+        self.cbba_tick(v)
+        cmd = self.drive(v, float(v.mission.params.get("speed", v.mission.vmax)))
+        ext = {"cbba": self.allocation_ext()}
+        if cmd is None:
+            return Decision(0.0, 0.0, self.heading, ext)
+        vx, vy, self.heading = cmd
+        return Decision(vx, vy, self.heading, ext)
+
+    def report(self) -> dict:
+        return {"cbba_bad": self.bad}
+
+
+class Cover:
+    """Sweep the arena: go to the nearest cell not yet known to be covered inside the own
+    Voronoi region (closer to us than to any neighbour we hear). Covered cells are learned
+    from the own sensor footprint, from every neighbour's heard position, and from the
+    coverage bitmaps neighbours broadcast (OR-merge: idempotent)."""
+
+    SHARE_EVERY = 10      # ticks between coverage bitmap broadcasts
+    RETARGET_S = 0.5
+
+    def __init__(self, agent_id: int, rng: np.random.Generator):
+        self.id = agent_id
+        self.rng = rng
+        self.grid: CoverageGrid | None = None
+        self.target = None
+        self.target_t = -1e9
+        self.ticks = 0
+        self.last_seq: dict[int, int] = {}
+        self.heading = float(rng.uniform(-math.pi, math.pi))
+        self.bad = 0
+
+    def cover_tick(self, v):
+        m = v.mission
+        p = m.params
+        if self.grid is None:
+            self.grid = CoverageGrid(tuple(m.arena), float(p.get("cell", 0.5)))
+        g = self.grid
+        r = float(p.get("sensor_r", 1.0))
+        g.mark_disc(v.x, v.y, r)
+        for n in v.neighbours.values():
+            g.mark_disc(n.x, n.y, r)
+        for n, payload in _new_heard(self.last_seq, v, "cov"):
+            if not (isinstance(payload, bytes) and g.merge_bits(payload)):
+                self.bad += 1
+        self.ticks += 1
+        ext = {}
+        if self.ticks % self.SHARE_EVERY == (self.id % self.SHARE_EVERY):
+            ext["cov"] = g.to_bits()
+        if (self.target is None or g.is_covered_point(*self.target)
+                or v.now - self.target_t > self.RETARGET_S):
+            others = [(n.x, n.y) for n in v.neighbours.values()]
+            self.target = choose_target(g, (v.x, v.y), others, self.heading)
+            self.target_t = v.now
+        speed = float(p.get("speed", m.vmax))
+        if self.target is None:
+            return (0.0, 0.0, self.heading), ext
+        vx, vy, h = drive_to(v, *self.target, speed)
+        self.heading = h
+        return (vx, vy, h), ext
+
+    def step(self, v):
+        from agent.modes import Decision
+        (vx, vy, h), ext = self.cover_tick(v)
+        return Decision(vx, vy, h, ext)
+
+    def report(self) -> dict:
+        return {"cov_known": round(self.grid.fraction(), 4) if self.grid else 0.0,
+                "cov_bad": self.bad}
+
+
+class MapBuild(Cover):
+    """Explore like ``Cover`` while building a log-odds occupancy grid from the own range
+    scans and fusing neighbours' per-source map tiles (``agent/fusion.py``). The fused map is
+    reported in ``Status.ext`` so the world can score it against truth."""
+
+    def __init__(self, agent_id: int, rng: np.random.Generator):
+        super().__init__(agent_id, rng)
+        self.fusion: MapFusion | None = None
+        self.map_seq: dict[int, int] = {}
+
+    def map_tick(self, v) -> dict:
+        m = v.mission
+        p = m.params
+        if self.fusion is None:
+            self.fusion = MapFusion(self.id, tuple(m.arena), float(p.get("map_cell", 0.5)),
+                                    budget_bytes=int(p.get("map_budget", 200)))
+        f = self.fusion
+        f.integrate_scan(v.x, v.y, v.scan, v.scan_range, m.radius, v.now)
+        for n, payload in _new_heard(self.map_seq, v, "map"):
+            if not f.receive(payload):
+                self.bad += 1
+        every = int(p.get("map_every", 2))
+        if self.ticks % every == self.id % every:
+            out = f.outgoing(v.now)
+            if out:
+                return {"map": out}
+        return {}
+
+    def step(self, v):
+        from agent.modes import Decision
+        (vx, vy, h), ext = self.cover_tick(v)
+        ext.update(self.map_tick(v))
+        return Decision(vx, vy, h, ext)
+
+    def report(self) -> dict:
+        out = super().report()
+        if self.fusion is not None:
+            out.update(self.fusion.report())
+        return out
+
+
+class MissionMode(MapBuild):
+    """The combined mission: align headings first (consensus), then sweep and map while
+    allocating the tasks found on the way with CBBA, then service them."""
+
+    def __init__(self, agent_id: int, rng: np.random.Generator):
+        super().__init__(agent_id, rng)
+        from agent.modes import Flock
+        self.flock = Flock(agent_id, rng)
+        self.alloc = Allocate(agent_id, rng)
+
+    def step(self, v):
+        from agent.modes import Decision
+        p = v.mission.params
+        flock_s = float(p.get("flock_s", 10.0))
+        ext = self.map_tick(v)
+        self.alloc.cbba_tick(v)
+        ext["cbba"] = self.alloc.allocation_ext()
+        if v.sensed.get("mission_t", 0.0) < flock_s:
+            d = self.flock.step(v)
+            self.cover_tick(v)
+            return Decision(d.vx, d.vy, d.heading, {**d.ext, **ext})
+        (vx, vy, h), cext = self.cover_tick(v)
+        ext.update(cext)
+        service_after = float(p.get("service_after", 1e9))
+        if v.sensed.get("mission_t", 0.0) >= service_after:
+            cmd = self.alloc.drive(v, float(p.get("speed", v.mission.vmax)))
+            if cmd is not None:
+                vx, vy, h = cmd
+        return Decision(vx, vy, h, ext)
+
+    def report(self) -> dict:
+        return {**super().report(), **self.alloc.report()}
+
+
+COORDINATION_MODES = {"allocate": Allocate, "cover": Cover, "map": MapBuild,
+                      "mission": MissionMode}

@@ -89,3 +89,25 @@ def dense(scenario, n, rng, arena):
     starts = _spaced(rng, n, box, d)
     goals = _spaced(rng, n, box, d)
     return starts, goals
+
+
+@layout("lattice")
+def lattice(scenario, n, rng, arena):
+    """Agents on a near-square grid of ``lattice_spacing`` metres (scenario params) centred in
+    the spawn region, jittered by up to 10 % of the spacing: a connected multi-hop radio graph
+    whose hop diameter grows with n (stage 2 measures CBBA rounds against it)."""
+    import math
+    s = float(scenario.params.get("lattice_spacing", 4.0))
+    cols = max(1, math.ceil(math.sqrt(n)))
+    rows = math.ceil(n / cols)
+    x0, y0, x1, y1 = scenario.spawn
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    out = []
+    for k in range(n):
+        r, c = divmod(k, cols)
+        x = cx + (c - (cols - 1) / 2) * s + rng.uniform(-0.1, 0.1) * s
+        y = cy + (r - (rows - 1) / 2) * s + rng.uniform(-0.1, 0.1) * s
+        if not arena.free_at(x, y, 2 * arena.cfg.radius):
+            x, y = arena.spawn_positions(1, rng)[0]
+        out.append((float(x), float(y)))
+    return out, None

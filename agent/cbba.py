@@ -1,0 +1,304 @@
+"""Consensus-based bundle algorithm (CBBA; Choi, Brunet & How, IEEE T-RO 2009).
+
+Why: tasks must be shared out with no scheduler. Each agent greedily builds a bundle of tasks
+from its own bids (phase 1), then agrees with its radio neighbours on one winner per task
+from the full winner/bid state they broadcast, using the paper's receive-decision table with
+information timestamps (phase 2). Ties are broken by the lower agent id. With a
+diminishing-marginal-gain score (here: time-discounted reward, bids warped so that a later bid
+never exceeds an earlier one in the bundle) the assignment is conflict-free at convergence.
+
+Everything here is a pure function of the agent's local state and what it heard: no clocks,
+no sockets. The caller passes ``now`` (a timestamp) and the decoded neighbour messages.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+NONE = -1           # "no winner"
+EPS = 1e-9
+
+
+@dataclass
+class Task:
+    id: int
+    x: float
+    y: float
+    service: float = 0.0      # s spent at the task
+
+
+@dataclass
+class CbbaParams:
+    capacity: int = 1         # bundle length L_t
+    speed: float = 1.0        # m/s used to turn distance into time
+    reward: float = 100.0     # R of a task
+    discount: float = 0.95    # lambda per second of arrival time
+
+
+@dataclass
+class CbbaState:
+    """One agent's CBBA state. ``y``: winning bid per task, ``z``: winner per task, ``s``:
+    timestamp of the newest information we have from each agent, ``bundle`` in the order tasks
+    were added, ``path`` in the order they will be visited."""
+    me: int
+    params: CbbaParams = field(default_factory=CbbaParams)
+    tasks: dict[int, Task] = field(default_factory=dict)
+    y: dict[int, float] = field(default_factory=dict)
+    z: dict[int, int] = field(default_factory=dict)
+    s: dict[int, float] = field(default_factory=dict)
+    bundle: list[int] = field(default_factory=list)
+    path: list[int] = field(default_factory=list)
+    done: set[int] = field(default_factory=set)     # tasks this agent has serviced
+
+    # -- tasks ---------------------------------------------------------------------------
+    def learn(self, tasks) -> bool:
+        """Add tasks (``Task`` or ``[id, x, y, service]``); True if any is new."""
+        new = False
+        for t in tasks:
+            if not isinstance(t, Task):
+                t = Task(int(t[0]), float(t[1]), float(t[2]), float(t[3]))
+            if t.id not in self.tasks:
+                self.tasks[t.id] = t
+                new = True
+        return new
+
+    def winners(self) -> dict[int, int]:
+        return {j: self.z.get(j, NONE) for j in sorted(self.tasks)}
+
+
+def path_score(p: CbbaParams, pos: tuple[float, float], path: list[Task]) -> float:
+    """Time-discounted reward of visiting ``path`` in order from ``pos``."""
+    t = 0.0
+    x, y = pos
+    total = 0.0
+    for task in path:
+        t += math.hypot(task.x - x, task.y - y) / max(p.speed, EPS)
+        total += p.reward * p.discount ** t
+        t += task.service
+        x, y = task.x, task.y
+    return total
+
+
+def best_insertion(st: CbbaState, pos, j: int) -> tuple[float, int]:
+    """Marginal score of inserting task ``j`` into the path at its best place: (gain, index)."""
+    tasks = [st.tasks[k] for k in st.path]
+    base = path_score(st.params, pos, tasks)
+    best, at = -math.inf, 0
+    for n in range(len(tasks) + 1):
+        cand = tasks[:n] + [st.tasks[j]] + tasks[n:]
+        gain = path_score(st.params, pos, cand) - base
+        if gain > best + EPS:
+            best, at = gain, n
+    return best, at
+
+
+def outbids(y_new: float, z_new: int, y_old: float, z_old: int) -> bool:
+    """Does bid (y_new by z_new) beat (y_old by z_old)? Higher bid wins; ties go to the lower
+    agent id; any bid beats "no winner"."""
+    if z_old == NONE:
+        return z_new != NONE
+    if y_new > y_old + EPS:
+        return True
+    if abs(y_new - y_old) <= EPS:
+        return z_new != NONE and z_new < z_old
+    return False
+
+
+def build_bundle(st: CbbaState, pos: tuple[float, float]) -> bool:
+    """Phase 1: add the best-scoring task we can win until the bundle is full.
+
+    Bids are warped (never above the previous bid in the bundle) so the marginal gains are
+    diminishing, which CBBA's convergence proof needs. Returns True if the bundle changed."""
+    changed = False
+    while len(st.bundle) < st.params.capacity:
+        best_j, best_c, best_at = None, -math.inf, 0
+        cap = min((st.y[k] for k in st.bundle), default=math.inf)
+        for j in sorted(st.tasks):
+            if j in st.bundle:
+                continue
+            c, at = best_insertion(st, pos, j)
+            c = min(c, cap)
+            if c <= EPS:
+                continue
+            if not outbids(c, st.me, st.y.get(j, 0.0), st.z.get(j, NONE)):
+                continue
+            if c > best_c + EPS:
+                best_j, best_c, best_at = j, c, at
+        if best_j is None:
+            break
+        st.bundle.append(best_j)
+        st.path.insert(best_at, best_j)
+        st.y[best_j] = best_c
+        st.z[best_j] = st.me
+        changed = True
+    return changed
+
+
+@dataclass
+class CbbaMsg:
+    """What an agent broadcasts: full winner/bid state plus its timestamps and tasks."""
+    sender: int
+    y: dict[int, float]
+    z: dict[int, int]
+    s: dict[int, float]
+    tasks: list = field(default_factory=list)
+
+
+def make_msg(st: CbbaState) -> CbbaMsg:
+    return CbbaMsg(st.me, dict(st.y), dict(st.z), dict(st.s),
+                   [[t.id, t.x, t.y, t.service] for t in st.tasks.values()])
+
+
+def _update(st: CbbaState, j: int, m: CbbaMsg) -> None:
+    st.y[j] = m.y.get(j, 0.0)
+    st.z[j] = m.z.get(j, NONE)
+
+
+def _reset(st: CbbaState, j: int) -> None:
+    st.y[j] = 0.0
+    st.z[j] = NONE
+
+
+def receive(st: CbbaState, m: CbbaMsg, now: float) -> None:
+    """Phase 2 for one neighbour message: Choi et al. 2009 Table 1 (update / reset / leave)
+    per task, then refresh the information timestamps."""
+    i, k = st.me, m.sender
+    if k == i:
+        return
+    st.learn(m.tasks)
+    for j in set(m.z) | set(st.z):
+        if j not in st.tasks:
+            continue
+        zk, yk = m.z.get(j, NONE), m.y.get(j, 0.0)
+        zi, yi = st.z.get(j, NONE), st.y.get(j, 0.0)
+
+        def newer(a):      # sender's information about agent a is newer than ours
+            return m.s.get(a, -math.inf) > st.s.get(a, -math.inf)
+
+        if zk == k:
+            if zi == i:
+                if outbids(yk, zk, yi, zi):
+                    _update(st, j, m)
+            elif zi == k:
+                _update(st, j, m)
+            elif zi == NONE:
+                _update(st, j, m)
+            else:           # zi = m, someone else
+                if newer(zi) or outbids(yk, zk, yi, zi):
+                    _update(st, j, m)
+        elif zk == i:
+            if zi == i:
+                pass
+            elif zi == k:
+                _reset(st, j)
+            elif zi == NONE:
+                pass
+            else:
+                if newer(zi):
+                    _reset(st, j)
+        elif zk != NONE:    # sender thinks a third agent m wins
+            mm = zk
+            if zi == i:
+                if newer(mm) and outbids(yk, zk, yi, zi):
+                    _update(st, j, m)
+            elif zi == k:
+                if newer(mm):
+                    _update(st, j, m)
+                else:
+                    _reset(st, j)
+            elif zi == mm:
+                if newer(mm):
+                    _update(st, j, m)
+            elif zi == NONE:
+                if newer(mm):
+                    _update(st, j, m)
+            else:           # zi = n, a fourth agent
+                if newer(mm) and newer(zi):
+                    _update(st, j, m)
+                elif newer(mm) and outbids(yk, zk, yi, zi):
+                    _update(st, j, m)
+                elif newer(zi) and not newer(mm) and st.s.get(mm, -math.inf) > m.s.get(mm, -math.inf):
+                    _reset(st, j)
+        else:               # sender thinks nobody wins
+            if zi == i:
+                pass
+            elif zi == k:
+                _update(st, j, m)
+            elif zi != NONE and newer(zi):
+                _update(st, j, m)
+    # timestamps: direct contact now, the sender's view of everyone else if newer
+    st.s[k] = max(st.s.get(k, -math.inf), now)
+    for a, t in m.s.items():
+        if a != i and t > st.s.get(a, -math.inf):
+            st.s[a] = t
+    release_outbid(st)
+
+
+def release_outbid(st: CbbaState) -> bool:
+    """Drop from the bundle the first task we no longer win and every task added after it
+    (their bids assumed it); reset those later tasks so they are re-auctioned."""
+    for n, j in enumerate(st.bundle):
+        if st.z.get(j) != st.me:
+            later = st.bundle[n + 1:]
+            for k in later:
+                if st.z.get(k) == st.me:
+                    _reset(st, k)
+            dropped = set(st.bundle[n:])
+            st.bundle = st.bundle[:n]
+            st.path = [k for k in st.path if k not in dropped]
+            return True
+    return False
+
+
+def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: float) -> bool:
+    """One CBBA iteration: consensus over the messages heard, then rebuild the bundle.
+    Returns True if our winners or bundle changed."""
+    before = (tuple(st.bundle), tuple(sorted(st.z.items())))
+    for m in msgs:
+        receive(st, m, now)
+    build_bundle(st, pos)
+    st.s[st.me] = now
+    return before != (tuple(st.bundle), tuple(sorted(st.z.items())))
+
+
+# -- wire form (inside Heartbeat.ext["cbba"]) ------------------------------------------------
+
+def encode_msg(m: CbbaMsg, bundle: list[int] | None = None, done=()) -> dict:
+    """Compact wire form: task ids sorted, bids/winners aligned with them."""
+    ids = sorted(m.z)
+    return {"ids": ids, "y": [round(m.y.get(j, 0.0), 6) for j in ids],
+            "z": [m.z.get(j, NONE) for j in ids],
+            "sa": sorted(m.s), "st": [m.s[a] for a in sorted(m.s)],
+            "tasks": m.tasks, "b": list(bundle or []), "done": sorted(done)}
+
+
+def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> CbbaMsg | None:
+    """Validate the wire form from a neighbour; None if anything is wrong (caller counts it)."""
+    try:
+        ids, y, z, sa, stt = d["ids"], d["y"], d["z"], d["sa"], d["st"]
+        tasks = d.get("tasks", [])
+        if not (len(ids) == len(y) == len(z) <= max_tasks and len(sa) == len(stt) <= max_id):
+            return None
+        out_y, out_z, out_s = {}, {}, {}
+        for j, yy, zz in zip(ids, y, z):
+            if not (isinstance(j, int) and isinstance(zz, int) and isinstance(yy, (int, float))):
+                return None
+            if not (NONE <= zz < max_id and math.isfinite(yy) and 0 <= j):
+                return None
+            out_y[j], out_z[j] = float(yy), zz
+        for a, t in zip(sa, stt):
+            if not (isinstance(a, int) and 0 <= a < max_id and isinstance(t, (int, float))
+                    and math.isfinite(t)):
+                return None
+            out_s[a] = float(t)
+        clean = []
+        for t in tasks[:max_tasks]:
+            if (len(t) == 4 and isinstance(t[0], int) and
+                    all(isinstance(v, (int, float)) and math.isfinite(v) for v in t[1:])):
+                clean.append([int(t[0]), float(t[1]), float(t[2]), max(0.0, float(t[3]))])
+            else:
+                return None
+        return CbbaMsg(sender, out_y, out_z, out_s, clean)
+    except (KeyError, TypeError, ValueError):
+        return None

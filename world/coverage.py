@@ -1,0 +1,72 @@
+"""Coverage measured from truth: which cells some agent's sensor disc (radius r) has swept.
+
+Why: agents only know what they think they covered; the milestone is judged here from true
+positions. A cell counts when its centre has been within r of a true agent position at a
+control tick (at 20 Hz and 1 m/s the disc moves 5 cm between ticks, far below r). Cells whose
+centre lies inside an obstacle are not part of the area. The floor is
+T0 = A / (n v 2r); uncoordinated random search covers 1 - exp(-t/T0) (95 % at 3.0 T0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def inside_polygon(px: np.ndarray, py: np.ndarray, poly) -> np.ndarray:
+    """Even-odd rule point-in-polygon for arrays of points."""
+    inside = np.zeros(px.shape, dtype=bool)
+    n = len(poly)
+    for k in range(n):
+        x1, y1 = poly[k]
+        x2, y2 = poly[(k + 1) % n]
+        cond = (y1 > py) != (y2 > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xint = (x2 - x1) * (py - y1) / (y2 - y1) + x1
+        inside ^= cond & (px < xint)
+    return inside
+
+
+class TruthCoverage:
+    def __init__(self, arena, obstacles, r: float, cell: float = 0.5):
+        self.r = float(r)
+        self.cell = float(cell)
+        self.nx = int(math.ceil(arena[0] / cell))
+        self.ny = int(math.ceil(arena[1] / cell))
+        xs = (np.arange(self.nx) + 0.5) * cell
+        ys = (np.arange(self.ny) + 0.5) * cell
+        self.cx, self.cy = np.meshgrid(xs, ys)
+        blocked = np.zeros(self.cx.shape, dtype=bool)
+        for poly in obstacles:
+            blocked |= inside_polygon(self.cx, self.cy, poly)
+        self.valid = ~blocked
+        self.covered = np.zeros(self.cx.shape, dtype=bool)
+        self.area = float(self.valid.sum()) * cell * cell
+        self.t95: float | None = None
+        self.series: list[tuple[float, float]] = []
+
+    def sweep(self, pos: np.ndarray, now: float) -> float:
+        c, r = self.cell, self.r
+        for x, y in pos:
+            c0, c1 = max(0, int((x - r) / c)), min(self.nx, int((x + r) / c) + 1)
+            r0, r1 = max(0, int((y - r) / c)), min(self.ny, int((y + r) / c) + 1)
+            if c0 < c1 and r0 < r1:
+                self.covered[r0:r1, c0:c1] |= ((self.cx[r0:r1, c0:c1] - x) ** 2 +
+                                               (self.cy[r0:r1, c0:c1] - y) ** 2 <= r * r)
+        f = self.fraction()
+        if self.t95 is None and f >= 0.95:
+            self.t95 = round(now, 3)
+        return f
+
+    def fraction(self) -> float:
+        v = self.valid.sum()
+        return float((self.covered & self.valid).sum() / v) if v else 1.0
+
+    def floor_s(self, n: int, v: float) -> float:
+        return self.area / (n * v * 2 * self.r)
+
+
+def random_search_fraction(t_over_t0: float) -> float:
+    """Koopman's uncoordinated random search: 1 - exp(-t/T0)."""
+    return 1.0 - math.exp(-t_over_t0)

@@ -1,0 +1,133 @@
+"""Tasks in the arena: placement, the agents' task sensor, and the truth judge of service.
+
+Why: stage 2 needs work that no scheduler hands out. The world only places tasks and says
+what each agent's sensor sees (tasks within radius r of its true position); whether a task was
+*serviced* is judged here from truth (an agent stayed within ``tol`` of it for its service
+time), never from what agents claim. The allocation scorer compares the agents' broadcast
+claims (read off the radio) with the centralized optimum (Hungarian,
+``scipy.optimize.linear_sum_assignment``): the optimum lives in the world/bench only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import shortest_path
+from scipy.spatial import cKDTree
+
+
+def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, arena,
+                clearance: float = 0.4) -> list[tuple[float, float, float]]:
+    """n tasks, each within ``near`` of a random agent's start (so some agent can sense it),
+    on free ground, at least 1 m from each other and 0.6 m from every start."""
+    out: list[tuple[float, float, float]] = []
+    w, h = arena
+    for _ in range(100000):
+        if len(out) == n_tasks:
+            break
+        sx, sy = spawn[int(rng.integers(len(spawn)))]
+        a, r = rng.uniform(-math.pi, math.pi), near * math.sqrt(rng.uniform(0.05, 1.0))
+        x, y = sx + r * math.cos(a), sy + r * math.sin(a)
+        if not (clearance <= x <= w - clearance and clearance <= y <= h - clearance):
+            continue
+        if not free_at(x, y, clearance):
+            continue
+        if any(math.dist((x, y), t[:2]) < 1.0 for t in out):
+            continue
+        if any(math.dist((x, y), s) < 0.6 for s in spawn):
+            continue
+        out.append((float(x), float(y), float(service)))
+    if len(out) < n_tasks:
+        raise SystemExit(f"cannot place {n_tasks} tasks")
+    return out
+
+
+class TaskBoard:
+    """The tasks and their truth state. ``sensed`` is O(log m + k) per agent (KD-tree)."""
+
+    def __init__(self, tasks: list[tuple[float, float, float]], sense_r: float, tol: float):
+        self.tasks = tasks
+        self.xy = np.array([t[:2] for t in tasks], dtype=float).reshape(-1, 2)
+        self.tree = cKDTree(self.xy) if tasks else None
+        self.sense_r = sense_r
+        self.tol = tol
+        self.dwell: dict[tuple[int, int], float] = {}      # (task, agent) -> s within tol
+        self.serviced: dict[int, tuple[int, float]] = {}   # task -> (agent, sim time)
+
+    def sensed(self, pos) -> list[list]:
+        if self.tree is None:
+            return []
+        return [[int(j), *self.tasks[j][:2], self.tasks[j][2]]
+                for j in sorted(self.tree.query_ball_point(pos, self.sense_r))]
+
+    def judge(self, snap, dt: float, now: float) -> None:
+        """Advance dwell times from truth; a task is serviced once an agent has stayed within
+        ``tol`` for its service time (the first agent to do so gets it)."""
+        if snap.tree is None or self.tree is None:
+            return
+        near = snap.tree.query_ball_point(self.xy, self.tol)
+        for j, ks in enumerate(near):
+            present = {snap.ids[k] for k in ks}
+            for key in [key for key in self.dwell if key[0] == j and key[1] not in present]:
+                del self.dwell[key]
+            for a in present:
+                d = self.dwell.get((j, a), 0.0) + dt
+                self.dwell[(j, a)] = d
+                if j not in self.serviced and d >= self.tasks[j][2]:
+                    self.serviced[j] = (a, round(now, 3))
+
+
+def hop_diameter(pos: np.ndarray, radio_range: float) -> int | None:
+    """Longest shortest path (in hops) of the disc graph; None if it is disconnected."""
+    n = len(pos)
+    if n < 2:
+        return 0
+    pairs = np.array(sorted(cKDTree(pos).query_pairs(radio_range)), dtype=int).reshape(-1, 2)
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
+    d = shortest_path(g, directed=False, unweighted=True)
+    if not np.isfinite(d).all():
+        return None
+    return int(d.max())
+
+
+def path_cost(start, path_xy) -> float:
+    total, p = 0.0, start
+    for q in path_xy:
+        total += math.dist(p, q)
+        p = q
+    return total
+
+
+def optimal_cost(starts, tasks_xy, capacity: int = 1) -> float:
+    """Centralized reference: minimum total start-to-task distance with each agent taking at
+    most ``capacity`` tasks (Hungarian on agents replicated ``capacity`` times). Exact for
+    capacity 1; for larger capacity it ignores task-to-task legs."""
+    if not len(tasks_xy) or not len(starts):
+        return 0.0
+    s = np.repeat(np.asarray(starts, dtype=float), capacity, axis=0)
+    t = np.asarray(tasks_xy, dtype=float)
+    c = np.hypot(s[:, None, 0] - t[None, :, 0], s[:, None, 1] - t[None, :, 1])
+    r, k = linear_sum_assignment(c)
+    return float(c[r, k].sum())
+
+
+def score_claims(tasks, starts: dict, claims: dict, capacity: int) -> dict:
+    """From the agents' last broadcast paths (``claims[agent] = [task ids in visit order]``):
+    tasks claimed, double assignments, and the travel cost of the claimed paths."""
+    owners: dict[int, list[int]] = {}
+    for a, path in claims.items():
+        for j in path:
+            if 0 <= j < len(tasks):
+                owners.setdefault(j, []).append(a)
+    cost = 0.0
+    for a, path in claims.items():
+        if a in starts:
+            cost += path_cost(starts[a], [tasks[j][:2] for j in path if 0 <= j < len(tasks)])
+    return {"claimed": len(owners),
+            "double_assigned": sum(1 for o in owners.values() if len(o) > 1),
+            "cost": round(cost, 3),
+            "optimal_cost": round(optimal_cost(list(starts.values()),
+                                               [t[:2] for t in tasks], capacity), 3)}
