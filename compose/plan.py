@@ -85,7 +85,6 @@ class Plan:
     world_host: str = ""
     world_port: int = WORLD_PORT
     recorder_host: str = ""
-    recorder_args: list[str] = field(default_factory=list)
     faults_host: str = ""
     faults_plan: str = ""
     hosts: dict[str, Host] = field(default_factory=dict)
@@ -343,10 +342,14 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
                         f"[network] insecure = true for ssh worlds")
     rec = _table(raw, "recorder", source)
     if rec:
-        _unknown(rec, {"host", "args"}, f"{source} [recorder]")
+        _unknown(rec, {"host", "enabled"}, f"{source} [recorder]")
         plan.recorder_host = _known_host(plan, rec.get("host", plan.world_host),
                                          f"{source} [recorder].host")
-        plan.recorder_args = _strlist(rec, "args", f"{source} [recorder]")
+        if plan.recorder_host != plan.world_host:
+            raise PlanError(f"{source} [recorder].host: the recorder runs beside the world "
+                            f"(the world starts it before any agent): use host = {plan.world_host!r}")
+        if rec.get("enabled", True) is False:
+            plan.recorder_host = ""
     flt = _table(raw, "faults", source)
     if flt:
         _unknown(flt, {"host", "plan"}, f"{source} [faults]")

@@ -2,9 +2,10 @@
 it down with nothing left behind, and keep a run's state in ``runs/compose/<name>/state.json``
 so a detached run can be inspected (``ps``, ``logs``) and stopped (``down``) later.
 
-Order of ``up``: namespaces -> world (the router) -> monitor (waits until the router
-answers) -> recorder -> host launchers (which start the agents) -> every agent's liveliness
-seen -> faults. Any failure stops what was started and deletes the namespaces.
+Order of ``up``: namespaces -> world (the router; it starts the recorder and the faults
+process itself, the recorder before any agent) -> monitor (waits until the router answers)
+-> link shapers -> host launchers (which start the agents) -> every agent's liveliness seen.
+Any failure stops what was started and deletes the namespaces.
 """
 
 from __future__ import annotations
@@ -271,8 +272,6 @@ class Up:
             for s in self.specs:
                 if s.name.startswith("shaper-"):
                     self.start(s)
-            if plan.recorder_host:
-                self.start(self.spec("recorder"))
             t_launch = time.monotonic()
             launchers = [s.name for s in self.specs if s.name.startswith("launcher-")]
             for name in launchers:

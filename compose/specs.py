@@ -95,7 +95,8 @@ def cred_args(plan: Plan, rt: Runtime, h: Host, role: str) -> list[str]:
 
 
 def process_specs(plan: Plan, rt: Runtime) -> list[Spec]:
-    """Every process of the run, in start order: world, monitor, recorder, launchers, faults."""
+    """Every process of the run, in start order: world (which starts the recorder and the
+    faults process itself when asked), monitor, link shapers, host launchers."""
     wh = plan.hosts[plan.world_host]
     wep = world_endpoint(plan, rt)
     listen = wep if wh.backend != "ssh" else f"{plan.scheme}/0.0.0.0:{world_port(plan, rt)}"
@@ -116,19 +117,12 @@ def process_specs(plan: Plan, rt: Runtime) -> list[Spec]:
     world += ["--insecure"] if plan.insecure else ["--credentials-dir", f"{wdir}/creds"]
     if plan.faults_host:
         world += ["--chaos", plan.faults_plan]
+    world += ["--record", f"{wdir}/recording.mcap"] if plan.recorder_host else ["--no-record"]
     specs = [Spec("world", wh.name, "world", world, str(logs / "world.log")),
              Spec("monitor", wh.name, "compose.monitor",
                   ["--run", plan.run, "--connect", wep, "--timeout", "30",
                    *tls_args(plan, rt, wh, server=False), *cred_args(plan, rt, wh, "observer")],
                   str(logs / "monitor.log"))]
-    if plan.recorder_host:
-        rh = plan.hosts[plan.recorder_host]
-        specs.append(Spec("recorder", rh.name, "recorder",
-                          ["record", "--connect", wep, "--run", plan.run,
-                           "--out", f"{host_dir(plan, rt, rh)}/recording.mcap",
-                           *tls_args(plan, rt, rh, server=False),
-                           *cred_args(plan, rt, rh, "recorder"), *plan.recorder_args],
-                          str(logs / "recorder.log")))
     for h in plan.agent_hosts():
         relay = relay_delay(plan, rt, h)
         if relay is None:
@@ -172,8 +166,6 @@ def host_cred_files(plan: Plan, h: Host, proc: str) -> list[str]:
     """The credential files a process on host ``h`` needs (its host's share only)."""
     if proc == "monitor":
         return ["observer.cred"]
-    if proc == "recorder":
-        return ["recorder.cred"]
     if proc.startswith("launcher-"):
         return ["router.cred", "users.txt"] + [f"agent-{i}.cred" for i in h.agents]
     return []
