@@ -37,6 +37,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                    help="extra flag passed to every spawned agent (repeatable)")
     p.add_argument("-v", "--verbose", action="store_true")
+    p.add_argument("--record", default=None, metavar="PATH",
+                   help="record every message of the run to this MCAP file (default "
+                        "runs/<run>-<YYYYmmdd-HHMMSS>.mcap)")
+    p.add_argument("--no-record", action="store_true", help="do not record the run")
+    p.add_argument("--chaos", default=None, metavar="PLAN.toml",
+                   help="start the faults process with this plan for the run (python -m faults)")
+    p.add_argument("--insecure", action="store_true",
+                   help="open bus: no credentials, no access control (also SWARM_INSECURE=1)")
+    p.add_argument("--credentials-dir", default=None, metavar="DIR",
+                   help="write the run's credentials here (default: a private temp dir, "
+                        "removed at exit); role files are DIR/<role>.cred")
     add_transport_args(p, role="router")
     return p
 
@@ -63,6 +74,13 @@ def main(argv=None) -> int:
                     start_timeout=args.start_timeout if args.start_timeout is not None
                     else 30.0 + 0.5 * args.agents)
     world = World(run, sc, PhysicsConfig(), radio, transport_from_args(args, role="router"))
+    from world.access import secure               # issue 4: credentials + ACL, chaos control
+    from world.control import install as install_chaos
+    secure(world, insecure=args.insecure, directory=args.credentials_dir)
+    install_chaos(world, plan=args.chaos)
+    if not args.no_record:                        # issue 3: the recorder, before any agent
+        from world.recording import Recording, default_path
+        Recording(args.record or default_path(args.run)).attach(world)
 
     def on_signal(signum, frame):
         world.stop_event.set()

@@ -172,6 +172,8 @@ class Judge:
         still: set = set()
         if n > 1:
             snap = Snapshot(t, ids, p0, p1 - p0)
+            nn, _ = snap.tree.query(p1, k=2)            # nearest other body, for near misses
+            self.min_separation = min(self.min_separation, float(nn[:, 1].min()) - 2 * self.r)
             reach = 2 * self.r + 2 * dmax + max(NEAR_MISS, self.release) + 1e-6
             for a, b in snap.tree.query_pairs(reach):
                 i, j = ids[a], ids[b]

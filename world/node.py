@@ -69,6 +69,8 @@ class World:
                                           # published, session still open (the recorder)
         self.goals: list | None = None    # per-agent goals from the layout, if any
         self.summary_extra: dict = {}
+        self.agent_argv_extra: list = []  # callables(i) -> extra flags for agent i (issue 4)
+        self.creds = None                 # mesh.security.CredentialSet when the bus is secure
         from world.judge import attach as attach_judge   # fcl collision judge (issue 7)
         self.on_start.append(attach_judge)
         self.hooks_obs: list = []         # callables(world, id, snapshot index, snap) -> dict
@@ -127,7 +129,10 @@ class World:
         ep = self.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
         argv = ["--id", str(i), "--connect", ep, "--run", self.keys.run,
                 "--seed", str(self.cfg.seed), "--rate", str(self.cfg.rate)]
-        return argv + list(self.cfg.agent_args)
+        argv += list(self.cfg.agent_args)
+        for extra in self.agent_argv_extra:
+            argv += extra(i)
+        return argv
 
     def mission_for(self, i: int) -> Mission:
         sc = self.sc
