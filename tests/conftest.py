@@ -63,9 +63,25 @@ class Procs:
         port = port or free_port()
         run = run or f"t{uuid.uuid4().hex[:8]}"
         summary = summary or self.tmp / f"summary-{run}.json"
+        creds = self.tmp / f"creds-{run}"
+        secure = [] if "--insecure" in extra else ["--credentials-dir", str(creds)]
         p = self.start(["-m", "world", "--listen", f"tcp/127.0.0.1:{port}", "--run", run,
-                        "--summary", str(summary), "--no-progress", *extra], name="world")
+                        "--summary", str(summary), "--no-progress", *secure, *extra],
+                       name="world")
+        p.creds_dir = None if not secure else creds   # <role>.cred files, e.g. observer.cred
         return p, summary, port, run
+
+    @staticmethod
+    def cred(world: subprocess.Popen, role: str, timeout: float = 30.0) -> Path:
+        """The credentials file of ``role`` (observer, faults, recorder, agent-<i>) of a world
+        started by :meth:`world`; waits until the world has written it."""
+        path = Path(world.creds_dir) / f"{role}.cred"
+        deadline = time.monotonic() + timeout
+        while not path.exists():
+            if time.monotonic() > deadline or world.poll() is not None:
+                raise AssertionError(f"{path} never appeared")
+            time.sleep(0.05)
+        return path
 
     def wait(self, p: subprocess.Popen, timeout: float) -> int:
         try:
