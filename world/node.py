@@ -415,7 +415,7 @@ class World:
             "rejected_messages": sum(rejected_world.values()) + sum(agent_rejected.values()),
             "rejected": {"world": rejected_world, "agents": agent_rejected},
             "agents_alive_end": len(self.alive),
-            "liveliness_events": self.liveliness_events,
+            "liveliness_events": list(self.liveliness_events),   # as of the run's end
             "world_tick_ms": percentiles(tick_ms),
             "params": {"eta": self.sc.eta, "speed": self.sc.speed,
                        "density_per_m2": round(self.n / (self.sc.arena[0] * self.sc.arena[1]), 5),
