@@ -50,6 +50,7 @@ class CbbaState:
     bundle: list[int] = field(default_factory=list)
     path: list[int] = field(default_factory=list)
     done: set[int] = field(default_factory=set)     # tasks this agent has serviced
+    replan: bool = False      # a new task was learned: rebuild the bundle from scratch
 
     # -- tasks ---------------------------------------------------------------------------
     def learn(self, tasks) -> bool:
@@ -61,6 +62,7 @@ class CbbaState:
             if t.id not in self.tasks:
                 self.tasks[t.id] = t
                 new = True
+        self.replan |= new
         return new
 
     def winners(self) -> dict[int, int]:
@@ -251,12 +253,29 @@ def release_outbid(st: CbbaState) -> bool:
     return False
 
 
+def release_all(st: CbbaState) -> None:
+    """Give up the whole bundle (bids reset) so it is rebuilt over every task known now.
+
+    Why: a bundle only grows in CBBA, so a task learned late (multi-hop gossip, a sensor
+    reading) could never displace an earlier, worse pick; the resulting assignment was up to
+    50 % costlier than sequential greedy on line graphs. Tasks already serviced stay ours."""
+    keep = [j for j in st.bundle if j in st.done]
+    for j in st.bundle:
+        if j not in keep and st.z.get(j) == st.me:
+            _reset(st, j)
+    st.bundle = keep
+    st.path = [j for j in st.path if j in keep]
+    st.replan = False
+
+
 def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: float) -> bool:
     """One CBBA iteration: consensus over the messages heard, then rebuild the bundle.
     Returns True if our winners or bundle changed."""
     before = (tuple(st.bundle), tuple(sorted(st.z.items())))
     for m in msgs:
         receive(st, m, now)
+    if st.replan:
+        release_all(st)
     build_bundle(st, pos)
     st.s[st.me] = now
     return before != (tuple(st.bundle), tuple(sorted(st.z.items())))

@@ -65,6 +65,10 @@ class Allocate:
         self.at_task_since: float | None = None
         self.heading = 0.0
         self.bad = 0
+        self.ticks = 0
+        self.tasks_until = 0      # send the task list on every tick up to this one
+
+    TASKS_EVERY = 10              # ticks between task-list refreshes once nothing is new
 
     def _params(self, m):
         p = m.params
@@ -90,14 +94,22 @@ class Allocate:
                 self.bad += 1
                 continue
             msgs.append(msg)
+        if st.replan:                 # news: gossip the task list on the next ticks
+            self.tasks_until = self.ticks + 3
         changed = cbba.step(st, (v.x, v.y), msgs, v.now)
+        self.ticks += 1
         if changed or self.stable_since is None:
             self.stable_since = v.now
         return changed
 
     def allocation_ext(self) -> dict:
+        """Full winner/bid state every tick; the task list (most of the bytes) only right
+        after something new was learned and then every ``TASKS_EVERY`` ticks, which is
+        enough for late or lossy neighbours to learn every task."""
         st = self.st
         d = cbba.encode_msg(cbba.make_msg(st), st.path, st.done)
+        if self.ticks > self.tasks_until and self.ticks % self.TASKS_EVERY != self.id % self.TASKS_EVERY:
+            d["tasks"] = []
         return d
 
     def drive(self, v, speed: float):
@@ -237,37 +249,47 @@ class MapBuild(Cover):
 
 
 class MissionMode(MapBuild):
-    """The combined mission: align headings first (consensus), then sweep and map while
-    allocating the tasks found on the way with CBBA, then service them."""
+    """The combined mission: align headings first (Vicsek consensus, ``flock_s`` seconds of
+    the mission clock at ``flock_speed``), then sweep and map while allocating the tasks found
+    on the way with CBBA, then service the own tasks once the sweep has nothing left it knows
+    of (or at ``service_after`` s)."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
         from agent.modes import Flock
         self.flock = Flock(agent_id, rng)
         self.alloc = Allocate(agent_id, rng)
+        self.phase = "flock"
 
     def step(self, v):
+        import dataclasses
         from agent.modes import Decision
         p = v.mission.params
-        flock_s = float(p.get("flock_s", 10.0))
+        t = v.sensed.get("mission_t", 0.0) if isinstance(v.sensed, dict) else 0.0
+        t = t if isinstance(t, (int, float)) else 0.0
         ext = self.map_tick(v)
         self.alloc.cbba_tick(v)
         ext["cbba"] = self.alloc.allocation_ext()
-        if v.sensed.get("mission_t", 0.0) < flock_s:
-            d = self.flock.step(v)
-            self.cover_tick(v)
-            return Decision(d.vx, d.vy, d.heading, {**d.ext, **ext})
+        if t < float(p.get("flock_s", 10.0)):
+            self.phase = "flock"
+            fv = dataclasses.replace(v, mission=dataclasses.replace(
+                v.mission, params={**p, "speed": float(p.get("flock_speed", 0.5))}))
+            d = self.flock.step(fv)
+            _, cext = self.cover_tick(v)          # keep marking what the sensor sweeps
+            self.heading = d.heading
+            return Decision(d.vx, d.vy, d.heading, {**ext, **cext})
         (vx, vy, h), cext = self.cover_tick(v)
         ext.update(cext)
-        service_after = float(p.get("service_after", 1e9))
-        if v.sensed.get("mission_t", 0.0) >= service_after:
+        if self.target is None or t >= float(p.get("service_after", 1e9)):
+            self.phase = "service"
             cmd = self.alloc.drive(v, float(p.get("speed", v.mission.vmax)))
-            if cmd is not None:
-                vx, vy, h = cmd
+            vx, vy, h = cmd if cmd is not None else (0.0, 0.0, h)
+        else:
+            self.phase = "sweep"
         return Decision(vx, vy, h, ext)
 
     def report(self) -> dict:
-        return {**super().report(), **self.alloc.report()}
+        return {**super().report(), **self.alloc.report(), "phase": self.phase}
 
 
 COORDINATION_MODES = {"allocate": Allocate, "cover": Cover, "map": MapBuild,

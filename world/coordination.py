@@ -103,13 +103,16 @@ def install(world) -> None:
             rng = stream(w.cfg.seed, "world", "tasks")
             tasks = place_tasks(w.spawn, n_tasks, float(p.get("task_near", 3.0)),
                                 float(p.get("task_service", 1.0)), w.arena.free_at, rng,
-                                sc.arena)
+                                sc.arena, anywhere=bool(p.get("tasks_anywhere", False)))
             board = TaskBoard(tasks, float(p.get("task_sense_r", 3.0)),
                               float(p.get("service_tol", 0.3)))
             state["board"] = board
             state["diameter"] = hop_diameter(np.asarray(w.spawn, dtype=float),
                                              w.radio_cfg.range)
             w.hooks_obs.append(lambda w_, i, idx, snap: {"tasks": board.sensed(snap.pos[idx])})
+        # the mission clock (sim s since the start): phases of the combined mission switch on
+        # it together, as a broadcast time signal would make them on a real swarm
+        w.hooks_obs.append(lambda w_, i, idx, snap: {"mission_t": round(w_.sim_t, 3)})
         if cover:
             state["cov"] = TruthCoverage(sc.arena, sc.obstacles, float(p.get("sensor_r", 1.0)),
                                          float(p.get("cell", 0.5)))
@@ -160,6 +163,8 @@ def install(world) -> None:
                 "cost": s["cost"], "optimal_cost": s["optimal_cost"],
                 "cost_gap": round(s["cost"] / s["optimal_cost"] - 1, 4)
                 if s["optimal_cost"] else None,
+                "greedy_cost": s["greedy_cost"],
+                "double_serviced": board.double_serviced(),
                 "serviced": len(board.serviced),
                 "serviced_by_claimant": sum(1 for j, (a, _) in board.serviced.items()
                                             if j in claims.get(a, [])),
@@ -170,6 +175,8 @@ def install(world) -> None:
                 "network_diameter": state.get("diameter"),
                 "capacity": int(p.get("capacity", 1)),
                 "cbba_bytes_per_agent_s": round(tap.bytes_cbba / w.n / dur, 1),
+                "task_xy": [[round(t[0], 3), round(t[1], 3)] for t in board.tasks],
+                "starts": [[round(x, 3), round(y, 3)] for x, y in w.spawn],
             }
         cov = state.get("cov")
         if cov is not None:
@@ -206,6 +213,16 @@ def install(world) -> None:
                 "agents_scored": len(per_agent),
                 "radio_bytes_per_agent_s": round(tap.bytes_total / w.n / dur, 1),
                 "per_agent": {str(k): v for k, v in sorted(per_agent.items())}}
+
+        if sc.mode == "mission":
+            # stage 1 inside the mission: alignment during the flock phase (order parameter
+            # from truth velocities, over the second half of the phase)
+            fs = float(p.get("flock_s", 10.0))
+            ser = summary.get("order_parameter", {}).get("series", [])
+            win = [v for t, v in ser if fs / 2 <= t <= fs]
+            summary["consensus"] = {"flock_s": fs,
+                                    "order_parameter": round(float(np.mean(win)), 4)
+                                    if win else None, "eta": sc.eta}
 
     world.on_start.append(on_start)
     world.hooks_tick.append(on_tick)

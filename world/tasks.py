@@ -20,17 +20,21 @@ from scipy.spatial import cKDTree
 
 
 def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, arena,
-                clearance: float = 0.4) -> list[tuple[float, float, float]]:
-    """n tasks, each within ``near`` of a random agent's start (so some agent can sense it),
-    on free ground, at least 1 m from each other and 0.6 m from every start."""
+                clearance: float = 0.4, anywhere: bool = False) -> list[tuple[float, float, float]]:
+    """n tasks, each within ``near`` of a random agent's start (so some agent can sense it)
+    or, with ``anywhere``, uniformly over the arena (found while exploring); on free ground,
+    at least 1 m from each other and 0.6 m from every start."""
     out: list[tuple[float, float, float]] = []
     w, h = arena
     for _ in range(100000):
         if len(out) == n_tasks:
             break
-        sx, sy = spawn[int(rng.integers(len(spawn)))]
-        a, r = rng.uniform(-math.pi, math.pi), near * math.sqrt(rng.uniform(0.05, 1.0))
-        x, y = sx + r * math.cos(a), sy + r * math.sin(a)
+        if anywhere:
+            x, y = rng.uniform(0, w), rng.uniform(0, h)
+        else:
+            sx, sy = spawn[int(rng.integers(len(spawn)))]
+            a, r = rng.uniform(-math.pi, math.pi), near * math.sqrt(rng.uniform(0.05, 1.0))
+            x, y = sx + r * math.cos(a), sy + r * math.sin(a)
         if not (clearance <= x <= w - clearance and clearance <= y <= h - clearance):
             continue
         if not free_at(x, y, clearance):
@@ -56,6 +60,7 @@ class TaskBoard:
         self.tol = tol
         self.dwell: dict[tuple[int, int], float] = {}      # (task, agent) -> s within tol
         self.serviced: dict[int, tuple[int, float]] = {}   # task -> (agent, sim time)
+        self.done_by: dict[int, set[int]] = {}             # task -> every agent that dwelt
 
     def sensed(self, pos) -> list[list]:
         if self.tree is None:
@@ -76,8 +81,14 @@ class TaskBoard:
             for a in present:
                 d = self.dwell.get((j, a), 0.0) + dt
                 self.dwell[(j, a)] = d
-                if j not in self.serviced and d >= self.tasks[j][2]:
-                    self.serviced[j] = (a, round(now, 3))
+                if d >= self.tasks[j][2]:
+                    self.done_by.setdefault(j, set()).add(a)
+                    if j not in self.serviced:
+                        self.serviced[j] = (a, round(now, 3))
+
+    def double_serviced(self) -> int:
+        """Tasks that more than one agent physically serviced (truth's double assignment)."""
+        return sum(1 for a in self.done_by.values() if len(a) > 1)
 
 
 def hop_diameter(pos: np.ndarray, radio_range: float) -> int | None:
@@ -114,6 +125,34 @@ def optimal_cost(starts, tasks_xy, capacity: int = 1) -> float:
     return float(c[r, k].sum())
 
 
+def greedy_cost(starts, tasks_xy, capacity: int = 1) -> float:
+    """Centralized sequential greedy (globally cheapest agent-task pair first): what CBBA
+    with capacity 1 reproduces at convergence; the gap to it isolates the decentralization."""
+    s = np.repeat(np.asarray(starts, dtype=float), capacity, axis=0)
+    t = np.asarray(tasks_xy, dtype=float)
+    if not len(s) or not len(t):
+        return 0.0
+    c = np.hypot(s[:, None, 0] - t[None, :, 0], s[:, None, 1] - t[None, :, 1])
+    total = 0.0
+    for _ in range(min(len(s), len(t))):
+        i, j = np.unravel_index(int(np.argmin(c)), c.shape)
+        total += float(c[i, j])
+        c[i, :] = np.inf
+        c[:, j] = np.inf
+    return total
+
+
+def claims_from_packets(packets) -> dict[int, list[int]]:
+    """The last broadcast CBBA path of each agent from ``(agent id, Heartbeat.ext)`` in the
+    order they crossed the bus (live radio tap or a recording); malformed payloads skipped."""
+    claims: dict[int, list[int]] = {}
+    for agent, ext in packets:
+        c = ext.get("cbba") if isinstance(ext, dict) else None
+        if isinstance(c, dict) and isinstance(c.get("b"), list):
+            claims[agent] = [j for j in c["b"] if isinstance(j, int) and not isinstance(j, bool)]
+    return claims
+
+
 def score_claims(tasks, starts: dict, claims: dict, capacity: int) -> dict:
     """From the agents' last broadcast paths (``claims[agent] = [task ids in visit order]``):
     tasks claimed, double assignments, and the travel cost of the claimed paths."""
@@ -130,4 +169,6 @@ def score_claims(tasks, starts: dict, claims: dict, capacity: int) -> dict:
             "double_assigned": sum(1 for o in owners.values() if len(o) > 1),
             "cost": round(cost, 3),
             "optimal_cost": round(optimal_cost(list(starts.values()),
-                                               [t[:2] for t in tasks], capacity), 3)}
+                                               [t[:2] for t in tasks], capacity), 3),
+            "greedy_cost": round(greedy_cost(list(starts.values()),
+                                             [t[:2] for t in tasks], capacity), 3)}
