@@ -24,6 +24,7 @@ symmetric set-ups (antipodal swaps) do not deadlock.
 from __future__ import annotations
 
 import math
+import time
 
 EPS = 1e-5
 
@@ -255,9 +256,12 @@ def nearest(points, k: int) -> list:
 
 
 def preferred_velocity(px: float, py: float, goal, vmax: float, accel: float,
-                       bias: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float]:
+                       side: float = 0.0) -> tuple[float, float]:
     """Straight at the goal at cruise speed, slowing so the drone can stop on it
-    (v <= sqrt(a d)), plus a small bias (symmetry breaking) while far from it."""
+    (v <= sqrt(a d)), plus ``side`` m/s to the *right* of the goal direction while far from
+    it: the symmetry breaker. A fixed random bias direction per agent can still lock a
+    crowd in the centre of an antipodal swap; "everybody keeps a little right" turns the
+    jam into a roundabout (measured in tests/test_orca.py)."""
     if goal is None:
         return 0.0, 0.0
     dx, dy = goal[0] - px, goal[1] - py
@@ -265,8 +269,9 @@ def preferred_velocity(px: float, py: float, goal, vmax: float, accel: float,
     if d < 1e-6:
         return 0.0, 0.0
     s = min(vmax, math.sqrt(accel * d), 2.0 * d)
-    bx, by = bias if d > 0.5 else (0.0, 0.0)
-    return s * dx / d + bx, s * dy / d + by
+    ux, uy = dx / d, dy / d
+    b = side if d > 0.5 else 0.0
+    return s * ux + b * uy, s * uy - b * ux
 
 
 # ---------------------------------------------------------------------------- behaviours
@@ -275,7 +280,12 @@ class OrcaMode:
 
     Parameters (mission ``params``, defaults here): ``orca_margin`` radius inflation (m) for
     sensor noise and the motor's lag, ``orca_horizon`` / ``orca_horizon_obst`` (s),
-    ``orca_neighbours`` (nearest k considered), ``orca_bias`` (m/s, seeded symmetry breaker).
+    ``orca_neighbours`` (nearest k considered), ``orca_bias`` (m/s keep-right symmetry
+    breaker, scaled per agent by a seeded factor in [0.5, 1.5]).
+
+    ``report()`` (Status ext ``orca``) gives the decision count, how many fell back to the
+    infeasible program, the neighbours considered and the decision time measured here in
+    the agent process (p50/p99/max ms): the world puts it into the summary.
     """
 
     MARGIN = 0.2        # m: GPS noise (2 x 0.05 m sigma) plus tracking lag
@@ -283,28 +293,46 @@ class OrcaMode:
     HORIZON_OBST = 1.0  # s
     STEP = 0.25         # s: overlap resolution at the motor's time constant, not 1/rate
     K = 10              # nearest neighbours considered
-    BIAS = 0.02         # m/s
+    BIAS = 0.05         # m/s to the right of the goal direction
     ACCEL = 3.0         # m/s^2 for the stopping profile (the world's accel_max)
     MAX_AGE = 0.5       # s: older heartbeats are not extrapolated further than this
 
     def __init__(self, agent_id: int, rng):
         from agent.modes import Decision          # late: agent.modes registers this class
         self._decision = Decision
-        a = float(rng.uniform(-math.pi, math.pi))
-        self.bias_dir = (math.cos(a), math.sin(a))
+        self.bias_scale = float(rng.uniform(0.5, 1.5))
         self.heading = 0.0
         self.infeasible = 0
         self.decisions = 0
+        self.max_neighbours = 0
+        self.ms: list[float] = []       # decision times since the last report
+
+    def report(self) -> dict:
+        ms = sorted(self.ms)
+        self.ms = []
+        out = {"decisions": self.decisions, "infeasible": self.infeasible,
+               "max_neighbours": self.max_neighbours, "n_ms": len(ms)}
+        if ms:
+            out.update(ms_p50=round(ms[len(ms) // 2], 4),
+                       ms_p99=round(ms[min(len(ms) - 1, int(0.99 * len(ms)))], 4),
+                       ms_max=round(ms[-1], 4))
+        return {"orca": out}
 
     def step(self, v):
+        t0 = time.perf_counter()
+        d = self._step(v)
+        if len(self.ms) < 4096:
+            self.ms.append((time.perf_counter() - t0) * 1000.0)
+        return d
+
+    def _step(self, v):
         m = v.mission
         p = m.params
         margin = float(p.get("orca_margin", self.MARGIN))
         r = m.radius + margin
         vmax = m.vmax
         b = float(p.get("orca_bias", self.BIAS))
-        pref = preferred_velocity(v.x, v.y, m.goal, vmax, self.ACCEL,
-                                  (b * self.bias_dir[0], b * self.bias_dir[1]))
+        pref = preferred_velocity(v.x, v.y, m.goal, vmax, self.ACCEL, b * self.bias_scale)
         nbrs = []
         rel = []
         for n in v.neighbours.values():
@@ -312,6 +340,7 @@ class OrcaMode:
             nx, ny = n.x + n.vx * age, n.y + n.vy * age
             rel.append((nx - v.x, ny - v.y, n.vx, n.vy))
         near = nearest(rel, int(p.get("orca_neighbours", self.K)))
+        self.max_neighbours = max(self.max_neighbours, len(near))
         for dx, dy, nvx, nvy in near:
             nbrs.append((v.x + dx, v.y + dy, nvx, nvy, r, 0.5))
         obst = scan_obstacles(v.scan, v.scan_range, m.radius, [(q[0], q[1]) for q in rel],

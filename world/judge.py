@@ -80,6 +80,27 @@ def _poly_dist(poly, x, y) -> float:
     return 0.0 if inside else d
 
 
+def _seg_seg_dist(a, b, c, d) -> float:
+    """Distance between segments ab and cd in the plane (0 if they cross)."""
+    def orient(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    if o1 * o2 < 0 and o3 * o4 < 0:
+        return 0.0
+    return min(_seg_point_dist(a[0], a[1], b[0], b[1], c[0], c[1]),
+               _seg_point_dist(a[0], a[1], b[0], b[1], d[0], d[1]),
+               _seg_point_dist(c[0], c[1], d[0], d[1], a[0], a[1]),
+               _seg_point_dist(c[0], c[1], d[0], d[1], b[0], b[1]))
+
+
+def _seg_poly_dist(poly, p0, p1) -> float:
+    """Distance from the segment p0 -> p1 to a convex polygon (0 if it enters it)."""
+    if _poly_dist(poly, p0[0], p0[1]) == 0.0:
+        return 0.0
+    n = len(poly)
+    return min(_seg_seg_dist(p0, p1, poly[k], poly[(k + 1) % n]) for k in range(n))
+
+
 def closest_approach(p0a, p1a, p0b, p1b) -> float:
     """Minimum centre distance of two points moving linearly over [0, 1]."""
     rx, ry = p0b[0] - p0a[0], p0b[1] - p0a[1]
@@ -142,13 +163,42 @@ class Judge:
         return res.time_of_contact if res.is_collide else None
 
     def _ccd_obst(self, a0, a1, k) -> float | None:
-        self._a.setTranslation(np.array([a0[0], a0[1], 0.0]))
+        """Time of first contact in [0, 1] of the disc moving a0 -> a1 with obstacle k.
+
+        fcl's conservative advancement never reports sphere-vs-convex contact (measured with
+        python-fcl 0.7: 0 hits even for a disc that ends inside a wall), so this uses the
+        exact swept volume instead: a translating sphere sweeps a capsule. Contact = the
+        capsule of the whole step touches the prism; the first-contact time is found by
+        bisection on the swept prefix (monotone: a longer prefix only adds volume)."""
         ob = self.obj_obst[k]
-        res = fcl.ContinuousCollisionResult()
+        if not self._sweep_hits(a0, a1, 1.0, ob):
+            return None
+        if self._sweep_hits(a0, a1, 0.0, ob):
+            return 0.0
+        lo, hi = 0.0, 1.0
+        for _ in range(12):
+            mid = 0.5 * (lo + hi)
+            if self._sweep_hits(a0, a1, mid, ob):
+                hi = mid
+            else:
+                lo = mid
+        return hi
+
+    def _sweep_hits(self, a0, a1, f: float, ob) -> bool:
+        """Does the disc swept from a0 over the fraction f of the step touch ``ob``?"""
+        dx, dy = (a1[0] - a0[0]) * f, (a1[1] - a0[1]) * f
+        L = math.hypot(dx, dy)
         self.checks += 1
-        fcl.continuousCollide(self._a, fcl.Transform(np.array([a1[0], a1[1], 0.0])), ob,
-                              fcl.Transform(), _CCD, res)
-        return res.time_of_contact if res.is_collide else None
+        req, res = fcl.CollisionRequest(), fcl.CollisionResult()
+        if L < 1e-9:
+            self._a.setTranslation(np.array([a0[0], a0[1], 0.0]))
+            return fcl.collide(self._a, ob, req, res) > 0
+        ux, uy = dx / L, dy / L
+        rot = np.array([[0.0, uy, ux], [0.0, -ux, uy], [1.0, 0.0, 0.0]])  # z axis -> (ux, uy)
+        cap = fcl.CollisionObject(fcl.Capsule(self.r, L),
+                                  fcl.Transform(rot, np.array([a0[0] + dx / 2,
+                                                               a0[1] + dy / 2, 0.0])))
+        return fcl.collide(cap, ob, req, res) > 0
 
     def _event(self, t, kind, who, where):
         if len(self.events) < 1000:
@@ -207,16 +257,20 @@ class Judge:
                 i = ids[a]
                 for k in cand:
                     key = (i, "o", k)
-                    gap = _poly_dist(self.polys[k], p1[a][0], p1[a][1]) - self.r
+                    poly = self.polys[k]
+                    gap = _poly_dist(poly, p1[a][0], p1[a][1]) - self.r
                     if gap > disp[a] + NEAR_MISS:
                         continue        # it cannot have come within reach during the step
-                    self.min_obstacle_separation = min(self.min_obstacle_separation, gap)
+                    swept = _seg_poly_dist(poly, p0[a], p1[a]) - self.r
+                    self.min_obstacle_separation = min(self.min_obstacle_separation, swept)
                     if key in self.in_contact:
                         if gap > self.release:
                             continue
                         still.add(key)
                         continue
                     toc = self._ccd_obst(p0[a], p1[a], k)
+                    if (toc is not None and swept > 1e-3) or (toc is None and swept < -1e-3):
+                        self.disagreements += 1     # fcl vs the analytic swept distance
                     if toc is not None:
                         self.min_obstacle_separation = min(self.min_obstacle_separation, 0.0)
                         self.agent_obstacle += 1

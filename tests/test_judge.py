@@ -1,0 +1,124 @@
+"""The fcl continuous collision judge (world/judge.py) on known trajectories: colliding,
+non-colliding, near misses and tunnelling that sampled positions alone would miss."""
+
+import math
+
+import numpy as np
+
+from world.judge import Judge, closest_approach
+
+R = 0.25
+
+
+def run(judge, tracks, dt=0.01):
+    """Feed per-step positions (steps x n x 2) of bodies 0..n-1 to the judge."""
+    tracks = np.asarray(tracks, float)
+    ids = list(range(tracks.shape[1]))
+    for k in range(1, len(tracks)):
+        judge.step(ids, tracks[k - 1], tracks[k], t=k * dt, dt=dt)
+    return judge
+
+
+def line(a, b, steps):
+    return [(a[0] + (b[0] - a[0]) * s / steps, a[1] + (b[1] - a[1]) * s / steps)
+            for s in range(steps + 1)]
+
+
+def test_parallel_tracks_never_collide_and_gap_is_exact():
+    a = line((0, 0), (5, 0), 100)
+    b = line((0, 0.8), (5, 0.8), 100)
+    j = run(Judge(R), np.stack([a, b], axis=1))
+    assert j.agent_agent == 0
+    assert abs(j.min_separation - (0.8 - 2 * R)) < 1e-9
+    assert j.near_misses == 0                        # 0.3 m gap is beyond NEAR_MISS
+    assert j.disagreements == 0
+
+
+def test_head_on_collision_is_one_event_while_in_contact():
+    # they meet at x = 2.5 and then stay overlapping (pushed together) for many steps
+    a = line((0, 0), (2.4, 0), 100) + [(2.4, 0)] * 20
+    b = line((5, 0), (2.6, 0), 100) + [(2.6, 0)] * 20
+    j = run(Judge(R), np.stack([a, b], axis=1))
+    assert j.agent_agent == 1
+    assert j.min_separation < 0
+    ev = j.events[0]
+    assert ev["kind"] == "agent_agent" and ev["who"] == [0, 1]
+    # first contact when the centres are 2R apart: a at x = 2.25, step 93.75 of 100
+    assert abs(ev["at"][0] - 2.25) < 0.03
+    assert abs(ev["t"] - 0.9375) < 0.011
+
+
+def test_contact_again_after_separating_counts_twice():
+    a = line((0, 0), (2.4, 0), 50) + line((2.4, 0), (1.0, 0), 30)[1:] \
+        + line((1.0, 0), (2.4, 0), 30)[1:]
+    b = [(2.6, 0)] * len(a)
+    j = run(Judge(R), np.stack([a, b], axis=1))
+    assert j.agent_agent == 2
+
+
+def test_tunnelling_pair_is_caught_between_samples():
+    """Two discs swap places within ONE step: at both samples they are 1 m apart (no
+    overlap), yet their swept volumes met in between."""
+    p0 = np.array([[0.0, 0.0], [1.0, 0.0]])
+    p1 = np.array([[1.0, 0.0], [0.0, 0.0]])
+    assert min(math.dist(*p0), math.dist(*p1)) > 2 * R        # no sample overlaps
+    j = Judge(R)
+    j.step([0, 1], p0, p1, t=0.01, dt=0.01)
+    assert j.agent_agent == 1
+    assert j.min_separation < 0                                # closest approach overlapped
+    assert j.disagreements == 0                                # fcl agrees with the analytic
+
+
+def test_fast_pair_missing_each_other_is_a_near_miss_not_a_collision():
+    # they cross one step: centres pass 0.6 m apart (gap 0.1 m)
+    p0 = np.array([[0.0, 0.0], [2.0, 0.6]])
+    p1 = np.array([[2.0, 0.0], [0.0, 0.6]])
+    j = Judge(R)
+    j.step([0, 1], p0, p1, t=0.01, dt=0.01)
+    assert j.agent_agent == 0
+    assert j.near_misses == 1
+    assert abs(j.min_separation - 0.1) < 1e-9
+    assert abs(closest_approach(p0[0], p1[0], p0[1], p1[1]) - 0.6) < 1e-12
+
+
+def test_tunnelling_through_a_thin_obstacle_is_counted():
+    wall = [[(1.0, -2.0), (1.1, -2.0), (1.1, 2.0), (1.0, 2.0)]]
+    j = Judge(R, obstacles=wall)
+    j.step([0], np.array([[0.0, 0.0]]), np.array([[2.0, 0.0]]), t=0.01, dt=0.01)
+    assert j.agent_obstacle == 1
+    assert j.min_obstacle_separation <= 0.0
+    assert j.disagreements == 0
+    ev = j.events[0]
+    assert abs(ev["at"][0] - 0.75) < 0.01                     # first touch: x + R = 1.0
+    assert ev["kind"] == "agent_obstacle" and ev["who"] == [0, 0]
+
+
+def test_walk_past_an_obstacle_and_the_arena_walls_is_clean():
+    box = [[(2.0, 2.0), (3.0, 2.0), (3.0, 3.0), (2.0, 3.0)]]
+    a = line((1.0, 1.5), (4.0, 1.5), 200)       # 0.5 m below the box: gap 0.25
+    j = run(Judge(R, obstacles=box, arena=(5.0, 5.0)), np.array(a)[:, None, :])
+    assert j.agent_obstacle == 0
+    assert abs(j.min_obstacle_separation - 0.25) < 1e-6
+
+
+def test_skimming_over_an_obstacle_corner_in_one_step_is_a_near_miss():
+    wall = [[(1.0, -2.0), (1.1, -2.0), (1.1, 2.0), (1.0, 2.0)]]
+    j = Judge(R, obstacles=wall)
+    j.step([0], np.array([[0.0, 2.3]]), np.array([[2.0, 2.3]]), t=0.01, dt=0.01)
+    assert j.agent_obstacle == 0
+    assert abs(j.min_obstacle_separation - 0.05) < 1e-9       # 0.3 m over the top, minus R
+
+
+def test_hitting_an_arena_wall_is_counted():
+    a = line((1.0, 2.5), (0.1, 2.5), 50)        # ends 0.1 m from the wall x = 0
+    j = run(Judge(R, arena=(5.0, 5.0)), np.array(a)[:, None, :])
+    assert j.agent_obstacle == 1
+
+
+def test_far_apart_crowd_costs_no_pair_checks():
+    """Candidates come from a KD-tree: 200 bodies on a 3 m grid need no fcl call at all."""
+    g = np.array([(3.0 * (k % 20), 3.0 * (k // 20)) for k in range(200)])
+    j = Judge(R)
+    j.step(list(range(200)), g, g + 0.01, t=0.01, dt=0.01)
+    assert j.checks == 0 and j.agent_agent == 0
+    assert j.agent_steps == 200
