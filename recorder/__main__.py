@@ -58,6 +58,8 @@ def _parser() -> argparse.ArgumentParser:
     ra.add_argument("--id", type=int, required=True, help="the agent to replay")
     ra.add_argument("--max-steps", type=int, default=None, help="stop after this many ticks")
     ra.add_argument("--json", action="store_true")
+    ra.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
+                    help="extra flag for the replayed agent (e.g. --agent-arg=--seed=1)")
 
     m = sub.add_parser("metrics", help="recompute the run's metrics from the log")
     m.add_argument("file")
@@ -131,7 +133,8 @@ def _run(args) -> int:
         return 0 if not cmp or all(c["match"] for c in cmp) else 1
     if args.verb == "replay-agent":
         from recorder.replay import print_report, replay_agent
-        rep = replay_agent(args.file, args.id, max_steps=args.max_steps)
+        rep = replay_agent(args.file, args.id, max_steps=args.max_steps,
+                           extra_args=args.agent_arg)
         if args.json:
             print(json.dumps(rep, indent=1))
         else:

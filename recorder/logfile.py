@@ -67,7 +67,7 @@ class Log:
         self.problem = None
         with open(self.path, "rb") as f:
             reader = StreamReader(f, validate_crcs=True, record_size_limit=1 << 30)
-            it = reader.records()
+            it = iter(reader.records)
             while True:
                 try:
                     rec = next(it)

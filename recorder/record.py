@@ -1,7 +1,11 @@
 """``python -m recorder record``: every message of a run into one MCAP file, crash-safe.
 
 Its own process and Zenoh client session, subscribed to ``swarm/<run>/**`` and to the agents'
-liveliness. The Zenoh callback only appends ``(receive time, key, bytes)`` to a queue, so the
+liveliness. Samples land in a Zenoh FIFO channel, which is filled by Zenoh's own threads
+without Python's GIL: a Python callback would wait for the GIL on Zenoh's receive thread,
+stall the socket and make the world's router drop express/DROP messages on their way to us
+(that was the "gaps" of early runs: real loss, 106 of 37k messages in a 12-agent run). A
+receiver thread moves ``(receive time, key, bytes)`` from that channel to a queue, so the
 recorder never slows the swarm down; a writer thread decodes each message with the mesh codec
 (what it rejects is counted and kept byte for byte on ``/raw``), writes it as JSON on its
 key family's channel (log_time = receive time, publish_time = the sender's ``t``, sequence =
@@ -38,6 +42,7 @@ from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC, SCE
 
 log = logging.getLogger("recorder")
 MAX_QUEUE = 4_000_000        # messages waiting for the writer before we must drop (and count)
+FIFO = 1 << 20               # samples Zenoh may hold for the receiver thread (GIL-free)
 SCENE_EVERY = 0.1            # s of truth time between scene updates
 
 
@@ -202,15 +207,25 @@ class Recorder:
         self.lost = 0
         self.stop_event = threading.Event()
         self._drain = threading.Event()
+        self._rx_stop = threading.Event()
         self._account: dict = {}
         self._final: dict | None = None
 
-    # zenoh threads: O(1), never block
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        if len(self.q) >= MAX_QUEUE:
-            self.lost += 1
-            return
-        self.q.append((time.time_ns(), str(sample.key_expr), sample.payload.to_bytes()))
+    def _receiver(self, sub) -> None:
+        """Stamp and queue every sample from the Zenoh FIFO (its own thread, never blocks)."""
+        q, stop = self.q, self._rx_stop
+        try_recv, now = sub.try_recv, time.time_ns
+        while True:
+            sample = try_recv()
+            if sample is None:
+                if stop.is_set():
+                    return
+                time.sleep(0.0005)
+                continue
+            if len(q) >= MAX_QUEUE:
+                self.lost += 1
+                continue
+            q.append((now(), str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self.q.append((time.time_ns(), str(sample.key_expr),
@@ -250,7 +265,10 @@ class Recorder:
         writer = threading.Thread(target=self._writer, args=(mlog,), name="mcap-writer",
                                   daemon=True)
         writer.start()
-        sub = session.declare_subscriber(keys.all, self._on_sample)
+        sub = session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(FIFO))
+        receiver = threading.Thread(target=self._receiver, args=(sub,), name="zenoh-receiver",
+                                    daemon=True)
+        receiver.start()
         alive = session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
                                                         history=True)
         pub = session.declare_publisher(keys.recorder_stats)
@@ -267,6 +285,8 @@ class Recorder:
         finally:
             time.sleep(self.grace)          # what is in flight still lands
             token.undeclare()
+            self._rx_stop.set()             # the receiver empties the FIFO, then ends
+            receiver.join()
             for s in (sub, alive):
                 try:
                     s.undeclare()

@@ -10,6 +10,15 @@ the recording's scene and metadata. At the end, after the world has published it
 it stops the recorder with SIGTERM, waits for the file to be complete, and puts the
 recorder's final account (messages, sequence gaps, losses) into the summary as ``recording``.
 No recorder code is imported: the two talk over Zenoh like every other process.
+
+Zero loss needs room on the router's side too: every message reaches the recorder through
+the world's router, most of them ``express`` with ``CongestionControl.DROP``, and Zenoh's
+default per-link queue (2 batches, 1 ms wait before a drop) drops whole ticks toward the
+recorder as soon as the loaded machine stalls the router's sending thread for a moment.
+``attach`` gives the router, and the agents the world spawns (``--cfg``), a deeper queue and
+a longer wait (``QUEUE``) unless the transport already says otherwise. Measured on the
+loaded 2-CPU box, 12 agents, 15 s: 49-106 gaps (real loss) with Zenoh's defaults, 0-1 with
+these.
 """
 
 from __future__ import annotations
@@ -33,6 +42,8 @@ from mesh.messages import ArenaInfo, RecorderStats
 log = logging.getLogger("world.recording")
 PR_SET_PDEATHSIG = 1
 ARENA_EVERY = 1.0       # s
+QUEUE = {"transport/link/tx/queue/size/data": "16",
+                "transport/link/tx/queue/congestion_control/drop/wait_before_drop": "10000"}
 
 
 def default_path(run: str) -> Path:
@@ -59,6 +70,10 @@ class Recording:
         self._subs: list = []
 
     def attach(self, world) -> "Recording":
+        for key, value in QUEUE.items():             # before world.run() opens the router
+            world.transport.extra.setdefault(key, value)
+        world.agent_argv_extra.append(
+            lambda i: [a for k, v in QUEUE.items() for a in ("--cfg", f"{k}:{v}")])
         world.on_start.append(self.start)
         world.hooks_tick.append(self.tick)
         world.on_end.append(self.stop)
