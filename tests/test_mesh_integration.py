@@ -221,3 +221,13 @@ def test_agent_waits_for_world_survives_its_restart_and_exits_on_sigterm(procs):
         assert s["radio"]["sent"] > 50      # it really flew in both runs
     agent.send_signal(signal.SIGTERM)
     assert procs.wait(agent, 10) == 0
+
+
+def test_single_agent_baseline_reaches_goal_near_shortest_path(procs):
+    world, summary_path, _, _ = procs.world("--agents", "1", "--scenario", "baseline",
+                                            "--no-record", "--duration", "60")
+    assert procs.wait(world, 150) == 0, procs.log(world)
+    g = load_summary(summary_path)["goal"]
+    assert g["reached"], g
+    assert g["shortest_length"] > 20            # the map makes it go around obstacles
+    assert g["path_length"] <= 1.05 * g["shortest_length"], g
