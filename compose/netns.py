@@ -24,6 +24,7 @@ from compose.plan import Link, Plan
 
 log = logging.getLogger("compose.netns")
 PREFIX_RE = re.compile(r"^swc-[a-z0-9]{4,12}$")
+BRIDGE = "swcbr0"           # lives in the run's switch namespace only
 
 
 def ns_name(prefix: str, host: str) -> str:
@@ -78,15 +79,15 @@ def setup_commands(plan: Plan, prefix: str, netem: bool = True) -> list[list[str
     plen = ipaddress.ip_network(plan.subnet).prefixlen
     cmds = [["ip", "netns", "add", sw],
             ["ip", "-n", sw, "link", "set", "lo", "up"],
-            ["ip", "-n", sw, "link", "add", "br0", "type", "bridge"],
-            ["ip", "-n", sw, "link", "set", "br0", "up"]]
+            ["ip", "-n", sw, "link", "add", BRIDGE, "type", "bridge"],
+            ["ip", "-n", sw, "link", "set", BRIDGE, "up"]]
     for h in plan.hosts.values():
         ns = ns_name(prefix, h.name)
         cmds += [["ip", "netns", "add", ns],
                  ["ip", "-n", ns, "link", "set", "lo", "up"],
                  ["ip", "-n", sw, "link", "add", h.name, "type", "veth", "peer", "name", "eth0",
                   "netns", ns],
-                 ["ip", "-n", sw, "link", "set", h.name, "master", "br0"],
+                 ["ip", "-n", sw, "link", "set", h.name, "master", BRIDGE],
                  ["ip", "-n", sw, "link", "set", h.name, "up"],
                  ["ip", "-n", ns, "addr", "add", f"{h.address}/{plen}", "dev", "eth0"],
                  ["ip", "-n", ns, "link", "set", "eth0", "up"]]

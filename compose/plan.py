@@ -327,7 +327,7 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
         raise PlanError(f"{source}: missing [world] host = \"NAME\": one host runs the world "
                         f"(the swarm's router)")
     plan.world_host = _known_host(plan, world["host"], f"{source} [world].host")
-    plan.world_port = _num(world, "port", f"{source} [world]", 1, 65535, 0, integer=True)
+    plan.world_port = _num(world, "port", f"{source} [world]", 1, 65535, None, integer=True) or 0
     wh = plan.hosts[plan.world_host]
     if not plan.world_port and wh.backend != "local":
         plan.world_port = WORLD_PORT      # local: a free port is picked at ``up``

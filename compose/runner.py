@@ -25,9 +25,11 @@ from pathlib import Path
 from compose import netns, tlsgen
 from compose.launcher import die_with_parent
 from compose.plan import Plan
-from compose.specs import Runtime, Spec, copy_argv, host_argv, kill_argv, process_specs
+from compose.specs import (Runtime, Spec, copy_argv, host_argv, kill_argv, process_specs,
+                           ssh_rm_argv)
 
-RUNS = Path("runs") / "compose"
+# where runs keep their state, logs and summaries (tests point it at a temp dir)
+RUNS = Path(os.environ.get("SWARM_COMPOSE_DIR", str(Path("runs") / "compose")))
 
 
 class UpError(RuntimeError):
@@ -390,8 +392,17 @@ def down(name: str, out=sys.stderr, quiet: bool = False) -> dict | None:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+    # whatever else those processes started (the world's recorder and faults process, an
+    # agent a launcher spawned just before it died) is in their process groups
+    strays = group_members(pids)
+    for pid in strays:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
     killed_in_ns = netns.teardown(state["prefix"]) if state["backend"] == "netns" else []
-    left = _wait_gone(pids + agents, 5.0)
+    left = _wait_gone(pids + agents + strays, 5.0)
+    remove_secrets(state)
     summary = None
     wsum = Path(state["run_dir"]) / "hosts" / state["plan"]["world_host"] / "world-summary.json"
     if wsum.exists():
@@ -412,6 +423,41 @@ def down(name: str, out=sys.stderr, quiet: bool = False) -> dict | None:
         msg += f"; LEFT BEHIND pids {left} namespaces {ns_left}"
     print(f"[compose] {msg}", file=out)
     return summary
+
+
+def group_members(leaders: list[int]) -> list[int]:
+    """Live processes in the process groups led by ``leaders`` (every process compose starts
+    leads its own session; a group id is not reused while a member lives)."""
+    groups, found = set(leaders), []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            fields = (d / "stat").read_text().rsplit(")", 1)[-1].split()
+        except OSError:
+            continue
+        if int(fields[2]) in groups and fields[0] != "Z":
+            found.append(int(d.name))
+    return found
+
+
+def remove_secrets(state: dict) -> None:
+    """The run's credentials and TLS keys do not outlive it: delete them locally and on
+    ssh hosts (certificates and logs stay for review)."""
+    run_dir = Path(state["run_dir"])
+    for hname, host in state["plan"]["hosts"].items():
+        shutil.rmtree(run_dir / "hosts" / hname / "creds", ignore_errors=True)
+        if host["backend"] == "ssh":
+            from compose.plan import Host
+            h = Host(**{k: v for k, v in host.items() if k != "link"})
+            remote = f"{h.workdir or '.'}/runs/compose/{state['name']}/{hname}"
+            try:
+                subprocess.run(ssh_rm_argv(h, [f"{remote}/creds", f"{remote}/tls"]),
+                               capture_output=True, timeout=15)
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+    for key in (run_dir / "tls").glob("*.key"):
+        key.unlink(missing_ok=True)
 
 
 def compose_summary(state: dict, killed_in_ns: list[int], left: list[int]) -> dict:

@@ -73,7 +73,10 @@ async def serve(listen_host: str, listen_port: int, to_host: str, to_port: int, 
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, stop.set)
+        try:
+            loop.add_signal_handler(sig, stop.set)
+        except (ValueError, RuntimeError):   # not the main thread (embedded, e.g. in tests)
+            break
     print(f"shaper {listen_host}:{listen_port} -> {to_host}:{to_port} delay {delay_s * 1000:g} ms "
           f"jitter {jitter_s * 1000:g} ms", flush=True)
     async with server:

@@ -204,3 +204,8 @@ def copy_argv(h: Host, remote: str, local: str) -> tuple[list[str], str]:
 
 def kill_argv(h: Host, pid: int, sig: str = "TERM") -> list[str]:
     return ssh_base(h) + [f"kill -{sig} {int(pid)}"]
+
+
+def ssh_rm_argv(h: Host, paths: list[str]) -> list[str]:
+    """Delete a run's secrets on a remote host at ``down``."""
+    return ssh_base(h) + ["rm -rf " + " ".join(shlex.quote(p) for p in paths)]
