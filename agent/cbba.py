@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 NONE = -1           # "no winner"
 EPS = 1e-9
+LOCKED = 1e6        # the bid of a task its winner has serviced: nobody outbids it
 
 
 @dataclass
@@ -251,6 +252,14 @@ def release_outbid(st: CbbaState) -> bool:
             st.path = [k for k in st.path if k not in dropped]
             return True
     return False
+
+
+def mark_done(st: CbbaState, j: int) -> None:
+    """We serviced task ``j``: lock our bid so the task is never re-auctioned (a later,
+    closer bidder would otherwise outbid us and service it a second time)."""
+    st.done.add(j)
+    if st.z.get(j) == st.me:
+        st.y[j] = LOCKED
 
 
 def release_all(st: CbbaState) -> None:

@@ -128,7 +128,7 @@ class Allocate:
             if self.at_task_since is None:
                 self.at_task_since = v.now
             if v.now - self.at_task_since >= t.service + 0.3:
-                st.done.add(t.id)
+                cbba.mark_done(st, t.id)
                 self.at_task_since = None
         elif d > tol:
             self.at_task_since = None
@@ -251,8 +251,9 @@ class MapBuild(Cover):
 class MissionMode(MapBuild):
     """The combined mission: align headings first (Vicsek consensus, ``flock_s`` seconds of
     the mission clock at ``flock_speed``), then sweep and map while allocating the tasks found
-    on the way with CBBA, then service the own tasks once the sweep has nothing left it knows
-    of (or at ``service_after`` s)."""
+    on the way with CBBA, then service the own tasks once the own coverage knowledge reaches
+    ``service_at_known`` (or nothing is left it knows of, or at ``service_after`` s); with no
+    task to service it keeps sweeping."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
@@ -280,10 +281,13 @@ class MissionMode(MapBuild):
             return Decision(d.vx, d.vy, d.heading, {**ext, **cext})
         (vx, vy, h), cext = self.cover_tick(v)
         ext.update(cext)
-        if self.target is None or t >= float(p.get("service_after", 1e9)):
-            self.phase = "service"
+        known = self.grid.fraction()
+        if (self.target is None or t >= float(p.get("service_after", 1e9))
+                or known >= float(p.get("service_at_known", 1.0))):
             cmd = self.alloc.drive(v, float(p.get("speed", v.mission.vmax)))
-            vx, vy, h = cmd if cmd is not None else (0.0, 0.0, h)
+            self.phase = "service" if cmd is not None else "sweep"
+            if cmd is not None:            # nothing to service (yet): keep sweeping
+                vx, vy, h = cmd
         else:
             self.phase = "sweep"
         return Decision(vx, vy, h, ext)

@@ -127,7 +127,8 @@ def install(world) -> None:
             if (p.get("stop_when_serviced") and len(board.serviced) == len(board.tasks)
                     and "all_serviced" not in state):
                 state["all_serviced"] = w.sim_t
-            if "all_serviced" in state and w.sim_t - state["all_serviced"] > 1.0:
+            cov_ok = p.get("stop_at_coverage") is None or "cov_done" in state
+            if "all_serviced" in state and cov_ok and w.sim_t - state["all_serviced"] > 1.0:
                 w.stop_event.set()
         cov = state.get("cov")
         if cov is not None and len(snap.ids):

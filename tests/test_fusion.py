@@ -1,0 +1,118 @@
+"""Map fusion as a pure mechanism: idempotent, order-free merges, no double counting over
+relays, bounded bytes, and bad input rejected (counted), never a crash."""
+
+import math
+
+import numpy as np
+
+from agent.fusion import HEADER, L_CLAMP, Q, MapFusion, dequantize, quantize
+from mesh.rng import stream
+
+ARENA = (8.0, 8.0)
+
+
+def scanned(me, x, y, now=0.0, budget=100000):
+    """A fusion state with one synthetic scan from (x, y): 8 rays, some hit at 1.5 m."""
+    f = MapFusion(me, ARENA, 0.5, budget_bytes=budget)
+    scan = [1.25 if k % 2 else 4.0 for k in range(8)]
+    f.integrate_scan(x, y, scan, 4.0, 0.25, now)
+    return f
+
+
+def own_q(f):
+    """The own layer as the receivers see it (int8 quantized)."""
+    return dequantize(quantize(f.own.L), f.own.L.shape)
+
+
+def test_own_scan_marks_free_and_hit():
+    f = scanned(0, 4.0, 4.0)
+    L = f.own.L
+    assert (L < 0).sum() > 10 and (L > 0).sum() >= 4
+    assert L.max() <= L_CLAMP and L.min() >= -L_CLAMP
+
+
+def test_merge_idempotent_and_order_free():
+    a, b = scanned(0, 2.0, 2.0), scanned(1, 6.0, 6.0)
+    msg_a, msg_b = a.outgoing(1.0), b.outgoing(1.0)
+    c1, c2 = MapFusion(2, ARENA), MapFusion(2, ARENA)
+    for m in (msg_a, msg_b, msg_a, msg_b, msg_a):
+        assert c1.receive(m)
+    for m in (msg_b, msg_a):
+        assert c2.receive(m)
+    assert np.array_equal(c1.fused(), c2.fused())
+    assert c1.duplicates > 0
+    expect = np.clip(own_q(a) + own_q(b), -L_CLAMP, L_CLAMP)
+    assert np.allclose(c1.fused(), expect, atol=1e-6)
+
+
+def test_relay_does_not_double_count():
+    """A -> B -> C and A -> C directly: C counts A's evidence once."""
+    a, b, c = scanned(0, 2.0, 2.0), scanned(1, 6.0, 2.0), MapFusion(2, ARENA, budget_bytes=10**5)
+    ma = a.outgoing(1.0)
+    assert b.receive(ma)
+    mb = b.outgoing(1.0)               # b relays a's tiles along with its own
+    c.receive(mb)
+    c.receive(ma)
+    c.receive(b.outgoing(2.0))         # round-robin refresh: everything again
+    expect = np.clip(own_q(a) + own_q(b), -L_CLAMP, L_CLAMP)
+    assert np.allclose(c.fused(), expect, atol=1e-6)
+
+
+def test_newer_version_replaces_older():
+    a = scanned(0, 2.0, 2.0)
+    c = MapFusion(2, ARENA, budget_bytes=10**5)
+    c.receive(a.outgoing(1.0))
+    a.integrate_scan(2.0, 2.0, [1.25] * 8, 4.0, 0.25, 2.0)    # more evidence, new versions
+    c.receive(a.outgoing(5.0))
+    assert np.allclose(c.fused(), np.clip(own_q(a), -L_CLAMP, L_CLAMP), atol=1e-6)
+
+
+def test_budget_bounds_each_broadcast():
+    f = scanned(0, 4.0, 4.0, budget=200)
+    tile_rec = HEADER.size + 64
+    for t in range(5):
+        out = f.outgoing(1.0 + t)
+        assert len(out) <= max(200, tile_rec)
+
+
+def test_lossy_line_gossip_converges_to_sum_of_sources():
+    """4 agents on a line (only neighbours hear each other), 30 % loss, small budget: after a
+    while every agent's fused map is the sum of all four own layers."""
+    rng = stream(1, "fusion-test")
+    pos = [(1.5, 2.0), (3.5, 6.0), (5.5, 2.0), (6.5, 6.5)]
+    fs = [scanned(i, *p, budget=300) for i, p in enumerate(pos)]
+    for r in range(400):
+        out = [f.outgoing(1.0 + r * 0.1) for f in fs]
+        for i, f in enumerate(fs):
+            for k in (i - 1, i + 1):
+                if 0 <= k < 4 and out[k] and rng.random() > 0.3:
+                    f.receive(out[k])
+    expect = np.clip(sum(own_q(f) for f in fs), -L_CLAMP, L_CLAMP)
+    for f in fs:
+        assert np.allclose(f.fused(), np.clip(f.own.L - own_q(f) + expect, -L_CLAMP, L_CLAMP),
+                           atol=Q), f.me
+
+
+def test_bad_input_is_rejected_and_counted():
+    a = scanned(0, 2.0, 2.0)
+    good = a.outgoing(1.0)
+    c = MapFusion(2, ARENA)
+    bad = [None, "text", good[:3], good[:HEADER.size + 5], HEADER.pack(0, 60000, 1) + b"x" * 64]
+    for b in bad:
+        assert c.receive(b) is False
+    assert c.rejected == len(bad)
+    assert np.count_nonzero(c.fused()) == 0
+    assert c.apply(0, 0, 1, b"short") is False and c.rejected == len(bad) + 1
+    assert c.receive(good) and np.count_nonzero(c.fused()) > 0
+
+
+def test_report_round_trips_for_scoring():
+    from world.mapping import score_map, truth_labels
+    f = scanned(0, 4.0, 4.0)
+    rep = f.report()["map"]
+    lab = truth_labels(ARENA, [], 0.5)
+    s = score_map(rep, lab)
+    assert s is not None and 0.0 < s["observed_fraction"] <= 1.0
+    assert s["error"] is not None and s["error"] <= 0.2
+    assert score_map({**rep, "nx": 3}, lab) is None
+    assert math.isclose(rep["q"], Q)
