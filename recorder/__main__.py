@@ -89,6 +89,9 @@ def main(argv=None) -> int:
         return 2
     except BrokenPipeError:
         return 0
+    except (OSError, ValueError) as e:     # unwritable output, bad arguments: one line
+        print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
+        return 2
 
 
 def _run(args) -> int:
@@ -114,6 +117,8 @@ def _run(args) -> int:
             print(json.dumps(rep, indent=1))
         else:
             print_info(rep)
+        if not rep["complete"]:
+            print(f"warning: {rep['status']}", file=sys.stderr)
         return 0
     if args.verb == "recover":
         from recorder.recover import recover

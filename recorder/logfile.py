@@ -1,8 +1,9 @@
 """Reading a recording back, whole or broken: one sequential pass in file (= receive) order.
 
 A recorder that was SIGKILLed leaves no summary section and maybe half a chunk at the end.
-This reader does not need the summary: it walks the records from the start, validating chunk
-CRCs, and stops at the first record it cannot read, saying where and why (``problem``).
+This reader does not need the summary: it walks the records from the start, validating each
+chunk's CRC (a corrupt chunk is skipped whole and named), and stops at the first record it
+cannot read, saying where and why (``problem``).
 Everything in complete chunks before that point is readable; ``recover`` writes it into a
 valid file. Anything that is not MCAP at all is a ``LogError`` with a one-line reason.
 """
@@ -15,8 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
 
-from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import (Attachment, Channel, Chunk, Footer, Header, Message, Metadata,
+                          Schema)
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -61,34 +63,56 @@ class Log:
         self.complete = False
         self.problem: str | None = None
         self.header: Header | None = None
+        self.skipped_chunks: list[str] = []
+        self.orphans = 0            # messages whose channel record was lost with a bad chunk
 
     # -- the one pass
     def records(self) -> Iterator:
         self.problem = None
+        self.skipped_chunks = []
+        self.orphans = 0
         with open(self.path, "rb") as f:
-            reader = StreamReader(f, validate_crcs=True, record_size_limit=1 << 30)
+            reader = StreamReader(f, validate_crcs=False, emit_chunks=True,
+                                  record_size_limit=1 << 30)
             it = iter(reader.records)
             while True:
                 try:
                     rec = next(it)
                 except StopIteration:
                     break
-                except Exception as e:   # truncated, corrupt chunk, bad CRC, bad zstd ...
+                except Exception as e:   # truncated, garbage record framing ...
                     at = f.tell()
                     self.problem = (f"unreadable after byte {at} of {self.size} "
                                     f"({type(e).__name__}: {str(e)[:120] or 'truncated'})")
                     break
-                if isinstance(rec, Schema):
-                    self.schemas[rec.id] = rec
-                elif isinstance(rec, Channel):
-                    self.channels[rec.id] = rec
-                elif isinstance(rec, Metadata):
-                    self.metadata[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Header):
-                    self.header = rec
-                elif isinstance(rec, Footer):
-                    self.complete = True
-                yield rec
+                if isinstance(rec, Chunk):
+                    try:                 # a chunk that fails its CRC or zstd is skipped whole
+                        inner = breakup_chunk(rec, validate_crc=True)
+                    except Exception as e:
+                        self.skipped_chunks.append(
+                            f"chunk of {rec.message_start_time}..{rec.message_end_time} ns "
+                            f"({type(e).__name__})")
+                        continue
+                    for r in inner:
+                        yield from self._take(r)
+                    continue
+                yield from self._take(rec)
+        if self.skipped_chunks and not self.problem:
+            self.problem = (f"{len(self.skipped_chunks)} corrupt chunk(s) skipped: "
+                            + "; ".join(self.skipped_chunks[:3]))
+
+    def _take(self, rec) -> Iterator:
+        if isinstance(rec, Schema):
+            self.schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            self.channels[rec.id] = rec
+        elif isinstance(rec, Metadata):
+            self.metadata[rec.name] = dict(rec.metadata)
+        elif isinstance(rec, Header):
+            self.header = rec
+        elif isinstance(rec, Footer):
+            self.complete = True
+        yield rec
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[Entry]:
         """Messages in file order, optionally only those whose channel topic is in ``topics``."""
@@ -97,7 +121,8 @@ class Log:
         for rec in self.records():
             if isinstance(rec, Message):
                 ch = chans.get(rec.channel_id)
-                if ch is None:
+                if ch is None:          # its channel was defined in a skipped chunk
+                    self.orphans += 1
                     continue
                 if want is None or ch.topic in want:
                     yield Entry(ch.topic, rec.log_time, rec.publish_time, rec.sequence, rec.data)
@@ -133,6 +158,10 @@ class Log:
     def status_line(self) -> str:
         if self.complete and not self.problem:
             return "complete"
+        if self.complete:
+            return (f"DAMAGED: {self.problem}"
+                    + (f"; {self.orphans} messages on channels defined there were dropped"
+                       if self.orphans else ""))
         why = self.problem or "no footer"
         return (f"INCOMPLETE: the recorder did not finish this file; {why}; everything up to "
                 f"the last complete chunk was read (python -m recorder recover FILE -o FIXED)")

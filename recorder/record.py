@@ -187,6 +187,9 @@ class McapLog:
         for k, v in (extra or {}).items():
             meta[k] = v if isinstance(v, str) else json.dumps(v)
         self.w.add_metadata("recording", meta)
+        now = time.time_ns()        # the account as a file too (and an attachment group, so
+        self.w.add_attachment(now, now, "recording.json", "application/json",   # validators
+                              json.dumps(acc, indent=1).encode())  # find no empty summary group)
         self.w.finish()
         self._f.close()
         acc["file_bytes"] = self.path.stat().st_size

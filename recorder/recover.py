@@ -7,20 +7,22 @@ new file with a summary section (ids are remapped; nothing is decoded or changed
 
 from __future__ import annotations
 
+import json
+import time
 from pathlib import Path
 
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
 from recorder import VERSION
-from recorder.logfile import Log
+from recorder.logfile import Log, LogError
 
 
 def recover(src: str | Path, dst: str | Path) -> dict:
     log = Log(src)
     dst = Path(dst)
     if dst.resolve() == Path(src).resolve():
-        raise ValueError("recover writes a new file: -o must differ from the input")
+        raise LogError(f"{dst}: recover writes a new file; -o must differ from the input")
     schema_map: dict[int, int] = {}
     chan_map: dict[int, int] = {}
     n = 0
@@ -46,5 +48,8 @@ def recover(src: str | Path, dst: str | Path) -> dict:
         report = {"source": str(src), "messages": n, "complete_source": log.complete,
                   "problem": log.problem or ""}
         w.add_metadata("recovered", {k: str(v) for k, v in report.items()})
+        now = time.time_ns()
+        w.add_attachment(now, now, "recovered.json", "application/json",
+                         json.dumps(report, indent=1).encode())
         w.finish()
     return report
