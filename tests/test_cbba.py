@@ -140,3 +140,33 @@ def test_wire_roundtrip_and_bad_input():
            {**d, "tasks": [[1, 2]]}, {**d, "st": [float("inf")]}]
     for b in bad:
         assert decode_msg(0, b) is None
+
+
+def test_late_tasks_rebid_matches_sequential_greedy_on_a_line():
+    """Tasks known by one agent each spread hop by hop; rebuilding the bundle on news makes
+    the converged assignment equal the centralized sequential greedy one (not worse)."""
+    for seed in range(3):
+        sts, pos, tasks, _ = simulate(10, 10, graph="line", seed=seed)
+        c = np.array([[math.dist(p, (t.x, t.y)) for t in tasks] for p in pos])
+        cost = sum(c[st.me, st.bundle[0]] for st in sts)
+        g, total = c.copy(), 0.0
+        for _ in range(10):
+            i, j = np.unravel_index(int(np.argmin(g)), g.shape)
+            total += c[i, j]
+            g[i, :], g[:, j] = np.inf, np.inf
+        assert cost == pytest.approx(total)
+
+
+def test_serviced_task_is_never_reauctioned():
+    from agent.cbba import mark_done
+    p = CbbaParams()
+    a, b = CbbaState(0, p), CbbaState(1, p)
+    t = Task(0, 5.0, 0.0)
+    a.learn([t])
+    build_bundle(a, (0.0, 0.0))          # a wins from 5 m away and services it
+    mark_done(a, 0)
+    b.learn([t])
+    step(b, (5.0, 0.0), [make_msg(a)], 1.0)   # b is now on top of the task: still a's
+    assert b.z[0] == 0 and b.bundle == []
+    step(a, (9.0, 9.0), [make_msg(b)], 2.0)   # news makes a replan: the done task stays
+    assert a.bundle == [0] and a.z[0] == 0
