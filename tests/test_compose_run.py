@@ -1,0 +1,311 @@
+"""compose with real processes: ``up`` on the local backend, and (as root) hosts as network
+namespaces joined by veth over real TCP, one router per host; a real link cut; TLS between
+hosts; ``ps``/``logs``; ``down`` leaves no process and no namespace, also after a failed up."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import ROOT, assert_no_orphans, pid_alive
+
+NETNS_OK = os.geteuid() == 0 and shutil.which("ip") is not None
+needs_netns = pytest.mark.skipif(not NETNS_OK, reason="needs root and iproute2")
+
+
+class Compose:
+    """Runs ``python -m compose`` with its state in the test's temp dir; on teardown brings
+    down every run it started (and deletes their namespaces) whatever happened."""
+
+    def __init__(self, tmp: Path):
+        self.tmp = tmp
+        self.dir = tmp / "compose"
+        self.env = {**os.environ, "SWARM_COMPOSE_DIR": str(self.dir), "PYTHONUNBUFFERED": "1"}
+        self.names: list[str] = []
+
+    def write(self, name: str, text: str) -> Path:
+        f = self.tmp / f"{name}.toml"
+        f.write_text(f'name = "{name}"\n' + text)
+        self.names.append(name)
+        return f
+
+    def run(self, *args, timeout: float = 90.0) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "compose", *map(str, args)], cwd=ROOT,
+                              env=self.env, capture_output=True, text=True, timeout=timeout)
+
+    def state(self, name: str) -> dict:
+        return json.loads((self.dir / name / "state.json").read_text())
+
+    def all_pids(self, name: str) -> list[int]:
+        st = self.state(name)
+        pids = [p["pid"] for p in st["procs"] if p.get("pid")]
+        for h in st["plan"]["hosts"]:
+            f = Path(st["run_dir"]) / "hosts" / h / "launcher.json"
+            if f.exists():
+                pids += [p for v in json.loads(f.read_text())["pids_ever"].values() for p in v]
+        return pids
+
+    def cleanup(self) -> None:
+        for name in self.names:
+            if not (self.dir / name / "state.json").exists():
+                continue
+            self.run("down", name, "--name", name, timeout=60)
+            st = self.state(name)
+            if st["backend"] == "netns":     # last resort: our own namespaces only
+                for ns in subprocess.run(["ip", "netns", "list"], capture_output=True,
+                                         text=True).stdout.split():
+                    if ns.startswith(st["prefix"] + "-"):
+                        subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+@pytest.fixture
+def compose(tmp_path):
+    c = Compose(tmp_path)
+    yield c
+    c.cleanup()
+
+
+def namespaces(prefix: str) -> list[str]:
+    out = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
+    return [line.split()[0] for line in out.splitlines() if line.startswith(prefix + "-")]
+
+
+# ------------------------------------------------------------------ local backend
+
+LOCAL = """
+[run]
+run = "cmp-local"
+seed = 3
+duration = 6.0
+[world]
+host = "a"
+[recorder]
+enabled = false
+[hosts.a]
+agents = 2
+[hosts.b]
+agents = 2
+"""
+
+
+def test_local_up_runs_the_swarm_and_writes_the_summary(compose):
+    f = compose.write("cmplocal", LOCAL)
+    summary = compose.tmp / "summary.json"
+    r = compose.run("up", f, "--summary", summary, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "all 4 agents alive" in r.stderr
+    s = json.loads(summary.read_text())
+    # the world's own summary, plus where everything ran
+    assert s["agents"] == 4 and s["run"] == "cmp-local" and s["agents_alive_end"] == 4
+    assert s["duration_s"] >= 5.9
+    assert s["order_parameter"]["steady_mean"] >= 0.95
+    c = s["compose"]
+    assert c["hosts"]["a"]["agents"] == [0, 1] and c["hosts"]["b"]["agents"] == [2, 3]
+    assert set(c["hosts"]["b"]["agent_pids"]) == {"2", "3"}
+    assert c["left_behind"] == [] and c["timing"]["agents_alive_s"] > 0
+    assert_no_orphans(compose.all_pids("cmplocal"))
+    # the run's secrets do not outlive it
+    assert not list((compose.dir / "cmplocal").rglob("*.cred"))
+    ps = compose.run("ps", f)
+    assert ps.returncode == 0 and "running" not in ps.stdout
+    assert "launcher-b" in ps.stdout and "agent-3" in ps.stdout
+    logs = compose.run("logs", f, "world", "-n", "0")
+    assert "world |" in logs.stdout and "summary written" in logs.stdout
+    bad = compose.run("logs", f, "agent-9")
+    assert bad.returncode == 1 and "no process 'agent-9'" in bad.stdout
+
+
+def test_failed_local_up_stops_everything(compose):
+    f = compose.write("cmpfail", LOCAL.replace("[hosts.b]\n", '[hosts.b]\npython = "/nonexistent/python3"\n'))
+    r = compose.run("up", f, timeout=120)
+    assert r.returncode == 1
+    assert "up failed" in r.stderr and "/nonexistent/python3" in r.stderr
+    st = compose.state("cmpfail")
+    assert st.get("down")
+    assert_no_orphans(compose.all_pids("cmpfail"))
+
+
+# ------------------------------------------------------------------ netns backend (root)
+
+THREE = """
+[run]
+run = "cmp-ns3"
+seed = 1
+duration = 14.0
+[run.radio]
+range = 6.0
+[network]
+subnet = "10.213.7.0/24"
+[world]
+host = "h0"
+[recorder]
+host = "h0"
+[hosts.h0]
+backend = "netns"
+[hosts.h1]
+backend = "netns"
+agents = 3
+link = { delay_ms = 5 }
+[hosts.h2]
+backend = "netns"
+agents = 3
+link = { delay_ms = 5 }
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.root
+@needs_netns
+def test_netns_three_hosts_link_cut_and_down(compose):
+    f = compose.write("cmpns3", THREE)
+    summary = compose.tmp / "summary.json"
+    r = compose.run("up", f, "-d", "--summary", summary, timeout=120)
+    assert r.returncode == 0, r.stderr
+    st = compose.state("cmpns3")
+    prefix = st["prefix"]
+    assert sorted(namespaces(prefix)) == sorted(f"{prefix}-{n}" for n in ("h0", "h1", "h2", "sw"))
+
+    ps = compose.run("ps", f).stdout
+    rows = {line.split()[0]: line.split() for line in ps.splitlines()[1:] if line and
+            not line.startswith("namespaces")}
+    for name in ("world", "launcher-h1", "launcher-h2", *(f"agent-{i}" for i in range(6))):
+        assert rows[name][-1] == "running", ps
+    assert rows["agent-4"][1] == "h2" and rows["launcher-h1"][2] == "netns"
+    # the agents of a host talk to that host's own router, not across the link
+    h1 = json.loads((Path(st["run_dir"]) / "hosts" / "h1" / "launcher.json").read_text())
+    assert h1["router"] == "tcp/127.0.0.1:7448"
+    # real TCP across the veth: the world host sees one connection per agent host
+    ss = subprocess.run(["ip", "netns", "exec", f"{prefix}-h0", "ss", "-tnH", "state",
+                         "established", "( sport = :7447 )"], capture_output=True, text=True).stdout
+    peers = {line.split()[-1].rsplit(":", 1)[0] for line in ss.splitlines() if line.strip()}
+    assert {"10.213.7.2", "10.213.7.3"} <= peers, ss
+
+    # cut h2's real link (its veth, switch side) for 3 s
+    time.sleep(1.5)
+    t_cut = time.time()
+    subprocess.run(["ip", "-n", f"{prefix}-sw", "link", "set", "h2", "down"], check=True)
+    time.sleep(3.0)
+    t_back = time.time()
+    subprocess.run(["ip", "-n", f"{prefix}-sw", "link", "set", "h2", "up"], check=True)
+    world_pid = next(p["pid"] for p in st["procs"] if p["name"] == "world")
+    deadline = time.monotonic() + 60
+    while pid_alive(world_pid):
+        assert time.monotonic() < deadline, "the world did not end its run"
+        time.sleep(0.2)
+    logs = compose.run("logs", f, "launcher-h2", "-n", "0").stdout
+    assert "launcher-h2 |" in logs and "3 agents on tcp/127.0.0.1:7448" in logs
+    pids = compose.all_pids("cmpns3")
+    r = compose.run("down", f, timeout=90)
+    assert r.returncode == 0 and "LEFT BEHIND" not in r.stderr, r.stderr
+
+    s = json.loads(summary.read_text())
+    ev = s["liveliness_events"]
+    gone = {e["agent"]: e["t"] - t_cut for e in ev if e["event"] == "down" and e["t"] > t_cut}
+    back = {e["agent"]: e["t"] - t_back for e in ev if e["event"] == "up" and e["t"] > t_back}
+    # h2's agents are seen gone within ~1 s (1 s lease), h1's never; all of h2 come back
+    assert set(gone) == {3, 4, 5}, ev
+    assert max(gone.values()) < 2.5, gone
+    assert set(back) == {3, 4, 5}, ev
+    # they kept running through the cut: one process each, never restarted
+    hosts = s["compose"]["hosts"]
+    assert all(len(v) == 1 for v in hosts["h2"]["agent_pids"].values())
+    # the swarm re-converges after the rejoin
+    late = [o for t, o in s["order_parameter"]["series"] if t >= s["duration_s"] - 3.0]
+    assert late and sum(late) / len(late) >= 0.9, s["order_parameter"]["series"]
+    assert s["agents_alive_end"] == 6
+
+    # the recording on h0 has traffic from both agent hosts, h2's also after the rejoin
+    from mcap.reader import make_reader
+    senders, after = set(), set()
+    with open(s["recording"]["path"], "rb") as fh:
+        for _, ch, m in make_reader(fh).iter_messages(topics=["/radio/tx"]):
+            i = json.loads(m.data)["id"]
+            senders.add(i)
+            if m.log_time / 1e9 > t_back + 2.0:
+                after.add(i)
+    assert senders == set(range(6)) and {3, 4, 5} <= after
+
+    # down: nothing left, no namespace, no secret
+    assert_no_orphans(pids)
+    assert namespaces(prefix) == []
+    assert not list((compose.dir / "cmpns3").rglob("*.cred"))
+    assert s["compose"]["left_behind"] == []
+    print(f"\n[compose] link cut: h2 gone after {max(gone.values()):.2f} s, back "
+          f"{max(back.values()):.2f} s after restore; late order {sum(late) / len(late):.3f}")
+
+
+TLS = """
+[run]
+run = "cmp-tls"
+seed = 2
+duration = 6.0
+[network]
+subnet = "10.213.8.0/24"
+tls = true
+[world]
+host = "h0"
+[recorder]
+enabled = false
+[hosts.h0]
+backend = "netns"
+agents = 1
+[hosts.h1]
+backend = "netns"
+agents = 3
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.root
+@needs_netns
+def test_netns_tls_between_hosts(compose):
+    f = compose.write("cmptls", TLS)
+    summary = compose.tmp / "summary.json"
+    r = compose.run("up", f, "--summary", summary, timeout=120)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(summary.read_text())
+    assert s["agents_alive_end"] == 4 and s["order_parameter"]["steady_mean"] >= 0.95
+    st = compose.state("cmptls")
+    launcher = json.loads((Path(st["run_dir"]) / "hosts" / "h1" / "launcher.json").read_text())
+    assert launcher["connect"] == ["tls/10.213.8.1:7447"]
+    world = next(p for p in st["procs"] if p["name"] == "world")
+    assert "tls/10.213.8.1:7447" in world["argv"]
+    # the run's private key is gone with the run; the CA certificate stays for review
+    assert not list((compose.dir / "cmptls" / "tls").glob("*.key"))
+    assert (compose.dir / "cmptls" / "tls" / "ca.pem").exists()
+    assert namespaces(st["prefix"]) == []
+    assert_no_orphans(compose.all_pids("cmptls"))
+
+
+@pytest.mark.root
+@needs_netns
+def test_failed_netns_up_leaves_no_namespace(compose):
+    f = compose.write("cmpnsfail", """
+[run]
+run = "cmp-nsfail"
+[network]
+subnet = "10.213.9.0/24"
+insecure = true
+[world]
+host = "h0"
+[recorder]
+enabled = false
+[hosts.h0]
+backend = "netns"
+[hosts.h1]
+backend = "netns"
+agents = 2
+python = "/nonexistent/python3"
+""")
+    r = compose.run("up", f, timeout=120)
+    assert r.returncode == 1 and "launcher-h1 exited" in r.stderr, r.stderr
+    st = compose.state("cmpnsfail")
+    assert namespaces(st["prefix"]) == []
+    assert_no_orphans(compose.all_pids("cmpnsfail"))
