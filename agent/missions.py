@@ -83,10 +83,13 @@ class Allocate:
             self.st = cbba.CbbaState(self.id, self._params(m))
         st = self.st
         sensed = v.sensed.get("tasks") if isinstance(v.sensed, dict) else None
-        if isinstance(sensed, list):
-            good = [t for t in sensed if isinstance(t, list) and len(t) == 4]
-            st.learn(cbba.decode_msg(self.id, {"ids": [], "y": [], "z": [], "sa": [], "st": [],
-                                               "tasks": good}).tasks if good else [])
+        if isinstance(sensed, list) and sensed:
+            got = cbba.decode_msg(self.id, {"ids": [], "y": [], "z": [], "sa": [], "st": [],
+                                            "tasks": sensed})
+            if got is None:
+                self.bad += 1              # malformed sensor reading: counted, ignored
+            else:
+                st.learn(got.tasks)
         msgs = []
         for n, payload in _new_heard(self.last_seq, v, "cbba"):
             msg = cbba.decode_msg(n.id, payload) if isinstance(payload, dict) else None

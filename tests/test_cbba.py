@@ -170,3 +170,18 @@ def test_serviced_task_is_never_reauctioned():
     assert b.z[0] == 0 and b.bundle == []
     step(a, (9.0, 9.0), [make_msg(b)], 2.0)   # news makes a replan: the done task stays
     assert a.bundle == [0] and a.z[0] == 0
+
+
+def test_allocate_shell_counts_malformed_input_and_never_crashes():
+    from types import SimpleNamespace as NS
+    from agent.missions import Allocate
+    from agent.neighbours import NeighbourTable
+    a = Allocate(0, np.random.default_rng(0))
+    m = NS(params={}, vmax=1.0)
+    readings = ([[0, 1.0, 2.0, 1.0]], [["x"]], [[1, 2]], "bad", [None], [[0, 1, 2, math.nan]])
+    for sensed in readings:
+        v = NS(mission=m, sensed={"tasks": sensed}, neighbours=NeighbourTable(0, 0.6),
+               x=0.0, y=0.0, now=1.0)
+        a.cbba_tick(v)
+    assert a.bad == 4 and list(a.st.tasks) == [0]
+    assert a.st.bundle == [0]
