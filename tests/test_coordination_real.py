@@ -1,0 +1,73 @@
+"""Stages 2 and 4 for real: world + agent processes + Zenoh over TCP, small fast scenarios.
+
+Allocation is checked from what crossed the bus (the world's radio tap and, independently,
+the MCAP recording's ``/radio/tx`` channel) and from truth (who physically serviced what),
+never from the agents' own reports. Mapping is scored by the world against the obstacle
+polygons, for every agent."""
+
+import math
+
+import pytest
+
+from conftest import assert_no_orphans, load_summary
+from world.tasks import claims_from_packets, score_claims
+
+pytestmark = pytest.mark.slow
+
+
+def recorded_claims(path):
+    from mcap.reader import make_reader
+    from recorder.wire import from_json
+    packets = []
+    with open(path, "rb") as f:
+        for _, ch, msg in make_reader(f).iter_messages(log_time_order=True):
+            if ch.topic.startswith("/radio/tx"):
+                d = from_json(msg.data)
+                packets.append((d["id"], d.get("ext")))
+    return claims_from_packets(packets), len(packets)
+
+
+@pytest.mark.timeout(150)
+def test_allocation_20pct_loss_all_claimed_no_double(procs, tmp_path):
+    mcap = tmp_path / "alloc.mcap"
+    p, summary, _, _ = procs.world("--agents", "6", "--scenario", "allocation",
+                                   "--radio-loss", "0.2", "--duration", "30",
+                                   "--record", str(mcap), "--insecure")
+    assert procs.wait(p, 120) == 0, procs.log(p)[-3000:]
+    s = load_summary(summary)
+    a = s["allocation"]
+    assert a["tasks"] == 6
+    assert a["claimed"] == 6 and a["double_assigned"] == 0, a
+    assert a["winner_lists_agree"], a
+    assert a["serviced"] == 6 and a["double_serviced"] == 0, a        # truth
+    assert a["serviced_by_claimant"] == 6, a
+    assert a["cost"] >= a["optimal_cost"] - 1e-6
+    # independent check from the recording: the last path each agent broadcast on radio/tx
+    claims, n = recorded_claims(mcap)
+    assert n > 100 and sorted(claims) == list(range(6))
+    tasks = [(x, y, 1.0) for x, y in a["task_xy"]]
+    rec = score_claims(tasks, {i: tuple(q) for i, q in enumerate(a["starts"])}, claims, 1)
+    assert rec["claimed"] == 6 and rec["double_assigned"] == 0, (rec, claims)
+    assert math.isclose(rec["cost"], a["cost"], abs_tol=0.05)     # summary rounds positions
+    assert s["radio"]["dropped_loss"] > 0                              # the loss was real
+    assert_no_orphans(s["agent_pids"])
+
+
+@pytest.mark.timeout(150)
+def test_mapping_fused_error_within_tolerance_for_every_agent(procs):
+    p, summary, _, _ = procs.world("--agents", "6", "--scenario", "mapping", "--duration", "20",
+                                   "--no-record", "--insecure")
+    assert procs.wait(p, 120) == 0, procs.log(p)[-3000:]
+    s = load_summary(summary)
+    m = s["mapping"]
+    assert m["agents_scored"] == 6, m
+    for i, a in m["per_agent"].items():
+        assert a["error"] is not None and a["error"] <= 0.05, (i, a)
+        assert a["observed_fraction"] >= 0.5, (i, a)
+        assert a["from_others_fraction"] >= 0.1, (i, a)   # fused: cells it never saw itself
+        if a["error_not_self"] is not None:
+            assert a["error_not_self"] <= 0.05, (i, a)
+    assert 0 < m["bytes_per_agent_s"] < 5000, m
+    # the fusion must beat mapping alone: every agent knows more than its own scans touched
+    assert min(a["observed_fraction"] for a in m["per_agent"].values()) > 0.5
+    assert_no_orphans(s["agent_pids"])
