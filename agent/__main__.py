@@ -26,6 +26,9 @@ def main(argv=None) -> int:
                    help="heading aggregator of the flock (default: the mission's, else mean)")
     p.add_argument("--F", type=int, default=None,
                    help="W-MSR: extreme neighbour headings dropped on each side")
+    p.add_argument("--noise", choices=("state", "actuation"), default=None,
+                   help="flock heading noise on the consensus state (Vicsek, default) or on "
+                        "the actuation only (agent/resilient.py: noise_choice)")
     p.add_argument("--byzantine", default=None,
                    choices=("fixed", "random", "drift", "collude", "position"),
                    help="chaos: broadcast lies with this strategy (agent/byzantine.py)")
@@ -39,7 +42,8 @@ def main(argv=None) -> int:
     from agent.node import AgentConfig, AgentNode
     cfg = AgentConfig(id=args.id, run=args.run, seed=args.seed, rate=args.rate, mode=args.mode,
                       neighbour_timeout=args.neighbour_timeout, lockstep=args.lockstep)
-    params = {k: v for k, v in (("consensus", args.consensus), ("F", args.F)) if v is not None}
+    params = {k: v for k, v in (("consensus", args.consensus), ("F", args.F),
+                                            ("noise", args.noise)) if v is not None}
     if params:
         cfg.extra["params"] = params
     if args.byzantine:

@@ -6,7 +6,8 @@ strategies are the lies W-MSR has to survive. Each is a pure, seeded function of
 local view; the agent process is otherwise normal (same id, same keys).
 
 - ``fixed``: a constant heading, set ``offset`` rad away from what its neighbours agree on
-  when it turns (a stubborn agent: under the plain mean every honest agent ends up there);
+  when it first hears them (a stubborn agent: under the plain mean every honest agent ends
+  up there);
 - ``random``: a fresh uniform heading every tick (noise injection);
 - ``drift``: starts at the neighbours' heading and turns ``rate`` rad/s away (slow poisoning);
 - ``collude``: every colluder pushes the same absolute heading ``value`` (the faults process
@@ -58,8 +59,10 @@ class Byzantine:
     def step(self, now: float, own: float, heard: list[float], x: float, y: float) -> Lie:
         """What to broadcast this tick, given the honest estimate ``own`` and what it heard."""
         if self.t0 is None:
+            if not heard and self.strategy in ("fixed", "drift"):
+                return Lie(own, x, y)   # nothing heard yet: wait to know what to oppose
             self.t0 = now
-            self.anchor = circular_mean([own, *heard], own)
+            self.anchor = circular_mean(heard, own)   # the neighbours' consensus
         s = self.strategy
         if s == "fixed":
             return Lie(wrap(self.anchor + self.offset), x, y)

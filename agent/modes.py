@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.consensus import vicsek_heading, wrap
-from agent.resilient import aggregate, consensus_choice, local_robustness, wmsr_trim
+from agent.consensus import wrap
+from agent.resilient import consensus_step
 from agent.neighbours import NeighbourTable
 from agent.planner import plan
 from agent.steering import clamp_speed, scan_repulsion
@@ -57,21 +57,15 @@ class Flock:
         eta = float(m.params.get("eta", 0.3))
         speed = float(m.params.get("speed", m.vmax))
         heard = [n.heading for n in v.neighbours.values()]
-        method, F = consensus_choice(m.params)
-        if method == "mean":
-            h = vicsek_heading(self.heading, heard, eta, v.rng)
-            trimmed = 0
-        else:   # resilient aggregators (issue 4): agent/resilient.py
-            trimmed = wmsr_trim(self.heading, heard, F)[1] if method == "wmsr" else 0
-            h = wrap(aggregate(self.heading, heard, method, F)
-                     + (v.rng.uniform(-eta / 2, eta / 2) if eta > 0 else 0.0))
-        self.robustness = {"consensus": method,
-                           **local_robustness(len(heard), F, trimmed).as_ext()}
+        # mean / W-MSR / median, noise on the state or the actuation (agent/resilient.py)
+        state, h, self.robustness = consensus_step(self.heading, heard, m.params, eta, v.rng)
         rx, ry = scan_repulsion(v.scan, self.SAFE)
-        if rx or ry:
-            dx, dy = math.cos(h) + self.PUSH * rx, math.sin(h) + self.PUSH * ry
-            h = math.atan2(dy, dx)
-        self.heading = wrap(h)
+        if rx or ry:      # the push bends the flown heading; with state noise (Vicsek) the
+            dx, dy = math.cos(h) + self.PUSH * rx, math.sin(h) + self.PUSH * ry   # state too,
+            h = math.atan2(dy, dx)                                   # so the flock turns together
+            if self.robustness.get("noise") == "state":
+                state = h
+        self.heading = wrap(state)
         vx, vy = clamp_speed(speed * math.cos(h), speed * math.sin(h), m.vmax)
         return Decision(vx, vy, self.heading)
 

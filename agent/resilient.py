@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass
 
 METHODS = ("mean", "wmsr", "median")
+NOISE = ("state", "actuation")
 
 
 def wrap(a: float) -> float:
@@ -94,6 +95,40 @@ class LocalRobustness:
 def local_robustness(degree: int, F: int, trimmed: int = 0) -> LocalRobustness:
     return LocalRobustness(degree=degree, F=F, trimmed=trimmed, ok=degree >= 2 * F + 1,
                            f_max=max(0, (degree - 1) // 2))
+
+
+def noise_choice(params: dict) -> str:
+    """Where the flock's heading noise ``eta`` acts: ``state`` (Vicsek: added to the shared
+    consensus value, the default) or ``actuation`` (the agent flies its consensus value plus
+    noise, but broadcasts and keeps the noise-free value). Bad values fall back to state."""
+    v = params.get("noise", "state") if isinstance(params, dict) else "state"
+    return v if v in NOISE else "state"
+
+
+def consensus_step(own: float, heard: list[float], params: dict, eta: float,
+                   rng) -> tuple[float, float, dict]:
+    """One flock heading update: (new consensus state, heading to fly, robustness report).
+
+    Why two noise placements: W-MSR keeps each honest value inside the hull of the honest
+    values it hears, but noise on the state widens that hull every tick and trimming F
+    values on the honest side biases the kept mean toward the liars, so with state noise a
+    stubborn liar still drags the swarm (measured: bench/chaos_milestones.py). With noise on
+    the actuation only, the shared state is exactly W-MSR's and the guarantee holds."""
+    method, F = consensus_choice(params)
+    noise = noise_choice(params)
+    trimmed = wmsr_trim(own, heard, F)[1] if method == "wmsr" else 0
+    report = {"consensus": method, "noise": noise,
+              **local_robustness(len(heard), F, trimmed).as_ext()}
+    if noise == "state" and method == "mean":
+        from agent.consensus import vicsek_heading      # the original Vicsek update
+        h = vicsek_heading(own, heard, eta, rng)
+        return h, h, report
+    state = aggregate(own, heard, method, F)
+    jitter = float(rng.uniform(-eta / 2, eta / 2)) if eta > 0 else 0.0
+    if noise == "state":
+        state = wrap(state + jitter)
+        return state, state, report
+    return wrap(state), wrap(state + jitter), report
 
 
 def consensus_choice(params: dict) -> tuple[str, int]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import signal
 import sys
 import tomllib
@@ -58,7 +59,8 @@ def main(argv=None) -> int:
         plan = parse(raw)
     except (PlanError, OSError, tomllib.TOMLDecodeError) as e:
         raise SystemExit(f"bad plan: {e}")
-    runner = FaultsRunner(plan, transport_from_args(args, role="client"), args.run)
+    cred_dir = os.path.dirname(os.path.abspath(args.credentials)) if args.credentials else None
+    runner = FaultsRunner(plan, transport_from_args(args, role="client"), args.run, cred_dir)
 
     def on_signal(signum, frame):
         runner.stop_event.set()

@@ -25,6 +25,7 @@ from mesh.rng import stream
 from mesh.transport import Credentials, Transport
 
 log = logging.getLogger("faults")
+SPOOF_SEQ = 2**50          # Status seq marking an impostor probe (real ones count from 1)
 OPS = {"crash": "kill", "hang": "stop", "restart": "respawn", "byzantine": "respawn"}
 
 
@@ -47,7 +48,8 @@ class RunClock:
 
 
 class FaultsRunner:
-    def __init__(self, plan: Plan, transport: Transport, run: str):
+    def __init__(self, plan: Plan, transport: Transport, run: str,
+                 cred_dir: str | None = None):
         self.plan = plan
         self.transport = transport
         self.keys = Keys(run)
@@ -61,7 +63,11 @@ class FaultsRunner:
         self.stop_event = threading.Event()
         self.log: list[dict] = []          # what was injected (also printed at the end)
         self._lock = threading.Lock()
+        self._pub_lock = threading.Lock()
+        self.cred_dir = cred_dir            # the run's credentials (impostor probes)
+        self.spoof_heard: set[int] = set()  # seq marks of spoof probes that got through
         self._pubs: dict[str, zenoh.Publisher] = {}
+        self.threads: list[threading.Thread] = []   # fuzz floods still running
 
     # ---------------------------------------------------------------- callbacks
     def _on_tel(self, sample) -> None:
@@ -90,6 +96,8 @@ class FaultsRunner:
             return
         with self._lock:
             self.headings[s.id] = s.heading
+            if s.seq >= SPOOF_SEQ:
+                self.spoof_heard.add(s.seq)
 
     def _on_summary(self, sample) -> None:
         self.done.set()
@@ -98,21 +106,28 @@ class FaultsRunner:
     def _put(self, key: str, data: bytes) -> None:
         pub = self._pubs.get(key)
         if pub is None:
-            pub = self._pubs[key] = self.session.declare_publisher(
-                key, congestion_control=zenoh.CongestionControl.BLOCK)
+            with self._pub_lock:          # the fuzz thread and the plan thread both publish
+                pub = self._pubs.get(key)
+                if pub is None:
+                    pub = self._pubs[key] = self.session.declare_publisher(
+                        key, congestion_control=zenoh.CongestionControl.BLOCK)
         pub.put(data)
 
+    def _next_seq(self) -> int:
+        with self._pub_lock:
+            self.seq += 1
+            return self.seq
+
     def control(self, op: str, agents: list[int], args: dict | None = None) -> None:
-        self.seq += 1
         target = "radio" if op == "radio" else "supervisor"
         self._put(self.keys.control(target), encode(Control(
-            seq=self.seq, t=time.time(), op=op, agents=list(agents), args=args or {},
+            seq=self._next_seq(), t=time.time(), op=op, agents=list(agents), args=args or {},
             origin="faults")))
 
     def event(self, kind: str, agents: list[int], args: dict, phase: str = "start") -> None:
-        self.seq += 1
         self._put(self.keys.fault_event, encode(FaultEvent(
-            seq=self.seq, t=time.time(), kind=kind, agents=list(agents), args=args, phase=phase)))
+            seq=self._next_seq(), t=time.time(), kind=kind, agents=list(agents), args=args,
+            phase=phase)))
         self.log.append({"kind": kind, "agents": list(agents), "phase": phase,
                          "run_t": round(self.clock.now(time.time()) or 0.0, 3), **{
                              k: v for k, v in args.items() if k in ("strategy", "sent", "refused")}})
@@ -147,6 +162,9 @@ class FaultsRunner:
                     else:
                         pending += item() or []
                 self.stop_event.wait(0.02)
+            for th in self.threads:       # a flood ends by itself, on stop or at the summary
+                while th.is_alive():
+                    th.join(0.1)
             log.warning("plan done: %d injections", len(self.log))
             self.done.wait(timeout=1.0)
             return 0
@@ -208,8 +226,10 @@ class FaultsRunner:
         elif f.kind == "fuzz":
             self.event("fuzz", [], {"messages": f.messages, "rate": f.rate,
                                     "targets": list(f.targets)})
-            threading.Thread(target=self._fuzz, args=(f, step_no), daemon=True,
-                             name="fuzz").start()
+            th = threading.Thread(target=self._fuzz, args=(f, step_no), daemon=True,
+                                  name="fuzz")
+            th.start()
+            self.threads.append(th)
         elif f.kind == "impostor":
             self._impostor()
         return later
@@ -258,8 +278,11 @@ class FaultsRunner:
 
     # ---------------------------------------------------------------- impostors
     def _impostor(self) -> None:
-        """Try to join without credentials, with a wrong password and as an unknown user; on
-        a bus that lets one in, try to speak as agent 0. Counts refusals."""
+        """Probe the door: join without credentials, with a wrong password and as an unknown
+        user (each must be refused: ``refused``); then, holding a real agent's credentials
+        (a compromised agent, if the run's credentials directory is at hand), speak as
+        another agent and read ground truth. The router has no counter to ask, so this
+        probe counts what it saw: a spoof the faults session did not hear is ``dropped``."""
         ep = self.transport.connect
         tries = [None, Credentials("agent-0", "wrong-password"),
                  Credentials("mallory", "guess")]
@@ -278,7 +301,43 @@ class FaultsRunner:
                 time.sleep(0.1)
             finally:
                 s.close()
-        self.event("impostor", [], {"attempts": len(tries), "refused": refused,
-                                    "accepted": accepted}, phase="start")
-        self.event("impostor", [], {"attempts": len(tries), "refused": refused,
-                                    "accepted": accepted}, phase="end")
+        args = {"attempts": len(tries), "refused": refused, "accepted": accepted}
+        args.update(self._spoof_probe())
+        self.event("impostor", [], args, phase="start")
+        self.event("impostor", [], args, phase="end")
+
+    def _spoof_probe(self) -> dict:
+        """As agent ``me`` (its real credentials): put a Status as agent ``other`` on
+        other's key, and subscribe to ground truth. Returns counts (empty without creds)."""
+        import os
+        with self._lock:
+            alive = sorted(self.alive)
+        if not self.cred_dir or len(alive) < 2:
+            return {}
+        me, other = alive[0], alive[1]
+        path = os.path.join(self.cred_dir, f"agent-{me}.cred")
+        if not os.path.exists(path):
+            return {}
+        t = Transport(mode="client", connect=list(self.transport.connect),
+                      credentials=Credentials.load(path))
+        try:
+            s = t.open(retry_s=2.0)
+        except ConnectionError:
+            return {"spoof_attempts": 0, "spoof_error": "agent credentials refused"}
+        truth = []
+        mark = SPOOF_SEQ + self._next_seq()
+        try:
+            sub = s.declare_subscriber(self.keys.truth, lambda smp: truth.append(1))
+            for _ in range(5):
+                s.put(self.keys.status(other), encode(Status(
+                    id=other, seq=mark, t=time.time(), neighbours=[], rejected={}, lat_ms=[],
+                    heading=3.0)))
+                time.sleep(0.1)
+            time.sleep(0.5)
+            sub.undeclare()
+        finally:
+            s.close()
+        with self._lock:
+            heard = mark in self.spoof_heard
+        return {"spoof_as": [me, other], "spoof_attempts": 1,
+                "spoof_dropped": 0 if heard else 1, "truth_heard": len(truth)}

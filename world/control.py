@@ -134,11 +134,15 @@ class ChaosControl:
         self.malicious_since: float | None = None
         self.extra_args: dict[int, list[str]] = {}
         self.drops: dict[tuple[int, int], list[float]] = {}
-        self.unauthorized = 0
+        self.unauthorized = 0                    # joins refused (reported by the prober)
+        self.spoofed_at_router = 0               # spoofs the router dropped (by the prober)
+        self.fuzz_sent = 0                       # malformed messages the floods sent
         self.honest_series: list[tuple[float, float]] = []
+        self.heading_series: list[tuple[float, float]] = []   # honest circular-mean heading
         self.heading_at_onset: float | None = None
         self.honest_heading: float | None = None
         self.reported_heading: float | None = None
+        self.liar_reported: dict[int, float] = {}
         self._last_series = -1e9
         self._last_scan = 0.0
         self._lock = threading.Lock()
@@ -226,9 +230,10 @@ class ChaosControl:
             if len(self.events) < 10_000:
                 self.events.append(to_dict(ev))
             if ev.kind == "impostor" and ev.phase == "end":
-                r = ev.args.get("refused", 0)
-                if isinstance(r, int) and 0 <= r < 1_000_000:
-                    self.unauthorized += r
+                self.unauthorized += _count(ev.args.get("refused"))
+                self.spoofed_at_router += _count(ev.args.get("spoof_dropped"))
+            if ev.kind == "fuzz" and ev.phase == "end":
+                self.fuzz_sent += _count(ev.args.get("sent"))
 
     # ---------------------------------------------------------------- each tick (main thread)
     def tick(self, world, snap) -> None:
@@ -247,10 +252,14 @@ class ChaosControl:
             moving = vel[sp > 0.05] if len(vel) else vel
             h = circ_mean(math.atan2(v[1], v[0]) for v in moving)
             self.honest_heading = h
+            if h is not None:
+                self.heading_series.append((round(world.sim_t, 3), round(h, 4)))
             if self.malicious and self.heading_at_onset is None and h is not None:
                 self.heading_at_onset = h
             with world._lock:
                 reported = [s.heading for i, s in world.status.items() if i not in self.malicious]
+                self.liar_reported = {i: round(s.heading, 4) for i, s in world.status.items()
+                                      if i in self.malicious}
             self.reported_heading = circ_mean(reported)
 
     def _execute(self, world, c: Control) -> None:
@@ -328,12 +337,15 @@ class ChaosControl:
         with self._lock:
             events = list(self.events)
             unauthorized = self.unauthorized
+            spoofed_router = self.spoofed_at_router
+            fuzz_sent = self.fuzz_sent
         summary["faults"] = {
             "events": events,
             "executed": self.executed,
             "radio_effects": self.radio_effects,
             "detected": detection(self.executed, live, self.drops),
             "requests": self.requests,
+            "fuzz_sent": fuzz_sent,
         }
         n_ids = range(world.n)
         honest = [i for i in n_ids if i not in self.malicious and i in world.alive]
@@ -343,6 +355,7 @@ class ChaosControl:
             "final": series[-1][1] if series else None,
             "steady_mean": steady_mean(series),
             "series": series,
+            "heading_series": self.heading_series,
         }
         if self.malicious:
             shift = None
@@ -355,6 +368,7 @@ class ChaosControl:
                 "honest_heading_final": _r(self.honest_heading),
                 "heading_shift_rad": shift,
                 "reported_heading_final": _r(self.reported_heading),
+                "liars_reported_final": {str(i): h for i, h in self.liar_reported.items()},
             }
         robust = [s.ext.get("robust") for i, s in statuses.items()
                   if i not in self.malicious and isinstance(s.ext, dict)
@@ -368,16 +382,17 @@ class ChaosControl:
                 "agents_locally_ok": sum(1 for r in robust if r.get("ok")),
                 "agents_reporting": len(robust),
             }
-        self._rejections(summary, unauthorized)
+        self._rejections(summary, unauthorized, spoofed_router)
         for sub in self.subs:
             try:
                 sub.undeclare()
             except Exception:
                 pass
 
-    def _rejections(self, summary: dict, unauthorized: int) -> None:
+    def _rejections(self, summary: dict, unauthorized: int, spoofed_router: int = 0) -> None:
         """Add totals by reason to ``summary['rejected']``: ``malformed`` (every decode
-        failure), ``spoofed``, ``unauthorized`` (refused impostors), ``overflow``."""
+        failure), ``spoofed`` (sender id not the key's, caught by a receiver, plus spoofs the
+        router dropped), ``unauthorized`` (refused joins), ``overflow`` (inbox full)."""
         rej = summary.setdefault("rejected", {})
         world_r = rej.get("world", {}) or {}
         agents_r = rej.get("agents", {}) or {}
@@ -385,10 +400,16 @@ class ChaosControl:
         def total(*names):
             return sum(int(d.get(k, 0)) for d in (world_r, agents_r) for k in names)
         rej["malformed"] = total(*DECODE_FAILS)
-        rej["spoofed"] = total("spoofed")
+        rej["spoofed"] = total("spoofed") + spoofed_router
+        rej["spoofed_at_router"] = spoofed_router
         rej["unauthorized"] = total("unauthorized") + unauthorized
         rej["overflow"] = total("overflow")
         rej["total"] = rej["malformed"] + rej["spoofed"] + rej["unauthorized"] + rej["overflow"]
+
+
+def _count(x) -> int:
+    """A count from a (never trusted) fault event: a small non-negative int, else 0."""
+    return x if isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 10**9 else 0
 
 
 def _r(x):
