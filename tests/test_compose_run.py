@@ -309,3 +309,47 @@ python = "/nonexistent/python3"
     st = compose.state("cmpnsfail")
     assert namespaces(st["prefix"]) == []
     assert_no_orphans(compose.all_pids("cmpnsfail"))
+
+
+@pytest.mark.root
+@needs_netns
+def test_remote_agents_without_compose(procs, tmp_path):
+    """The documented path without compose: a world waiting with --no-spawn on all addresses,
+    agents started by hand on another (namespace) host with their credential file."""
+    import uuid
+
+    from compose import netns
+    from compose.plan import resolve
+    plan = resolve({"world": {"host": "h0"}, "network": {"subnet": "10.213.10.0/24"},
+                    "hosts": {"h0": {"backend": "netns"}, "h1": {"backend": "netns", "agents": 2}}})
+    prefix = f"swc-{uuid.uuid4().hex[:6]}"
+    netns.apply(plan, prefix)
+    try:
+        creds = tmp_path / "creds"
+        summary = tmp_path / "summary.json"
+        # procs.start runs sys.executable: it execs `ip netns exec NS python ...` in place
+        wrap = lambda ns, args: procs.start(["-c", "import os,sys; os.execvp('ip', sys.argv[1:])",
+                                             "ip", "netns", "exec", f"{prefix}-{ns}",
+                                             sys.executable, *args], name=ns)
+        world = wrap("h0", ["-m", "world", "--agents", "2", "--no-spawn", "--listen",
+                            "tcp/0.0.0.0:7447", "--run", "cmp-remote", "--duration", "4",
+                            "--credentials-dir", str(creds), "--no-record", "--no-progress",
+                            "--summary", str(summary)])
+        deadline = time.monotonic() + 30
+        while not (creds / "agent-1.cred").exists():
+            assert time.monotonic() < deadline and world.poll() is None, procs.log(world)
+            time.sleep(0.05)
+        agents = [wrap("h1", ["-m", "agent", "--id", str(i), "--connect", "tcp/10.213.10.1:7447",
+                              "--run", "cmp-remote", "--credentials", str(creds / f"agent-{i}.cred")])
+                  for i in range(2)]
+        assert procs.wait(world, 60) == 0, procs.log(world)
+        s = json.loads(summary.read_text())
+        assert s["agents_alive_end"] == 2 and s["duration_s"] >= 3.9
+        assert {e["agent"] for e in s["liveliness_events"] if e["event"] == "up"} == {0, 1}
+        assert s["radio"]["delivered"] > 0
+        for a in agents:
+            assert a.poll() is None or a.returncode == 0, procs.log(a)
+    finally:
+        procs.cleanup()
+        netns.teardown(prefix)
+    assert namespaces(prefix) == []
