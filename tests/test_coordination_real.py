@@ -69,3 +69,23 @@ def test_mapping_fused_error_within_tolerance_for_every_agent(procs):
             assert a["error_not_self"] <= 0.05, (i, a)
     assert 0 < m["bytes_per_agent_s"] < 5000, m
     assert_no_orphans(s["agent_pids"])
+
+
+@pytest.mark.timeout(150)
+def test_coverage_beats_random_search(procs, tmp_path):
+    """Stage 3 on a small arena: 4 agents from one corner reach 95 % (truth) in less than
+    random search's 3.0 T0, deciding from what they saw and heard only."""
+    sc = tmp_path / "cov_small.toml"
+    sc.write_text('name = "cov_small"\narena = [10.0, 10.0]\nspawn = [0.5, 0.5, 3.0, 3.0]\n'
+                  'mode = "cover"\nspeed = 1.0\nradio_range = 6.0\neta = 0.0\n'
+                  'duration = 45.0\n[params]\nsensor_r = 1.0\ncell = 0.5\n'
+                  'stop_at_coverage = 0.95\n')
+    p, summary, _, _ = procs.world("--agents", "4", "--scenario", str(sc), "--no-record",
+                                   "--insecure")
+    assert procs.wait(p, 120) == 0, procs.log(p)[-3000:]
+    s = load_summary(summary)
+    c = s["coverage"]
+    assert math.isclose(c["floor_s"], 100.0 / (4 * 1.0 * 2 * 1.0), rel_tol=1e-6)
+    assert c["time_to_95_s"] is not None and c["fraction"] >= 0.95, c
+    assert c["time_to_95_over_floor"] < 3.0, c
+    assert_no_orphans(s["agent_pids"])
