@@ -1,7 +1,7 @@
 """Sequence-gap accounting per sender: how many messages a stream skipped on the way to us.
 
 A sender numbers its messages 1, 2, 3, ...; a jump from 5 to 8 is two messages the recorder
-never saw (lost on the network or dropped by congestion control). A number that goes back is
+never saw, and a stream whose first message we see is 7 began with six we missed (lost on the network or dropped by congestion control). A number that goes back is
 either a restart (the sender came back and counts from 1 again: counted as a restart, not a
 loss) or a duplicate/out-of-order arrival. Pure bookkeeping, no I/O.
 """
@@ -25,12 +25,16 @@ class GapTracker:
     def __init__(self):
         self.streams: dict[tuple[str, object], StreamCount] = {}
 
-    def observe(self, stream: str, sender, seq: int) -> int:
-        """Take one sequence number; returns how many were skipped just before it."""
+    def observe(self, stream: str, sender, seq: int, from_one: bool = True) -> int:
+        """Take one sequence number; returns how many were skipped just before it.
+        ``from_one``: the sender numbers this stream from 1, so a first number above 1 means
+        we missed its beginning (not so for numbers that are someone else's clock)."""
         s = self.streams.get((stream, sender))
         if s is None:
-            self.streams[(stream, sender)] = StreamCount(first=seq, last=seq, received=1)
-            return 0
+            head = max(0, seq - 1) if from_one else 0
+            self.streams[(stream, sender)] = StreamCount(first=seq, last=seq, received=1,
+                                                         gaps=head)
+            return head
         s.received += 1
         if seq == s.last + 1:
             s.last = seq

@@ -13,7 +13,7 @@ import sys
 
 from recorder.gaps import GapTracker
 from recorder.logfile import Log
-from recorder.wire import ALIVE_TOPIC, RAW_TOPIC, SEQ_STREAMS
+from recorder.wire import ALIVE_TOPIC, NOT_FROM_ONE, RAW_TOPIC, SEQ_STREAMS
 
 FAULT_TOPIC = "/faults/event"
 
@@ -50,7 +50,7 @@ def info(path: str) -> dict:
                     sender = d.get("id")
                     if isinstance(sender, int):
                         agents.add(sender)
-                gaps.observe(e.topic, sender, e.sequence)
+                gaps.observe(e.topic, sender, e.sequence, e.topic not in NOT_FROM_ONE)
         elif e.topic == ALIVE_TOPIC:
             d = json.loads(e.data)
             alive[d.get("event", "up")] = alive.get(d.get("event", "up"), 0) + 1

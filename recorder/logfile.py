@@ -97,6 +97,9 @@ class Log:
                         yield from self._take(r)
                     continue
                 yield from self._take(rec)
+        if self.header is None:
+            raise LogError(f"{self.path}: no MCAP header after the magic bytes "
+                           f"({self.problem or 'nothing readable'}): not a recording")
         if self.skipped_chunks and not self.problem:
             self.problem = (f"{len(self.skipped_chunks)} corrupt chunk(s) skipped: "
                             + "; ".join(self.skipped_chunks[:3]))

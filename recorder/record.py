@@ -11,9 +11,10 @@ recorder never slows the swarm down; a writer thread decodes each message with t
 key family's channel (log_time = receive time, publish_time = the sender's ``t``, sequence =
 the sender's ``seq``), accounts sequence gaps per sender, builds the Foxglove scene from truth
 and closes a chunk at least every ``flush_every`` seconds, so a SIGKILL loses at most that
-much. Once subscribed it declares the ``recorder/alive`` token (the world waits for it before
-it starts agents) and publishes its running account on ``recorder/stats`` about once a second
-and once more, ``final``, when the file is complete.
+much. Once subscribed it publishes a first account on ``recorder/stats`` (the world waits for
+one with its file's path before it starts agents: a token alone could be another recorder's)
+and declares the ``recorder/alive`` token; then the account about once a second, and once
+more, ``final``, when the file is complete.
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ from recorder import VERSION
 from recorder import scene as scene_mod
 from recorder.gaps import GapTracker
 from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC, SCENE_TOPIC,
-                           SEQ_STREAMS, family, json_schema, message_json)
+                           SEQ_STREAMS, NOT_FROM_ONE, family, json_schema, message_json)
 
 log = logging.getLogger("recorder")
 MAX_QUEUE = 4_000_000        # messages waiting for the writer before we must drop (and count)
@@ -135,7 +136,7 @@ class McapLog:
         self._add(ch, topic, t_ns, message_json(msg, extra), pub_ns, seq)
         if topic in SEQ_STREAMS and seq:
             sender = getattr(msg, "id", None) if SEQ_STREAMS[topic] else None
-            self.gaps.observe(topic, sender, seq)
+            self.gaps.observe(topic, sender, seq, topic not in NOT_FROM_ONE)
         if cls is Truth:
             self._scene(t_ns, msg)
         elif cls is ArenaInfo and self.arena is None:
@@ -275,6 +276,8 @@ class Recorder:
         alive = session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
                                                         history=True)
         pub = session.declare_publisher(keys.recorder_stats)
+        self._account = mlog.account(self.lost)
+        self._publish(pub, 0, final=False)      # "subscribed": the world waits for its path
         token = session.liveliness().declare_token(keys.recorder_alive)
         log.info("recording %s to %s", keys.all, self.path)
         seq = 0

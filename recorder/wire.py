@@ -15,6 +15,7 @@ import base64
 import dataclasses
 import json
 
+import mesh.messages  # noqa: F401  (registers every message kind with the codec)
 from mesh.codec import encode, kinds
 
 RAW_TOPIC = "/raw"          # undecodable messages, kept byte for byte
@@ -25,6 +26,10 @@ SCENE_TOPIC = "/scene"      # foxglove.SceneUpdate built from truth + arena
 # the sender is named. radio/rx is not here: its gaps are the radio's losses, not ours.
 SEQ_STREAMS = {"/radio/tx": "id", "/agent/cmd": "id", "/agent/status": "id",
                "/agent/obs": "id", "/world/truth": None}
+# Obs carry the world's tick number, not a count of the agent's own readings: an agent that
+# joins late starts above 1 (no gap), and one that was down for a while jumps (counted as a
+# gap, though nothing was lost: read obs gaps next to the liveliness changes).
+NOT_FROM_ONE = {"/agent/obs"}
 
 
 def family(key: str, run_prefix: str) -> tuple[str, int | None, str]:

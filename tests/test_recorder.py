@@ -257,7 +257,7 @@ def test_render_png_and_gif(run):
     from PIL import Image
     with Image.open(png) as im:
         assert im.format == "PNG" and im.size[0] > 800 and im.size[1] > 400
-        assert len(set(im.convert("L").getdata())) > 20       # a picture, not a blank
+        assert len(im.convert("L").getcolors(1 << 16) or []) > 20      # a picture, not a blank
     with Image.open(gif) as im:
         assert im.format == "GIF" and im.n_frames >= DURATION * 3 - 2
 

@@ -3,8 +3,9 @@ up in the summary.
 
 ``python -m world`` records by default (``--no-record`` turns it off). At start this starts
 ``python -m recorder record`` as a child process (it gets SIGTERM if the world dies, so it
-still finishes its file), waits for the recorder's liveliness token -- it declares it once
-subscribed -- and only then lets the world spawn agents, so the recording holds every message
+still finishes its file), waits for the recorder's first account on ``recorder/stats`` with
+this file's path -- it sends it once subscribed; the ``recorder/alive`` token could be another
+recorder's -- and only then lets the world spawn agents, so the recording holds every message
 of the run. Each second it publishes the arena and the resolved config (``ArenaInfo``) for
 the recording's scene and metadata. At the end, after the world has published its summary,
 it stops the recorder with SIGTERM, waits for the file to be complete, and puts the
@@ -86,13 +87,12 @@ class Recording:
         except CodecError as e:
             log.warning("bad recorder stats: %s", e)
             return
+        if s.path != str(self.path):        # another recorder on the same run
+            return
         self.stats = s
+        self._ready.set()                   # our recorder is subscribed
         if s.final:
             self._final.set()
-
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
-            self._ready.set()
 
     def _arena(self, world) -> None:
         cfg = json.loads(json.dumps(world.resolved_config(), default=str))
@@ -109,9 +109,7 @@ class Recording:
     # -- hooks
     def start(self, world) -> None:
         keys, session = world.keys, world.session
-        self._subs = [session.declare_subscriber(keys.recorder_stats, self._on_stats),
-                      session.liveliness().declare_subscriber(keys.recorder_alive,
-                                                              self._on_token, history=True)]
+        self._subs = [session.declare_subscriber(keys.recorder_stats, self._on_stats)]
         ep = world.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
         log_dir = getattr(world.supervisor, "log_dir", None)
         out = open(Path(log_dir) / "recorder.log", "ab") if log_dir else subprocess.DEVNULL
