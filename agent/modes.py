@@ -116,6 +116,8 @@ MODES = {"flock": Flock, "goto": GoTo, "idle": Idle}
 from agent.missions import COORDINATION_MODES  # noqa: E402  (they use View/Decision above)
 MODES.update(COORDINATION_MODES)
 
-# collision avoidance (issue 7): ORCA to the goal, and the no-avoidance baseline
+# collision avoidance (issue 7): ORCA to the goal, the no-avoidance baseline, and the drone of
+# the centralized-planner baseline (tracks the reference the world uplinks)
 from agent.orca import Direct, OrcaMode  # noqa: E402
-MODES.update({"orca": OrcaMode, "direct": Direct})
+from agent.central import CentralTrack  # noqa: E402
+MODES.update({"orca": OrcaMode, "direct": Direct, "central": CentralTrack})

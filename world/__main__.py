@@ -26,6 +26,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radio-delay-ms", type=float, default=None)
     p.add_argument("--radio-jitter-ms", type=float, default=None)
     p.add_argument("--eta", type=float, default=None, help="heading noise width, rad")
+    p.add_argument("--mode", default=None,
+                   help="override the scenario's agent behaviour, e.g. on antipodal/crossing/"
+                        "dense: direct (no-avoidance baseline) or central (the centralized "
+                        "prioritized planner baseline: the world plans, agents only track)")
     p.add_argument("--rate", type=float, default=20.0, help="agent control / sensor rate in Hz")
     p.add_argument("--run", default="main", help="run id (namespaces every key)")
     p.add_argument("--summary", default=None, metavar="PATH", help="write the summary JSON here")
@@ -61,6 +65,8 @@ def main(argv=None) -> int:
     sc = Scenario.load(args.scenario)
     if args.eta is not None:
         sc.eta = args.eta
+    if args.mode is not None:
+        sc.mode = args.mode
     radio = RadioConfig(range=args.radio_range if args.radio_range is not None else sc.radio_range)
     for flag, attr in (("radio_loss", "base_loss"), ("radio_edge_loss", "edge_loss"),
                        ("radio_delay_ms", "delay_ms"), ("radio_jitter_ms", "jitter_ms")):

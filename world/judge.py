@@ -310,6 +310,47 @@ class Watch:
         self.completion_time: float | None = None
         self.first_arrival: dict[int, float] = {}
         self.stop_on_complete = bool(sc.params.get("stop_on_complete", True))
+        self._status_seq: dict[int, int] = {}
+        self.decision_reports: list[dict] = []   # agents' Status ext "orca" (1 Hz each)
+        self.orca_last: dict[int, dict] = {}
+
+    def _collect_status(self, world) -> None:
+        """Take each agent's newest ``orca`` self-report once (decision times measured in
+        the agent process)."""
+        with world._lock:
+            statuses = list(world.status.items())
+        for i, s in statuses:
+            if self._status_seq.get(i) == s.seq:
+                continue
+            self._status_seq[i] = s.seq
+            rep = s.ext.get("orca") if isinstance(s.ext, dict) else None
+            if isinstance(rep, dict):
+                self.orca_last[i] = rep
+                if rep.get("n_ms") and len(self.decision_reports) < 100000:
+                    self.decision_reports.append(rep)
+
+    def decision_summary(self) -> dict | None:
+        reps = self.decision_reports
+        if not reps:
+            return None
+
+        def num(r, k):
+            v = r.get(k)
+            return float(v) if isinstance(v, (int, float)) else None
+        p50 = sorted(x for x in (num(r, "ms_p50") for r in reps) if x is not None)
+        p99 = sorted(x for x in (num(r, "ms_p99") for r in reps) if x is not None)
+        mx = [x for x in (num(r, "ms_max") for r in reps) if x is not None]
+        dec = sum(int(r.get("decisions", 0)) for r in self.orca_last.values())
+        inf = sum(int(r.get("infeasible", 0)) for r in self.orca_last.values())
+        return {"what": "ORCA decision time in the agent processes, per 1 s Status report",
+                "p50_ms": round(p50[len(p50) // 2], 4) if p50 else None,
+                "p99_ms_median": round(p99[len(p99) // 2], 4) if p99 else None,
+                "p99_ms_worst_report": round(p99[-1], 4) if p99 else None,
+                "max_ms": round(max(mx), 4) if mx else None,
+                "max_neighbours": max(int(r.get("max_neighbours", 0))
+                                      for r in self.orca_last.values()) if self.orca_last else 0,
+                "decisions": dec, "infeasible": inf,
+                "reports": len(reps)}
 
     def on_step(self, world, dt: float) -> None:
         bodies = world.arena.bodies
@@ -320,6 +361,7 @@ class Watch:
         self.prev = {i: tuple(b.position) for i, b in bodies.items()}
 
     def on_tick(self, world, snap) -> None:
+        self._collect_status(world)
         goals = world.goals
         if not goals or self.completed:
             return
@@ -345,8 +387,15 @@ class Watch:
             {k: v for k, v in j.report().items() if k != "judge_events"})
         summary["collisions"]["counted_by"] = "judge (fcl continuous); agent_agent/agent_obstacle are pymunk contact begins"
         collisions = j.agent_agent + j.agent_obstacle
+        self._collect_status(world)
         arrivals = list(self.first_arrival.values())
+        sc = world.sc
+        bound = None
+        if world.goals and sc.speed > 0:
+            bound = max(math.dist(world.spawn[i], g) for i, g in enumerate(world.goals)
+                        if g is not None) / sc.speed
         summary["avoidance"] = {
+            "mode": sc.mode,
             "completed": self.completed,
             "completion_time_s": round(self.completion_time, 3) if self.completed else None,
             "min_separation": None if not math.isfinite(j.min_separation)
@@ -360,6 +409,8 @@ class Watch:
             "density_per_m2": round(world.n / (world.sc.arena[0] * world.sc.arena[1]), 5),
             "area_fraction": round(world.n * math.pi * world.phys.radius ** 2
                                    / (world.sc.arena[0] * world.sc.arena[1]), 5),
+            "straight_line_bound_s": round(bound, 3) if bound is not None else None,
+            "decision_ms": self.decision_summary(),
             "events": j.events[:200],
         }
 

@@ -73,6 +73,8 @@ class World:
         self.creds = None                 # mesh.security.CredentialSet when the bus is secure
         from world.judge import attach as attach_judge   # fcl collision judge (issue 7)
         self.on_start.append(attach_judge)
+        from world.central import install as install_central   # centralized baseline (7)
+        self.on_start.append(install_central)
         self.hooks_obs: list = []         # callables(world, id, snapshot index, snap) -> dict
                                           # merged into that agent's Obs.ext (extra sensors)
         self._lock = threading.Lock()
