@@ -132,7 +132,10 @@ def antipodal_ours(n: int, radius_circle: float, dt: float, horizon: float, step
     return np.array(track), goals
 
 
-def antipodal_rvo2(n: int, radius_circle: float, dt: float, horizon: float, steps: int):
+def antipodal_rvo2(n: int, radius_circle: float, dt: float, horizon: float, steps: int,
+                   keep_right: bool = False):
+    """RVO2 on the swap; preferred velocity as in RVO2's Circle example (goal-directed plus
+    a 1e-4 m/s random perturbation), or with our seeded keep-right bias instead."""
     import pyrvo
     sim = pyrvo.RVOSimulator(dt, 10.0, 10, horizon, 1.0, R, 1.0)
     starts = [(radius_circle * math.cos(2 * math.pi * i / n),
@@ -141,6 +144,7 @@ def antipodal_rvo2(n: int, radius_circle: float, dt: float, horizon: float, step
     for s in starts:
         sim.add_agent(s)
     rng = np.random.default_rng(0)
+    side = 0.05 * np.random.default_rng(0).uniform(0.5, 1.5, n)
     track = [np.array(starts)]
     for s in range(steps):
         for i in range(n):
@@ -150,8 +154,13 @@ def antipodal_rvo2(n: int, radius_circle: float, dt: float, horizon: float, step
             sp = min(1.0, d / dt) if d > 1e-9 else 0.0
             # RVO2's own Circle example: goal-directed plus a tiny random perturbation
             a, m = rng.uniform(0, 2 * math.pi), 1e-4 * rng.uniform()
-            sim.set_agent_pref_velocity(i, (sp * dx / max(d, 1e-9) + m * math.cos(a),
-                                            sp * dy / max(d, 1e-9) + m * math.sin(a)))
+            ux, uy = dx / max(d, 1e-9), dy / max(d, 1e-9)
+            if keep_right:
+                b = side[i] if d > 0.5 else 0.0
+                sim.set_agent_pref_velocity(i, (sp * ux + b * uy, sp * uy - b * ux))
+            else:
+                sim.set_agent_pref_velocity(i, (sp * ux + m * math.cos(a),
+                                                sp * uy + m * math.sin(a)))
         sim.do_step()
         P = np.array([sim.get_agent_position(i).to_tuple() for i in range(n)])
         track.append(P)
@@ -169,7 +178,7 @@ def path_stats(track, goals, dt):
     dmin = min(float(np.min(np.hypot(*(track[:, i] - track[:, j]).T)))
                for i in range(n) for j in range(i + 1, n))
     completed = all(d is not None for d in done)
-    return {"completion_s": round(max(done) * dt, 2) if completed else None,
+    return {"completion_s": round(max(done) * dt, 2) if completed else "-",
             "mean_path_over_straight": round(float(np.mean(np.divide(length, straight))), 3),
             "min_centre_dist_m": round(dmin, 3)}
 
@@ -217,12 +226,13 @@ def main(argv=None) -> int:
         print(f"  {n:3d} {'ours (agent/orca.py core)':28s} {str(st['completion_s']):>12s} "
               f"{st['mean_path_over_straight']:14.3f} {st['min_centre_dist_m']:13.3f}")
         if rvo is not None:
-            tr, g = antipodal_rvo2(n, rc, 0.1, 2.0, 1200)
-            st = path_stats(tr, g, 0.1)
-            print(f"  {n:3d} {'RVO2 (pyrvo)':28s} {str(st['completion_s']):>12s} "
-                  f"{st['mean_path_over_straight']:14.3f} {st['min_centre_dist_m']:13.3f}")
+            for kr, who in ((False, "RVO2, its 1e-4 perturbation"), (True, "RVO2 + our keep-right")):
+                tr, g = antipodal_rvo2(n, rc, 0.1, 2.0, 1200, keep_right=kr)
+                st = path_stats(tr, g, 0.1)
+                print(f"  {n:3d} {who:28s} {str(st['completion_s']):>12s} "
+                      f"{st['mean_path_over_straight']:14.3f} {st['min_centre_dist_m']:13.3f}")
     print(f"  (straight line {2 * 8.5:.1f} m at 1 m/s = {2 * 8.5:.1f} s; contact below "
-          f"{2 * R:.2f} m)")
+          f"{2 * R:.2f} m; completion '-' = not all at their goals within 120 s)")
     return 0
 
 
