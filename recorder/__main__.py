@@ -33,6 +33,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     r.add_argument("--flush-every", type=float, default=0.5,
                    help="close a chunk at least this often, in s (bounds what a crash loses)")
+    r.add_argument("--validate", action="store_true",
+                   help="check every value with the mesh codec (default: structure only; "
+                        "about half the throughput)")
     add_transport_args(r, role="client")
 
     i = sub.add_parser("info", help="what is in a recording")
@@ -99,7 +102,7 @@ def _run(args) -> int:
         from recorder.record import Recorder, default_path
         path = args.output or default_path(args.run)
         rec = Recorder(args.run, path, transport_from_args(args, role="client"),
-                       flush_every=args.flush_every)
+                       flush_every=args.flush_every, validate=args.validate)
 
         def on_signal(signum, frame):
             rec.stop_event.set()

@@ -6,9 +6,10 @@ without Python's GIL: a Python callback would wait for the GIL on Zenoh's receiv
 stall the socket and make the world's router drop express/DROP messages on their way to us
 (that was the "gaps" of early runs: real loss, 106 of 37k messages in a 12-agent run). A
 receiver thread moves ``(receive time, key, bytes)`` from that channel to a queue, so the
-recorder never slows the swarm down; a writer thread decodes each message with the mesh codec
-(what it rejects is counted and kept byte for byte on ``/raw``), writes it as JSON on its
-key family's channel (log_time = receive time, publish_time = the sender's ``t``, sequence =
+recorder never slows the swarm down; a writer thread decodes each message (its structure by
+default: values are kept as sent, since receivers validate them and a replay must feed them
+the same; ``--validate`` applies the full mesh codec), keeps what it rejects byte for byte
+on ``/raw`` and counts it, writes the rest as JSON on its key family's channel (log_time = receive time, publish_time = the sender's ``t``, sequence =
 the sender's ``seq``), accounts sequence gaps per sender, builds the Foxglove scene from truth
 and closes a chunk at least every ``flush_every`` seconds, so a SIGKILL loses at most that
 much. Once subscribed it publishes a first account on ``recorder/stats`` (the world waits for
@@ -39,7 +40,8 @@ from recorder import VERSION
 from recorder import scene as scene_mod
 from recorder.gaps import GapTracker
 from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC, SCENE_TOPIC,
-                           SEQ_STREAMS, NOT_FROM_ONE, family, json_schema, message_json)
+                           SEQ_STREAMS, NOT_FROM_ONE, family, fields_json, json_schema,
+                           structural_decode)
 
 log = logging.getLogger("recorder")
 MAX_QUEUE = 4_000_000        # messages waiting for the writer before we must drop (and count)
@@ -51,7 +53,7 @@ class McapLog:
     """The writing side: channels per (family, kind), JSON messages, time-bounded chunks."""
 
     def __init__(self, path: Path, run: str, flush_every: float = 0.5,
-                 chunk_bytes: int = 2 * 1024 * 1024):
+                 chunk_bytes: int = 2 * 1024 * 1024, validate: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.run = run
@@ -60,6 +62,7 @@ class McapLog:
         self.w = Writer(self._f, compression=CompressionType.ZSTD, chunk_size=chunk_bytes)
         self.w.start(profile="", library=f"swarm-mesh recorder {VERSION}")
         self.flush_every = flush_every
+        self.validate = validate            # full value checks (mesh codec), ~2x slower
         self._last_flush = time.monotonic()
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
@@ -107,36 +110,54 @@ class McapLog:
             fam = self._families[key] = family(key, self.prefix)
         topic, ident, rest = fam
         self.bytes_in += len(data)
-        try:
-            msg = decode(data)
-        except CodecError as e:
-            self.rejected[e.reason] = self.rejected.get(e.reason, 0) + 1
-            ch = self._channel(RAW_TOPIC, "raw", "swarm.Raw", RAW_SCHEMA)
-            payload = json.dumps({"key": rest, "reason": e.reason, "detail": e.detail[:200],
-                                  "data": base64.b64encode(data).decode()}).encode()
-            self._add(ch, RAW_TOPIC, t_ns, payload, t_ns, 0)
-            return
-        cls = type(msg)
-        ch = self._channels.get((topic, cls.KIND))
         extra = None
-        if ident is not None:
-            if topic == "/radio/rx":
-                extra = {"receiver": ident}
-            elif "id" not in cls.FIELDS:
-                extra = {"agent": ident}
+        try:
+            if self.validate:           # the full mesh codec: values too
+                msg = decode(data)
+                cls, f = type(msg), {n: getattr(msg, n) for n in type(msg).FIELDS}
+            else:
+                cls, f = structural_decode(data)
+            if ident is not None:
+                if topic == "/radio/rx":
+                    extra = {"receiver": ident}
+                elif "id" not in cls.SPEC:
+                    extra = {"agent": ident}
+                elif f.get("id") != ident:
+                    extra = {"key_id": ident}       # says another id than its key
+            payload = fields_json(cls, f, extra)
+        except (CodecError, ValueError) as e:
+            reason = e.reason if isinstance(e, CodecError) else "nonfinite"
+            self.rejected[reason] = self.rejected.get(reason, 0) + 1
+            ch = self._channel(RAW_TOPIC, "raw", "swarm.Raw", RAW_SCHEMA)
+            raw = json.dumps({"key": rest, "reason": reason,
+                              "detail": getattr(e, "detail", str(e))[:200],
+                              "data": base64.b64encode(data).decode()}).encode()
+            self._add(ch, RAW_TOPIC, t_ns, raw, t_ns, 0)
+            return
+        ch = self._channels.get((topic, cls.KIND))
         if ch is None:
             spec = {"receiver": {"type": "integer"}} if topic == "/radio/rx" else (
-                {"agent": {"type": "integer"}} if extra else None)
+                {"agent": {"type": "integer"}} if ident is not None and "id" not in cls.SPEC
+                else {"key_id": {"type": "integer"}} if ident is not None else None)
             ch = self._channel(topic, cls.KIND, f"swarm.{cls.__name__}", json_schema(cls, spec))
-        sent_t = getattr(msg, "t", None)
-        if sent_t is None:
-            sent_t = getattr(msg, "now", None)
-        pub_ns = int(sent_t * 1e9) if sent_t is not None else t_ns
-        seq = getattr(msg, "seq", 0) or 0
-        self._add(ch, topic, t_ns, message_json(msg, extra), pub_ns, seq)
-        if topic in SEQ_STREAMS and seq:
-            sender = getattr(msg, "id", None) if SEQ_STREAMS[topic] else None
+        sent_t = f.get("t", f.get("now"))
+        try:
+            pub_ns = int(sent_t * 1e9) if sent_t is not None else t_ns
+            seq = int(f.get("seq") or 0)
+        except (TypeError, ValueError, OverflowError):
+            pub_ns, seq = t_ns, 0
+        self._add(ch, topic, t_ns, payload, pub_ns, seq)
+        if seq and topic in SEQ_STREAMS:
+            sender = f.get("id") if SEQ_STREAMS[topic] else None
             self.gaps.observe(topic, sender, seq, topic not in NOT_FROM_ONE)
+        if cls is Truth or cls is ArenaInfo or cls is Summary:
+            try:
+                self._special(t_ns, cls(**f))
+            except Exception as e:       # odd values in a well-formed message: keep going
+                log.warning("no scene/metadata from %s: %s", cls.__name__, e)
+
+    def _special(self, t_ns: int, msg) -> None:
+        cls = type(msg)
         if cls is Truth:
             self._scene(t_ns, msg)
         elif cls is ArenaInfo and self.arena is None:
@@ -201,12 +222,13 @@ class Recorder:
     """The process shell: session, subscriptions, queue, writer thread, stats."""
 
     def __init__(self, run: str, path: str | Path, transport: Transport,
-                 flush_every: float = 0.5, grace: float = 0.3):
+                 flush_every: float = 0.5, grace: float = 0.3, validate: bool = False):
         self.keys = Keys(run)
         self.path = Path(path)
         self.transport = transport
         self.flush_every = flush_every
         self.grace = grace
+        self.validate = validate
         self.q: collections.deque = collections.deque()
         self.lost = 0
         self.stop_event = threading.Event()
@@ -265,7 +287,7 @@ class Recorder:
     def run(self, duration: float | None = None) -> dict:
         keys = self.keys
         session = self.transport.open(retry_s=30.0)
-        mlog = McapLog(self.path, keys.run, self.flush_every)
+        mlog = McapLog(self.path, keys.run, self.flush_every, validate=self.validate)
         writer = threading.Thread(target=self._writer, args=(mlog,), name="mcap-writer",
                                   daemon=True)
         writer.start()

@@ -15,8 +15,13 @@ import base64
 import dataclasses
 import json
 
+import msgpack
+
 import mesh.messages  # noqa: F401  (registers every message kind with the codec)
-from mesh.codec import encode, kinds
+from mesh import PROTOCOL_VERSION
+from mesh.codec import MAX_MESSAGE_BYTES, CodecError, encode, kinds
+
+_KINDS = kinds()
 
 RAW_TOPIC = "/raw"          # undecodable messages, kept byte for byte
 ALIVE_TOPIC = "/alive"      # liveliness changes (agent up / down)
@@ -44,6 +49,50 @@ def family(key: str, run_prefix: str) -> tuple[str, int | None, str]:
         else:
             named.append(p)
     return "/" + "/".join(named), ident, rest
+
+
+def structural_decode(data: bytes) -> tuple[type, dict]:
+    """``(message class, fields)`` of a bus message, checking its structure only: msgpack,
+    protocol version, known kind, known field names, required fields present. Values are
+    kept as sent (receivers validate them; a replay must feed them the same values), which
+    makes this about twice as fast as ``mesh.codec.decode``. Raises ``CodecError``."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise CodecError("oversize", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
+    try:
+        d = msgpack.unpackb(data, raw=False, strict_map_key=True)
+    except Exception as e:
+        raise CodecError("malformed", f"not msgpack: {type(e).__name__}") from None
+    if not isinstance(d, dict):
+        raise CodecError("malformed", "top level must be a map")
+    if d.pop("v", None) != PROTOCOL_VERSION:
+        raise CodecError("version", "wrong or missing protocol version")
+    kind = d.pop("k", None)
+    cls = _KINDS.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise CodecError("kind", f"unknown kind {str(kind)[:40]!r}")
+    spec = cls.SPEC
+    for name in d:
+        if name not in spec:
+            raise CodecError("schema", f"unknown field {str(name)[:40]!r} in {kind}")
+    if not cls.REQUIRED <= d.keys():
+        raise CodecError("schema", f"{kind} lacks {sorted(cls.REQUIRED - d.keys())}")
+    return cls, d
+
+
+def fields_json(cls, fields: dict, extra: dict | None = None) -> bytes:
+    """JSON of a structurally decoded message, like ``message_json``. ValueError if a value
+    cannot be JSON (NaN, infinity): the caller keeps such a message raw."""
+    d = {"k": cls.KIND, **fields}
+    if extra:
+        d.update(extra)
+    try:
+        return _dumps(d)
+    except TypeError:       # bytes somewhere
+        return _dumps(_jsonable(d))
+
+
+def _dumps(d) -> bytes:
+    return json.dumps(d, separators=(",", ":"), allow_nan=False).encode()
 
 
 def _jsonable(x):
