@@ -35,6 +35,7 @@ def metrics_from_log(path: str) -> dict:
     hits_aa = hits_ao = 0
     last_sim_t = None
     truths = 0
+    truth_gaps, last_truth_seq = 0, 0
     tx: list[tuple[int, int]] = []            # (sender, seq) in receive order
     rx: list[tuple[int, int]] = []
     alive: dict[int, bool] = {}
@@ -51,6 +52,9 @@ def metrics_from_log(path: str) -> dict:
         elif t == "/world/truth":
             d = json.loads(e.data)
             truths += 1
+            if d["seq"] != last_truth_seq + 1:
+                truth_gaps += max(0, d["seq"] - last_truth_seq - 1)
+            last_truth_seq = d["seq"]
             if r is None and arena is not None:
                 r = arena["radio_range"]
             vel = np.column_stack([d["vx"], d["vy"]]) if d["ids"] else np.zeros((0, 2))
@@ -81,6 +85,9 @@ def metrics_from_log(path: str) -> dict:
     notes = []
     if log.problem or not log.complete:
         notes.append(log.status_line())
+    if truth_gaps:
+        notes.append(f"{truth_gaps} world/truth messages are missing from the log: the order "
+                     f"parameter, degree and collision counts cannot all match")
     if arena is None:
         notes.append("no world/arena in the log: radio range unknown, no degree")
     cfg = (arena or {}).get("config", {})

@@ -24,8 +24,6 @@ import subprocess
 import sys
 import time
 
-import zenoh
-
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Cmd, Heartbeat, ReplayOut, ReplayStep

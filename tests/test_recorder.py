@@ -12,7 +12,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import pytest
 import zenoh
@@ -388,3 +387,32 @@ def test_compare_flags_mismatches():
                    {"radio": {"sent": 11, "mean_degree": 2.0}, "x": [1, 2]})
     got = {r["key"]: r["match"] for r in rows}
     assert got == {"radio.sent": False, "radio.mean_degree": True, "x": True}
+
+
+def test_mcap_log_keeps_messages_exactly_and_rejects_raw(tmp_path):
+    from recorder.record import McapLog
+    path = tmp_path / "unit.mcap"
+    m = McapLog(path, "u1")
+    hb = Heartbeat(id=3, seq=1, t=100.0, x=1.0, y=2.0, vx=0.0, vy=0.0, heading=0.5)
+    spoof = Cmd(id=5, seq=1, t=100.0, vx=0.1, vy=0.0)
+    nan = Cmd(id=2, seq=2, t=100.0, vx=float("nan"), vy=0.0)
+    truth = Truth(seq=1, t=100.0, sim_t=0.05, ids=[3], x=[1.0], y=[2.0], vx=[0.1], vy=[0.0])
+    m.write(1_000, "swarm/u1/radio/tx/3", encode(hb))
+    m.write(2_000, "swarm/u1/agent/2/cmd", encode(spoof))
+    m.write(3_000, "swarm/u1/agent/2/cmd", b"\x93garbage")
+    m.write(4_000, "swarm/u1/agent/2/cmd", encode(nan))
+    m.write(5_000, "swarm/u1/world/truth", encode(truth))
+    m.write(6_000, "swarm/u1/radio/tx/3", encode(Heartbeat(**{**vars(hb), "seq": 4})))
+    acc = m.finish(lost=0)
+    assert acc["rejected_by_reason"] == {"malformed": 1, "nonfinite": 1}
+    assert acc["gaps"] == 2 and acc["streams"]["/radio/tx"]["gaps"] == 2
+    lg = Log(path)
+    got = [(e.topic, e.log_time, e.sequence, e.json()) for e in lg.messages()]
+    assert lg.complete and not lg.problem
+    topics = [t for t, *_ in got]
+    assert topics == ["/radio/tx", "/agent/cmd", "/raw", "/raw", "/world/truth", "/scene",
+                      "/radio/tx"]
+    assert to_wire(got[0][3]) == encode(hb) and got[0][2] == 1
+    assert got[1][3]["key_id"] == 2 and key_for("/agent/cmd", got[1][3]) == "agent/2/cmd"
+    assert {got[2][3]["reason"], got[3][3]["reason"]} == {"malformed", "nonfinite"}
+    assert lg.meta_json("recording", "gaps") == 2
