@@ -288,12 +288,16 @@ class OrcaMode:
     the agent process (p50/p99/max ms): the world puts it into the summary.
     """
 
-    MARGIN = 0.2        # m: GPS noise (2 x 0.05 m sigma) plus tracking lag
-    HORIZON = 2.5       # s
+    # tuned on dense (seeds 0-2) and antipodal-24 in an in-process replica of the world
+    # (pymunk, noise, 50 ms delay, 10 % loss): margin 0.2 / horizon 2.5 kept 0.33 m gaps but
+    # took 1.4x longer on dense (agents could not pass between two parked on their goals);
+    # 0.1 / 1.5 keeps >= 0.12 m gaps there and on antipodal-24
+    MARGIN = 0.1        # m: GPS noise (2 x 0.05 m sigma) plus tracking lag
+    HORIZON = 1.5       # s
     HORIZON_OBST = 1.0  # s
     STEP = 0.25         # s: overlap resolution at the motor's time constant, not 1/rate
     K = 10              # nearest neighbours considered
-    BIAS = 0.05         # m/s to the right of the goal direction
+    BIAS = 0.1          # m/s to the right of the goal direction
     ACCEL = 3.0         # m/s^2 for the stopping profile (the world's accel_max)
     MAX_AGE = 0.5       # s: older heartbeats are not extrapolated further than this
 

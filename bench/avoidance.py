@@ -103,11 +103,12 @@ def run_case(name: str, mode: str, args, tap: bool = False) -> dict:
             "--mode", mode, "--listen", f"tcp/127.0.0.1:{port}", "--run", run,
             "--summary", str(summary), "--no-record", "--no-progress", "--seed", str(args.seed),
             "--radio-loss", str(args.loss), "--radio-delay-ms", str(args.delay_ms),
-            "--duration", str(args.duration), "--credentials-dir", str(cred_dir)]
+            "--duration", str(args.direct_duration if mode == "direct" else args.duration),
+            "--credentials-dir", str(cred_dir)]
     t0 = time.monotonic()
     truth = TruthTap(port, run, cred_dir) if tap else None
-    p = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                       timeout=args.duration * 4 + 300)
+    # no timeout here: the wait for the shared lock can be long; the world ends itself
+    p = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     if truth is not None:
         truth.close()
     if p.returncode != 0 or not summary.exists():
@@ -242,6 +243,8 @@ def main(argv=None) -> int:
     p.add_argument("--loss", type=float, default=0.1, help="radio base loss probability")
     p.add_argument("--delay-ms", type=float, default=50.0, help="radio delay")
     p.add_argument("--duration", type=float, default=60.0, help="sim-time cap per run, s")
+    p.add_argument("--direct-duration", type=float, default=30.0,
+                   help="sim-time cap of the no-avoidance runs (they jam), s")
     p.add_argument("--lock", default="/tmp/swarm-heavy.lock",
                    help="flock file around each world run ('' for none)")
     p.add_argument("--plot", default=None, metavar="PNG",
