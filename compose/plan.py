@@ -65,6 +65,7 @@ class Host:
     ssh_port: int = 22
     identity: str = ""
     workdir: str = ""          # checkout of swarm-mesh on the remote host
+    ssh_options: list[str] = field(default_factory=list)   # extra ``-o KEY=VALUE`` for ssh
 
 
 @dataclass
@@ -120,7 +121,7 @@ _RUN_KEYS = {"scenario", "seed", "duration", "rate", "radio", "agent_args", "sta
              "run"}
 _RADIO_KEYS = {"range", "loss", "edge_loss", "delay_ms", "jitter_ms"}
 _HOST_KEYS = {"backend", "address", "python", "agents", "agent_ids", "link", "router_port",
-              "user", "ssh_port", "identity", "workdir"}
+              "user", "ssh_port", "identity", "workdir", "ssh_options"}
 _LINK_KEYS = {"delay_ms", "jitter_ms", "loss", "rate"}
 _TOP_KEYS = {"name", "run", "network", "world", "recorder", "faults", "hosts"}
 
@@ -271,6 +272,14 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
                 raise PlanError(f"{where}.address: bad host address {addr!r}")
             if h.user and not re.match(r"^[A-Za-z0-9_.\-]+$", h.user):
                 raise PlanError(f"{where}.user: bad user name {h.user!r}")
+            if h.workdir and not h.workdir.startswith("/"):
+                raise PlanError(f"{where}.workdir: {h.workdir!r} must be an absolute path on "
+                                f"the remote host (or left out for the login directory)")
+            h.ssh_options = _strlist(ht, "ssh_options", where)
+            for o in h.ssh_options:
+                if not re.match(r"^[A-Za-z]+=[^\s]+$", o):
+                    raise PlanError(f"{where}.ssh_options: bad option {o!r}: use 'Key=Value' "
+                                    f"(passed as ssh -o Key=Value)")
             h.router_port = h.router_port or LAUNCHER_PORT
         h.address = addr
         if "agents" in ht and "agent_ids" in ht:

@@ -26,7 +26,7 @@ from compose import netns, tlsgen
 from compose.launcher import die_with_parent
 from compose.plan import Plan
 from compose.specs import (Runtime, Spec, copy_argv, host_argv, kill_argv, process_specs,
-                           ssh_rm_argv)
+                           ssh_cat_argv, ssh_rm_argv)
 
 # where runs keep their state, logs and summaries (tests point it at a temp dir)
 RUNS = Path(os.environ.get("SWARM_COMPOSE_DIR", str(Path("runs") / "compose")))
@@ -405,6 +405,9 @@ def down(name: str, out=sys.stderr, quiet: bool = False) -> dict | None:
     remove_secrets(state)
     summary = None
     wsum = Path(state["run_dir"]) / "hosts" / state["plan"]["world_host"] / "world-summary.json"
+    wh = state["plan"]["hosts"][state["plan"]["world_host"]]
+    if wh["backend"] == "ssh":
+        fetch_remote(state, wh, "world-summary.json", wsum)
     if wsum.exists():
         summary = json.loads(wsum.read_text())
         summary["compose"] = compose_summary(state, killed_in_ns, left)
@@ -423,6 +426,22 @@ def down(name: str, out=sys.stderr, quiet: bool = False) -> dict | None:
         msg += f"; LEFT BEHIND pids {left} namespaces {ns_left}"
     print(f"[compose] {msg}", file=out)
     return summary
+
+
+def fetch_remote(state: dict, host: dict, name: str, dst: Path) -> bool:
+    """Copy a file of an ssh host's run dir here (the world's summary at ``down``)."""
+    from compose.plan import Host
+    h = Host(**{k: v for k, v in host.items() if k != "link"})
+    remote = f"{h.workdir or '.'}/runs/compose/{state['name']}/{h.name}/{name}"
+    try:
+        r = subprocess.run(ssh_cat_argv(h, remote), capture_output=True, timeout=30)
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    if r.returncode != 0 or not r.stdout:
+        return False
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    dst.write_bytes(r.stdout)
+    return True
 
 
 def group_members(leaders: list[int]) -> list[int]:

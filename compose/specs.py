@@ -176,6 +176,8 @@ def ssh_base(h: Host) -> list[str]:
            "-o", "ServerAliveCountMax=3", "-p", str(h.ssh_port)]
     if h.identity:
         cmd += ["-i", h.identity]
+    for o in h.ssh_options:
+        cmd += ["-o", o]
     return cmd + [f"{h.user}@{h.address}" if h.user else h.address]
 
 
@@ -209,3 +211,8 @@ def kill_argv(h: Host, pid: int, sig: str = "TERM") -> list[str]:
 def ssh_rm_argv(h: Host, paths: list[str]) -> list[str]:
     """Delete a run's secrets on a remote host at ``down``."""
     return ssh_base(h) + ["rm -rf " + " ".join(shlex.quote(p) for p in paths)]
+
+
+def ssh_cat_argv(h: Host, path: str) -> list[str]:
+    """Read a file of a remote host (the world's summary at ``down``)."""
+    return ssh_base(h) + ["cat " + shlex.quote(path)]

@@ -110,6 +110,12 @@ NETNS3 = {"world": {"host": "h0"},
      ["bad endpoint 'tcp/fe80::1:7447'"]),
     ({"world": {"host": "r"}, "hosts": {"r": {"backend": "ssh", "agents": 1, "address": "r1"}}},
      ["set [network] insecure = true for ssh worlds"]),
+    ({"world": {"host": "r"}, "network": {"insecure": True},
+      "hosts": {"r": {"backend": "ssh", "agents": 1, "address": "r1", "workdir": "swarm"}}},
+     ["workdir: 'swarm' must be an absolute path"]),
+    ({"world": {"host": "r"}, "network": {"insecure": True},
+      "hosts": {"r": {"backend": "ssh", "agents": 1, "address": "r1",
+                      "ssh_options": ["ProxyCommand=nc x 22; id"]}}}, ["ssh_options: bad option"]),
     ({"world": {"host": "a"}, "hosts": {"a": {"agents": 2, "agent_ids": [0, 1]}}},
      ["either agents = N or agent_ids", "not both"]),
     ({"world": {"host": "a"}, "hosts": {"a": {"agent_ids": [0, "1"]}}},
@@ -178,6 +184,12 @@ def test_example_three_hosts_resolves():
     assert [h.address for h in p.hosts.values()] == ["10.213.0.1", "10.213.0.2", "10.213.0.3"]
     assert p.world_endpoint() == "tcp/10.213.0.1:7447"
     assert p.hosts["h1"].link.delay_ms == 5 and not p.hosts["h0"].link.shaped
+
+
+@pytest.mark.parametrize("example", sorted((ROOT / "examples").glob("*.toml")), ids=lambda p: p.name)
+def test_every_example_is_a_valid_plan(example):
+    p = load(example)
+    assert p.n_agents > 0 and p.world_host in p.hosts
 
 
 def test_explicit_ids_and_counts_share_0_to_n():

@@ -54,7 +54,7 @@ class Compose:
 
     def cleanup(self) -> None:
         for name in self.names:
-            if not (self.dir / name / "state.json").exists():
+            if not (self.dir / name / "state.json").exists() or self.state(name).get("down"):
                 continue
             self.run("down", name, "--name", name, timeout=60)
             st = self.state(name)
@@ -350,6 +350,86 @@ def test_remote_agents_without_compose(procs, tmp_path):
         for a in agents:
             assert a.poll() is None or a.returncode == 0, procs.log(a)
     finally:
+        procs.cleanup()
+        netns.teardown(prefix)
+    assert namespaces(prefix) == []
+
+
+SSHD = shutil.which("sshd") or ("/usr/sbin/sshd" if os.path.exists("/usr/sbin/sshd") else None)
+
+
+@pytest.mark.slow
+@pytest.mark.root
+@needs_netns
+@pytest.mark.skipif(SSHD is None or shutil.which("ssh") is None, reason="needs sshd and ssh")
+def test_ssh_backend_for_real(procs, compose, tmp_path):
+    """The ssh backend against real sshds: two namespace hosts each run an sshd; compose runs
+    in a third and starts the world (TLS) on one and a launcher with 3 agents on the other
+    over ssh, copies the certificates by stdin, stops them with ssh kill at the end, fetches
+    the world's summary and deletes the remote secrets."""
+    import uuid
+
+    from compose import netns
+    from compose.plan import resolve
+    net = resolve({"world": {"host": "w"}, "network": {"subnet": "10.213.11.0/24"},
+                   "hosts": {"c": {"backend": "netns"}, "w": {"backend": "netns"},
+                             "r1": {"backend": "netns", "agents": 1}}})
+    prefix = f"swc-{uuid.uuid4().hex[:6]}"
+    key, hostkey = tmp_path / "id", tmp_path / "hostkey"
+    for k in (key, hostkey):
+        subprocess.run(["ssh-keygen", "-q", "-t", "ed25519", "-N", "", "-f", str(k)], check=True)
+    (tmp_path / "authorized_keys").write_text((tmp_path / "id.pub").read_text())
+    os.makedirs("/run/sshd", exist_ok=True)          # sshd's privilege separation dir
+    netns.apply(net, prefix)
+    wrap = lambda ns, args, name: procs.start(
+        ["-c", "import os,sys; os.execvp('ip', sys.argv[1:])", "ip", "netns", "exec",
+         f"{prefix}-{ns}", *args], name=name)
+    try:
+        for h in ("w", "r1"):
+            wrap(h, [SSHD, "-D", "-e", "-f", "/dev/null", "-o", f"ListenAddress={net.hosts[h].address}",
+                     "-o", f"HostKey={hostkey}", "-o", f"AuthorizedKeysFile={tmp_path}/authorized_keys",
+                     "-o", "StrictModes=no", "-o", "PidFile=none", "-o", "UsePAM=no",
+                     "-o", "PasswordAuthentication=no", "-o", "PermitRootLogin=prohibit-password"],
+                 f"sshd-{h}")
+        opts = '["StrictHostKeyChecking=no", "UserKnownHostsFile=/dev/null", "LogLevel=ERROR"]'
+        host = lambda h, extra="": (f'[hosts.{h}]\nbackend = "ssh"\naddress = "{net.hosts[h].address}"\n'
+                                    f'user = "root"\nidentity = "{key}"\npython = "{sys.executable}"\n'
+                                    f'workdir = "{tmp_path}/remote-{h}"\nssh_options = {opts}\n{extra}')
+        f = compose.write("cmpssh", '[run]\nrun = "cmp-ssh"\nseed = 5\nduration = 5.0\n'
+                          '[network]\ninsecure = true\ntls = true\n[world]\nhost = "w"\n'
+                          '[recorder]\nenabled = false\n' + host("w") + host("r1", "agents = 3\n"))
+        ssh_ok = ["ip", "netns", "exec", f"{prefix}-c", "ssh", "-o", "BatchMode=yes", "-o",
+                  "StrictHostKeyChecking=no", "-o", "UserKnownHostsFile=/dev/null", "-o",
+                  "LogLevel=ERROR", "-i", str(key)]
+        deadline = time.monotonic() + 20
+        for h in ("w", "r1"):
+            while subprocess.run(ssh_ok + [f"root@{net.hosts[h].address}", "true"],
+                                 capture_output=True, timeout=30).returncode != 0:
+                assert time.monotonic() < deadline, "sshd did not come up"
+                time.sleep(0.2)
+        summary = tmp_path / "summary.json"
+        t_up = time.monotonic()
+        r = subprocess.run(["ip", "netns", "exec", f"{prefix}-c", sys.executable, "-m", "compose",
+                            "up", str(f), "--summary", str(summary)], cwd=ROOT, env=compose.env,
+                           capture_output=True, text=True, timeout=120)
+        (tmp_path / "up.log").write_text(f"{time.monotonic() - t_up:.2f} s\n" + r.stderr)
+        assert r.returncode == 0, r.stderr
+        s = json.loads(summary.read_text())
+        assert s["agents_alive_end"] == 3 and s["run"] == "cmp-ssh"
+        st = compose.state("cmpssh")
+        remote = {p["name"]: p["remote_pid"] for p in st["procs"]}
+        assert remote["world"] and remote["launcher-r1"]
+        world_argv = next(p["argv"] for p in st["procs"] if p["name"] == "world")
+        assert world_argv[0] == "ssh" and "tls/0.0.0.0:7447" in world_argv[-1]
+        launcher = json.loads((tmp_path / "remote-r1" / "runs" / "compose" / "cmpssh" / "r1" /
+                               "launcher.json").read_text())
+        assert launcher["connect"] == ["tls/10.213.11.2:7447"]
+        agent_pids = [p for v in launcher["pids_ever"].values() for p in v]
+        assert_no_orphans([*remote.values(), *agent_pids])
+        # the remote world's TLS key went by stdin and is deleted with the run
+        assert not (tmp_path / "remote-w" / "runs" / "compose" / "cmpssh" / "w" / "tls").exists()
+    finally:
+        compose.cleanup()
         procs.cleanup()
         netns.teardown(prefix)
     assert namespaces(prefix) == []
