@@ -309,24 +309,34 @@ class OrcaMode:
         self.infeasible = 0
         self.decisions = 0
         self.max_neighbours = 0
-        self.ms: list[float] = []       # decision times since the last report
+        self.ms: list[float] = []       # decision wall times since the last report (ms)
+        self.cpu_ms: list[float] = []   # the same decisions' thread CPU time (no preemption)
+        self.ms_k: list[float] = []     # wall times of decisions with >= K neighbours
+        self._k = 0
 
     def report(self) -> dict:
-        ms = sorted(self.ms)
-        self.ms = []
+        def pct(xs, f):
+            return round(xs[min(len(xs) - 1, int(f * len(xs)))], 4)
+        ms, cpu, mk = sorted(self.ms), sorted(self.cpu_ms), sorted(self.ms_k)
+        self.ms, self.cpu_ms, self.ms_k = [], [], []
         out = {"decisions": self.decisions, "infeasible": self.infeasible,
                "max_neighbours": self.max_neighbours, "n_ms": len(ms)}
         if ms:
-            out.update(ms_p50=round(ms[len(ms) // 2], 4),
-                       ms_p99=round(ms[min(len(ms) - 1, int(0.99 * len(ms)))], 4),
-                       ms_max=round(ms[-1], 4))
+            out.update(ms_p50=pct(ms, 0.5), ms_p99=pct(ms, 0.99), ms_max=round(ms[-1], 4),
+                       cpu_p50=pct(cpu, 0.5), cpu_p99=pct(cpu, 0.99))
+        if mk:
+            out.update(n_k=len(mk), k_ms_p50=pct(mk, 0.5), k_ms_p99=pct(mk, 0.99))
         return {"orca": out}
 
     def step(self, v):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         d = self._step(v)
         if len(self.ms) < 4096:
-            self.ms.append((time.perf_counter() - t0) * 1000.0)
+            ms = (time.perf_counter() - t0) * 1000.0
+            self.ms.append(ms)
+            self.cpu_ms.append((time.thread_time() - c0) * 1000.0)
+            if self._k >= self.K:
+                self.ms_k.append(ms)
         return d
 
     def _step(self, v):
@@ -345,6 +355,7 @@ class OrcaMode:
             rel.append((nx - v.x, ny - v.y, n.vx, n.vy))
         near = nearest(rel, int(p.get("orca_neighbours", self.K)))
         self.max_neighbours = max(self.max_neighbours, len(near))
+        self._k = len(near)
         for dx, dy, nvx, nvy in near:
             nbrs.append((v.x + dx, v.y + dy, nvx, nvy, r, 0.5))
         obst = scan_obstacles(v.scan, v.scan_range, m.radius, [(q[0], q[1]) for q in rel],

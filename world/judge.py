@@ -340,6 +340,9 @@ class Watch:
         p50 = sorted(x for x in (num(r, "ms_p50") for r in reps) if x is not None)
         p99 = sorted(x for x in (num(r, "ms_p99") for r in reps) if x is not None)
         mx = [x for x in (num(r, "ms_max") for r in reps) if x is not None]
+        cpu99 = sorted(x for x in (num(r, "cpu_p99") for r in reps) if x is not None)
+        k99 = sorted(x for x in (num(r, "k_ms_p99") for r in reps) if x is not None)
+        k50 = sorted(x for x in (num(r, "k_ms_p50") for r in reps) if x is not None)
         dec = sum(int(r.get("decisions", 0)) for r in self.orca_last.values())
         inf = sum(int(r.get("infeasible", 0)) for r in self.orca_last.values())
         return {"what": "ORCA decision time in the agent processes, per 1 s Status report",
@@ -347,6 +350,11 @@ class Watch:
                 "p99_ms_median": round(p99[len(p99) // 2], 4) if p99 else None,
                 "p99_ms_worst_report": round(p99[-1], 4) if p99 else None,
                 "max_ms": round(max(mx), 4) if mx else None,
+                "cpu_p99_ms_median": round(cpu99[len(cpu99) // 2], 4) if cpu99 else None,
+                "with_k_neighbours": {"p50_ms": round(k50[len(k50) // 2], 4) if k50 else None,
+                                      "p99_ms_median": round(k99[len(k99) // 2], 4)
+                                      if k99 else None,
+                                      "decisions": sum(int(r.get("n_k", 0)) for r in reps)},
                 "max_neighbours": max(int(r.get("max_neighbours", 0))
                                       for r in self.orca_last.values()) if self.orca_last else 0,
                 "decisions": dec, "infeasible": inf,
