@@ -181,7 +181,7 @@ def synthetic(rate: int, seconds: float, senders: int, procs: int, port: int,
 
 
 # ---------------------------------------------------------------- real swarm
-def swarm(n: int, duration: float, port: int, tmp: Path) -> dict:
+def swarm(n: int, duration: float, port: int, tmp: Path, keep: str | None = None) -> dict:
     run = f"recs{n}"
     summary = tmp / f"{run}.json"
     path = tmp / f"{run}.mcap"
@@ -203,10 +203,15 @@ def swarm(n: int, duration: float, port: int, tmp: Path) -> dict:
     acc = s.get("recording", {})
     wall = s.get("wall_s") or duration
     rec_cpu = sum(recs)
-    path.unlink(missing_ok=True)
+    if keep:
+        os.replace(path, Path(keep) / path.name)
+        os.replace(summary, Path(keep) / summary.name)
+    else:
+        path.unlink(missing_ok=True)
     return {"agents": n, "sim_s": s["duration_s"], "rtf": s.get("real_time_factor"),
             "messages": acc.get("messages"), "msg_s": round((acc.get("messages") or 0) / wall),
             "gaps": acc.get("gaps"), "lost": acc.get("lost"),
+            "gaps_by_stream": {k: v.get("gaps") for k, v in (acc.get("streams") or {}).items()},
             "bytes_per_msg": round((acc.get("file_bytes") or 0) / max(1, acc.get("messages") or 1),
                                    1),
             "recorder_cpu_s": round(rec_cpu, 2),
@@ -225,6 +230,8 @@ def main() -> int:
     p.add_argument("--duration", type=float, default=15.0, help="sim s of each swarm run")
     p.add_argument("--port", type=int, default=7620)
     p.add_argument("--json", default=None, help="also write the figures here")
+    p.add_argument("--keep", default=None, metavar="DIR",
+                   help="keep the swarm runs' recordings and summaries here")
     p.add_argument("--publish", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--connect", default=None, help=argparse.SUPPRESS)
     p.add_argument("--run", default=None, help=argparse.SUPPRESS)
@@ -242,7 +249,7 @@ def main() -> int:
             out["synthetic"].append(r)
             print("synthetic " + " ".join(f"{a}={b}" for a, b in r.items()), flush=True)
         for k, n in enumerate(args.swarms):
-            r = swarm(n, args.duration, args.port + 10 + k, tmp)
+            r = swarm(n, args.duration, args.port + 10 + k, tmp, args.keep)
             out["swarm"].append(r)
             print("swarm " + " ".join(f"{a}={b}" for a, b in r.items()), flush=True)
     if args.json:

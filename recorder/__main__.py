@@ -92,6 +92,8 @@ def main(argv=None) -> int:
         return 2
     except BrokenPipeError:
         return 0
+    except KeyboardInterrupt:              # Ctrl-C of play --loop, a long render ...
+        return 130
     except (OSError, ValueError) as e:     # unwritable output, bad arguments: one line
         print(f"error: {type(e).__name__}: {e}", file=sys.stderr)
         return 2

@@ -241,13 +241,16 @@ class Recorder:
         """Stamp and queue every sample from the Zenoh FIFO (its own thread, never blocks)."""
         q, stop = self.q, self._rx_stop
         try_recv, now = sub.try_recv, time.time_ns
+        nap = 0.00025
         while True:
             sample = try_recv()
             if sample is None:
                 if stop.is_set():
                     return
-                time.sleep(0.0005)
+                time.sleep(nap)
+                nap = min(0.002, nap * 2)      # idle: fewer wake-ups; busy: ~0.25 ms
                 continue
+            nap = 0.00025
             if len(q) >= MAX_QUEUE:
                 self.lost += 1
                 continue
@@ -298,7 +301,8 @@ class Recorder:
         alive = session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
                                                         history=True)
         pub = session.declare_publisher(keys.recorder_stats)
-        self._account = mlog.account(self.lost)
+        self._account = {"messages": 0, "bytes": 0, "gaps": 0, "rejected": 0, "streams": {},
+                         "rejected_by_reason": {}}   # (the writer thread owns mlog)
         self._publish(pub, 0, final=False)      # "subscribed": the world waits for its path
         token = session.liveliness().declare_token(keys.recorder_alive)
         log.info("recording %s to %s", keys.all, self.path)

@@ -150,7 +150,8 @@ def render(path: str, out: str, gif: str | None = None, fps: float = 10.0) -> di
     a2 = fig.add_subplot(gs[1, 1], sharex=a1)
     a2.plot(t, tr["degree"], color="#2ca02c", lw=1.2)
     a2.set_ylabel(f"mean radio degree (r={arena['radio_range'] if arena else '?'} m)")
-    a2.set_ylim(bottom=0)
+    a2.set_ylim(0, float(np.nanmax(tr["degree"])) * 1.15 + 0.5 if np.isfinite(tr["degree"]).any()
+                else 1.0)
     a2.set_xlabel("sim time (s)")
     a2.grid(alpha=0.3)
     for ft, kind, phase in faults:
