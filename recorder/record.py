@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 import zenoh
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from mesh import PROTOCOL_VERSION
 from mesh.codec import CodecError, decode, encode
@@ -38,6 +38,7 @@ from mesh.messages import ArenaInfo, RecorderStats, Summary, Truth
 from mesh.transport import Transport
 from recorder import VERSION
 from recorder import scene as scene_mod
+from recorder.fastwrite import FastWriter
 from recorder.gaps import GapTracker
 from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC, SCENE_TOPIC,
                            SEQ_STREAMS, NOT_FROM_ONE, family, fields_json, json_schema,
@@ -59,7 +60,7 @@ class McapLog:
         self.run = run
         self.prefix = f"swarm/{run}"
         self._f = open(self.path, "wb")
-        self.w = Writer(self._f, compression=CompressionType.ZSTD, chunk_size=chunk_bytes)
+        self.w = FastWriter(self._f, compression=CompressionType.ZSTD, chunk_size=chunk_bytes)
         self.w.start(profile="", library=f"swarm-mesh recorder {VERSION}")
         self.flush_every = flush_every
         self.validate = validate            # full value checks (mesh codec), ~2x slower

@@ -416,3 +416,30 @@ def test_mcap_log_keeps_messages_exactly_and_rejects_raw(tmp_path):
     assert got[1][3]["key_id"] == 2 and key_for("/agent/cmd", got[1][3]) == "agent/2/cmd"
     assert {got[2][3]["reason"], got[3][3]["reason"]} == {"malformed", "nonfinite"}
     assert lg.meta_json("recording", "gaps") == 2
+
+
+def test_fast_writer_writes_what_the_stock_writer_writes():
+    import io
+    import random
+
+    from mcap.writer import CompressionType, Writer
+
+    from recorder.fastwrite import FastWriter
+
+    def make(cls):
+        buf = io.BytesIO()
+        w = cls(buf, compression=CompressionType.ZSTD, chunk_size=4096)
+        w.start(profile="", library="t")
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        chans = [w.register_channel(t, "json", sid) for t in ("/a", "/b", "/c")]
+        r = random.Random(7)
+        for i in range(3000):
+            w.add_message(r.choice(chans), log_time=10_000 + 7 * i - (50 if i % 9 == 0 else 0),
+                          data=r.randbytes(r.randrange(0, 80)), publish_time=i, sequence=i)
+            if i % 701 == 0:
+                w.flush()
+        w.finish()
+        return buf.getvalue(), w
+    stock, _ = make(Writer)
+    fast, w = make(FastWriter)
+    assert w.fast and fast == stock
