@@ -24,7 +24,6 @@ import argparse
 import json
 import math
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -307,13 +306,20 @@ def details(res: dict) -> str:
     return "\n".join(L)
 
 
+BEGIN, END = "<!-- coordination-table:begin -->", "<!-- coordination-table:end -->"
+
+
 def write_md(path: Path, body: str) -> None:
-    """Replace (or append) the ``## Coordination`` section; other sections stay as they are."""
+    """Put the table between the markers in the ``## Coordination`` section (hand-written
+    notes around them stay); create the section at the end if it is not there. Other
+    sections are not touched."""
     text = path.read_text() if path.exists() else "# Milestones\n"
-    sec = "## Coordination\n\n" + body.strip() + "\n"
-    m = re.search(r"^## Coordination\n.*?(?=^## |\Z)", text, flags=re.S | re.M)
-    text = (text[:m.start()] + sec + "\n" + text[m.end():].lstrip("\n")) if m else \
-        text.rstrip("\n") + "\n\n" + sec
+    block = f"{BEGIN}\n{body.strip()}\n{END}"
+    if BEGIN in text and END in text:
+        a, b = text.index(BEGIN), text.index(END) + len(END)
+        text = text[:a] + block + text[b:]
+    else:
+        text = text.rstrip("\n") + "\n\n## Coordination\n\n" + block + "\n"
     path.write_text(text.rstrip("\n") + "\n")
 
 
@@ -345,7 +351,10 @@ def main(argv=None) -> int:
             if a.json:
                 Path(a.json).write_text(json.dumps(res, indent=1))
         shutil.rmtree(r.tmp, ignore_errors=True)
-    body = table(res) + "\n" + details(res)
+    when = sorted({v.get("_measured", "") for v in res.values() if isinstance(v, dict)})
+    body = (f"Measured by `python bench/milestones.py` ({', '.join(w for w in when if w)}; "
+            f"seed {a.seed}; real processes at RTF ~1 on a shared, loaded 2-CPU box).\n\n"
+            + table(res) + "\n" + details(res))
     print(body)
     if a.write_md:
         write_md(Path(a.write_md), body)

@@ -1,0 +1,65 @@
+"""World-side coordination references as pure functions: claim scoring from bus packets,
+the Hungarian / greedy references, hop diameter, the truth service judge, map labels."""
+
+import math
+
+import numpy as np
+
+from world.mapping import score_map, truth_labels
+from world.spatial import Snapshot
+from world.tasks import (TaskBoard, claims_from_packets, greedy_cost, hop_diameter,
+                         optimal_cost, score_claims)
+
+
+def test_claims_from_packets_keeps_last_and_skips_garbage():
+    pk = [(0, {"cbba": {"b": [1]}}), (1, {"cbba": {"b": [0]}}), (0, {"cbba": {"b": [2]}}),
+          (2, {"cbba": "junk"}), (3, None), (1, {"cbba": {"b": ["x", 0, True]}})]
+    assert claims_from_packets(pk) == {0: [2], 1: [0]}
+
+
+def test_score_claims_counts_doubles_and_cost():
+    tasks = [(1.0, 0.0, 1.0), (0.0, 2.0, 1.0), (5.0, 5.0, 1.0)]
+    starts = {0: (0.0, 0.0), 1: (0.0, 0.0)}
+    s = score_claims(tasks, starts, {0: [0], 1: [0, 7]}, capacity=2)
+    assert s["claimed"] == 1 and s["double_assigned"] == 1
+    assert math.isclose(s["cost"], 2.0)
+    s = score_claims(tasks, starts, {0: [0], 1: [1]}, capacity=1)
+    assert s["claimed"] == 2 and s["double_assigned"] == 0
+    assert s["optimal_cost"] <= s["greedy_cost"]
+
+
+def test_greedy_vs_hungarian():
+    starts = [(0.0, 0.0), (2.0, 0.0)]
+    tasks = [(1.9, 0.0), (3.9, 0.0)]           # greedy grabs 1.9 for agent 1, agent 0 pays 3.9
+    assert math.isclose(optimal_cost(starts, tasks), 1.9 + 1.9)
+    assert math.isclose(greedy_cost(starts, tasks), 0.1 + 3.9)
+
+
+def test_hop_diameter():
+    line = np.array([[0.0, 0], [1, 0], [2, 0], [3, 0]])
+    assert hop_diameter(line, 1.1) == 3
+    assert hop_diameter(line, 5.0) == 1
+    assert hop_diameter(line, 0.5) is None
+
+
+def test_board_senses_judges_and_counts_double_service():
+    b = TaskBoard([(1.0, 1.0, 0.2), (5.0, 5.0, 0.2)], sense_r=2.0, tol=0.3)
+    assert [t[0] for t in b.sensed((0.0, 0.0))] == [0]
+    snap = Snapshot(0.0, [0, 1], np.array([[1.0, 1.0], [1.1, 1.0]]), np.zeros((2, 2)))
+    for k in range(5):
+        b.judge(snap, 0.05, 0.05 * k)
+    assert 0 in b.serviced and b.double_serviced() == 1
+    assert 1 not in b.serviced
+
+
+def test_map_labels_and_perfect_map_scores_zero_error():
+    lab = truth_labels((4.0, 4.0), [[[1.0, 1.0], [2.0, 1.0], [2.0, 2.0], [1.0, 2.0]]], 0.5)
+    assert lab[2, 2] == 1 and lab[6, 6] == 0 and (lab == -1).any()
+    fused = np.where(lab == 1, 40, -40).astype(np.int8)
+    rep = {"nx": 8, "ny": 8, "q": 0.05, "fused": fused.tobytes(),
+           "self": np.packbits(np.ones(64, dtype=bool)).tobytes()}
+    s = score_map(rep, lab)
+    assert s["error"] == 0.0 and s["observed_fraction"] == 1.0
+    wrong = {**rep, "fused": (-fused).tobytes()}
+    assert score_map(wrong, lab)["error"] == 1.0
+    assert score_map({**rep, "fused": b"\x00"}, lab) is None
