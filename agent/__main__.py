@@ -29,6 +29,8 @@ def main(argv=None) -> int:
     p.add_argument("--noise", choices=("state", "actuation"), default=None,
                    help="flock heading noise on the consensus state (Vicsek, default) or on "
                         "the actuation only (agent/resilient.py: noise_choice)")
+    p.add_argument("--rejoin", action="store_true",
+                   help="restarted: listen before moving, start from the neighbours' heading")
     p.add_argument("--byzantine", default=None,
                    choices=("fixed", "random", "drift", "collude", "position"),
                    help="chaos: broadcast lies with this strategy (agent/byzantine.py)")
@@ -46,6 +48,8 @@ def main(argv=None) -> int:
                                             ("noise", args.noise)) if v is not None}
     if params:
         cfg.extra["params"] = params
+    if args.rejoin:
+        cfg.extra["rejoin"] = True
     if args.byzantine:
         cfg.extra["byzantine"] = {"strategy": args.byzantine, "value": args.byzantine_value}
     node = AgentNode(cfg, transport_from_args(args, role="client"))

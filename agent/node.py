@@ -67,6 +67,9 @@ class AgentNode:
         self.rx_taken = 0               # radio packets taken from the inbox (Cmd.rx_n)
         self.lockstep = None            # agent.lockstep.Lockstep when driven by a replay
         self.byzantine = None           # agent.byzantine.Byzantine when told to lie (chaos)
+        self.rejoin_until = None        # restarted: listen before speaking (agent/resilient.py)
+        if cfg.extra.get("rejoin"):
+            self.rejoin_until = -1.0
         if cfg.extra.get("byzantine"):
             from agent.byzantine import Byzantine
             self.byzantine = Byzantine(seed=cfg.seed, agent_id=cfg.id, **cfg.extra["byzantine"])
@@ -183,6 +186,25 @@ class AgentNode:
         report = getattr(self.behaviour, "report", None)
         return report() if report is not None else {}
 
+    def _rejoining(self, now: float, pub_cmd, obs: Obs) -> bool:
+        """A restarted agent holds still and silent until it has heard its neighbours (or
+        for at most ``rejoin.LISTEN_MAX`` s), then starts from their robust (median) heading
+        instead of a random one: it rejoins without pulling anyone. True once done."""
+        from agent.resilient import rejoin_heading, LISTEN_MAX, LISTEN_MIN
+        if self.rejoin_until < 0:
+            self.rejoin_until = now + LISTEN_MAX
+            self.rejoin_from = now
+        heard = [n.heading for n in self.neighbours.values()]
+        if (heard and now - self.rejoin_from >= LISTEN_MIN) or now >= self.rejoin_until:
+            h = rejoin_heading(heard)
+            if h is not None and hasattr(self.behaviour, "heading"):
+                self.behaviour.heading = h
+            self.rejoin_until = None
+            return True
+        pub_cmd.put(encode(Cmd(id=self.cfg.id, seq=self.seq, t=now, vx=0.0, vy=0.0,
+                               obs_seq=obs.seq, rx_n=self.rx_taken)))
+        return False
+
     def _resilience_report(self, now: float) -> dict:
         """Status ext of issue 4: the local robustness this agent sees, the neighbours it
         dropped lately (id, wall time: the world turns them into detection latencies), and
@@ -219,6 +241,8 @@ class AgentNode:
             self._drain_rx(now)
             self.neighbours.expire(now)
             fresh = last_obs is not None and now - last_obs_t <= cfg.hold_after
+            if self.rejoin_until is not None and fresh and self.behaviour is not None:
+                fresh = self._rejoining(now, pub_cmd, last_obs)
             if fresh and self.behaviour is not None and self.mission is not None:
                 d = self.decide(last_obs, now)
                 if not (math.isfinite(d.vx) and math.isfinite(d.vy)):

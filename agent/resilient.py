@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 METHODS = ("mean", "wmsr", "median")
 NOISE = ("state", "actuation")
+LISTEN_MIN = 0.3     # s a restarted agent listens before it moves and speaks
+LISTEN_MAX = 2.0     # s at most (alone: it starts from its own random heading)
 
 
 def wrap(a: float) -> float:
@@ -141,3 +143,15 @@ def consensus_choice(params: dict) -> tuple[str, int]:
     if isinstance(F, bool) or not isinstance(F, (int, float)) or not 0 <= F <= 64:
         F = 0
     return method, int(F)
+
+
+def rejoin_heading(heard: list[float]) -> float | None:
+    """Where a restarted agent starts: the circular median of what it hears (a liar among
+    them cannot drag it far), or None if it hears nobody."""
+    if not heard:
+        return None
+    ref = circular_mean(heard)
+    d = sorted(wrap(h - ref) for h in heard)
+    m = len(d)
+    mid = d[m // 2] if m % 2 else 0.5 * (d[m // 2 - 1] + d[m // 2])
+    return wrap(ref + mid)

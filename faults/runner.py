@@ -25,6 +25,7 @@ from mesh.rng import stream
 from mesh.transport import Credentials, Transport
 
 log = logging.getLogger("faults")
+AGENT_INPUTS = ("radio_rx", "obs", "mission")
 SPOOF_SEQ = 2**50          # Status seq marking an impostor probe (real ones count from 1)
 OPS = {"crash": "kill", "hang": "stop", "restart": "respawn", "byzantine": "respawn"}
 
@@ -186,7 +187,7 @@ class FaultsRunner:
             victims = pick_victims(self.plan.seed, step_no, alive, self.used, step.pick)
         else:
             victims = []
-        if f.kind in ("crash", "byzantine"):
+        if f.kind in OPS:         # one fault per victim: a plan's faults stay distinguishable
             self.used.update(victims)
         later = []
         if f.kind in OPS:
@@ -230,8 +231,10 @@ class FaultsRunner:
                                   name="fuzz")
             th.start()
             self.threads.append(th)
-        elif f.kind == "impostor":
-            self._impostor()
+        elif f.kind == "impostor":       # takes ~2 s: off the schedule's thread
+            th = threading.Thread(target=self._impostor, daemon=True, name="impostor")
+            th.start()
+            self.threads.append(th)
         return later
 
     def _collude_target(self, victims: list[int]) -> float:
@@ -248,11 +251,14 @@ class FaultsRunner:
         rng = stream(self.plan.seed, "faults", "fuzz", step_no)
         with self._lock:
             n = max(self.seen_ids) + 1 if self.seen_ids else 1
+            alive = set(self.alive)
         pool = corpus(f.targets, n, rng)
         key_of = {"radio_rx": self.keys.radio_rx, "obs": self.keys.obs,
                   "mission": self.keys.mission, "radio_tx": self.keys.radio_tx,
                   "cmd": self.keys.cmd, "status": self.keys.status}
-        slots = sorted(pool)
+        # an agent's inputs only while it lives (nobody would hear, or count, the rest); the
+        # world hears its inputs for every id
+        slots = sorted(s for s in pool if s[0] not in AGENT_INPUTS or s[1] in alive)
         keys = {s: key_of[s[0]](s[1]) for s in slots}
         sent: dict[str, int] = {}
         cats: dict[str, int] = {}
@@ -274,6 +280,7 @@ class FaultsRunner:
                     time.sleep(delay)
         total = sum(sent.values())
         self.event("fuzz", [], {"sent": total, "by_target": sent, "by_category": cats,
+                                "agents": sorted(alive),
                                 "seconds": round(time.monotonic() - t0, 3)}, phase="end")
 
     # ---------------------------------------------------------------- impostors

@@ -81,6 +81,15 @@ def detection(executed: list[dict], liveliness: list[dict], drops: dict) -> list
     ``executed``: [{agent, op, t}] (wall time the signal was sent); ``liveliness``: the world's
     [{agent, event, t}]; ``drops``: {(reporter, agent): [wall times it dropped agent]}."""
     out = []
+    hung = {}                   # reporter -> [(stop t, cont t)]: a stopped agent notices late
+    for ex in executed:
+        if ex["op"] == "stop":
+            hung.setdefault(ex["agent"], []).append([ex["t"], float("inf")])
+        elif ex["op"] in ("cont", "kill", "respawn") and hung.get(ex["agent"]):
+            hung[ex["agent"]][-1][1] = min(hung[ex["agent"]][-1][1], ex["t"])
+
+    def was_hung(rep, t):
+        return any(a - 0.05 <= t <= b for a, b in hung.get(rep, []))
     for ex in executed:
         if ex["op"] not in ("kill", "stop", "respawn"):
             continue
@@ -89,7 +98,7 @@ def detection(executed: list[dict], liveliness: list[dict], drops: dict) -> list
                  and e["t"] >= t - 0.05]
         firsts = []
         for (rep, who), ts in drops.items():
-            if who == i and rep != i:
+            if who == i and rep != i and not was_hung(rep, t):
                 after = [x for x in ts if x >= t - 0.05]
                 if after:
                     firsts.append(min(after))
@@ -299,7 +308,7 @@ class ChaosControl:
                                                 for a in extra) and len(extra) < 32):
             world.rejections.add("schema", "respawn agent_args must be a list of strings")
             extra = []
-        self.extra_args[i] = list(extra)
+        self.extra_args[i] = list(extra) + ["--rejoin"]     # listen before it speaks
         if "--byzantine" in extra:
             k = extra.index("--byzantine")
             self.malicious[i] = extra[k + 1] if k + 1 < len(extra) else "?"
@@ -339,11 +348,17 @@ class ChaosControl:
             unauthorized = self.unauthorized
             spoofed_router = self.spoofed_at_router
             fuzz_sent = self.fuzz_sent
+        detected = detection(self.executed, live, self.drops)
+        for d in detected:          # a rejoin is clean when the others hear it again
+            if d["kind"] == "restart":
+                d["heard_by_at_end"] = sum(1 for j, st in statuses.items()
+                                           if j != d["agent"] and j in world.alive
+                                           and d["agent"] in st.neighbours)
         summary["faults"] = {
             "events": events,
             "executed": self.executed,
             "radio_effects": self.radio_effects,
-            "detected": detection(self.executed, live, self.drops),
+            "detected": detected,
             "requests": self.requests,
             "fuzz_sent": fuzz_sent,
         }
