@@ -122,6 +122,24 @@ def test_local_up_runs_the_swarm_and_writes_the_summary(compose):
     assert bad.returncode == 1 and "no process 'agent-9'" in bad.stdout
 
 
+def test_ctrl_c_ends_a_foreground_up_with_a_summary(compose, procs):
+    f = compose.write("cmpint", LOCAL.replace("duration = 6.0", "duration = 120.0"))
+    summary = compose.tmp / "summary.json"
+    up = procs.start(["-m", "compose", "up", str(f), "--summary", str(summary)], name="up",
+                     env=compose.env)
+    deadline = time.monotonic() + 60
+    while "all 4 agents alive" not in procs.log(up):
+        assert time.monotonic() < deadline and up.poll() is None, procs.log(up)
+        time.sleep(0.1)
+    time.sleep(1.0)
+    up.send_signal(2)                                   # Ctrl-C
+    assert procs.wait(up, 60) == 0, procs.log(up)
+    s = json.loads(summary.read_text())
+    assert s["agents"] == 4 and 0.5 < s["duration_s"] < 60
+    assert "stopping" in procs.log(up)
+    assert_no_orphans(compose.all_pids("cmpint"))
+
+
 def test_failed_local_up_stops_everything(compose):
     f = compose.write("cmpfail", LOCAL.replace("[hosts.b]\n", '[hosts.b]\npython = "/nonexistent/python3"\n'))
     r = compose.run("up", f, timeout=120)
