@@ -146,11 +146,16 @@ def test_zero_loss_per_sender(run):
     for e in Log(run["path"]).messages({"/radio/tx"}):
         d = json.loads(e.data)
         seqs.setdefault(d["id"], []).append(d["seq"])
+    said: dict[int, int] = {}                  # what each agent says it sent, last Status
+    for e in Log(run["path"]).messages({"/agent/status"}):
+        d = json.loads(e.data)
+        said[d["id"]] = d["ext"]["sent"]
     routed = {int(k): v for k, v in run["summary"]["radio"]["routed_upto"].items()}
     assert sorted(seqs) == list(range(AGENTS))
     for i, s in seqs.items():
         assert s == list(range(1, len(s) + 1)), f"agent {i}: gaps in heartbeats"
         assert len(s) >= routed[i] > 100
+        assert len(s) >= said[i] >= len(s) - 25         # its last report is < 1 s old
     acc = run["summary"]["recording"]
     assert acc["gaps"] == 0 and acc["lost"] == 0 and acc["rejected"] == 0, acc
     for stream, v in acc["streams"].items():
