@@ -76,12 +76,13 @@ def memory_kb(pid: int) -> tuple[int, int] | None:
     return (rss, pss) if rss is not None and pss is not None else None
 
 
-def run_one(n: int, rate: float, duration: float, seed: int, record: bool) -> dict:
+def run_one(n: int, rate: float, duration: float, seed: int, record: bool,
+            scenario: str = "flock_scale") -> dict:
     port, run = free_port(), f"scale{n}x{int(rate)}"
     with tempfile.TemporaryDirectory(prefix="mesh-scale-") as tmp:
         summary = Path(tmp) / "summary.json"
         cmd = [sys.executable, "-m", "world", "--agents", str(n), "--rate", str(rate),
-               "--duration", str(duration), "--seed", str(seed), "--scenario", "flock",
+               "--duration", str(duration), "--seed", str(seed), "--scenario", scenario,
                "--listen", f"tcp/127.0.0.1:{port}", "--run", run, "--summary", str(summary),
                "--no-progress"] + ([] if record else ["--no-record"])
         t0 = time.monotonic()
@@ -133,17 +134,21 @@ def main(argv=None) -> int:
     p.add_argument("--duration", type=float, default=20.0, help="sim seconds per run")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--record", action="store_true", help="also run the recorder")
+    p.add_argument("--scenario", default="flock_scale",
+                   help="constant density by default, so the radio degree stays ~8-10")
     p.add_argument("--json", default=None, help="write the rows here")
     args = p.parse_args(argv)
     rows = []
-    print(f"machine: {os.cpu_count()} CPUs, {os.uname().machine}; python {sys.version.split()[0]}")
+    print(f"machine: {os.cpu_count()} CPUs, {os.uname().machine}; python {sys.version.split()[0]};"
+          f" scenario {args.scenario}; load average before: {os.getloadavg()[0]:.2f}")
     hdr = (f"{'n':>4} {'Hz':>4} {'RTF':>7} {'lat p50':>8} {'lat p99':>8} {'tick p50':>9} "
-           f"{'tick p99':>9} {'CPU s':>7} {'cores':>6} {'RSS MB':>8} {'PSS MB':>8} {'PSS/ag':>7}"
+           f"{'tick p99':>9} {'degree':>6} {'CPU s':>7} {'cores':>6} {'RSS MB':>8} {'PSS MB':>8} {'PSS/ag':>7}"
            f" {'order':>6}")
     print(hdr)
     for item in args.configs:
         n, _, hz = item.partition("@")
-        r = run_one(int(n), float(hz or 20), args.duration, args.seed, args.record)
+        r = run_one(int(n), float(hz or 20), args.duration, args.seed, args.record,
+                    args.scenario)
         rows.append(r)
         if "error" in r:
             print(f"{r['agents']:>4} {r['rate_hz']:>4.0f} {r['error']}")
@@ -151,7 +156,7 @@ def main(argv=None) -> int:
         lat, tick = r["radio_latency_ms"], r["world_tick_ms"] or {}
         print(f"{r['agents']:>4} {r['rate_hz']:>4.0f} {r['real_time_factor']:>7.4f} "
               f"{lat['p50']:>8.2f} {lat['p99']:>8.2f} {tick.get('p50', 0):>9.3f} "
-              f"{tick.get('p99', 0):>9.3f} {r['cpu_s_total']:>7.1f} {r['cpu_cores_avg']:>6.2f} "
+              f"{tick.get('p99', 0):>9.3f} {r['mean_degree']:>6.1f} {r['cpu_s_total']:>7.1f} {r['cpu_cores_avg']:>6.2f} "
               f"{r['rss_mb_total']:>8.1f} {r['pss_mb_total']:>8.1f} {r['pss_mb_per_agent']:>7.1f}"
               f" {r['order_steady'] or 0:>6.3f}", flush=True)
     targets = []

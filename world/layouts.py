@@ -24,6 +24,19 @@ def random_spawn(scenario, n, rng, arena):
     return arena.spawn_positions(n, rng), None
 
 
+@layout("density")
+def density_spawn(scenario, n, rng, arena):
+    """Random spawn in a square centred on the spawn region whose area grows with n
+    (``params.m2_per_agent``), so the radio degree stays about the same as the swarm grows:
+    scale benchmarks compare like with like."""
+    import math
+    a = float(scenario.params.get("m2_per_agent", 11.0))
+    x0, y0, x1, y1 = scenario.spawn
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    half = min(math.sqrt(n * a) / 2, cx - 1.0, cy - 1.0)
+    return arena.spawn_positions(n, rng, box=(cx - half, cy - half, cx + half, cy + half)), None
+
+
 # --- collision avoidance scenarios (issue 7) ----------------------------------------------
 def _spaced(rng, n, box, min_d, taken=(), tries=200000):
     """n seeded points in box (x0, y0, x1, y1), pairwise >= min_d apart and from ``taken``."""

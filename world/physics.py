@@ -64,9 +64,11 @@ class Arena:
         hits = self.space.point_query((x, y), clearance, pymunk.ShapeFilter())
         return not hits
 
-    def spawn_positions(self, n: int, rng: np.random.Generator) -> list[tuple[float, float]]:
-        """n free spots in the spawn region, at least 4 radii apart (seeded)."""
-        x0, y0, x1, y1 = self.sc.spawn
+    def spawn_positions(self, n: int, rng: np.random.Generator,
+                        box: tuple[float, float, float, float] | None = None
+                        ) -> list[tuple[float, float]]:
+        """n free spots in the spawn region (or ``box``), at least 4 radii apart (seeded)."""
+        x0, y0, x1, y1 = box or self.sc.spawn
         r = self.cfg.radius
         out: list[tuple[float, float]] = []
         for _ in range(200000):
@@ -78,7 +80,7 @@ class Arena:
             if all((x - a) ** 2 + (y - b) ** 2 >= (4 * r) ** 2 for a, b in out):
                 out.append((float(x), float(y)))
         if len(out) < n:
-            raise SystemExit(f"cannot place {n} agents in spawn region {self.sc.spawn}")
+            raise SystemExit(f"cannot place {n} agents in spawn region {box or self.sc.spawn}")
         return out
 
     def add_agent(self, i: int, pos: tuple[float, float]) -> None:
