@@ -331,7 +331,8 @@ class World:
                             f"alive={len(self.alive)}/{self.n} delivered={c.delivered} "
                             f"rtf={rtf:.2f} rejected={self.rejections.total}")
                     last_tel = wall
-            self.supervisor.poll()
+            if k % 10 == 0:       # exit codes need no 100 Hz polling
+                self.supervisor.poll()
             tick_ms.append((time.perf_counter() - tick_start) * 1000.0)
             if duration is not None and self.sim_t >= duration - 1e-9:
                 break
