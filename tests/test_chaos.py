@@ -1,0 +1,84 @@
+"""Chaos suite (issue 4): real world, real agent processes, the real chaos process, Zenoh over
+TCP, on the secure bus. Each run combines several faults and asserts the mission figure."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.conftest import ROOT, assert_no_orphans, load_summary
+
+pytestmark = pytest.mark.chaos
+OPEN = str(ROOT / "examples" / "chaos" / "scenarios" / "open.toml")
+PLANS = ROOT / "examples" / "chaos"
+
+
+def consensus(method: str, F: int) -> list[str]:
+    args = ["--consensus", method, "--F", str(F), "--noise", "actuation"]
+    return [f"--agent-arg={a}" for a in args]
+
+
+def chaos_run(procs, plan, duration: float, method: str, F: int, agents: int = 12) -> dict:
+    p, summary, _, _ = procs.world("--agents", str(agents), "--scenario", OPEN, "--duration",
+                                   str(duration), "--no-record", "--chaos", str(plan),
+                                   *consensus(method, F))
+    rc = procs.wait(p, timeout=duration + 90)
+    assert rc == 0, procs.log(p)[-3000:]
+    s = load_summary(summary)
+    assert_no_orphans(s["agent_pids"])
+    return s
+
+
+def series_between(series, t0, t1):
+    return [v for t, v in series if t0 <= t <= t1]
+
+
+def test_partition_impostor_crash_hang_restart_fuzz(procs):
+    """examples/chaos/mixed.toml on 12 agents with W-MSR F=1."""
+    s = chaos_run(procs, PLANS / "mixed.toml", 16.0, "wmsr", 1)
+    f = s["faults"]
+    kinds = [(e["kind"], e["phase"]) for e in f["events"]]
+    for k in ("radio", "impostor", "crash", "hang", "restart", "fuzz"):
+        assert (k, "start") in kinds, kinds
+    # partition from t=0: the halves align apart, then re-converge after the heal
+    hop = s["honest_order_parameter"]
+    assert s["radio"]["dropped_fault"] > 0
+    assert min(series_between(hop["series"], 1.0, 3.0)) < 0.9, hop["series"][:10]
+    assert min(series_between(hop["series"], 8.0, 16.0)) >= 0.9, hop["series"]
+    assert hop["final"] >= 0.95 and hop["steady_mean"] >= 0.95
+    # the door: 3 refused joins; a real agent's credentials cannot speak as another or see truth
+    imp = next(e["args"] for e in f["events"] if e["kind"] == "impostor" and e["phase"] == "end")
+    assert imp["refused"] == 3 and imp["accepted"] == 0
+    assert imp["spoof_dropped"] == 1 and imp["truth_heard"] == 0
+    assert s["rejected"]["unauthorized"] >= 3 and s["rejected"]["spoofed_at_router"] == 1
+    # detection: liveliness and neighbour tables within ~1 s, for crash and hang alike
+    det = f["detected"]
+    crashes = [d for d in det if d["kind"] == "crash"]
+    hangs = [d for d in det if d["kind"] == "hang"]
+    restarts = [d for d in det if d["kind"] == "restart"]
+    assert len(crashes) == 2 and len(hangs) == 1 and len(restarts) == 1, det
+    for d in crashes + hangs:
+        assert d["latency_s"] is not None and d["latency_s"] <= 1.5, d
+        assert d["neighbour_latency_s"] is not None and d["neighbour_latency_s"] <= 1.5, d
+    r = restarts[0]
+    assert r["rejoin_s"] is not None and r["rejoin_s"] < 3.0 and r["heard_by_at_end"] >= 1, r
+    assert s["agents_alive_end"] == 10 and r["agent"] in s["honest_agents"]
+    # the flood: every malformed message counted as rejected by whoever received it
+    rej = s["rejected"]
+    assert f["fuzz_sent"] == 30000
+    counted = rej["malformed"] + rej["spoofed"] - rej["spoofed_at_router"] + rej["overflow"]
+    assert counted == f["fuzz_sent"], rej
+
+
+def test_byzantine_wmsr_holds_where_the_mean_fails(procs):
+    """examples/chaos/byzantine.toml (2 liars: fixed, collude) on 12 agents: W-MSR with F=2
+    keeps the honest agents' heading; the plain mean is dragged by the same plan."""
+    plan = PLANS / "byzantine.toml"
+    w = chaos_run(procs, plan, 16.0, "wmsr", 2)
+    m = chaos_run(procs, plan, 16.0, "mean", 2)
+    for s in (w, m):
+        assert s["byzantine"]["agents"] == {"3": "fixed", "9": "collude"}
+        assert 3 not in s["honest_agents"] and 9 not in s["honest_agents"]
+        assert s["honest_order_parameter"]["final"] >= 0.95
+    assert w["robustness"]["consensus"] == "wmsr" and w["robustness"]["F"] == 2
+    assert w["byzantine"]["heading_shift_rad"] < 0.1, w["byzantine"]
+    assert m["byzantine"]["heading_shift_rad"] > 0.5, m["byzantine"]
