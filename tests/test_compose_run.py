@@ -140,6 +140,27 @@ def test_ctrl_c_ends_a_foreground_up_with_a_summary(compose, procs):
     assert_no_orphans(compose.all_pids("cmpint"))
 
 
+def test_faults_reach_the_host_launchers(compose):
+    """The world's --chaos process sends supervisor requests on the bus; each host's launcher
+    acts on the agents it owns (agent 3 lives on b, agent 1 on a)."""
+    chaos = compose.tmp / "chaos.toml"
+    chaos.write_text('seed = 1\n[[fault]]\nkind = "crash"\nat = 1.5\nagents = [3]\n'
+                     '[[fault]]\nkind = "restart"\nat = 2.0\nagents = [1]\n')
+    f = compose.write("cmpflt", LOCAL.replace("duration = 6.0", "duration = 5.0")
+                      + f'[faults]\nplan = "{chaos}"\n')
+    summary = compose.tmp / "summary.json"
+    r = compose.run("up", f, "--summary", summary, timeout=120)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(summary.read_text())
+    hosts = s["compose"]["hosts"]
+    acts = {(a["op"], a["agent"], a["ok"]) for h in hosts.values() for a in h["control_actions"]}
+    assert ("kill", 3, True) in acts and ("respawn", 1, True) in acts, hosts
+    assert all(a["agent"] in hosts[h]["agents"] for h in hosts for a in hosts[h]["control_actions"])
+    assert len(hosts["a"]["agent_pids"]["1"]) == 2         # respawned with the same id
+    assert any(e["agent"] == 3 and e["event"] == "down" for e in s["liveliness_events"])
+    assert_no_orphans(compose.all_pids("cmpflt"))
+
+
 def test_failed_local_up_stops_everything(compose):
     f = compose.write("cmpfail", LOCAL.replace("[hosts.b]\n", '[hosts.b]\npython = "/nonexistent/python3"\n'))
     r = compose.run("up", f, timeout=120)
