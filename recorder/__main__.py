@@ -29,7 +29,8 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("record", help="record a run")
     r.add_argument("--run", default="main", help="run id to record (swarm/<run>/**)")
-    r.add_argument("-o", "--output", default=None, help="MCAP file (default runs/<run>-<time>.mcap)")
+    r.add_argument("-o", "--output", default=None,
+                   help="MCAP file (default runs/<run>-<time>.mcap)")
     r.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     r.add_argument("--flush-every", type=float, default=0.5,
                    help="close a chunk at least this often, in s (bounds what a crash loses)")

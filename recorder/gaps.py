@@ -1,7 +1,8 @@
 """Sequence-gap accounting per sender: how many messages a stream skipped on the way to us.
 
 A sender numbers its messages 1, 2, 3, ...; a jump from 5 to 8 is two messages the recorder
-never saw, and a stream whose first message we see is 7 began with six we missed (lost on the network or dropped by congestion control). A number that goes back is
+never saw, and a stream whose first message we see is 7 began with six we missed (lost on
+the network or dropped by congestion control). A number that goes back is
 either a restart (the sender came back and counts from 1 again: counted as a restart, not a
 loss) or a duplicate/out-of-order arrival. Pure bookkeeping, no I/O.
 """

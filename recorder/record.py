@@ -9,7 +9,8 @@ receiver thread moves ``(receive time, key, bytes)`` from that channel to a queu
 recorder never slows the swarm down; a writer thread decodes each message (its structure by
 default: values are kept as sent, since receivers validate them and a replay must feed them
 the same; ``--validate`` applies the full mesh codec), keeps what it rejects byte for byte
-on ``/raw`` and counts it, writes the rest as JSON on its key family's channel (log_time = receive time, publish_time = the sender's ``t``, sequence =
+on ``/raw`` and counts it, writes the rest as JSON on its key family's channel (log_time =
+receive time, publish_time = the sender's ``t``, sequence =
 the sender's ``seq``), accounts sequence gaps per sender, builds the Foxglove scene from truth
 and closes a chunk at least every ``flush_every`` seconds, so a SIGKILL loses at most that
 much. Once subscribed it publishes a first account on ``recorder/stats`` (the world waits for

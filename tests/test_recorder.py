@@ -213,7 +213,8 @@ def test_replay_agent_reports_first_divergence(run):
 @pytest.mark.slow
 def test_play_is_seen_live_with_original_timing(run):
     """A plain Zenoh router + subscriber; ``play`` connects and republishes truth and
-    liveliness under a new run id at twice the speed."""
+    liveliness under a new run id at four times the speed."""
+    RATE = 4
     port = free_port()
     new = f"{run['run']}p"
     keys = Keys(new)
@@ -233,7 +234,7 @@ def test_play_is_seen_live_with_original_timing(run):
             session.liveliness().declare_subscriber(keys.alive("*"), on_alive)]
     try:
         r = _rec("play", run["path"], "--connect", f"tcp/127.0.0.1:{port}", "--run", new,
-                 "--topics", "/world/truth", "/alive", "--rate", "2", "--start-delay", "1.0")
+                 "--topics", "/world/truth", "/alive", "--rate", RATE, "--start-delay", 1.0)
         assert r.returncode == 0, r.stderr
         time.sleep(0.3)
     finally:
@@ -246,8 +247,8 @@ def test_play_is_seen_live_with_original_timing(run):
     assert len(ups) == AGENTS
     # timing: each message's offset from the first, scaled by the rate, within tolerance
     t0g, t0r = got[0][0], rec[0][0]
-    errs = sorted(abs((g - t0g) - (r_ - t0r) / 2) / 1e6 for (g, _), (r_, _) in zip(got, rec))
-    span_rec = (rec[-1][0] - rec[0][0]) / 2e9
+    errs = sorted(abs((g - t0g) - (r_ - t0r) / RATE) / 1e6 for (g, _), (r_, _) in zip(got, rec))
+    span_rec = (rec[-1][0] - rec[0][0]) / RATE / 1e9
     span_got = (got[-1][0] - got[0][0]) / 1e9
     assert abs(span_got - span_rec) <= 0.05 * span_rec + 0.1, (span_got, span_rec)
     assert errs[int(0.95 * (len(errs) - 1))] < 50.0, errs[-10:]

@@ -98,7 +98,8 @@ class Recording:
         cfg = json.loads(json.dumps(world.resolved_config(), default=str))
         sc = world.sc
         msg = ArenaInfo(t=time.time(), size=[float(v) for v in sc.arena],
-                        obstacles=[[[float(a), float(b)] for a, b in poly] for poly in sc.obstacles],
+                        obstacles=[[[float(a), float(b)] for a, b in poly]
+                                   for poly in sc.obstacles],
                         radio_range=float(world.radio_cfg.range), radius=float(world.phys.radius),
                         config=cfg)
         try:
