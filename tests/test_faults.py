@@ -201,3 +201,23 @@ def test_detection_latency_from_liveliness_and_neighbour_drops():
     # the hung agent 4 noticed agent 1's crash only after it resumed: not a detection time
     assert d[1]["kind"] == "crash" and d[1]["neighbour_latency_s"] == 0.6
     assert d[2]["kind"] == "restart" and d[2]["rejoin_s"] == 0.3
+
+
+def test_radio_effects_region_range_and_delay():
+    from mesh.rng import stream
+    from world.config import RadioConfig
+    from world.radio import RadioModel
+    from world.spatial import Snapshot
+    pos = np.array([[0.0, 0.0], [3.0, 0.0], [8.0, 0.0]])
+    snap = Snapshot(0.0, [0, 1, 2], pos, np.zeros_like(pos))
+    m = RadioModel(RadioConfig(range=10.0, base_loss=0.0, edge_loss=0.0), stream(1, "r"))
+    region = Control(seq=1, t=0.0, op="radio", agents=[], origin="faults",
+                     args={"start": 1.0, "end": 2.0, "region": [-1, -1, 4, 1], "range": 0.5})
+    m.effects.append(radio_effect(region, now=0.0))        # senders in the region reach 5 m
+    assert {j for j, _ in m.route(0, snap, 1.5)} == {1}
+    assert {j for j, _ in m.route(0, snap, 2.5)} == {1, 2}
+    delay = Control(seq=2, t=0.0, op="radio", agents=[2], origin="faults",
+                    args={"start": 3.0, "end": 4.0, "delay_ms": 200.0})
+    m.effects.append(radio_effect(delay, now=0.0))
+    got = dict(m.route(0, snap, 3.5))
+    assert got[1] == 0.0 and got[2] == pytest.approx(0.2)
