@@ -103,6 +103,8 @@ def detection(executed: list[dict], liveliness: list[dict], drops: dict) -> list
                 if after:
                     firsts.append(min(after))
         kind = {"kill": "crash", "stop": "hang", "respawn": "restart"}[ex["op"]]
+        if ex.get("byzantine"):
+            kind = "byzantine"          # respawned as a liar
         d = {"agent": i, "kind": kind,
              "latency_s": round(min(downs) - t, 3) if downs else None,
              "neighbour_latency_s": round(max(firsts) - t, 3) if firsts else None,
@@ -289,7 +291,9 @@ class ChaosControl:
                 ok = self._respawn(world, i, c.args)
             if ok:
                 self.executed.append({"agent": i, "op": c.op, "t": t,
-                                      "sim_t": round(world.sim_t, 3)})
+                                      "sim_t": round(world.sim_t, 3),
+                                      **({"byzantine": self.malicious[i]}
+                                         if c.op == "respawn" and i in self.malicious else {})})
                 log.info("executed %s on agent %d", c.op, i)
 
     def _respawn(self, world, i: int, args: dict) -> bool:
