@@ -202,6 +202,21 @@ def fmt(x, nd=2):
     return str(x)
 
 
+def mission_met(m: dict) -> str:
+    """Every stage's own target inside the one run; names the ones missed."""
+    miss = []
+    if not (m["order"] is not None and m["order"] >= 0.95):
+        miss.append("consensus")
+    if not (m["claimed"] == m["tasks"] and m["double"] == 0 and m["double_serviced"] == 0):
+        miss.append("allocation")
+    if not (m["t95_over_T0"] is not None and m["t95_over_T0"] < 3.0):
+        miss.append(f"coverage ({fmt(m['t95_over_T0'])} T0 >= 3.0)")
+    if not (m["map_error"] is not None and m["map_error"] <= MAP_TOL
+            and m["map_observed"] >= MAP_OBS):
+        miss.append("mapping")
+    return "yes" if not miss else "partly: not " + ", ".join(miss)
+
+
 def table(res: dict) -> str:
     L = []
     L.append("| stage | mechanism | centralized assumption deleted | milestone target | "
@@ -260,8 +275,7 @@ def table(res: dict) -> str:
                  f"{m['claimed']}/{m['tasks']} claimed, {m['double']} double, "
                  f"{m['serviced']} serviced, map error {fmt(100 * m['map_error'], 2)} % "
                  f"(observed {fmt(100 * m['map_observed'], 1)} %), {m['crashes']} crashes, RTF "
-                 f"{fmt(m['rtf'])} | the stages run one by one | "
-                 f"{'yes' if m['double'] == 0 and m['claimed'] == m['tasks'] else 'NO'} |")
+                 f"{fmt(m['rtf'])} | the stages run one by one | {mission_met(m)} |")
     return "\n".join(L)
 
 
