@@ -39,10 +39,14 @@ def test_partition_impostor_crash_hang_restart_fuzz(procs):
     kinds = [(e["kind"], e["phase"]) for e in f["events"]]
     for k in ("radio", "impostor", "crash", "hang", "restart", "fuzz"):
         assert (k, "start") in kinds, kinds
-    # partition from t=0: the halves align apart, then re-converge after the heal
+    # partition 0-4 s: no agent hears across the cut (status reports lag <= 1.6 s), after the
+    # heal they do again, and the flock is one again
     hop = s["honest_order_parameter"]
     assert s["radio"]["dropped_fault"] > 0
-    assert min(series_between(hop["series"], 1.0, 3.0)) < 0.9, hop["series"][:10]
+    links = f["partition_cross_links"]
+    assert [c for t, c in links if 2.0 <= t <= 4.0] and \
+        all(c == 0 for t, c in links if 2.0 <= t <= 4.0), links
+    assert max(c for t, c in links if t >= 6.0) > 0, links
     assert min(series_between(hop["series"], 8.0, 16.0)) >= 0.9, hop["series"]
     assert hop["final"] >= 0.95 and hop["steady_mean"] >= 0.95
     # the door: 3 refused joins; a real agent's credentials cannot speak as another or see truth
@@ -69,12 +73,21 @@ def test_partition_impostor_crash_hang_restart_fuzz(procs):
     assert counted == f["fuzz_sent"], rej
 
 
-def test_byzantine_wmsr_holds_where_the_mean_fails(procs):
+def test_byzantine_wmsr_holds_where_the_mean_fails(procs, tmp_path):
     """examples/chaos/byzantine.toml (2 liars: fixed, collude) on 12 agents: W-MSR with F=2
-    keeps the honest agents' heading; the plain mean is dragged by the same plan."""
+    keeps the honest agents' heading; the plain mean is dragged by the same plan. And one
+    stubborn liar against W-MSR with F=1."""
     plan = PLANS / "byzantine.toml"
     w = chaos_run(procs, plan, 16.0, "wmsr", 2)
     m = chaos_run(procs, plan, 16.0, "mean", 2)
+    one = tmp_path / "one.toml"
+    one.write_text('seed = 11\n[[fault]]\nkind = "byzantine"\nat = 3.0\nagents = [3]\n'
+                   'strategy = "fixed"\n')
+    w1 = chaos_run(procs, one, 14.0, "wmsr", 1)
+    assert w1["byzantine"]["agents"] == {"3": "fixed"} and 3 not in w1["honest_agents"]
+    assert w1["honest_order_parameter"]["final"] >= 0.95
+    assert w1["byzantine"]["heading_shift_rad"] < 0.1, w1["byzantine"]
+    assert [d["kind"] for d in w1["faults"]["detected"]] == ["byzantine"]
     for s in (w, m):
         assert s["byzantine"]["agents"] == {"3": "fixed", "9": "collude"}
         assert 3 not in s["honest_agents"] and 9 not in s["honest_agents"]

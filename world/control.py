@@ -145,6 +145,7 @@ class ChaosControl:
         self.malicious_since: float | None = None
         self.extra_args: dict[int, list[str]] = {}
         self.drops: dict[tuple[int, int], list[float]] = {}
+        self.cross_links: list[tuple[float, int]] = []   # (t, links across partition cuts)
         self.unauthorized = 0                    # joins refused (reported by the prober)
         self.spoofed_at_router = 0               # spoofs the router dropped (by the prober)
         self.fuzz_sent = 0                       # malformed messages the floods sent
@@ -333,6 +334,13 @@ class ChaosControl:
                     ts = self.drops.setdefault((rep, item[0]), [])
                     if item[1] not in ts:
                         ts.append(float(item[1]))
+        with self._lock:
+            cuts = [set(e["agents"]) for e in self.radio_effects if e["partition"] and e["agents"]]
+        if cuts:     # neighbour-table links across each partition's boundary, as agents see them
+            live = set(world.alive)
+            cross = sum(1 for rep, st in statuses if rep in live for j in st.neighbours
+                        if any((rep in c) != (j in c) for c in cuts))
+            self.cross_links.append((round(world.sim_t, 2), cross))
 
     # ---------------------------------------------------------------- end
     def end(self, world, summary: dict) -> None:
@@ -365,6 +373,7 @@ class ChaosControl:
             "detected": detected,
             "requests": self.requests,
             "fuzz_sent": fuzz_sent,
+            "partition_cross_links": self.cross_links,
         }
         n_ids = range(world.n)
         honest = [i for i in n_ids if i not in self.malicious and i in world.alive]
