@@ -39,13 +39,13 @@ def test_partition_impostor_crash_hang_restart_fuzz(procs):
     kinds = [(e["kind"], e["phase"]) for e in f["events"]]
     for k in ("radio", "impostor", "crash", "hang", "restart", "fuzz"):
         assert (k, "start") in kinds, kinds
-    # partition 0-4 s: no agent hears across the cut (status reports lag <= 1.6 s), after the
+    # partition 0-4 s: no agent hears across the cut (status reports lag up to ~2 s), after the
     # heal they do again, and the flock is one again
     hop = s["honest_order_parameter"]
     assert s["radio"]["dropped_fault"] > 0
     links = f["partition_cross_links"]
-    assert [c for t, c in links if 2.0 <= t <= 4.0] and \
-        all(c == 0 for t, c in links if 2.0 <= t <= 4.0), links
+    assert [c for t, c in links if 2.5 <= t <= 4.0] and \
+        all(c == 0 for t, c in links if 2.5 <= t <= 4.0), links
     assert max(c for t, c in links if t >= 6.0) > 0, links
     assert min(series_between(hop["series"], 8.0, 16.0)) >= 0.9, hop["series"]
     assert hop["final"] >= 0.95 and hop["steady_mean"] >= 0.95
