@@ -6,7 +6,7 @@ processes, Zenoh over TCP), read from the world's summary JSON; the allocation c
 re-checked from the MCAP recording (what crossed the bus on ``radio/tx``), not from what the
 agents report about themselves.
 
-    python bench/milestones.py                      # every section (~15 min on 2 CPUs)
+    python bench/milestones.py                      # every section (~20 min on 2 CPUs)
     python bench/milestones.py --only coverage,allocation --write-md docs/MILESTONES.md
 
 Sections: ``coverage`` (time to 95 % for n = 1, 2, 4, 8, 12 as a multiple of the floor
@@ -253,7 +253,7 @@ def table(res: dict) -> str:
                  f"{'yes' if rr['held_down_to_R'] is not None and rr['held_down_to_R'] < rr['rows'][0]['R'] else 'NO'} |")
     if "fusion" in res:
         f = res["fusion"]
-        sw = [v for k, v in f.items() if v["n"] > 1]
+        sw = [v for k, v in f.items() if not k.startswith("_") and v["n"] > 1]
         one = f.get("1")
         ok = all(v["error_max"] is not None and v["error_max"] <= MAP_TOL
                  and v["observed_min"] >= MAP_OBS for v in sw)
@@ -316,7 +316,8 @@ def details(res: dict) -> str:
               f"{fmt(100 * v['observed_min'], 1)} % | "
               f"{fmt(100 * v['error_not_self_max'], 2) + ' %' if v['error_not_self_max'] is not None else 'n/a'} | "
               f"{fmt(100 * v['from_others_max'], 1) if v['from_others_max'] is not None else 'n/a'} % | "
-              f"{fmt(v['bytes_per_agent_s'], 0)} |" for v in res["fusion"].values()]
+              f"{fmt(v['bytes_per_agent_s'], 0)} |"
+              for k, v in res["fusion"].items() if not k.startswith("_")]
     return "\n".join(L)
 
 
