@@ -371,7 +371,7 @@ def test_remote_agents_without_compose(procs, tmp_path):
                                              "ip", "netns", "exec", f"{prefix}-{ns}",
                                              sys.executable, *args], name=ns)
         world = wrap("h0", ["-m", "world", "--agents", "2", "--no-spawn", "--listen",
-                            "tcp/0.0.0.0:7447", "--run", "cmp-remote", "--duration", "4",
+                            "tcp/0.0.0.0:7447", "--run", "cmp-remote", "--duration", "4", "--scenario", "flock",
                             "--credentials-dir", str(creds), "--no-record", "--no-progress",
                             "--summary", str(summary)])
         deadline = time.monotonic() + 30

@@ -57,7 +57,8 @@ def run(tmp_path_factory):
     creds = tmp / "creds"
     try:
         world = procs.start(["-m", "world", "--agents", str(AGENTS), "--duration", str(DURATION),
-                             "--seed", str(SEED), "--listen", f"tcp/127.0.0.1:{port}",
+                             "--seed", str(SEED), "--scenario", "flock",
+                             "--listen", f"tcp/127.0.0.1:{port}",
                              "--run", rid, "--summary", str(summary), "--no-progress",
                              "--credentials-dir", str(creds)], name="world", cwd=tmp)
         world.creds_dir = creds

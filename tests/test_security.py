@@ -76,7 +76,7 @@ class Listener:
 
 def test_router_refuses_impostors_and_confines_a_compromised_agent(procs, tmp_path):
     cdir = tmp_path / "creds"
-    p, summary, port, run = procs.world("--agents", "3", "--duration", "9", "--no-record",
+    p, summary, port, run = procs.world("--agents", "3", "--duration", "9", "--no-record", "--scenario", "flock",
                                         "--credentials-dir", str(cdir))
     ep = [f"tcp/127.0.0.1:{port}"]
     keys = Keys(run)

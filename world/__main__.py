@@ -18,7 +18,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None,
                    help="seconds of simulated time (default: until Ctrl-C or the scenario's end)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--scenario", default="flock", help="scenario name or TOML path (default flock)")
+    p.add_argument("--scenario", default="mission",
+                   help="scenario name or TOML path (default mission: consensus, coverage, "
+                        "map fusion and CBBA allocation in one run; flock for consensus alone)")
     p.add_argument("--radio-range", type=float, default=None, help="radio range in m")
     p.add_argument("--radio-loss", type=float, default=None, help="base loss probability")
     p.add_argument("--radio-edge-loss", type=float, default=None,

@@ -477,6 +477,33 @@ def print_table(s: dict, out=sys.stdout) -> None:
         rows.append(("goal reached / time s", f"{g['reached']} / {g['time_s']}"))
         rows.append(("path / shortest (m)", f"{g['path_length']} / {g['shortest_length']} "
                                             f"(ratio {g['ratio']})"))
+    c = s.get("consensus")
+    if c:
+        rows.append((f"order after consensus phase ({c['flock_s']} s)", str(c["order_parameter"])))
+    cv = s.get("coverage")
+    if cv:
+        rows.append(("coverage / time to 95 % s (x T0)",
+                     f"{cv['fraction']} / {cv['time_to_95_s']} ({cv.get('time_to_95_over_floor')})"))
+    al = s.get("allocation")
+    if al:
+        rows.append(("tasks claimed / double / cost gap",
+                     f"{al['claimed']}/{al['tasks']} / {al['double_assigned']} / "
+                     f"{al.get('cost_gap')}"))
+    mp = s.get("mapping")
+    if mp:
+        rows.append(("map error / observed / B per agent s",
+                     f"{mp['error']} / {mp['observed_fraction']} / {mp['bytes_per_agent_s']}"))
+    av = s.get("avoidance")
+    if av and av.get("completed") is not None and s.get("goal") is None and av.get("arrived"):
+        rows.append(("avoidance completed / time s / min gap",
+                     f"{av['completed']} / {av['completion_time_s']} / {av['min_separation']}"))
+    ft = s.get("faults")
+    if ft and ft.get("events"):
+        det = ft.get("detected") or []
+        rows.append(("faults / detected", f"{len(ft['events'])} / {len(det)}"))
+        hop = s.get("honest_order_parameter")
+        if hop:
+            rows.append(("honest order final / steady", f"{hop['final']} / {hop['steady_mean']}"))
     w = max(len(a) for a, _ in rows)
     print("-" * (w + 40), file=out)
     for a, b in rows:
