@@ -77,14 +77,14 @@ def memory_kb(pid: int) -> tuple[int, int] | None:
 
 
 def run_one(n: int, rate: float, duration: float, seed: int, record: bool,
-            scenario: str = "flock_scale") -> dict:
+            scenario: str = "flock_scale", nice: int = 0) -> dict:
     port, run = free_port(), f"scale{n}x{int(rate)}"
     with tempfile.TemporaryDirectory(prefix="mesh-scale-") as tmp:
         summary = Path(tmp) / "summary.json"
         cmd = [sys.executable, "-m", "world", "--agents", str(n), "--rate", str(rate),
                "--duration", str(duration), "--seed", str(seed), "--scenario", scenario,
                "--listen", f"tcp/127.0.0.1:{port}", "--run", run, "--summary", str(summary),
-               "--no-progress"] + ([] if record else ["--no-record"])
+               "--no-progress", "--agent-nice", str(nice)] + ([] if record else ["--no-record"])
         t0 = time.monotonic()
         world = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL, start_new_session=True)
@@ -137,10 +137,13 @@ def main(argv=None) -> int:
     p.add_argument("--scenario", default="flock_scale",
                    help="constant density by default, so the radio degree stays ~8-10")
     p.add_argument("--json", default=None, help="write the rows here")
+    p.add_argument("--agent-nice", type=int, default=0,
+                   help="world --agent-nice: agents below the world's CPU priority")
     args = p.parse_args(argv)
     rows = []
     print(f"machine: {os.cpu_count()} CPUs, {os.uname().machine}; python {sys.version.split()[0]};"
-          f" scenario {args.scenario}; load average before: {os.getloadavg()[0]:.2f}")
+          f" scenario {args.scenario}; agent nice {args.agent_nice};"
+          f" load average before: {os.getloadavg()[0]:.2f}")
     hdr = (f"{'n':>4} {'Hz':>4} {'RTF':>7} {'lat p50':>8} {'lat p99':>8} {'tick p50':>9} "
            f"{'tick p99':>9} {'degree':>6} {'CPU s':>7} {'cores':>6} {'RSS MB':>8} {'PSS MB':>8} {'PSS/ag':>7}"
            f" {'order':>6}")
@@ -148,7 +151,7 @@ def main(argv=None) -> int:
     for item in args.configs:
         n, _, hz = item.partition("@")
         r = run_one(int(n), float(hz or 20), args.duration, args.seed, args.record,
-                    args.scenario)
+                    args.scenario, args.agent_nice)
         rows.append(r)
         if "error" in r:
             print(f"{r['agents']:>4} {r['rate_hz']:>4.0f} {r['error']}")

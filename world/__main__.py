@@ -42,6 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no live progress line")
     p.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                    help="extra flag passed to every spawned agent (repeatable)")
+    p.add_argument("--agent-nice", type=int, default=0, metavar="N",
+                   help="run spawned agents N nice levels below the world (oversubscribed "
+                        "machines: physics and the radio keep real time, agents run late)")
     p.add_argument("-v", "--verbose", action="store_true")
     p.add_argument("--record", default=None, metavar="PATH",
                    help="record every message of the run to this MCAP file (default "
@@ -79,6 +82,7 @@ def main(argv=None) -> int:
     run = RunConfig(agents=args.agents, duration=args.duration, seed=args.seed, run=args.run,
                     rate=args.rate, spawn=not args.no_spawn, summary=args.summary,
                     progress=not args.no_progress, agent_args=args.agent_arg,
+                    agent_nice=args.agent_nice,
                     start_timeout=args.start_timeout if args.start_timeout is not None
                     else 30.0 + 0.5 * args.agents)
     world = World(run, sc, PhysicsConfig(), radio, transport_from_args(args, role="router"))

@@ -96,3 +96,4 @@ class RunConfig:
     progress: bool = True
     python: str = ""                  # interpreter for agent processes ("" = this one)
     agent_args: list[str] = field(default_factory=list)
+    agent_nice: int = 0               # CPU niceness added to spawned agents (0 = same as world)

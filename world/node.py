@@ -177,7 +177,7 @@ class World:
         self.subs = subs
         log_dir = Path("runs") / "logs" / f"{keys.run}-{int(time.time())}"
         self.supervisor = sup = Supervisor(self.agent_argv, log_dir if cfg.spawn else None,
-                                           cfg.python)
+                                           cfg.python, nice=cfg.agent_nice)
         from world.coordination import install as install_coordination
         install_coordination(self)        # tasks / coverage / mapping hooks, by scenario
         for hook in self.on_start:

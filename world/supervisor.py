@@ -28,9 +28,12 @@ def _die_with_parent() -> None:
 
 
 class Supervisor:
-    def __init__(self, argv_for, log_dir: Path | None, python: str = ""):
-        """``argv_for(i)`` gives the agent's command-line flags (after ``-m agent``)."""
+    def __init__(self, argv_for, log_dir: Path | None, python: str = "", nice: int = 0):
+        """``argv_for(i)`` gives the agent's command-line flags (after ``-m agent``);
+        ``nice`` lowers the agents' CPU priority below the world's, so on an oversubscribed
+        machine the simulator keeps real time and the agents (not physics) run late."""
         self.argv_for = argv_for
+        self.nice = int(nice)
         self.python = python or sys.executable
         self.log_dir = log_dir
         self.procs: dict[int, subprocess.Popen] = {}
@@ -39,6 +42,11 @@ class Supervisor:
         self.pids_ever: list[int] = []
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
+
+    def _child_setup(self) -> None:
+        _die_with_parent()
+        if self.nice:
+            os.nice(self.nice)
 
     def spawn(self, i: int) -> int:
         """Start agent ``i`` (must be called from the main thread: PDEATHSIG is per thread)."""
@@ -51,7 +59,7 @@ class Supervisor:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         p = subprocess.Popen([self.python, "-m", "agent", *self.argv_for(i)], stdout=out,
                              stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             preexec_fn=_die_with_parent, env=env)
+                             preexec_fn=self._child_setup, env=env)
         if out is not subprocess.DEVNULL:
             out.close()
         self.procs[i] = p
