@@ -44,8 +44,10 @@ def test_partition_impostor_crash_hang_restart_fuzz(procs):
     hop = s["honest_order_parameter"]
     assert s["radio"]["dropped_fault"] > 0
     links = f["partition_cross_links"]
-    assert [c for t, c in links if 2.5 <= t <= 4.0] and \
-        all(c == 0 for t, c in links if 2.5 <= t <= 4.0), links
+    # (window kept clear of both edges: neighbour timeout + status period after the cut, and
+    # the heal at 4.0 s, so a loaded CI box does not flip it)
+    assert [c for t, c in links if 3.0 <= t <= 3.8] and \
+        all(c == 0 for t, c in links if 3.0 <= t <= 3.8), links
     assert max(c for t, c in links if t >= 6.0) > 0, links
     assert min(series_between(hop["series"], 8.0, 16.0)) >= 0.9, hop["series"]
     assert hop["final"] >= 0.95 and hop["steady_mean"] >= 0.95
