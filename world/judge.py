@@ -135,6 +135,10 @@ class Judge:
                                     for c, p in zip(cs, self.polys)])
             self.obst_tree = cKDTree(cs)
             self.obst_rmax = float(self.obst_r.max())
+            # axis-aligned boxes: a cheap lower bound of the distance to each polygon, so the
+            # exact checks run only near an obstacle (long walls defeat the centre KD-tree)
+            self.obst_lo = np.array([np.min(np.asarray(p, float), axis=0) for p in self.polys])
+            self.obst_hi = np.array([np.max(np.asarray(p, float), axis=0) for p in self.polys])
         else:
             self.obst_tree = None
         self._a = fcl.CollisionObject(self.sphere, fcl.Transform())
@@ -252,32 +256,36 @@ class Judge:
                     where = p0[a] + toc * (p1[a] - p0[a])
                     self._event(t - dt * (1 - toc), "agent_agent", [int(i), int(j)], where)
         if self.obst_tree is not None:
-            reach = self.r + dmax + self.obst_rmax + NEAR_MISS
-            for a, cand in enumerate(self.obst_tree.query_ball_point(p0, reach)):
+            # distance from each end pose to each obstacle's box (<= distance to the polygon)
+            d_lo = self.obst_lo[None, :, :] - p1[:, None, :]
+            d_hi = p1[:, None, :] - self.obst_hi[None, :, :]
+            box = np.hypot(*np.maximum(np.maximum(d_lo, d_hi), 0.0).transpose(2, 0, 1))
+            near = box - self.r <= (disp + NEAR_MISS)[:, None]
+            for a, k in zip(*np.nonzero(near)):
+                a, k = int(a), int(k)
                 i = ids[a]
-                for k in cand:
-                    key = (i, "o", k)
-                    poly = self.polys[k]
-                    gap = _poly_dist(poly, p1[a][0], p1[a][1]) - self.r
-                    if gap > disp[a] + NEAR_MISS:
-                        continue        # it cannot have come within reach during the step
-                    swept = _seg_poly_dist(poly, p0[a], p1[a]) - self.r
-                    self.min_obstacle_separation = min(self.min_obstacle_separation, swept)
-                    if key in self.in_contact:
-                        if gap > self.release:
-                            continue
-                        still.add(key)
+                key = (i, "o", k)
+                poly = self.polys[k]
+                gap = _poly_dist(poly, p1[a][0], p1[a][1]) - self.r
+                if gap > disp[a] + NEAR_MISS:
+                    continue        # it cannot have come within reach during the step
+                swept = _seg_poly_dist(poly, p0[a], p1[a]) - self.r
+                self.min_obstacle_separation = min(self.min_obstacle_separation, swept)
+                if key in self.in_contact:
+                    if gap > self.release:
                         continue
-                    toc = self._ccd_obst(p0[a], p1[a], k)
-                    if (toc is not None and swept > 1e-3) or (toc is None and swept < -1e-3):
-                        self.disagreements += 1     # fcl vs the analytic swept distance
-                    if toc is not None:
-                        self.min_obstacle_separation = min(self.min_obstacle_separation, 0.0)
-                        self.agent_obstacle += 1
-                        still.add(key)
-                        where = p0[a] + toc * (p1[a] - p0[a])
-                        self._event(t - dt * (1 - toc), "agent_obstacle", [int(i), int(k)],
-                                    where)
+                    still.add(key)
+                    continue
+                toc = self._ccd_obst(p0[a], p1[a], k)
+                if (toc is not None and swept > 1e-3) or (toc is None and swept < -1e-3):
+                    self.disagreements += 1     # fcl vs the analytic swept distance
+                if toc is not None:
+                    self.min_obstacle_separation = min(self.min_obstacle_separation, 0.0)
+                    self.agent_obstacle += 1
+                    still.add(key)
+                    where = p0[a] + toc * (p1[a] - p0[a])
+                    self._event(t - dt * (1 - toc), "agent_obstacle", [int(i), int(k)],
+                                where)
         self.in_contact = still
 
     def report(self) -> dict:
@@ -362,11 +370,12 @@ class Watch:
 
     def on_step(self, world, dt: float) -> None:
         bodies = world.arena.bodies
-        ids = [i for i in sorted(bodies) if i in self.prev]
-        p1 = np.array([tuple(bodies[i].position) for i in ids], dtype=float).reshape(-1, 2)
+        now = {i: tuple(b.position) for i, b in bodies.items()}    # read pymunk once
+        ids = [i for i in sorted(now) if i in self.prev]
+        p1 = np.array([now[i] for i in ids], dtype=float).reshape(-1, 2)
         p0 = np.array([self.prev[i] for i in ids], dtype=float).reshape(-1, 2)
         self.judge.step(ids, p0, p1, world.sim_t, dt)
-        self.prev = {i: tuple(b.position) for i, b in bodies.items()}
+        self.prev = now
 
     def on_tick(self, world, snap) -> None:
         self._collect_status(world)
