@@ -12,33 +12,9 @@ import math
 
 import numpy as np
 
+from mesh.geometry import dist_to_polygon
+
 Point = tuple[float, float]
-
-
-def _point_in_poly(x: np.ndarray, y: np.ndarray, poly: list[Point]) -> np.ndarray:
-    inside = np.zeros(x.shape, dtype=bool)
-    n = len(poly)
-    for k in range(n):
-        x0, y0 = poly[k]
-        x1, y1 = poly[(k + 1) % n]
-        cond = (y0 > y) != (y1 > y)
-        xint = (x1 - x0) * (y - y0) / ((y1 - y0) if y1 != y0 else 1e-12) + x0
-        inside ^= cond & (x < xint)
-    return inside
-
-
-def _dist_to_poly(x: np.ndarray, y: np.ndarray, poly: list[Point]) -> np.ndarray:
-    d = np.full(x.shape, np.inf)
-    n = len(poly)
-    for k in range(n):
-        x0, y0 = poly[k]
-        x1, y1 = poly[(k + 1) % n]
-        dx, dy = x1 - x0, y1 - y0
-        L2 = dx * dx + dy * dy or 1e-12
-        t = np.clip(((x - x0) * dx + (y - y0) * dy) / L2, 0, 1)
-        d = np.minimum(d, np.hypot(x - (x0 + t * dx), y - (y0 + t * dy)))
-    d[_point_in_poly(x, y, poly)] = 0.0
-    return d
 
 
 class GridMap:
@@ -55,7 +31,7 @@ class GridMap:
         X, Y = np.meshgrid(xs, ys, indexing="ij")
         blocked = (X < clearance) | (Y < clearance) | (X > self.w - clearance) | (Y > self.h - clearance)
         for poly in obstacles:
-            blocked |= _dist_to_poly(X, Y, [tuple(p) for p in poly]) < clearance
+            blocked |= dist_to_polygon(X, Y, [tuple(p) for p in poly]) < clearance
         self.blocked = blocked
 
     def cell(self, p: Point) -> tuple[int, int]:

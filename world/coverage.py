@@ -13,19 +13,7 @@ import math
 
 import numpy as np
 
-
-def inside_polygon(px: np.ndarray, py: np.ndarray, poly) -> np.ndarray:
-    """Even-odd rule point-in-polygon for arrays of points."""
-    inside = np.zeros(px.shape, dtype=bool)
-    n = len(poly)
-    for k in range(n):
-        x1, y1 = poly[k]
-        x2, y2 = poly[(k + 1) % n]
-        cond = (y1 > py) != (y2 > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xint = (x2 - x1) * (py - y1) / (y2 - y1) + x1
-        inside ^= cond & (px < xint)
-    return inside
+from mesh.geometry import inside_polygon
 
 
 class TruthCoverage:

@@ -14,22 +14,9 @@ import math
 
 import numpy as np
 
-from world.coverage import inside_polygon
+from mesh.geometry import dist_to_edges, inside_polygon
 
 SUB = 4
-
-
-def _dist_to_segments(px, py, poly) -> np.ndarray:
-    d = np.full(px.shape, np.inf)
-    n = len(poly)
-    for k in range(n):
-        x1, y1 = poly[k]
-        x2, y2 = poly[(k + 1) % n]
-        dx, dy = x2 - x1, y2 - y1
-        L = dx * dx + dy * dy or 1e-12
-        t = np.clip(((px - x1) * dx + (py - y1) * dy) / L, 0.0, 1.0)
-        d = np.minimum(d, np.hypot(px - (x1 + t * dx), py - (y1 + t * dy)))
-    return d
 
 
 def truth_labels(arena, obstacles, cell: float, margin: float = 0.1,
@@ -46,7 +33,7 @@ def truth_labels(arena, obstacles, cell: float, margin: float = 0.1,
     for poly in obstacles:
         ins = inside_polygon(px, py, poly)
         occ |= ins
-        near |= ins | (_dist_to_segments(px, py, poly) < margin)
+        near |= ins | (dist_to_edges(px, py, poly) < margin)
     occ_c = occ.reshape(ny, SUB, nx, SUB).any(axis=(1, 3))
     near_c = near.reshape(ny, SUB, nx, SUB).any(axis=(1, 3))
     lab = np.full((ny, nx), -1, dtype=np.int8)
