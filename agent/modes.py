@@ -38,6 +38,8 @@ class Decision:
     vy: float
     heading: float
     ext: dict = field(default_factory=dict)
+    est: tuple | None = None     # (x, y, vx, vy) the behaviour's own state estimate, if it
+                                 # filters one: the heartbeat then broadcasts it
 
 
 class Flock:

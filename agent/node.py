@@ -245,10 +245,13 @@ class AgentNode:
                 fresh = self._rejoining(now, pub_cmd, last_obs)
             if fresh and self.behaviour is not None and self.mission is not None:
                 d = self.decide(last_obs, now)
-                if not (math.isfinite(d.vx) and math.isfinite(d.vy)):
+                if not (math.isfinite(d.vx) and math.isfinite(d.vy)
+                        and (d.est is None or all(map(math.isfinite, d.est)))):
                     d = Decision(0.0, 0.0, heading)
                 heading = d.heading
-                bx, by = last_obs.x, last_obs.y
+                # the heartbeat carries the behaviour's filtered estimate when it keeps one
+                bx, by, bvx, bvy = d.est if d.est is not None else (
+                    last_obs.x, last_obs.y, last_obs.vx, last_obs.vy)
                 if self.byzantine is not None:      # chaos: a compromised agent lies
                     lie = self.byzantine.step(now, heading,
                                               [n.heading for n in self.neighbours.values()],
@@ -258,8 +261,8 @@ class AgentNode:
                 pub_cmd.put(encode(Cmd(id=cfg.id, seq=self.seq, t=now, vx=d.vx, vy=d.vy,
                                        obs_seq=last_obs.seq, rx_n=self.rx_taken)))
                 pub_tx.put(encode(Heartbeat(id=cfg.id, seq=self.seq, t=time.time(),
-                                            x=bx, y=by, vx=last_obs.vx,
-                                            vy=last_obs.vy, heading=heading, ext=d.ext)))
+                                            x=bx, y=by, vx=bvx, vy=bvy,
+                                            heading=heading, ext=d.ext)))
             if (now - last_status >= cfg.status_every if self.lockstep is None
                     else self.lockstep.status_due):
                 status_seq += 1

@@ -278,8 +278,13 @@ def preferred_velocity(px: float, py: float, goal, vmax: float, accel: float,
 class OrcaMode:
     """Agent behaviour ``orca``: go to the mission goal, avoiding what it hears and senses.
 
-    Parameters (mission ``params``, defaults here): ``orca_margin`` radius inflation (m) for
-    sensor noise and the motor's lag, ``orca_horizon`` / ``orca_horizon_obst`` (s),
+    It decides from its own filtered state (``PoseFilter``: fixes blended into a prediction
+    from its commands), which the heartbeat broadcasts (``Decision.est``).
+
+    Parameters (mission ``params``, defaults here): ``orca_margin`` base radius inflation (m),
+    ``orca_margin_speed`` / ``orca_margin_rel`` (s: inflation per m/s of own / relative
+    speed), ``orca_filter`` (false: decide from the raw fixes), ``orca_horizon`` /
+    ``orca_horizon_obst`` (s),
     ``orca_neighbours`` (nearest k considered), ``orca_bias`` (m/s keep-right symmetry
     breaker, scaled per agent by a seeded factor in [0.5, 1.5]).
 
@@ -288,23 +293,35 @@ class OrcaMode:
     the agent process (p50/p99/max ms): the world puts it into the summary.
     """
 
-    # tuned on dense (seeds 0-2) and antipodal-24 in an in-process replica of the world
-    # (pymunk, noise, 50 ms delay, 10 % loss): margin 0.2 / horizon 2.5 kept 0.33 m gaps but
-    # took 1.4x longer on dense (agents could not pass between two parked on their goals);
-    # 0.1 / 1.5 keeps >= 0.12 m gaps there and on antipodal-24
-    MARGIN = 0.1        # m: GPS noise (2 x 0.05 m sigma) plus tracking lag
+    # The margin is what the drones' *uncertainty* adds to their radius, and it grows with
+    # speed: the estimate (agent/estimator.py) leaves ~2 cm of position noise; the motor's lag
+    # and the radio's delay leave an error that scales with how fast we move (MARGIN_SPEED s
+    # per m/s of our speed) and how fast a neighbour closes (MARGIN_REL s per m/s of the
+    # relative speed, added to the pair). A flat 0.1 m (the first version) kept 0.12 m gaps
+    # but at the packing of `dense` the margin, not the drones, filled the arena: drones
+    # crept past each other and the last arrival took 2.1x the centralized planner's.
+    # Chosen in an in-process replica of the world (pymunk, sensor noise, 55 ms delay, 10 %
+    # loss) over dense seeds 0-15 and antipodal-24 seeds 0-7 (bench/avoidance.py has the
+    # real-mesh figures).
+    MARGIN = 0.03       # m: base inflation (filtered position noise, both sides)
+    MARGIN_SPEED = 0.04  # s: extra inflation per m/s of our own speed
+    MARGIN_REL = 0.03   # s: extra combined radius per m/s of relative speed (each side)
     HORIZON = 1.5       # s
     HORIZON_OBST = 1.0  # s
     STEP = 0.25         # s: overlap resolution at the motor's time constant, not 1/rate
     K = 10              # nearest neighbours considered
     BIAS = 0.1          # m/s to the right of the goal direction
     ACCEL = 3.0         # m/s^2 for the stopping profile (the world's accel_max)
+    TAU = 0.25          # s: the motor's velocity time constant (the drone's spec)
     MAX_AGE = 0.5       # s: older heartbeats are not extrapolated further than this
 
     def __init__(self, agent_id: int, rng):
         from agent.modes import Decision          # late: agent.modes registers this class
         self._decision = Decision
         self.bias_scale = float(rng.uniform(0.5, 1.5))
+        from agent.estimator import PoseFilter
+        self.filter = PoseFilter(tau=self.TAU, accel=self.ACCEL)
+        self.command = (0.0, 0.0)
         self.heading = 0.0
         self.infeasible = 0
         self.decisions = 0
@@ -342,26 +359,33 @@ class OrcaMode:
     def _step(self, v):
         m = v.mission
         p = m.params
-        margin = float(p.get("orca_margin", self.MARGIN))
+        if p.get("orca_filter", True):
+            x, y, vx, vy = self.filter.update(v.now, (v.x, v.y, v.vx, v.vy), self.command)
+        else:                                  # raw fixes (the first version's behaviour)
+            x, y, vx, vy = v.x, v.y, v.vx, v.vy
+        margin = (float(p.get("orca_margin", self.MARGIN))
+                  + float(p.get("orca_margin_speed", self.MARGIN_SPEED)) * math.hypot(vx, vy))
         r = m.radius + margin
         vmax = m.vmax
         b = float(p.get("orca_bias", self.BIAS))
-        pref = preferred_velocity(v.x, v.y, m.goal, vmax, self.ACCEL, b * self.bias_scale)
+        pref = preferred_velocity(x, y, m.goal, vmax, self.ACCEL, b * self.bias_scale)
         nbrs = []
         rel = []
         for n in v.neighbours.values():
             age = min(self.MAX_AGE, max(0.0, v.now - n.sent_t))
             nx, ny = n.x + n.vx * age, n.y + n.vy * age
-            rel.append((nx - v.x, ny - v.y, n.vx, n.vy))
+            rel.append((nx - x, ny - y, n.vx, n.vy))
         near = nearest(rel, int(p.get("orca_neighbours", self.K)))
         self.max_neighbours = max(self.max_neighbours, len(near))
         self._k = len(near)
+        k_rel = float(p.get("orca_margin_rel", self.MARGIN_REL))
         for dx, dy, nvx, nvy in near:
-            nbrs.append((v.x + dx, v.y + dy, nvx, nvy, r, 0.5))
+            nr = r + 2.0 * k_rel * math.hypot(vx - nvx, vy - nvy)
+            nbrs.append((x + dx, y + dy, nvx, nvy, nr, 0.5))
         obst = scan_obstacles(v.scan, v.scan_range, m.radius, [(q[0], q[1]) for q in rel],
                               ignore_r=m.radius + margin + 0.15)
-        obst = [(v.x + ox, v.y + oy, orad) for ox, oy, orad in nearest(obst, 12)]
-        ovx, ovy, ok = orca_velocity(v.x, v.y, v.vx, v.vy, pref[0], pref[1], r, vmax, nbrs,
+        obst = [(x + ox, y + oy, orad) for ox, oy, orad in nearest(obst, 12)]
+        ovx, ovy, ok = orca_velocity(x, y, vx, vy, pref[0], pref[1], r, vmax, nbrs,
                                      obst, horizon=float(p.get("orca_horizon", self.HORIZON)),
                                      horizon_obst=float(p.get("orca_horizon_obst",
                                                               self.HORIZON_OBST)),
@@ -371,7 +395,8 @@ class OrcaMode:
             self.infeasible += 1
         if math.hypot(ovx, ovy) > 1e-3:
             self.heading = math.atan2(ovy, ovx)
-        return self._decision(ovx, ovy, self.heading)
+        self.command = (ovx, ovy)
+        return self._decision(ovx, ovy, self.heading, est=(x, y, vx, vy))
 
 
 class Direct:
