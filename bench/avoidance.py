@@ -240,6 +240,8 @@ def main(argv=None) -> int:
                    help=f"comma list of cases ({', '.join(CASES)})")
     p.add_argument("--modes", default=",".join(MODES))
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", default=None,
+                   help="comma list of seeds: every case per seed (rows labelled case/sSEED)")
     p.add_argument("--loss", type=float, default=0.1, help="radio base loss probability")
     p.add_argument("--delay-ms", type=float, default=50.0, help="radio delay")
     p.add_argument("--duration", type=float, default=60.0, help="sim-time cap per run, s")
@@ -258,21 +260,25 @@ def main(argv=None) -> int:
             raise SystemExit(f"unknown case {c!r}; known: {', '.join(CASES)}")
     results: dict = {}
     rows = []
-    for case in cases:
-        # central first: the others are compared with it
-        for mode in sorted(modes, key=lambda m: m != "central"):
-            t0 = time.monotonic()
-            s = run_case(case, mode, args, tap=bool(args.plot) and case == "antipodal12")
-            results[(case, mode)] = s
-            a = s["avoidance"]
-            print(f"  {case:12s} {mode:8s} done={a['completed']} t={a['completion_time_s']} "
-                  f"collisions={a['collisions']} min_gap={a['min_separation']} "
-                  f"({time.monotonic() - t0:.0f} s wall)", flush=True)
-        ct = results.get((case, "central"), {}).get("avoidance", {}).get("completion_time_s")
-        for mode in modes:
-            rows.append(row(case, mode, results[(case, mode)], ct))
+    seeds = [int(x) for x in args.seeds.split(",")] if args.seeds else [args.seed]
+    for seed in seeds:
+        args.seed = seed
+        for case in cases:
+            label = case if len(seeds) == 1 else f"{case}/s{seed}"
+            # central first: the others are compared with it
+            for mode in sorted(modes, key=lambda m: m != "central"):
+                t0 = time.monotonic()
+                s = run_case(case, mode, args, tap=bool(args.plot) and case == "antipodal12")
+                results[(label, mode)] = s
+                a = s["avoidance"]
+                print(f"  {label:12s} {mode:8s} done={a['completed']} t={a['completion_time_s']} "
+                      f"collisions={a['collisions']} min_gap={a['min_separation']} "
+                      f"({time.monotonic() - t0:.0f} s wall)", flush=True)
+            ct = results.get((label, "central"), {}).get("avoidance", {}).get("completion_time_s")
+            for mode in modes:
+                rows.append(row(label, mode, results[(label, mode)], ct))
     print()
-    print(f"loss {args.loss:g}, delay {args.delay_ms:g} ms, seed {args.seed}, "
+    print(f"loss {args.loss:g}, delay {args.delay_ms:g} ms, seed(s) {','.join(map(str, seeds))}, "
           f"rate 20 Hz, collision rate = judged collisions / (bodies x 100 Hz physics steps)")
     print(table(rows))
     print()
@@ -285,7 +291,7 @@ def main(argv=None) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps({"rows": rows, "verdicts": v,
                                                "loss": args.loss, "delay_ms": args.delay_ms,
-                                               "seed": args.seed}, indent=1))
+                                               "seeds": seeds}, indent=1))
     return 0
 
 
