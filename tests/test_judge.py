@@ -34,6 +34,17 @@ def test_parallel_tracks_never_collide_and_gap_is_exact():
     assert j.disagreements == 0
 
 
+def test_min_gap_of_a_pair_flying_in_line_is_not_mixed_across_instants():
+    """Two drones one behind the other, 0.505 m apart centre to centre, both at 1 m/s: the
+    gap is 5 mm all along. (Comparing one body's end pose with the other's start pose would
+    read 5 mm - 1 cm = an overlap that never happened.)"""
+    a = line((0, 0), (5, 0), 500)
+    b = line((0.505, 0), (5.505, 0), 500)
+    j = run(Judge(R), np.stack([a, b], axis=1))
+    assert j.agent_agent == 0
+    assert abs(j.min_separation - 0.005) < 1e-9
+
+
 def test_head_on_collision_is_one_event_while_in_contact():
     # they meet at x = 2.5 and then stay overlapping (pushed together) for many steps
     a = line((0, 0), (2.4, 0), 100) + [(2.4, 0)] * 20

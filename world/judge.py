@@ -226,7 +226,9 @@ class Judge:
         still: set = set()
         if n > 1:
             snap = Snapshot(t, ids, p0, p1 - p0)
-            nn, _ = snap.tree.query(p1, k=2)            # nearest other body, for near misses
+            # nearest other body at the step's start (same-instant poses: the tree holds p0;
+            # the step's end is the next step's start), for the minimum separation
+            nn, _ = snap.tree.query(p0, k=2)
             self.min_separation = min(self.min_separation, float(nn[:, 1].min()) - 2 * self.r)
             reach = 2 * self.r + 2 * dmax + max(NEAR_MISS, self.release) + 1e-6
             for a, b in snap.tree.query_pairs(reach):
@@ -353,6 +355,7 @@ class Watch:
         k50 = sorted(x for x in (num(r, "k_ms_p50") for r in reps) if x is not None)
         dec = sum(int(r.get("decisions", 0)) for r in self.orca_last.values())
         inf = sum(int(r.get("infeasible", 0)) for r in self.orca_last.values())
+        grd = sum(int(r.get("guarded", 0)) for r in self.orca_last.values())
         return {"what": "ORCA decision time in the agent processes, per 1 s Status report",
                 "p50_ms": round(p50[len(p50) // 2], 4) if p50 else None,
                 "p99_ms_median": round(p99[len(p99) // 2], 4) if p99 else None,
@@ -365,7 +368,7 @@ class Watch:
                                       "decisions": sum(int(r.get("n_k", 0)) for r in reps)},
                 "max_neighbours": max(int(r.get("max_neighbours", 0))
                                       for r in self.orca_last.values()) if self.orca_last else 0,
-                "decisions": dec, "infeasible": inf,
+                "decisions": dec, "infeasible": inf, "guarded": grd,
                 "reports": len(reps)}
 
     def on_step(self, world, dt: float) -> None:
