@@ -205,6 +205,28 @@ def orca_velocity(px: float, py: float, vx: float, vy: float, pref_x: float, pre
     return solve(lines, n_obst, max_speed, pref_x, pref_y)
 
 
+def contact_guard(px: float, py: float, vx: float, vy: float, neighbours, body_r: float,
+                  guard: float, t_close: float, share: float = 0.5) -> tuple[float, float]:
+    """Last resort under ORCA: against each neighbour closer than ``guard`` (edge to edge,
+    physical radii), cap the speed at which we close on it so the gap cannot shut within
+    ``t_close`` (our ``share`` of it; the neighbour's guard takes the rest). ORCA's own
+    lines are soft when the program is infeasible (a compressed crowd): this keeps the
+    bodies apart there. ``neighbours``: (x, y, vx, vy) as believed now."""
+    for nx, ny, nvx, nvy in neighbours:
+        dx, dy = nx - px, ny - py
+        d = math.hypot(dx, dy)
+        gap = d - 2.0 * body_r
+        if gap >= guard or d < 1e-6:
+            continue
+        ux, uy = dx / d, dy / d
+        closing = (vx - nvx) * ux + (vy - nvy) * uy
+        allowed = max(0.0, gap) / t_close
+        if closing > allowed:
+            cut = share * (closing - allowed) if gap > 0.0 else closing - allowed
+            vx, vy = vx - cut * ux, vy - cut * uy
+    return vx, vy
+
+
 # ------------------------------------------------------------------ from the agent's senses
 def scan_obstacles(scan, scan_range: float, radius: float, neighbours_rel,
                    ignore_r: float, join: float = 1.2, spacing: float = 0.25
@@ -248,6 +270,44 @@ def scan_obstacles(scan, scan_range: float, radius: float, neighbours_rel,
     return out
 
 
+class SurfaceMemory:
+    """Scan hits remembered for ``keep_s`` seconds in the world frame (one per ``cell``).
+
+    Why: eight rays see a convex corner only when one happens to point at it; a drone
+    sliding past an obstacle sees its faces, then nothing at the corner it is about to round
+    (measured: every agent-obstacle contact of the mission was at a corner). Hits seen from
+    the last positions fill that in. Points near a neighbour heard now are dropped (a drone
+    the scan saw before its heartbeat arrived is not a wall)."""
+
+    def __init__(self, keep_s: float = 2.0, cell: float = 0.1, max_points: int = 600):
+        self.keep_s, self.cell, self.max_points = keep_s, cell, max_points
+        self.points: dict[tuple[int, int], tuple[float, float, float]] = {}
+
+    def update(self, now: float, hits_world, neighbours_world, ignore_r: float,
+               x: float, y: float, reach: float) -> list[tuple[float, float, float]]:
+        """Add this tick's hits; return the remembered points within ``reach`` of (x, y)
+        as (x, y, 0.0) obstacle points."""
+        c = self.cell
+        pts = self.points
+        for hx, hy, _ in hits_world:
+            pts[(int(math.floor(hx / c)), int(math.floor(hy / c)))] = (hx, hy, now)
+        old = now - self.keep_s
+        r2, i2 = reach * reach, ignore_r * ignore_r
+        out = []
+        drop = []
+        for key, (px, py, t) in pts.items():
+            if t < old or any((px - qx) ** 2 + (py - qy) ** 2 < i2 for qx, qy in neighbours_world):
+                drop.append(key)
+            elif (px - x) ** 2 + (py - y) ** 2 < r2:
+                out.append((px, py, 0.0))
+        for key in drop:
+            del pts[key]
+        if len(pts) > self.max_points:           # keep the newest
+            for key, _ in sorted(pts.items(), key=lambda kv: kv[1][2])[:len(pts) - self.max_points]:
+                del pts[key]
+        return out
+
+
 def nearest(points, k: int) -> list:
     """The k points (tuples starting with relative x, y) closest to the origin."""
     if len(points) <= k:
@@ -283,7 +343,10 @@ class OrcaMode:
 
     Parameters (mission ``params``, defaults here): ``orca_margin`` base radius inflation (m),
     ``orca_margin_speed`` / ``orca_margin_rel`` (s: inflation per m/s of own / relative
-    speed), ``orca_filter`` (false: decide from the raw fixes), ``orca_horizon`` /
+    speed), ``orca_filter`` (false: decide from the raw fixes), ``orca_guard`` (m, 0 = off) /
+    ``orca_guard_t`` (s) the contact guard, ``orca_memory_s`` (s: scan hits remembered,
+    ``SurfaceMemory``), ``orca_obstacle_pad`` (m: radius of a sensed surface point),
+    ``orca_horizon`` /
     ``orca_horizon_obst`` (s),
     ``orca_neighbours`` (nearest k considered), ``orca_bias`` (m/s keep-right symmetry
     breaker, scaled per agent by a seeded factor in [0.5, 1.5]).
@@ -307,6 +370,12 @@ class OrcaMode:
     MARGIN_SPEED = 0.04  # s: extra inflation per m/s of our own speed
     MARGIN_REL = 0.03   # s: extra combined radius per m/s of relative speed (each side)
     HORIZON = 1.5       # s
+    # contact guard (``contact_guard``): within 0.1 m edge to edge, close no faster than the
+    # gap shuts in 0.75 s (three motor time constants). With the thin margins above, the
+    # replica's antipodal-24 roundabout grazed once in 8 seeds (-0.001 m) where the program
+    # was infeasible; with the guard its closest gap was 0.016 m, dense unchanged
+    GUARD = 0.1         # m
+    GUARD_T = 0.75      # s
     HORIZON_OBST = 1.0  # s
     STEP = 0.25         # s: overlap resolution at the motor's time constant, not 1/rate
     K = 10              # nearest neighbours considered
@@ -314,16 +383,22 @@ class OrcaMode:
     ACCEL = 3.0         # m/s^2 for the stopping profile (the world's accel_max)
     TAU = 0.25          # s: the motor's velocity time constant (the drone's spec)
     MAX_AGE = 0.5       # s: older heartbeats are not extrapolated further than this
+    MEMORY_S = 0.0      # s: scan hits remembered (SurfaceMemory; 0 = this tick's only)
+    MEMORY_REACH = 2.0  # m: remembered hits farther than this are not considered
+    OBSTACLE_PAD = 0.0  # m: radius given to each sensed surface point
 
-    def __init__(self, agent_id: int, rng):
+    def __init__(self, agent_id: int, rng=None):
         from agent.modes import Decision          # late: agent.modes registers this class
         self._decision = Decision
-        self.bias_scale = float(rng.uniform(0.5, 1.5))
+        # rng None: used as a guard under another behaviour, which brings its own preference
+        self.bias_scale = float(rng.uniform(0.5, 1.5)) if rng is not None else 1.0
         from agent.estimator import PoseFilter
         self.filter = PoseFilter(tau=self.TAU, accel=self.ACCEL)
         self.command = (0.0, 0.0)
+        self.memory = None                # SurfaceMemory when asked for (orca_memory_s > 0)
         self.heading = 0.0
         self.infeasible = 0
+        self.guarded = 0
         self.decisions = 0
         self.max_neighbours = 0
         self.ms: list[float] = []       # decision wall times since the last report (ms)
@@ -337,6 +412,7 @@ class OrcaMode:
         ms, cpu, mk = sorted(self.ms), sorted(self.cpu_ms), sorted(self.ms_k)
         self.ms, self.cpu_ms, self.ms_k = [], [], []
         out = {"decisions": self.decisions, "infeasible": self.infeasible,
+               "guarded": self.guarded,
                "max_neighbours": self.max_neighbours, "n_ms": len(ms)}
         if ms:
             out.update(ms_p50=pct(ms, 0.5), ms_p99=pct(ms, 0.99), ms_max=round(ms[-1], 4),
@@ -348,27 +424,45 @@ class OrcaMode:
     def step(self, v):
         t0, c0 = time.perf_counter(), time.thread_time()
         d = self._step(v)
+        self._time(t0, c0)
+        return d
+
+    def _time(self, t0: float, c0: float) -> None:
         if len(self.ms) < 4096:
             ms = (time.perf_counter() - t0) * 1000.0
             self.ms.append(ms)
             self.cpu_ms.append((time.thread_time() - c0) * 1000.0)
             if self._k >= self.K:
                 self.ms_k.append(ms)
-        return d
 
     def _step(self, v):
         m = v.mission
+        x, y, vx, vy = self.estimate(v)
+        b = float(m.params.get("orca_bias", self.BIAS))
+        pref = preferred_velocity(x, y, m.goal, m.vmax, self.ACCEL, b * self.bias_scale)
+        ovx, ovy = self.avoid(v, x, y, vx, vy, pref)
+        if math.hypot(ovx, ovy) > 1e-3:
+            self.heading = math.atan2(ovy, ovx)
+        return self._decision(ovx, ovy, self.heading, est=(x, y, vx, vy))
+
+    def estimate(self, v) -> tuple[float, float, float, float]:
+        """Own (x, y, vx, vy): filtered from the fix and the last command (or the raw fix)."""
+        if v.mission.params.get("orca_filter", True):
+            return self.filter.update(v.now, (v.x, v.y, v.vx, v.vy), self.command)
+        return v.x, v.y, v.vx, v.vy       # raw fixes (the first version's behaviour)
+
+    def avoid(self, v, x, y, vx, vy, pref) -> tuple[float, float]:
+        """The velocity to fly: ORCA round the heard neighbours and the sensed surfaces,
+        closest to ``pref``, then the contact guard. Remembers it as the command the
+        filter predicts from."""
+        m = v.mission
         p = m.params
-        if p.get("orca_filter", True):
-            x, y, vx, vy = self.filter.update(v.now, (v.x, v.y, v.vx, v.vy), self.command)
-        else:                                  # raw fixes (the first version's behaviour)
-            x, y, vx, vy = v.x, v.y, v.vx, v.vy
+        keep = float(p.get("orca_memory_s", self.MEMORY_S))
+        if keep > 0 and self.memory is None:
+            self.memory = SurfaceMemory(keep)
         margin = (float(p.get("orca_margin", self.MARGIN))
                   + float(p.get("orca_margin_speed", self.MARGIN_SPEED)) * math.hypot(vx, vy))
         r = m.radius + margin
-        vmax = m.vmax
-        b = float(p.get("orca_bias", self.BIAS))
-        pref = preferred_velocity(x, y, m.goal, vmax, self.ACCEL, b * self.bias_scale)
         nbrs = []
         rel = []
         for n in v.neighbours.values():
@@ -382,21 +476,42 @@ class OrcaMode:
         for dx, dy, nvx, nvy in near:
             nr = r + 2.0 * k_rel * math.hypot(vx - nvx, vy - nvy)
             nbrs.append((x + dx, y + dy, nvx, nvy, nr, 0.5))
+        ignore_r = m.radius + margin + 0.15
         obst = scan_obstacles(v.scan, v.scan_range, m.radius, [(q[0], q[1]) for q in rel],
-                              ignore_r=m.radius + margin + 0.15)
-        obst = [(x + ox, y + oy, orad) for ox, oy, orad in nearest(obst, 12)]
-        ovx, ovy, ok = orca_velocity(x, y, vx, vy, pref[0], pref[1], r, vmax, nbrs,
+                              ignore_r=ignore_r)                 # relative to us
+        if self.memory is not None:
+            seen = self.memory.update(v.now, [(x + ox, y + oy, 0.0) for ox, oy, _ in obst],
+                                      [(x + q[0], y + q[1]) for q in rel], ignore_r, x, y,
+                                      self.MEMORY_REACH)
+            obst = [(ox - x, oy - y, 0.0) for ox, oy, _ in seen]
+        pad = float(p.get("orca_obstacle_pad", self.OBSTACLE_PAD))
+        obst = [(x + ox, y + oy, orad + pad) for ox, oy, orad in nearest(obst, 12)]
+        ovx, ovy, ok = orca_velocity(x, y, vx, vy, pref[0], pref[1], r, m.vmax, nbrs,
                                      obst, horizon=float(p.get("orca_horizon", self.HORIZON)),
                                      horizon_obst=float(p.get("orca_horizon_obst",
                                                               self.HORIZON_OBST)),
                                      step=self.STEP)
+        gd = float(p.get("orca_guard", self.GUARD))
+        if gd > 0:
+            g = contact_guard(x, y, ovx, ovy, [(x + q[0], y + q[1], q[2], q[3]) for q in near],
+                              m.radius, gd, float(p.get("orca_guard_t", self.GUARD_T)))
+            if g != (ovx, ovy):
+                self.guarded += 1
+                ovx, ovy = g
         self.decisions += 1
         if not ok:
             self.infeasible += 1
-        if math.hypot(ovx, ovy) > 1e-3:
-            self.heading = math.atan2(ovy, ovx)
         self.command = (ovx, ovy)
-        return self._decision(ovx, ovy, self.heading, est=(x, y, vx, vy))
+        return ovx, ovy
+
+    def guard_velocity(self, v, pref_x: float, pref_y: float):
+        """For other behaviours (the mission): fly ``pref`` through ``avoid``, timed like
+        ``step``. Returns (vx, vy, est)."""
+        t0, c0 = time.perf_counter(), time.thread_time()
+        x, y, vx, vy = self.estimate(v)
+        ovx, ovy = self.avoid(v, x, y, vx, vy, (pref_x, pref_y))
+        self._time(t0, c0)
+        return ovx, ovy, (x, y, vx, vy)
 
 
 class Direct:

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from agent.orca import (linear_program3, nearest, orca_line, orca_velocity, preferred_velocity,
+from agent.orca import (SurfaceMemory, contact_guard, linear_program3, nearest, orca_line, orca_velocity, preferred_velocity,
                         scan_obstacles, solve)
 
 R = 0.25
@@ -192,3 +192,47 @@ def test_preferred_velocity_slows_to_stop_on_the_goal():
 def test_nearest_keeps_the_k_closest():
     pts = [(float(i), 0.0, i) for i in range(20, 0, -1)]
     assert [p[2] for p in nearest(pts, 3)] == [1, 2, 3]
+
+
+def test_contact_guard_caps_closing_speed_near_contact():
+    r = 0.25
+    # 2 cm apart edge to edge, closing head-on at 1 m/s: our share of the closing speed is cut
+    # so that (with the neighbour's guard doing the same) the gap takes >= t_close to shut
+    vx, vy = contact_guard(0.0, 0.0, 0.5, 0.0, [(0.52, 0.0, -0.5, 0.0)], r, 0.1, 0.75)
+    allowed = 0.02 / 0.75
+    assert vx < 0.5 and abs(vy) < 1e-12
+    assert (vx - (-0.5)) <= 0.5 * (1.0 - allowed) + allowed + 1e-9   # half the excess gone
+    # both sides guarded: the pair closes no faster than allowed
+    ovx, _ = contact_guard(0.52, 0.0, -0.5, 0.0, [(0.0, 0.0, 0.5, 0.0)], r, 0.1, 0.75)
+    assert vx - ovx <= allowed + 1e-9
+    # tangential motion, moving apart, or a neighbour beyond the guard distance: untouched
+    assert contact_guard(0.0, 0.0, 0.0, 1.0, [(0.52, 0.0, 0.0, 0.0)], r, 0.1, 0.75) == (0.0, 1.0)
+    assert contact_guard(0.0, 0.0, -0.3, 0.0, [(0.52, 0.0, 0.0, 0.0)], r, 0.1, 0.75) == (-0.3, 0.0)
+    assert contact_guard(0.0, 0.0, 1.0, 0.0, [(0.7, 0.0, 0.0, 0.0)], r, 0.1, 0.75) == (1.0, 0.0)
+    # already touching (believed overlap): no closing at all from our side
+    vx, _ = contact_guard(0.0, 0.0, 0.4, 0.0, [(0.49, 0.0, 0.0, 0.0)], r, 0.1, 0.75)
+    assert vx <= 1e-12
+
+
+def test_surface_memory_keeps_faces_seen_before_and_forgets():
+    mem = SurfaceMemory(keep_s=2.0)
+    # flying along the top face of a box, the scan saw these points on it a second ago
+    face = [(3.0 + 0.1 * k, 5.0, 0.0) for k in range(21)]
+    mem.update(0.0, face, [], 0.5, 4.0, 5.5, 2.0)
+    # now only one ray hits (elsewhere): the remembered face is still there, corner included
+    got = mem.update(1.0, [(5.0, 4.8, 0.0)], [], 0.5, 5.2, 5.2, 2.0)
+    assert any(abs(x - 5.0) < 0.06 and abs(y - 5.0) < 1e-9 for x, y, _ in got)
+    assert (5.0, 4.8, 0.0) in got
+    # beyond reach: not returned (still kept)
+    assert mem.update(1.0, [], [], 0.5, 20.0, 20.0, 2.0) == []
+    # after keep_s it is gone
+    assert mem.update(2.5, [], [], 0.5, 5.2, 5.2, 2.0) == [(5.0, 4.8, 0.0)]
+    assert mem.update(3.5, [], [], 0.5, 5.2, 5.2, 2.0) == []
+
+
+def test_surface_memory_drops_what_turns_out_to_be_a_heard_drone():
+    mem = SurfaceMemory(keep_s=5.0)
+    mem.update(0.0, [(1.0, 1.0, 0.0), (3.0, 3.0, 0.0)], [], 0.4, 2.0, 2.0, 3.0)
+    # a heartbeat now places a neighbour at (1.1, 1.0): that hit was the drone, not a wall
+    got = mem.update(0.1, [], [(1.1, 1.0)], 0.4, 2.0, 2.0, 3.0)
+    assert got == [(3.0, 3.0, 0.0)]
