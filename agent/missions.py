@@ -256,7 +256,8 @@ class MissionMode(MapBuild):
     the mission clock at ``flock_speed``), then sweep and map while allocating the tasks found
     on the way with CBBA, then service the own tasks once the own coverage knowledge reaches
     ``service_at_known`` (or nothing is left it knows of, or at ``service_after`` s); with no
-    task to service it keeps sweeping."""
+    task to service it keeps sweeping. In the sweep and service phases the velocity goes
+    through ORCA (``agent/orca.py``, params ``avoid = false`` to switch it off)."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
@@ -264,6 +265,8 @@ class MissionMode(MapBuild):
         self.flock = Flock(agent_id, rng)
         self.alloc = Allocate(agent_id, rng)
         self.phase = "flock"
+        from agent.orca import OrcaMode
+        self.guard = OrcaMode(agent_id)       # ORCA under the sweep and service phases
 
     def step(self, v):
         import dataclasses
@@ -281,6 +284,8 @@ class MissionMode(MapBuild):
             d = self.flock.step(fv)
             _, cext = self.cover_tick(v)          # keep marking what the sensor sweeps
             self.heading = d.heading
+            self.guard.estimate(v)                # keep the own-state filter warm
+            self.guard.command = (d.vx, d.vy)
             return Decision(d.vx, d.vy, d.heading, {**ext, **cext})
         (vx, vy, h), cext = self.cover_tick(v)
         ext.update(cext)
@@ -293,10 +298,16 @@ class MissionMode(MapBuild):
                 vx, vy, h = cmd
         else:
             self.phase = "sweep"
+        if p.get("avoid", True):
+            # the sweep and service targets are the preference; ORCA keeps the drones off each
+            # other and off what the scan sees (the reactive scan push alone let them graze)
+            vx, vy, est = self.guard.guard_velocity(v, vx, vy)
+            return Decision(vx, vy, h, ext, est=est)
         return Decision(vx, vy, h, ext)
 
     def report(self) -> dict:
-        return {**super().report(), **self.alloc.report(), "phase": self.phase}
+        return {**super().report(), **self.alloc.report(), "phase": self.phase,
+                **self.guard.report()}
 
 
 COORDINATION_MODES = {"allocate": Allocate, "cover": Cover, "map": MapBuild,
