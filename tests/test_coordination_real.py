@@ -89,3 +89,30 @@ def test_coverage_beats_random_search(procs, tmp_path):
     assert c["time_to_95_s"] is not None and c["fraction"] >= 0.95, c
     assert c["time_to_95_over_floor"] < 3.0, c
     assert_no_orphans(s["agent_pids"])
+
+
+@pytest.mark.timeout(300)
+def test_main_job_mission_every_stage_and_no_drone_collides(procs, tmp_path):
+    """The README's main command (`python -m world --agents 12`: the `mission`, secure bus,
+    recorder on): consensus, coverage, fusion and CBBA in one run, ORCA under the sweep.
+    Bounds from runs on the 2-CPU box: order 0.994-1.000, 0 agent-agent and 0-2 judged
+    agent-obstacle contacts per run with ORCA (52 in a run without it)."""
+    mcap = tmp_path / "mission.mcap"
+    p, summary, _, _ = procs.world("--agents", "12", "--record", str(mcap))
+    assert procs.wait(p, 240) == 0, procs.log(p)[-3000:]
+    s = load_summary(summary)
+    assert s["scenario"] == "mission"
+    assert s["duration_s"] < 120.0, "the mission did not finish (all serviced, 95 % covered)"
+    assert s["consensus"]["order_parameter"] >= 0.95
+    a = s["allocation"]
+    assert a["claimed"] == a["tasks"] == 12 and a["double_assigned"] == 0, a
+    assert a["serviced"] == 12, a
+    assert s["coverage"]["fraction"] >= 0.95
+    assert s["mapping"]["error"] <= 0.05
+    c = s["collisions"]
+    assert c["judge_agent_agent"] == 0, c
+    assert c["judge_agent_obstacle"] <= 5, c
+    assert s["avoidance"]["decision_ms"]["decisions"] > 0      # ORCA really flew the sweep
+    assert s["agents_alive_end"] == 12
+    assert mcap.exists() and mcap.stat().st_size > 0
+    assert_no_orphans(s["agent_pids"])
