@@ -30,7 +30,7 @@ import zenoh
 from mesh.codec import CodecError, Rejections, decode
 from mesh.keys import Keys
 from mesh.messages import Control
-from mesh.transport import add_transport_args, transport_from_args
+from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
 
 log = logging.getLogger("compose.launcher")
 PR_SET_PDEATHSIG = 1
@@ -192,11 +192,7 @@ class Launcher:
         finally:
             self.shutdown()
             self.write_state()
-            for h in (sub, token):
-                try:
-                    h.undeclare()
-                except zenoh.ZError:
-                    pass
+            undeclare_quietly((sub, token))
             session.close()
         return 0
 

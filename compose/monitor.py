@@ -21,7 +21,7 @@ import zenoh
 from mesh.codec import CodecError, decode
 from mesh.keys import Keys
 from mesh.messages import Telemetry
-from mesh.transport import add_transport_args, transport_from_args
+from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
 
 _out_lock = threading.Lock()
 
@@ -75,11 +75,7 @@ def main(argv=None) -> int:
         while not stop.wait(0.2):
             pass
     finally:
-        for s in subs:
-            try:
-                s.undeclare()
-            except zenoh.ZError:
-                pass
+        undeclare_quietly(subs)
         session.close()
     return 0
 

@@ -22,7 +22,7 @@ from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Control, FaultEvent, Heartbeat, Status, Telemetry
 from mesh.rng import stream
-from mesh.transport import Credentials, Transport
+from mesh.transport import Credentials, Transport, undeclare_quietly
 
 log = logging.getLogger("faults")
 AGENT_INPUTS = ("radio_rx", "obs", "mission")
@@ -170,11 +170,7 @@ class FaultsRunner:
             self.done.wait(timeout=1.0)
             return 0
         finally:
-            for s in subs:
-                try:
-                    s.undeclare()
-                except zenoh.ZError:
-                    pass
+            undeclare_quietly(subs)
             self.session.close()
 
     def _fire(self, step: Step, step_no: int, now: float) -> list:

@@ -88,6 +88,16 @@ class Transport:
                 delay = min(1.0, delay * 2)
 
 
+def undeclare_quietly(handles) -> None:
+    """Undeclare subscribers / tokens at shutdown; one already gone (session closing, router
+    lost) raises ``zenoh.ZError``, which must not stop the others being undeclared."""
+    for h in handles:
+        try:
+            h.undeclare()
+        except zenoh.ZError:
+            pass
+
+
 def router(listen: list[str] | str = DEFAULT_ENDPOINT, **kw) -> Transport:
     return Transport(mode="router", listen=[listen] if isinstance(listen, str) else list(listen), **kw)
 

@@ -36,7 +36,7 @@ from mesh import PROTOCOL_VERSION
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import ArenaInfo, RecorderStats, Summary, Truth
-from mesh.transport import Transport
+from mesh.transport import Transport, undeclare_quietly
 from recorder import VERSION
 from recorder import scene as scene_mod
 from recorder.fastwrite import FastWriter
@@ -321,11 +321,7 @@ class Recorder:
             token.undeclare()
             self._rx_stop.set()             # the receiver empties the FIFO, then ends
             receiver.join()
-            for s in (sub, alive):
-                try:
-                    s.undeclare()
-                except zenoh.ZError:
-                    pass
+            undeclare_quietly((sub, alive))
             self._drain.set()
             writer.join()
             seq += 1

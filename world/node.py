@@ -11,8 +11,6 @@ import dataclasses
 import json
 import logging
 import math
-import os
-import signal
 import sys
 import threading
 import time
@@ -26,7 +24,7 @@ from mesh.codec import CodecError, Rejections, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Cmd, Mission, Obs, Status, Summary, Telemetry, Truth
 from mesh.rng import stream
-from mesh.transport import Transport
+from mesh.transport import Transport, undeclare_quietly
 from world.broker import RadioBroker
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
 from world.metrics import order_parameter, percentiles, steady_mean
@@ -195,11 +193,7 @@ class World:
         finally:
             sup.shutdown()
             self.broker.close()
-            for s in subs:
-                try:
-                    s.undeclare()
-                except zenoh.ZError:
-                    pass
+            undeclare_quietly(subs)
             session.close()
 
     def _wait_for_agents(self, pub_mission) -> None:
@@ -242,7 +236,6 @@ class World:
         degree_samples: list[float] = []
         components_samples: list[int] = []
         tick_ms: list[float] = []
-        alive_dead: set[int] = set()
         seq = 0
         goal = {"reached": False, "time_s": None, "path_length": 0.0}
         prev_pos0 = None
