@@ -45,7 +45,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s faults %(levelname)s %(message)s")
-    from faults.plan import Plan, PlanError, parse
+    from faults.plan import PlanError, parse
     from faults.runner import FaultsRunner
     try:
         raw = {}

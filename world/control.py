@@ -27,7 +27,7 @@ import time
 
 import numpy as np
 
-from mesh.codec import CodecError, decode, encode, to_dict
+from mesh.codec import CodecError, decode, to_dict
 from mesh.keys import Keys
 from mesh.messages import Control, FaultEvent
 from world.metrics import order_parameter, steady_mean

@@ -10,7 +10,7 @@ the broker adapter moves the bytes.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
