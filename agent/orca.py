@@ -363,9 +363,9 @@ class OrcaMode:
     # relative speed, added to the pair). A flat 0.1 m (the first version) kept 0.12 m gaps
     # but at the packing of `dense` the margin, not the drones, filled the arena: drones
     # crept past each other and the last arrival took 2.1x the centralized planner's.
-    # Chosen in an in-process replica of the world (pymunk, sensor noise, 55 ms delay, 10 %
-    # loss) over dense seeds 0-15 and antipodal-24 seeds 0-7 (bench/avoidance.py has the
-    # real-mesh figures).
+    # Chosen in an in-process replica of the world (bench/orca_replica.py: pymunk, sensor
+    # noise, 55 ms delay, 10 % loss) over dense seeds 0-15 and antipodal-24 seeds 0-7
+    # (bench/avoidance.py has the real-mesh figures).
     MARGIN = 0.03       # m: base inflation (filtered position noise, both sides)
     MARGIN_SPEED = 0.04  # s: extra inflation per m/s of our own speed
     MARGIN_REL = 0.03   # s: extra combined radius per m/s of relative speed (each side)
