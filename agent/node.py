@@ -38,6 +38,8 @@ class AgentConfig:
     neighbour_timeout: float = 0.6  # s of silence before a neighbour is dropped
     hold_after: float = 0.5         # s without sensor data before holding still
     status_every: float = 1.0       # s
+    stall_rejoin: float = 1.0       # s: a loop gap this long (the process was stopped or
+                                    # starved) makes the agent re-listen before it acts
     mode: str | None = None         # override the mission's mode
     lockstep: bool = False          # replay mode: tick on ReplayStep queries (agent/lockstep.py)
     extra: dict = field(default_factory=dict)
@@ -68,6 +70,7 @@ class AgentNode:
         self.lockstep = None            # agent.lockstep.Lockstep when driven by a replay
         self.byzantine = None           # agent.byzantine.Byzantine when told to lie (chaos)
         self.rejoin_until = None        # restarted: listen before speaking (agent/resilient.py)
+        self.stalls = 0                 # loop stalls that triggered a re-listen
         if cfg.extra.get("rejoin"):
             self.rejoin_until = -1.0
         if cfg.extra.get("byzantine"):
@@ -217,6 +220,8 @@ class AgentNode:
         if dropped:
             out["dropped"] = dropped[-64:]
         del self.neighbours.dropped[:-64]
+        if self.stalls:
+            out["stalls"] = self.stalls
         if self.byzantine is not None:
             out["byzantine"] = self.byzantine.strategy
         return out
@@ -230,10 +235,23 @@ class AgentNode:
         last_status = time.time()
         status_seq = 0
         heading = 0.0
+        last_tick_m = None
         while not self.stop_event.is_set():
             now = time.time() if self.lockstep is None else self.lockstep.next_tick()
             if now is None:
                 break
+            tick_m = time.monotonic()
+            if (self.lockstep is None and last_tick_m is not None and self.rejoin_until is None
+                    and tick_m - last_tick_m > cfg.stall_rejoin):
+                # we were frozen (SIGSTOP, a starved CPU): our heading and neighbour table are
+                # seconds old; listen again and start from the neighbours' median, as after a
+                # restart, instead of flying the stale state into the flock
+                log.warning("agent %d: loop stalled %.1f s; re-listening before acting",
+                            cfg.id, tick_m - last_tick_m)
+                self.neighbours.table.clear()
+                self.rejoin_until = -1.0
+                self.stalls += 1
+            last_tick_m = tick_m
             self._take_mission()
             o = self._take_obs()
             if o is not None:
