@@ -12,7 +12,7 @@ from agent.consensus import wrap
 from agent.resilient import consensus_step
 from agent.neighbours import NeighbourTable
 from agent.planner import plan
-from agent.steering import clamp_speed, scan_repulsion
+from agent.steering import clamp_speed, scan_push_ahead
 
 
 @dataclass
@@ -48,7 +48,9 @@ class Flock:
     The heading is the consensus state; walls and obstacles bend it (so the flock turns
     together rather than grinding along a wall)."""
 
-    SAFE = 1.2        # m, scan distance below which the agent is pushed away
+    SAFE = 1.2        # m, scan distance below which the agent is pushed away (by what
+                      #    lies ahead of it)
+    NEAR = 0.2        # m, scan distance (from our edge) below which any hit pushes
     PUSH = 1.5        # weight of the scan push against the unit heading
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
@@ -61,7 +63,7 @@ class Flock:
         heard = [n.heading for n in v.neighbours.values()]
         # mean / W-MSR / median, noise on the state or the actuation (agent/resilient.py)
         state, h, self.robustness = consensus_step(self.heading, heard, m.params, eta, v.rng)
-        rx, ry = scan_repulsion(v.scan, self.SAFE)
+        rx, ry = scan_push_ahead(v.scan, self.SAFE, self.NEAR, h)
         if rx or ry:      # the push bends the flown heading; with state noise (Vicsek) the
             dx, dy = math.cos(h) + self.PUSH * rx, math.sin(h) + self.PUSH * ry   # state too,
             h = math.atan2(dy, dx)                                   # so the flock turns together
