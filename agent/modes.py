@@ -12,7 +12,7 @@ from agent.consensus import wrap
 from agent.resilient import consensus_step
 from agent.neighbours import NeighbourTable
 from agent.planner import plan
-from agent.steering import clamp_speed, scan_push_ahead
+from agent.steering import clamp_speed, scan_repulsion
 
 
 @dataclass
@@ -63,7 +63,7 @@ class Flock:
         heard = [n.heading for n in v.neighbours.values()]
         # mean / W-MSR / median, noise on the state or the actuation (agent/resilient.py)
         state, h, self.robustness = consensus_step(self.heading, heard, m.params, eta, v.rng)
-        rx, ry = scan_push_ahead(v.scan, self.SAFE, self.NEAR, h)
+        rx, ry = scan_repulsion(v.scan, self.SAFE, heading=h, near=self.NEAR)
         if rx or ry:      # the push bends the flown heading; with state noise (Vicsek) the
             dx, dy = math.cos(h) + self.PUSH * rx, math.sin(h) + self.PUSH * ry   # state too,
             h = math.atan2(dy, dx)                                   # so the flock turns together

@@ -8,7 +8,7 @@ import pytest
 from agent.consensus import vicsek_heading, wrap
 from agent.neighbours import NeighbourTable
 from agent.planner import GridMap, astar, path_length, plan
-from agent.steering import scan_push_ahead, scan_repulsion
+from agent.steering import scan_repulsion
 from mesh.messages import Heartbeat
 from mesh.rng import stream
 from world.metrics import order_parameter, steady_mean
@@ -105,12 +105,12 @@ def test_flock_push_bends_away_from_what_lies_ahead_not_from_what_it_passes():
     far = 10.0
     abeam = [far] * 8
     abeam[2] = 0.3                     # a drone 0.3 m off to the left (+y), beyond NEAR
-    assert math.hypot(*scan_push_ahead(abeam, 1.2, 0.2, 0.0)) < 1e-12
+    assert math.hypot(*scan_repulsion(abeam, 1.2, heading=0.0, near=0.2)) < 1e-12
     assert scan_repulsion(abeam, 1.2)[1] < -0.7          # the all-round push: a swerve
     ahead = [far] * 8
     ahead[1] = 0.3                     # the same drone 45 degrees ahead-left
-    rx, ry = scan_push_ahead(ahead, 1.2, 0.2, 0.0)
+    rx, ry = scan_repulsion(ahead, 1.2, heading=0.0, near=0.2)
     assert rx < 0 and ry < 0 and math.isclose(math.hypot(rx, ry), 0.75 * math.cos(math.pi / 4))
     close = [far] * 8
     close[2] = 0.1                     # within NEAR: pushes from abeam too
-    assert scan_push_ahead(close, 1.2, 0.2, 0.0)[1] < -0.9
+    assert scan_repulsion(close, 1.2, heading=0.0, near=0.2)[1] < -0.9
