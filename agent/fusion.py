@@ -42,12 +42,15 @@ class OccupancyLayer:
             return r, c
         return None
 
-    def integrate_ray(self, x, y, ang, dist, max_range, start=0.0) -> set:
+    def integrate_ray(self, x, y, ang, dist, max_range, start=0.0, mover=False) -> set:
         """Misses along the ray up to ``dist``, a hit at ``dist`` if it ended before
-        ``max_range``. Each cell gets at most one update per ray. Returns touched cells."""
+        ``max_range``. Each cell gets at most one update per ray. Returns touched cells.
+        ``mover``: the ray ended on a drone, not a wall: misses up to its cell, no hit."""
         ux, uy = math.cos(ang), math.sin(ang)
         hit = dist < max_range - 1e-6
         end_cell = self.cell_of(x + ux * dist, y + uy * dist) if hit else None
+        if mover:
+            hit = False
         touched = set()
         step = self.cell * 0.5
         t = start
@@ -59,22 +62,33 @@ class OccupancyLayer:
             t += step
         for rc in touched:
             self.L[rc] = max(-L_CLAMP, self.L[rc] + L_MISS)
-        if end_cell is not None:
+        if end_cell is not None and hit:
             self.L[end_cell] = min(L_CLAMP, self.L[end_cell] + L_HIT)
             touched.add(end_cell)
         return touched
 
-    def integrate_scan(self, x, y, scan, scan_range, radius) -> set:
+    def integrate_scan(self, x, y, scan, scan_range, radius, movers=(),
+                       mover_r: float = 0.0) -> set:
         """World-frame rays ``scan[k]`` at angle 2*pi*k/len(scan), free distance measured from
-        the body's edge: the surface is at ``scan[k] + radius`` from the centre."""
+        the body's edge: the surface is at ``scan[k] + radius`` from the centre.
+
+        A hit within ``mover_r`` of one of ``movers`` (world (x, y) of the drones heard
+        nearby) is that drone, not a wall: it marks no obstacle (measured: drones painted
+        into the maps, at the spawn and where they passed, were up to half the wrong cells)."""
         touched = set()
         n = len(scan)
+        r2 = mover_r * mover_r
         for k, d in enumerate(scan):
             hit = d < scan_range - 1e-6
             dist = d + radius if hit else scan_range
-            touched |= self.integrate_ray(x, y, 2 * math.pi * k / n, dist,
+            a = 2 * math.pi * k / n
+            mover = False
+            if hit and movers:
+                hx, hy = x + dist * math.cos(a), y + dist * math.sin(a)
+                mover = any((hx - qx) ** 2 + (hy - qy) ** 2 < r2 for qx, qy in movers)
+            touched |= self.integrate_ray(x, y, a, dist,
                                           scan_range + radius if hit else scan_range,
-                                          start=radius)
+                                          start=radius, mover=mover)
         return touched
 
 
@@ -124,8 +138,9 @@ class MapFusion:
         return rs.stop - rs.start, cs.stop - cs.start
 
     # -- own evidence -----------------------------------------------------------------------
-    def integrate_scan(self, x, y, scan, scan_range, radius, now: float) -> None:
-        touched = self.own.integrate_scan(x, y, scan, scan_range, radius)
+    def integrate_scan(self, x, y, scan, scan_range, radius, now: float, movers=(),
+                       mover_r: float = 0.0) -> None:
+        touched = self.own.integrate_scan(x, y, scan, scan_range, radius, movers, mover_r)
         for r, c in touched:
             self.self_seen[r, c] = True
             t = (r // TILE) * self.tx + c // TILE

@@ -215,6 +215,8 @@ class MapBuild(Cover):
     scans and fusing neighbours' per-source map tiles (``agent/fusion.py``). The fused map is
     reported in ``Status.ext`` so the world can score it against truth."""
 
+    MOVER_SLACK = 0.25      # m beyond a drone's radius: its position noise, age and lag
+
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
         self.fusion: MapFusion | None = None
@@ -227,7 +229,12 @@ class MapBuild(Cover):
             self.fusion = MapFusion(self.id, tuple(m.arena), float(p.get("map_cell", 0.5)),
                                     budget_bytes=int(p.get("map_budget", 200)))
         f = self.fusion
-        f.integrate_scan(v.x, v.y, v.scan, v.scan_range, m.radius, v.now)
+        movers = []                 # the drones heard, where they should be now
+        for n in v.neighbours.values():
+            age = min(0.5, max(0.0, v.now - n.sent_t))
+            movers.append((n.x + n.vx * age, n.y + n.vy * age))
+        f.integrate_scan(v.x, v.y, v.scan, v.scan_range, m.radius, v.now, movers,
+                         m.radius + self.MOVER_SLACK)
         for n, payload in _new_heard(self.map_seq, v, "map"):
             if not f.receive(payload):
                 self.bad += 1

@@ -116,3 +116,19 @@ def test_report_round_trips_for_scoring():
     assert s["error"] is not None and s["error"] <= 0.2
     assert score_map({**rep, "nx": 3}, lab) is None
     assert math.isclose(rep["q"], Q)
+
+
+def test_a_heard_drone_in_the_scan_is_no_obstacle():
+    """Ray 0 (+x) ends 1.0 m out on a drone we hear at (5.5, 4.0); ray 2 (+y) on a wall."""
+    scan = [4.0] * 8
+    scan[0] = 1.0 - 0.25            # free distance from our edge to the drone's surface
+    scan[2] = 1.0
+    plain = MapFusion(0, ARENA, 0.5)
+    plain.integrate_scan(4.0, 4.0, scan, 4.0, 0.25, 0.0)
+    aware = MapFusion(0, ARENA, 0.5)
+    aware.integrate_scan(4.0, 4.0, scan, 4.0, 0.25, 0.0, movers=[(5.25, 4.0)], mover_r=0.5)
+    drone, wall = plain.own.cell_of(5.0, 4.0), plain.own.cell_of(4.0, 5.25)
+    assert plain.own.L[drone] > 0 and aware.own.L[drone] == 0       # no hit painted
+    assert aware.own.L[wall] > 0 and aware.own.L[wall] == plain.own.L[wall]
+    between = plain.own.cell_of(4.6, 4.0)
+    assert aware.own.L[between] < 0                                   # the free run stays
