@@ -30,6 +30,7 @@ class View:
     mission: object
     rng: np.random.Generator
     sensed: dict = field(default_factory=dict)   # extra sensor readings (Obs.ext), e.g. tasks
+    period: float = 0.05                         # s, this agent's control period
 
 
 @dataclass

@@ -22,6 +22,12 @@ class Neighbour:
     vy: float
     heading: float
     ext: dict
+    delay: float = 0.0  # s, the channel delay the radio gave this packet
+
+    def staleness(self, now: float, grace: float) -> float:
+        """How much older this report is than a fresh one would be (s): its age beyond its
+        channel delay and ``grace`` (the receiver's own tick period)."""
+        return max(0.0, now - self.sent_t - self.delay - grace)
 
 
 class NeighbourTable:
@@ -33,7 +39,7 @@ class NeighbourTable:
         self.gaps = 0                                 # missing sequence numbers seen
         self.stale = 0                                # out-of-order / duplicate packets
 
-    def update(self, hb, now: float) -> bool:
+    def update(self, hb, now: float, delay: float = 0.0) -> bool:
         """Take one heartbeat; False if it is our own, stale or a duplicate."""
         if hb.id == self.own:
             return False
@@ -48,7 +54,7 @@ class NeighbourTable:
             elif hb.seq > old.seq + 1:
                 self.gaps += hb.seq - old.seq - 1
         self.table[hb.id] = Neighbour(hb.id, hb.seq, hb.t, now, hb.x, hb.y, hb.vx, hb.vy,
-                                      hb.heading, hb.ext)
+                                      hb.heading, hb.ext, delay)
         return True
 
     def expire(self, now: float) -> list[int]:

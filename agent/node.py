@@ -1,9 +1,17 @@
-"""The agent process shell: Zenoh session, liveliness, inboxes and the fixed-rate loop.
+"""The agent process shell: Zenoh session, liveliness, inboxes and the sensor-paced loop.
 
 Per tick: drain sensor and radio inboxes (validating every message), update the neighbour
 table, run the mission's behaviour, publish the velocity command and one radio broadcast.
-Never subscribes to world truth. If the world goes away it holds still and waits; the
-client session reconnects when the router is back.
+A tick starts when a sensor reading arrives (sense, decide, act on fresh data; the whole
+swarm then speaks at about the same moment, so the radio broker batches what each receiver
+hears), or one control period after the last tick if none came. Never subscribes to world
+truth. If the world goes away it holds still and waits; the client session reconnects when
+the router is back.
+
+The radio inbox never turns overload into stale decisions: per tick the agent drains every
+batch that arrived, drops a packet older than its channel delay plus two control periods
+(one for the network, one for waiting in the inbox: counted ``late``), and keeps only the
+newest packet per sender.
 """
 
 from __future__ import annotations
@@ -19,14 +27,14 @@ import zenoh
 
 from mesh.codec import MAX_ID, CodecError, Rejections, decode, encode
 from mesh.keys import Keys
-from mesh.messages import Cmd, Heartbeat, Mission, Obs, Status
+from mesh.messages import Cmd, Heartbeat, Mission, Obs, RadioBatch, Status
 from mesh.rng import stream
 from mesh.transport import Transport
 from agent.modes import MODES, Decision, View
 from agent.neighbours import NeighbourTable
 
 log = logging.getLogger("agent")
-INBOX = 4096
+INBOX = 1024                # radio batches held between ticks (newest kept)
 
 
 @dataclass
@@ -52,11 +60,15 @@ class AgentNode:
         self.keys = Keys(cfg.run)
         self.stop_event = threading.Event()
         self.rejections = Rejections(f"agent{cfg.id}.rejected")
-        self.rx: collections.deque = collections.deque(maxlen=INBOX)
+        self.rx: collections.deque = collections.deque(maxlen=INBOX)   # (arrival t, batch)
         self.rx_overflow = 0
-        self.obs_in: collections.deque = collections.deque(maxlen=256)
-        self.mission_in: collections.deque = collections.deque(maxlen=64)
+        self.obs_in: collections.deque = collections.deque(maxlen=8)  # newest readings
+        self.mission_in: collections.deque = collections.deque(maxlen=16)
         self.obs_overflow = 0
+        self.obs_ready = threading.Event()
+        self.rx_account = {"batches": 0, "packets": 0, "late": 0, "superseded": 0,
+                           "batch_gaps": 0}
+        self._batch_seq = 0
         self.neighbours = NeighbourTable(cfg.id, cfg.neighbour_timeout)
         self.rng = stream(cfg.seed, "agent", cfg.id, "decide")
         self.behaviour = None
@@ -84,9 +96,8 @@ class AgentNode:
         self.rx.append((time.time(), sample.payload.to_bytes()))
 
     def _on_obs(self, sample: zenoh.Sample) -> None:
-        if len(self.obs_in) == self.obs_in.maxlen:
-            self.obs_overflow += 1
-        self.obs_in.append(sample.payload.to_bytes())
+        self.obs_in.append(sample.payload.to_bytes())     # older readings fall off the end
+        self.obs_ready.set()
 
     def _on_mission(self, sample: zenoh.Sample) -> None:
         if len(self.mission_in) == self.mission_in.maxlen:
@@ -164,24 +175,59 @@ class AgentNode:
             self.behaviour_mode = mode
 
     def _drain_rx(self, now: float) -> None:
+        """Every batch that arrived since the last tick: validate, drop late packets, keep
+        the newest packet per sender, then update the neighbour table with those."""
+        period = 1.0 / self.cfg.rate
+        acc = self.rx_account
+        newest: dict[int, tuple] = {}
+        delay: dict[int, float] = {}
         while self.rx:
             t_recv, raw = self.rx.popleft()
-            self.rx_taken += 1
             try:
-                hb = decode(raw, expect=Heartbeat, max_id=self.max_id)
+                b = decode(raw, expect=RadioBatch, max_id=self.max_id)
             except CodecError as e:
                 self.rejections.reject(e, "rx")
                 continue
-            if hb.id == self.cfg.id:
-                self.rejections.add("spoofed", "packet claims our own id", "rx")
+            if b.to != self.cfg.id or len(b.delay) != len(b.pk):
+                self.rejections.add("spoofed" if b.to != self.cfg.id else "schema",
+                                    f"batch for {b.to} with {len(b.pk)} packets", "rx")
                 continue
+            acc["batches"] += 1
+            if self._batch_seq and b.seq > self._batch_seq + 1:
+                acc["batch_gaps"] += b.seq - self._batch_seq - 1
+            if b.seq > self._batch_seq or b.seq == 1:       # 1: a restarted broker
+                self._batch_seq = b.seq
+            self.rx_taken += len(b.pk)
+            acc["packets"] += len(b.pk)
+            for data, delay_ms in zip(b.pk, b.delay):
+                try:
+                    hb = decode(data, expect=Heartbeat, max_id=self.max_id)
+                except CodecError as e:
+                    self.rejections.reject(e, "rx")
+                    continue
+                if hb.id == self.cfg.id:
+                    self.rejections.add("spoofed", "packet claims our own id", "rx")
+                    continue
+                if now - hb.t > delay_ms / 1000.0 + 2 * period:
+                    acc["late"] += 1
+                    continue
+                old = newest.get(hb.id)
+                if old is not None:
+                    acc["superseded"] += 1
+                    if (old[0].seq, old[0].t) >= (hb.seq, hb.t):
+                        continue
+                newest[hb.id] = (hb, t_recv)
+                delay[hb.id] = delay_ms / 1000.0
+        for i in sorted(newest):
+            hb, t_recv = newest[i]
             # heard at the tick that takes it: one clock per tick keeps decisions replayable
-            if self.neighbours.update(hb, now) and len(self.lat_ms) < 2000:
-                self.lat_ms.append((t_recv - hb.t) * 1000.0)
+            if self.neighbours.update(hb, now, delay[i]) and len(self.lat_ms) < 2000:
+                self.lat_ms.append(max(0.0, t_recv - hb.t) * 1000.0)
 
     def decide(self, obs: Obs, now: float) -> Decision:
         view = View(self.cfg.id, now, obs.x, obs.y, obs.vx, obs.vy, obs.scan, obs.scan_range,
-                    self.neighbours, self.mission, self.rng, sensed=obs.ext)
+                    self.neighbours, self.mission, self.rng, sensed=obs.ext,
+                    period=1.0 / self.cfg.rate)
         return self.behaviour.step(view)
 
     def _behaviour_report(self) -> dict:
@@ -229,7 +275,6 @@ class AgentNode:
     def _loop(self, pub_cmd, pub_tx, pub_status) -> None:
         cfg = self.cfg
         period = 1.0 / cfg.rate
-        next_t = time.monotonic()
         last_obs: Obs | None = None
         last_obs_t = 0.0
         last_status = time.time()
@@ -252,6 +297,7 @@ class AgentNode:
                 self.rejoin_until = -1.0
                 self.stalls += 1
             last_tick_m = tick_m
+            self.obs_ready.clear()          # a reading that arrives from now on wakes the next tick
             self._take_mission()
             o = self._take_obs()
             if o is not None:
@@ -290,6 +336,7 @@ class AgentNode:
                 pub_status.put(encode(Status(id=cfg.id, seq=status_seq, t=now,
                                              neighbours=self.neighbours.ids(), rejected=rej,
                                              lat_ms=self.lat_ms[:1000], heading=heading,
+                                             rx=dict(self.rx_account),
                                              ext={"gaps": self.neighbours.gaps,
                                                   "sent": self.seq,
                                                   **self._behaviour_report(),
@@ -298,9 +345,6 @@ class AgentNode:
                 last_status = now
             if self.lockstep is not None:
                 continue
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay > 0:
-                self.stop_event.wait(delay)
-            else:
-                next_t = time.monotonic()   # fell behind: skip, do not burst
+            # the next tick: when the next sensor reading arrives, at the latest one period
+            # after this tick began (no reading: hold still, keep reporting)
+            self.obs_ready.wait(max(0.0, tick_m + 1.5 * period - time.monotonic()))

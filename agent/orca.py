@@ -383,6 +383,10 @@ class OrcaMode:
     ACCEL = 3.0         # m/s^2 for the stopping profile (the world's accel_max)
     TAU = 0.25          # s: the motor's velocity time constant (the drone's spec)
     MAX_AGE = 0.5       # s: older heartbeats are not extrapolated further than this
+    # a neighbour heard late is a bigger disc: its radius grows by its report's staleness
+    # (age beyond the channel delay and one own period) times its top speed, capped. Late or
+    # lost packets then cost speed (wider berths), never a collision with where it really is
+    STALE_CAP = 1.0     # m
     MEMORY_S = 0.0      # s: scan hits remembered (SurfaceMemory; 0 = this tick's only)
     MEMORY_REACH = 2.0  # m: remembered hits farther than this are not considered
     OBSTACLE_PAD = 0.0  # m: radius given to each sensed surface point
@@ -465,16 +469,18 @@ class OrcaMode:
         r = m.radius + margin
         nbrs = []
         rel = []
+        vmax_other = m.vmax
         for n in v.neighbours.values():
             age = min(self.MAX_AGE, max(0.0, v.now - n.sent_t))
             nx, ny = n.x + n.vx * age, n.y + n.vy * age
-            rel.append((nx - x, ny - y, n.vx, n.vy))
+            stale = min(self.STALE_CAP, n.staleness(v.now, v.period) * vmax_other)
+            rel.append((nx - x, ny - y, n.vx, n.vy, stale))
         near = nearest(rel, int(p.get("orca_neighbours", self.K)))
         self.max_neighbours = max(self.max_neighbours, len(near))
         self._k = len(near)
         k_rel = float(p.get("orca_margin_rel", self.MARGIN_REL))
-        for dx, dy, nvx, nvy in near:
-            nr = r + 2.0 * k_rel * math.hypot(vx - nvx, vy - nvy)
+        for dx, dy, nvx, nvy, stale in near:
+            nr = r + 2.0 * k_rel * math.hypot(vx - nvx, vy - nvy) + stale
             nbrs.append((x + dx, y + dy, nvx, nvy, nr, 0.5))
         ignore_r = m.radius + margin + 0.15
         obst = scan_obstacles(v.scan, v.scan_range, m.radius, [(q[0], q[1]) for q in rel],

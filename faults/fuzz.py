@@ -6,7 +6,10 @@ agents (``radio_rx``, ``obs``, ``mission``) and of the world (``radio_tx``, ``cm
 unknown or missing fields, wrong types, NaN/inf, out-of-range values, out-of-range and
 unknown ids, ids spoofed against the key, and oversize payloads. Each payload is built from a
 valid message of the topic's kind and then broken one way, so the flood exercises every
-check, not only the msgpack parser. Pure and seeded: no Zenoh here.
+check, not only the msgpack parser. On ``radio_rx`` (where the broker's ``RadioBatch``
+arrives) the broken packet travels inside a well-formed batch addressed to the receiver, so
+the receiver's per-packet checks are exercised too; bytes that break the whole message
+(random, truncated, not a map, oversize) are sent as they are. Pure and seeded: no Zenoh here.
 """
 
 from __future__ import annotations
@@ -17,12 +20,13 @@ import msgpack
 import numpy as np
 
 from mesh.codec import MAX_ID, MAX_MESSAGE_BYTES, encode
-from mesh.messages import Cmd, Heartbeat, Mission, Obs, Status
+from mesh.messages import Cmd, Heartbeat, Mission, Obs, RadioBatch, Status
 
 CATEGORIES = ("random_bytes", "truncated", "not_a_map", "version", "kind", "wrong_kind",
               "unknown_field", "missing_field", "wrong_type", "nan", "inf", "out_of_range",
               "id_out_of_range", "id_unknown", "spoofed", "oversize")
 OVERSIZE_EVERY = 2000        # one oversize payload per this many (they are 300 KB each)
+WHOLE_MESSAGE = ("random_bytes", "truncated", "not_a_map", "oversize")
 
 
 def valid(target: str, i: int, n: int) -> object:
@@ -50,6 +54,13 @@ NUMBER_FIELD = {"radio_rx": "heading", "radio_tx": "x", "obs": "x", "mission": "
 
 def breaks(target: str, i: int, n: int, category: str, rng: np.random.Generator) -> bytes:
     """One payload for topic ``target`` of agent ``i`` broken in the way ``category`` says."""
+    if target == "radio_rx" and category not in WHOLE_MESSAGE:
+        packet = _broken(target, i, n, category, rng)
+        return encode(RadioBatch(seq=1, t=1.0, to=i, pk=[packet], delay=[0.0]))
+    return _broken(target, i, n, category, rng)
+
+
+def _broken(target: str, i: int, n: int, category: str, rng: np.random.Generator) -> bytes:
     base = msgpack.unpackb(encode(valid(target, i, n)), raw=False)
     if category == "random_bytes":
         return rng.bytes(int(rng.integers(1, 200)))

@@ -54,6 +54,20 @@ class Keys:
     def radio_rx(self, j: int | str) -> str:
         return f"{self.base}/radio/rx/{j}"
 
+    # radio broker -> world, recorders: its running account (RadioStats)
+    @property
+    def radio_stats(self) -> str:
+        return f"{self.base}/radio/stats"
+
+    # radio broker -> recorders: which packet went to whom (RadioLog), and its token
+    @property
+    def radio_log(self) -> str:
+        return f"{self.base}/radio/log"
+
+    @property
+    def radio_alive(self) -> str:
+        return f"{self.base}/radio/alive"
+
     # liveliness token of agent i
     def alive(self, i: int | str) -> str:
         return f"{self.base}/alive/{i}"
@@ -110,7 +124,7 @@ class Keys:
         """The agent id in ``.../tx/<id>``, ``.../agent/<id>/...`` or ``.../alive/<id>``."""
         parts = str(key).split("/")
         try:
-            if len(parts) >= 5 and parts[2] == "radio":
+            if len(parts) >= 5 and parts[2] == "radio" and parts[3] in ("tx", "rx"):
                 return int(parts[4])
             if len(parts) >= 4 and parts[2] in ("agent", "alive"):
                 return int(parts[3])

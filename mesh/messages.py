@@ -34,6 +34,60 @@ class Heartbeat:
     ID_FIELDS = ("id",)
 
 
+@message("rxb", seq=SEQ, t=TIME, to=AGENT_ID, pk=_l(_b(MAX_MESSAGE_BYTES), maxlen=MAX_LIST),
+         delay=_l(_f(0.0, 1e6), maxlen=MAX_LIST))
+class RadioBatch:
+    """What one receiver hears in one broker flush: ``pk[k]`` is a packet exactly as its
+    sender broadcast it (Heartbeat bytes), ``delay[k]`` the channel delay in ms the radio
+    gave it. One message per receiver per flush, so the bus carries n messages where a
+    per-packet radio carried n x degree. ``seq`` counts batches per receiver (a gap is a
+    batch lost between the broker and the receiver). The receiver drops a packet older than
+    its delay plus one control period (``late``): stale data is worse than none."""
+    seq: int
+    t: float
+    to: int
+    pk: list
+    delay: list
+
+    ID_FIELDS = ("to",)
+
+
+@message("radiostats", seq=SEQ, t=TIME, sim_t=TIME, final=_i(0, 1), counters=_ext,
+         latency_ms=_ext, recent_ms=_ext, routed_upto=_ext, ext=_ext)
+class RadioStats:
+    """The radio broker's running account (about 1 Hz, and once with ``final=1`` after the
+    world froze it): per-packet counters (sent, delivered, dropped by range / loss / fault,
+    late at the broker), the latency sender stamp -> broker publish over the run
+    (``latency_ms``: p50/p99/max/n) and over the last second (``recent_ms``), and the last
+    routed sequence number per sender (``routed_upto``, final only)."""
+    seq: int
+    t: float
+    sim_t: float
+    final: int
+    counters: dict
+    latency_ms: dict
+    recent_ms: dict
+    routed_upto: dict
+    ext: dict = field(default_factory=dict)
+
+
+@message("radiolog", seq=SEQ, t=TIME, src=_l(AGENT_ID), sseq=_l(SEQ), dst=_l(AGENT_ID),
+         bseq=_l(SEQ), delay=_l(_f(0.0, 1e6)))
+class RadioLog:
+    """Which packet the broker delivered to whom, in delivery order: entry k says packet
+    ``sseq[k]`` of sender ``src[k]`` went to ``dst[k]`` in that receiver's batch ``bseq[k]``.
+    Published every ~0.1 s (or every 4096 deliveries) for recorders: with the broadcasts on
+    ``radio/tx`` it rebuilds every receiver's exact input, without a second copy of each
+    packet per receiver on the bus. ``delay[k]`` is the channel delay (ms) it was given."""
+    seq: int
+    t: float
+    src: list
+    sseq: list
+    dst: list
+    bseq: list
+    delay: list
+
+
 @message("obs", id=AGENT_ID, seq=SEQ, t=TIME, sim_t=TIME, x=F, y=F, vx=F, vy=F,
          scan=_l(_f(0.0, 1e6), maxlen=360), scan_range=_f(0.0, 1e6), n=_i(0, 4096),
          ext=_ext)
@@ -96,10 +150,14 @@ class Mission:
 
 
 @message("status", id=AGENT_ID, seq=SEQ, t=TIME, neighbours=_l(AGENT_ID, maxlen=4096),
-         rejected=_ext, lat_ms=_l(_f(0.0, 1e7), maxlen=4096), heading=ANGLE, ext=_ext)
+         rejected=_ext, lat_ms=_l(_f(0.0, 1e7), maxlen=4096), heading=ANGLE, ext=_ext,
+         rx=_ext)
 class Status:
     """An agent's periodic self-report (about 1 Hz): neighbour table, rejected-input counts,
-    radio latencies it measured since the last report, its consensus heading."""
+    radio latencies it measured since the last report (sender stamp -> taken, of the packets
+    it used), its consensus heading, and its radio inbox account ``rx`` (totals since start:
+    ``packets`` taken, ``late`` dropped as too old, ``superseded`` by a newer packet of the
+    same sender in the same tick, ``batch_gaps`` batches that never arrived)."""
     id: int
     seq: int
     t: float
@@ -108,6 +166,7 @@ class Status:
     lat_ms: list
     heading: float
     ext: dict = field(default_factory=dict)
+    rx: dict = field(default_factory=dict)
 
     ID_FIELDS = ("id",)
 
@@ -220,7 +279,7 @@ class RecorderStats:
 class ReplayStep:
     """One control tick for an agent in lockstep (replay) mode: the tick's clock ``now`` and
     the raw inputs it takes in that tick (a new sensor reading and mission, if any, and the
-    radio packets), exactly as they crossed the bus; ``status`` = 1 when the recorded agent
+    radio batches, ``RadioBatch`` bytes), exactly as they crossed the bus; ``status`` = 1 when the recorded agent
     also published its Status in that tick."""
     seq: int
     now: float

@@ -10,7 +10,9 @@ still lie about itself, which is what W-MSR (agent/resilient.py) is for.
 Roles (user names): ``agent-<i>`` for each agent id; ``recorder`` (hears everything, publishes
 only its own stats and liveliness); ``faults`` (publishes control requests, fault events and,
 for fuzzing, onto agents' and the world's inputs; hears telemetry, status, liveliness, summary);
-``observer`` (read-only: tests, viewers); ``router`` (another router of the same run, e.g. a
+``observer`` (read-only: tests, viewers); ``broker`` (the radio broker process: hears every
+agent's ``radio/tx``, truth, and radio/broker control requests; may put only on agents'
+``radio/rx`` and its own stats, log and token); ``router`` (another router of the same run, e.g. a
 compose host: may route anything of the run). The rule format was checked against the
 eclipse-zenoh 1.10.2 wheel by experiment (tests/test_security.py keeps checking it).
 
@@ -27,7 +29,7 @@ from pathlib import Path
 
 from mesh.keys import Keys
 
-ROLES = ("recorder", "faults", "observer", "router")
+ROLES = ("recorder", "faults", "observer", "router", "broker")
 DICTIONARY = "users.txt"
 
 PUB = ["put", "delete"]
@@ -138,6 +140,14 @@ def acl(keys: Keys, n_agents: int, roles=ROLES) -> dict:
             _rule("observer-hear", ["ingress", "egress"],
                   SUB + ["put", "declare_liveliness_subscriber", "liveliness_token",
                          "liveliness_query", "reply"], everything),
+        ],
+        "broker": [
+            _rule("broker-hear", ["ingress", "egress"], SUB + ["put"],
+                  [keys.radio_tx("*"), keys.truth, keys.control("radio"),
+                   keys.control("broker")]),
+            _rule("broker-heard", ["egress"], SUB, [keys.all]),
+            _rule("broker-say", ["ingress"], PUB + ["liveliness_token"],
+                  [keys.radio_rx("*"), keys.radio_stats, keys.radio_log, keys.radio_alive]),
         ],
         "router": [
             _rule("router-all", ["ingress", "egress"],

@@ -5,6 +5,7 @@ import math
 import msgpack
 import pytest
 
+from mesh import PROTOCOL_VERSION
 from mesh.codec import MAX_MESSAGE_BYTES, CodecError, Rejections, decode, encode, to_dict
 from mesh.messages import Cmd, Heartbeat, Mission, Obs, Status, Truth
 
@@ -20,7 +21,7 @@ def raw(d):
 
 
 def good_dict():
-    return {"v": 1, "k": "hb", "id": 3, "seq": 7, "t": 1.0, "x": 1.0, "y": 2.0, "vx": 0.0,
+    return {"v": PROTOCOL_VERSION, "k": "hb", "id": 3, "seq": 7, "t": 1.0, "x": 1.0, "y": 2.0, "vx": 0.0,
             "vy": 0.0, "heading": 0.0}
 
 
@@ -99,7 +100,7 @@ def test_random_bytes_never_escape_as_other_errors():
 
 def test_rejections_count_by_reason():
     r = Rejections("test")
-    for data in (b"\xc1", raw({**good_dict(), "v": 2}), b"\xc1"):
+    for data in (b"\xc1", raw({**good_dict(), "v": PROTOCOL_VERSION + 1}), b"\xc1"):
         try:
             decode(data)
         except CodecError as e:

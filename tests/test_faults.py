@@ -16,7 +16,7 @@ from faults.__main__ import parse_fault
 from faults.fuzz import CATEGORIES, breaks, corpus
 from faults.plan import Plan, PlanError, parse, pick_victims, schedule
 from mesh.codec import CodecError, decode
-from mesh.messages import Cmd, Control, Heartbeat, Mission, Obs, Status
+from mesh.messages import Cmd, Control, Heartbeat, Mission, Obs, RadioBatch, Status
 from tests.conftest import ROOT
 from world.control import detection, radio_effect
 
@@ -73,12 +73,16 @@ RECEIVER = {"radio_rx": Heartbeat, "obs": Obs, "mission": Mission, "radio_tx": H
 def accepted_by_receiver(target: str, i: int, n: int, data: bytes) -> bool:
     """The checks the real receiver applies (agent/node.py, world/node.py, world/broker.py)."""
     try:
+        if target == "radio_rx":      # a broker batch for i, each packet a Heartbeat
+            b = decode(data, expect=RadioBatch, max_id=n)
+            if b.to != i or len(b.pk) != len(b.delay):
+                return False
+            pks = [decode(p, expect=Heartbeat, max_id=n) for p in b.pk]
+            return all(m.id != i for m in pks)   # nobody else may speak as the receiver
         m = decode(data, expect=RECEIVER[target],
                    max_id=None if target in ("obs", "mission") else n)
     except CodecError:
         return False
-    if target == "radio_rx":
-        return m.id != i              # nobody else may speak as the receiver
     return m.id == i                  # the key's id must be the sender's
 
 
@@ -204,20 +208,19 @@ def test_detection_latency_from_liveliness_and_neighbour_drops():
 
 
 def test_radio_effects_region_range_and_delay():
-    from mesh.rng import stream
     from world.config import RadioConfig
     from world.radio import RadioModel
     from world.spatial import Snapshot
     pos = np.array([[0.0, 0.0], [3.0, 0.0], [8.0, 0.0]])
     snap = Snapshot(0.0, [0, 1, 2], pos, np.zeros_like(pos))
-    m = RadioModel(RadioConfig(range=10.0, base_loss=0.0, edge_loss=0.0), stream(1, "r"))
+    m = RadioModel(RadioConfig(range=10.0, base_loss=0.0, edge_loss=0.0), seed=1)
     region = Control(seq=1, t=0.0, op="radio", agents=[], origin="faults",
                      args={"start": 1.0, "end": 2.0, "region": [-1, -1, 4, 1], "range": 0.5})
     m.effects.append(radio_effect(region, now=0.0))        # senders in the region reach 5 m
-    assert {j for j, _ in m.route(0, snap, 1.5)} == {1}
-    assert {j for j, _ in m.route(0, snap, 2.5)} == {1, 2}
+    assert {j for j, _ in m.route_one(0, 1, snap, 1.5)} == {1}
+    assert {j for j, _ in m.route_one(0, 2, snap, 2.5)} == {1, 2}
     delay = Control(seq=2, t=0.0, op="radio", agents=[2], origin="faults",
                     args={"start": 3.0, "end": 4.0, "delay_ms": 200.0})
     m.effects.append(radio_effect(delay, now=0.0))
-    got = dict(m.route(0, snap, 3.5))
+    got = dict(m.route_one(0, 3, snap, 3.5))
     assert got[1] == 0.0 and got[2] == pytest.approx(0.2)

@@ -191,11 +191,12 @@ def test_malformed_messages_are_counted_and_nobody_crashes(procs, watcher_factor
     assert procs.wait(world, 90) == 0, procs.log(world)
     s = load_summary(summary_path)
     assert s["agents_alive_end"] == 4
-    world_rej = sum(s["rejected"]["world"].values())
+    # the world's inputs: cmd and status (world), radio_tx (the radio broker process)
+    world_rej = sum(s["rejected"]["world"].values()) + sum(s["rejected"]["broker"].values())
     agent_rej = sum(s["rejected"]["agents"].values())
     assert world_rej == sent_world, s["rejected"]
     assert agent_rej == sent_agents, s["rejected"]
-    assert s["rejected"]["world"].get("spoofed") == 20
+    assert s["rejected"]["broker"].get("spoofed") == 20
     assert s["order_parameter"]["steady_mean"] is not None
     assert_no_orphans(s["agent_pids"])
 

@@ -1,122 +1,524 @@
 """The radio broker: moves bytes between agents through the radio model, nothing more.
 
-Every broadcast arrives on ``radio/tx/<id>``; the broker validates it (malformed, unknown or
-spoofed senders are rejected and counted), asks the radio model who hears it against the latest
-truth snapshot, and republishes the same bytes on ``radio/rx/<j>`` now or, when the channel
-has a delay, at the scheduled time from a delivery thread.
+It runs as its own process (``python -m world.broker``, started and watched by the world), so
+its work never waits for the world's interpreter (physics, the judge, sensing) and theirs
+never waits for it. Every broadcast arrives on ``radio/tx/<id>``; the broker validates it
+(malformed, unknown or spoofed senders are rejected and counted), routes what arrived since
+the last flush as one batch through the radio model against the latest truth snapshot
+(``world/truth``), holds delayed deliveries until they are due, and publishes, per receiver
+and flush, one ``RadioBatch`` on ``radio/rx/<j>`` with every packet due for it.
+
+No queue on this path is allowed to turn overload into stale data: a packet older than its
+channel delay plus one control period (when it reaches the broker, or when it is due) is
+dropped and counted ``late``, never delivered; the inbox keeps the newest samples only.
+
+``BrokerCore`` is the whole logic on plain data (bytes in, batches out, clocks passed in):
+tests drive it without a network. ``main`` is the Zenoh shell.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
+import argparse
+import dataclasses
+import json
 import logging
+import signal
+import subprocess
+import sys
 import threading
 import time
+from collections import defaultdict
 
+import numpy as np
 import zenoh
 
-from mesh.codec import CodecError, Rejections, decode
+from mesh.codec import MAX_MESSAGE_BYTES, CodecError, Rejections, decode, encode
 from mesh.keys import Keys
-from mesh.messages import Heartbeat
-from world.radio import RadioModel
+from mesh.messages import Control, Heartbeat, RadioBatch, RadioLog, RadioStats, Truth
+from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
+from world.config import RadioConfig
+from world.radio import RadioEffect, RadioModel, make_model
 from world.spatial import Snapshot
 
 log = logging.getLogger("world.broker")
-LATENCY_SAMPLES = 200_000
+BATCH_BYTES = 192 * 1024          # a batch is split before it nears the message size limit
+LATENCY_KEEP = 4_000_000          # latency samples kept for the run's percentiles
+POLL_S = 0.001                    # the shell's flush period when idle
+TX_INBOX = 1 << 16                # newest tx samples Zenoh keeps for us (ring: never blocks)
+STATS_EVERY = 1.0                 # s
+LOG_EVERY = 0.1                   # s between RadioLog messages (or when one is full)
+LOG_MAX = 4096                    # deliveries per RadioLog message
 
 
-class RadioBroker:
-    def __init__(self, session: zenoh.Session, keys: Keys, model: RadioModel, n_agents: int,
-                 rejections: Rejections, clock):
-        self.session = session
-        self.keys = keys
+def lat_summary(a: np.ndarray) -> dict:
+    if len(a) == 0:
+        return {"n": 0, "p50": None, "p99": None, "max": None}
+    p50, p99 = np.percentile(a, (50, 99))
+    return {"n": int(len(a)), "p50": round(float(p50), 3), "p99": round(float(p99), 3),
+            "max": round(float(a.max()), 3)}
+
+
+class BrokerCore:
+    """Radio routing on plain data. ``accept`` takes one broadcast as it came off the bus,
+    ``flush`` routes everything accepted since the last flush and returns the batches due
+    now. Clocks: ``now`` is wall time (the senders' stamps are wall time), ``sim_now`` the
+    run time of the latest snapshot (fault windows are in run time)."""
+
+    def __init__(self, model: RadioModel, n_agents: int, period_s: float,
+                 rejections: Rejections | None = None, batch_bytes: int = BATCH_BYTES):
         self.model = model
         self.n = n_agents
-        self.rejections = rejections
-        self.clock = clock                      # run time in seconds (for fault windows)
-        self.snapshot: Snapshot | None = None   # replaced whole by the world each tick
-        self.enabled = False                    # only route once the run has started
-        self.latency_ms: list[float] = []       # sender stamp -> broker publish
+        self.period = period_s
+        self.rejections = rejections or Rejections("world.broker.rejected")
+        self.batch_bytes = batch_bytes
+        self.snapshot: Snapshot | None = None
+        self.sim_now = 0.0
+        self.enabled = True
+        cfg = model.cfg
+        self.bound_in = (cfg.delay_ms + cfg.jitter_ms) / 1000.0 + period_s
+        self._in: list[tuple[bytes, int, int, float]] = []     # (data, id, seq, t_sent)
+        self._due: dict[int, list] = defaultdict(list)          # due ms -> deliveries
+        self._batch_seq: dict[int, int] = defaultdict(int)
         self.last_seq: dict[int, int] = {}
-        self._lock = threading.Lock()
-        self._heap: list = []
-        self._cv = threading.Condition()
-        self._tie = itertools.count()
-        self._stop = False
-        self._pubs = {j: session.declare_publisher(
-            keys.radio_rx(j), congestion_control=zenoh.CongestionControl.DROP, express=True)
-            for j in range(n_agents)}
-        self._sub = session.declare_subscriber(keys.radio_tx("*"), self._on_tx)
-        self._thread = threading.Thread(target=self._deliver_loop, name="radio-delivery",
-                                        daemon=True)
-        self._thread.start()
+        self.late_in = 0          # arrived at the broker already older than any deadline
+        self.late_out = 0         # due, but older than its delay + one period when due
+        self.unrouted = 0         # arrived before the first snapshot or after the freeze
+        self.batches = 0
+        self.bytes_out = 0
+        self._lat = np.empty(1 << 16, dtype=np.float32)
+        self._nlat = 0
+        self._recent: list[np.ndarray] = []
+        self._log: list[tuple] = []            # (src, sseq, dst, bseq, delay ms) published
+        self.log_seq = 0
 
-    def _on_tx(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        data = sample.payload.to_bytes()
+    # -- in
+    def accept(self, key_id: int | None, data: bytes, now: float) -> bool:
+        """One broadcast off ``radio/tx/<key_id>``; False if rejected, late or not routable."""
         try:
             hb = decode(data, expect=Heartbeat, max_id=self.n)
         except CodecError as e:
-            self.rejections.reject(e, key)
-            return
-        if hb.id != self.keys.agent_id_from(key):
-            self.rejections.add("spoofed", f"packet says id {hb.id}", key)
-            return
-        snap = self.snapshot
-        if snap is None or not self.enabled:
-            return
-        with self._lock:
-            if not self.enabled:      # frozen while we waited: the run's counts are final
-                return
-            routes = self.model.route(hb.id, snap, self.clock())
-            self.last_seq[hb.id] = hb.seq
-        now = time.time()
-        delayed = []
-        for j, delay in routes:
-            if delay <= 0.0:
-                self._pubs[j].put(data)
-            else:
-                delayed.append((now + delay, next(self._tie), j, data))
-        if routes and len(self.latency_ms) < LATENCY_SAMPLES:
-            self.latency_ms.append((time.time() - hb.t) * 1000.0)
-        if delayed:
-            with self._cv:
-                for item in delayed:
-                    heapq.heappush(self._heap, item)
-                self._cv.notify()
+            self.rejections.reject(e, f"radio/tx/{key_id}")
+            return False
+        if hb.id != key_id:
+            self.rejections.add("spoofed", f"packet says id {hb.id}", f"radio/tx/{key_id}")
+            return False
+        if self.snapshot is None or not self.enabled:
+            self.unrouted += 1
+            return False
+        if now - hb.t > self.bound_in:
+            self.late_in += 1
+            return False
+        self._in.append((data, hb.id, hb.seq, hb.t))
+        return True
 
-    def _deliver_loop(self) -> None:
-        while True:
-            with self._cv:
-                while not self._stop and (not self._heap or self._heap[0][0] > time.time()):
-                    timeout = None if not self._heap else max(0.0, self._heap[0][0] - time.time())
-                    self._cv.wait(timeout)
-                if self._stop:
-                    return
-                due = []
-                now = time.time()
-                while self._heap and self._heap[0][0] <= now:
-                    due.append(heapq.heappop(self._heap))
-            for _, _, j, data in due:
-                try:
-                    self._pubs[j].put(data)
-                except zenoh.ZError:
-                    log.warning("delivery to %d failed", j)
+    def add_effect(self, e: RadioEffect) -> None:
+        self.model.effects.append(e)
 
-    def freeze(self) -> dict[int, int]:
-        """Stop routing (the run is over) and return the last routed sequence number per
-        sender: the exact end of what the counters count, so a recording can recount them."""
-        with self._lock:
-            self.enabled = False
-            return dict(self.last_seq)
+    # -- out
+    def flush(self, now: float) -> list[tuple[int, bytes]]:
+        """Route what arrived, then every receiver's due packets as (receiver, RadioBatch
+        bytes), receivers and packets in a fixed order (by receiver, then sender, seq)."""
+        if self._in and self.snapshot is not None:
+            self._route(now)
+        return self._due_batches(now)
 
-    def close(self) -> None:
-        with self._cv:
-            self._stop = True
-            self._cv.notify()
-        self._thread.join(timeout=2)
+    def _route(self, now: float) -> None:
+        pk = self._in
+        self._in = []
+        senders = np.fromiter((p[1] for p in pk), dtype=np.int64, count=len(pk))
+        seqs = np.fromiter((p[2] for p in pk), dtype=np.int64, count=len(pk))
+        for _, i, q, _ in pk:
+            if q > self.last_seq.get(i, -1):
+                self.last_seq[i] = q
+        d = self.model.route(senders, seqs, self.snapshot, self.sim_now)
+        if not len(d):
+            return
+        sent_t = np.fromiter((p[3] for p in pk), dtype=np.float64, count=len(pk))
+        due = np.maximum(sent_t[d.packet] + d.delay_s, now)
+        due_ms = np.floor(due * 1000.0).astype(np.int64)
+        for k, r, dl, ms in zip(d.packet.tolist(), d.receiver.tolist(), d.delay_s.tolist(),
+                                due_ms.tolist()):
+            data, i, q, t = pk[k]
+            self._due[ms].append((r, i, q, t, dl, data))
+
+    def _due_batches(self, now: float) -> list[tuple[int, bytes]]:
+        upto = int(np.floor(now * 1000.0))
+        ready = [ms for ms in self._due if ms <= upto]
+        if not ready:
+            return []
+        items = []
+        for ms in ready:
+            items += self._due.pop(ms)
+        items.sort(key=lambda x: (x[0], x[1], x[2]))
+        out: list[tuple[int, bytes]] = []
+        lat: list[float] = []
+        cur, pks, delays, size = None, [], [], 0
+        log = self._log
+        for r, i, q, t, dl, data in items:
+            age = now - t
+            if age > dl + self.period:
+                self.late_out += 1
+                continue
+            if r != cur or size + len(data) > self.batch_bytes or len(pks) >= 4096:
+                if pks:
+                    out.append(self._batch(cur, pks, delays, now))
+                cur, pks, delays, size = r, [], [], 0
+            pks.append(data)
+            delays.append(round(dl * 1000.0, 3))
+            size += len(data) + 8
+            lat.append(age * 1000.0)
+            log.append((i, q, r, self._batch_seq[r] + 1, delays[-1]))
+        if pks:
+            out.append(self._batch(cur, pks, delays, now))
+        if lat:
+            self._record(np.asarray(lat, dtype=np.float32))
+        return out
+
+    def _batch(self, r: int, pks: list, delays: list, now: float) -> tuple[int, bytes]:
+        self._batch_seq[r] += 1
+        self.batches += 1
+        data = encode(RadioBatch(seq=self._batch_seq[r], t=now, to=r, pk=pks, delay=delays))
+        if len(data) > MAX_MESSAGE_BYTES:          # cannot happen with batch_bytes < limit
+            raise ValueError(f"batch of {len(data)} bytes")
+        self.bytes_out += len(data)
+        return r, data
+
+    # -- accounting
+    def _record(self, a: np.ndarray) -> None:
+        self._recent.append(a)
+        n = self._nlat
+        if n >= LATENCY_KEEP:
+            return
+        a = a[:LATENCY_KEEP - n]
+        if n + len(a) > len(self._lat):
+            grown = np.empty(max(len(self._lat) * 2, n + len(a)), dtype=np.float32)
+            grown[:n] = self._lat[:n]
+            self._lat = grown
+        self._lat[n:n + len(a)] = a
+        self._nlat = n + len(a)
+
+    def pending(self) -> int:
+        return len(self._in) + sum(len(v) for v in self._due.values())
+
+    def take_log(self, now: float, force: bool = False) -> list[RadioLog]:
+        """The deliveries published since the last call, as RadioLog messages of at most
+        ``LOG_MAX`` entries (only full ones unless ``force``)."""
+        out = []
+        while len(self._log) >= LOG_MAX or (force and self._log):
+            part, self._log = self._log[:LOG_MAX], self._log[LOG_MAX:]
+            self.log_seq += 1
+            src, sseq, dst, bseq, delay = (list(c) for c in zip(*part))
+            out.append(RadioLog(seq=self.log_seq, t=now, src=src, sseq=sseq, dst=dst,
+                                bseq=bseq, delay=delay))
+        return out
+
+    def counters(self) -> dict:
+        """Per packet and receiver, each lands in exactly one of delivered, dropped_range,
+        dropped_loss, dropped_fault, late_out; ``late_in`` counts broadcasts that reached
+        the broker already too old to route (never routed, not in ``sent``)."""
+        c = self.model.counters.as_dict()
+        c["delivered"] -= self.late_out
+        c.update(late_in=self.late_in, late_out=self.late_out, unrouted=self.unrouted,
+                 batches=self.batches, bytes_out=self.bytes_out,
+                 rejected=self.rejections.snapshot())
+        return c
+
+    def stats(self, seq: int, now: float, final: bool = False) -> RadioStats:
+        recent = np.concatenate(self._recent) if self._recent else np.zeros(0, np.float32)
+        self._recent = []
+        return RadioStats(seq=seq, t=now, sim_t=self.sim_now, final=int(final),
+                          counters=self.counters(),
+                          latency_ms=lat_summary(self._lat[:self._nlat]),
+                          recent_ms=lat_summary(recent),
+                          routed_upto={str(i): q for i, q in sorted(self.last_seq.items())}
+                          if final else {},
+                          ext={"effects": [e.as_dict() for e in self.model.effects]})
+
+    def freeze(self) -> None:
+        """The run is over: route nothing more; the counters are final."""
+        self.enabled = False
+
+
+def snapshot_from_truth(t: Truth) -> Snapshot:
+    pos = np.column_stack([t.x, t.y]) if t.ids else np.zeros((0, 2))
+    vel = np.column_stack([t.vx, t.vy]) if t.ids else np.zeros((0, 2))
+    return Snapshot(t.sim_t, list(t.ids), pos, vel)
+
+
+class BrokerProcess:
+    """The Zenoh shell around ``BrokerCore``: one thread, no callbacks. Inputs land in
+    Zenoh ring channels (filled by Zenoh's threads without the GIL); each pass drains them,
+    flushes, publishes, and sleeps ``POLL_S`` when there was nothing to do."""
+
+    def __init__(self, core: BrokerCore, keys: Keys, transport):
+        self.core = core
+        self.keys = keys
+        self.transport = transport
+        self.stop_event = threading.Event()
+        self.stats_seq = 0
+
+    def run(self) -> int:
+        core, keys = self.core, self.keys
+        session = self.transport.open(retry_s=30.0)
+        RC = zenoh.handlers.RingChannel
+        sub_tx = session.declare_subscriber(keys.radio_tx("*"), RC(TX_INBOX))
+        sub_truth = session.declare_subscriber(keys.truth, RC(4))
+        sub_ctl = session.declare_subscriber(keys.control("radio"), RC(1024))
+        sub_me = session.declare_subscriber(keys.control("broker"), RC(64))
+        pubs: dict[int, zenoh.Publisher] = {}
+        pub_stats = session.declare_publisher(keys.radio_stats)
+        pub_log = session.declare_publisher(keys.radio_log)
+        token = session.liveliness().declare_token(keys.radio_alive)
+        agent_id = keys.agent_id_from
+        last_stats = last_log = 0.0
+        frozen_at: float | None = None
+        final_sent = False
         try:
-            self._sub.undeclare()
-        except zenoh.ZError:
-            pass
+            self._publish_stats(pub_stats, time.time())        # "up": the world waits for it
+            while not self.stop_event.is_set():
+                busy = False
+                newest = None
+                while (s := sub_truth.try_recv()) is not None:
+                    newest = s
+                if newest is not None:
+                    self._take_truth(newest)
+                while (s := sub_ctl.try_recv()) is not None:
+                    self._take_radio_control(s)
+                while (s := sub_me.try_recv()) is not None:
+                    op = self._take_own_control(s)
+                    if op == "freeze" and frozen_at is None:
+                        frozen_at = time.time()
+                    elif op == "stop":
+                        self.stop_event.set()
+                now = time.time()
+                while (s := sub_tx.try_recv()) is not None:
+                    core.accept(agent_id(str(s.key_expr)), s.payload.to_bytes(), now)
+                    busy = True
+                for r, data in core.flush(time.time()):
+                    pub = pubs.get(r)
+                    if pub is None:
+                        pub = pubs[r] = session.declare_publisher(
+                            keys.radio_rx(r), congestion_control=zenoh.CongestionControl.DROP)
+                    pub.put(data)
+                    busy = True
+                now = time.time()
+                drained = frozen_at is not None and (core.pending() == 0
+                                                     or now - frozen_at > 2.0)
+                for msg in core.take_log(now, force=drained or now - last_log >= LOG_EVERY):
+                    pub_log.put(encode(msg))
+                    last_log = now
+                if drained and not final_sent:
+                    self._publish_stats(pub_stats, now, final=True)
+                    final_sent = True               # published once; wait to be stopped
+                elif now - last_stats >= STATS_EVERY and frozen_at is None:
+                    self._publish_stats(pub_stats, now)
+                    last_stats = now
+                if not busy:
+                    time.sleep(POLL_S)
+        finally:
+            undeclare_quietly([sub_tx, sub_truth, sub_ctl, sub_me, token, pub_log, pub_stats,
+                               *pubs.values()])
+            session.close()
+        return 0
+
+    def _publish_stats(self, pub, now: float, final: bool = False) -> None:
+        self.stats_seq += 1
+        try:
+            pub.put(encode(self.core.stats(self.stats_seq, now, final)))
+        except zenoh.ZError as e:
+            log.warning("radio stats not published: %s", e)
+
+    def _take_truth(self, sample) -> None:
+        try:
+            t = decode(sample.payload.to_bytes(), expect=Truth, max_id=self.core.n)
+        except CodecError as e:
+            self.core.rejections.reject(e, "world/truth")
+            return
+        self.core.snapshot = snapshot_from_truth(t)
+        self.core.sim_now = t.sim_t
+
+    def _control(self, sample) -> Control | None:
+        try:
+            return decode(sample.payload.to_bytes(), expect=Control, max_id=self.core.n)
+        except CodecError as e:
+            self.core.rejections.reject(e, str(sample.key_expr))
+            return None
+
+    def _take_radio_control(self, sample) -> None:
+        from world.control import radio_effect      # the one parser of radio requests
+        c = self._control(sample)
+        if c is None:
+            return
+        if c.op != "radio":
+            self.core.rejections.add("range", f"radio op {c.op!r}", str(sample.key_expr))
+            return
+        try:
+            e = radio_effect(c, self.core.sim_now)
+        except CodecError as err:
+            self.core.rejections.reject(err, str(sample.key_expr))
+            return
+        self.core.add_effect(e)
+        log.info("radio effect %s", e)
+
+    def _take_own_control(self, sample) -> str | None:
+        c = self._control(sample)
+        if c is None:
+            return None
+        if c.op == "freeze":
+            self.core.freeze()
+        elif c.op != "stop":
+            self.core.rejections.add("range", f"broker op {c.op!r}", str(sample.key_expr))
+            return None
+        return c.op
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m world.broker", description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", default="main")
+    p.add_argument("--agents", type=int, required=True, help="agent slots of the run")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rate", type=float, default=20.0, help="control rate in Hz (late bound)")
+    p.add_argument("--radio", default="{}", help="RadioConfig as JSON")
+    p.add_argument("-v", "--verbose", action="store_true")
+    add_transport_args(p, role="client")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s broker %(levelname)s %(message)s")
+    cfg = RadioConfig(**json.loads(args.radio))
+    core = BrokerCore(make_model(cfg, args.seed), args.agents, 1.0 / args.rate)
+    proc = BrokerProcess(core, Keys(args.run), transport_from_args(args, role="client"))
+
+    def on_signal(signum, frame):
+        proc.stop_event.set()
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    return proc.run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
+
+
+class BrokerLink:
+    """The world's side of the broker process: start it before any agent and wait until it
+    is up, keep its latest account, restart it if it dies (its account so far is kept),
+    freeze it at the end and hand back its final account, stop it."""
+
+    def __init__(self, world, ready_timeout: float = 30.0):
+        self.world = world
+        self.ready_timeout = ready_timeout
+        self.proc = None
+        self.stats: RadioStats | None = None        # latest account of the live broker
+        self.final: RadioStats | None = None
+        self.earlier: list[RadioStats] = []         # last accounts of brokers that died
+        self.restarts = 0
+        self._up = threading.Event()
+        self._final = threading.Event()
+        self._sub = None
+        self._ctl = None
+        self._ctl_seq = 0
+
+    def _on_stats(self, sample) -> None:
+        try:
+            s = decode(sample.payload.to_bytes(), expect=RadioStats)
+        except CodecError as e:
+            self.world.rejections.reject(e, str(sample.key_expr))
+            return
+        self.stats = s
+        self._up.set()
+        if s.final:
+            self.final = s
+            self._final.set()
+
+    def argv(self) -> list[str]:
+        w = self.world
+        ep = w.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
+        argv = [w.cfg.python or sys.executable, "-m", "world.broker", "--run", w.keys.run,
+                "--agents", str(w.n), "--seed", str(w.cfg.seed), "--rate", str(w.cfg.rate),
+                "--radio", json.dumps(dataclasses.asdict(w.radio_cfg)), "--connect", ep]
+        if w.creds is not None:
+            argv += ["--credentials", str(w.creds.file_for("broker"))]
+        for k, v in w.transport.extra.items():
+            if k.startswith("transport/link/tx/queue"):
+                argv += ["--cfg", f"{k}:{v}"]
+        return argv
+
+    def start(self) -> None:
+        from world.supervisor import _die_with_parent
+        w = self.world
+        if self._sub is None:
+            self._sub = w.session.declare_subscriber(w.keys.radio_stats, self._on_stats)
+            self._ctl = w.session.declare_publisher(w.keys.control("broker"))
+        self._up.clear()
+        log_dir = getattr(w.supervisor, "log_dir", None)
+        out = open(log_dir / "broker.log", "ab") if log_dir else subprocess.DEVNULL
+        self.proc = subprocess.Popen(self.argv(), stdout=out, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        if out is not subprocess.DEVNULL:
+            out.close()
+        deadline = time.monotonic() + self.ready_timeout
+        while not self._up.wait(0.05):
+            if self.proc.poll() is not None or time.monotonic() > deadline:
+                raise SystemExit(f"the radio broker did not come up (exit code "
+                                 f"{self.proc.poll()}); see {log_dir or 'its log'}")
+        log.info("radio broker pid %d up", self.proc.pid)
+
+    def poll(self) -> None:
+        """Call from the main thread: restart a broker that died."""
+        if self.proc is not None and self.proc.poll() is not None and self.final is None:
+            rc = self.proc.returncode
+            sys.stderr.write(f"\n*** the radio broker (pid {self.proc.pid}) exited with {rc}; "
+                             f"restarting it: no packets are routed meanwhile ***\n")
+            if self.stats is not None:
+                self.earlier.append(self.stats)
+                self.stats = None
+            self.restarts += 1
+            self.start()
+
+    def _control(self, op: str) -> None:
+        self._ctl_seq += 1
+        self._ctl.put(encode(Control(seq=self._ctl_seq, t=time.time(), op=op, agents=[],
+                                     args={}, origin="world")))
+
+    def freeze(self, timeout: float = 5.0) -> RadioStats | None:
+        """Stop routing and wait for the final account (None if it never came)."""
+        if self.proc is None:
+            return None
+        deadline = time.monotonic() + timeout
+        while not self._final.wait(0.2):
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                log.warning("no final account from the radio broker")
+                return None
+            self._control("freeze")
+        return self.final
+
+    def counters(self) -> dict:
+        """The run's per-packet counters: the final (or latest) account plus those of any
+        broker instance that died; ``rejected`` (by reason) summed the same way."""
+        out: dict = {"rejected": {}}
+        for s in [*self.earlier, self.final or self.stats]:
+            if s is None:
+                continue
+            for k, v in s.counters.items():
+                if isinstance(v, int) and not isinstance(v, bool):
+                    out[k] = out.get(k, 0) + v
+                elif k == "rejected" and isinstance(v, dict):
+                    for reason, x in v.items():
+                        if isinstance(x, int):
+                            out["rejected"][reason] = out["rejected"].get(reason, 0) + x
+        return out
+
+    def stop(self) -> None:
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            try:
+                self._control("stop")
+            except zenoh.ZError:
+                pass
+            try:
+                self.proc.wait(timeout=3)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        undeclare_quietly([h for h in (self._sub, self._ctl) if h is not None])

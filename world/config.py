@@ -78,6 +78,7 @@ class RadioConfig:
     edge_loss: float = 0.10      # added loss probability at distance == range (grows as d^2)
     delay_ms: float = 0.0        # fixed delivery delay
     jitter_ms: float = 0.0       # uniform extra delay in [0, jitter]
+    model: str = "physical"      # "physical" (the above) or "perfect" (no loss, delay, range)
 
     def loss_at(self, d: float) -> float:
         return min(1.0, self.base_loss + self.edge_loss * (d / self.range) ** 2)

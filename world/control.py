@@ -1,11 +1,12 @@
 """The world's side of chaos: control requests in, faults executed, detection measured.
 
 Why: a fault must be injected by the one who owns the thing that fails. The world is the
-supervisor of the agents it spawned and the owner of the radio model, so it executes
-``control/supervisor`` requests (kill = SIGKILL, stop = SIGSTOP, cont = SIGCONT, respawn =
-kill and start again with the same id, optionally with extra agent flags such as
-``--byzantine fixed``) for agents it owns, and adds ``control/radio`` requests to its radio
-model as time-windowed RadioEffects. It never trusts a request: each is decoded and checked.
+supervisor of the agents it spawned, so it executes ``control/supervisor`` requests (kill =
+SIGKILL, stop = SIGSTOP, cont = SIGCONT, respawn = kill and start again with the same id,
+optionally with extra agent flags such as ``--byzantine fixed``) for agents it owns;
+``control/radio`` requests are applied by the radio broker process (world/broker.py) as
+time-windowed RadioEffects, with the same parser (``radio_effect``), and recorded here for
+the summary. It never trusts a request: each is decoded and checked.
 
 Signals and spawns run on the main thread (PR_SET_PDEATHSIG is per thread): requests are
 queued by the Zenoh callback and executed in the next control tick. The world then measures
@@ -221,11 +222,8 @@ class ChaosControl:
         except CodecError as err:
             self.world.rejections.reject(err, str(sample.key_expr))
             return
-        broker = getattr(self.world, "broker", None)
-        if broker is None:
-            return
-        with broker._lock:        # RadioBroker holds this lock around model.route
-            broker.model.effects.append(e)
+        # the broker process applies the same request itself (it hears control/radio too);
+        # here it is kept for the summary and the partition checks
         with self._lock:
             self.radio_effects.append({"start": e.start, "end": e.end,
                                        "agents": sorted(e.agents) if e.agents else None,
@@ -422,11 +420,10 @@ class ChaosControl:
         failure), ``spoofed`` (sender id not the key's, caught by a receiver, plus spoofs the
         router dropped), ``unauthorized`` (refused joins), ``overflow`` (inbox full)."""
         rej = summary.setdefault("rejected", {})
-        world_r = rej.get("world", {}) or {}
-        agents_r = rej.get("agents", {}) or {}
+        parts = [rej.get(who, {}) or {} for who in ("world", "agents", "broker")]
 
         def total(*names):
-            return sum(int(d.get(k, 0)) for d in (world_r, agents_r) for k in names)
+            return sum(int(d.get(k, 0)) for d in parts for k in names)
         rej["malformed"] = total(*DECODE_FAILS)
         rej["spoofed"] = total("spoofed") + spoofed_router
         rej["spoofed_at_router"] = spoofed_router

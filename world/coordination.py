@@ -49,7 +49,7 @@ class RadioTap:
 
     def on_tx(self, sample: zenoh.Sample) -> None:
         w = self.w
-        if not w.broker.enabled:
+        if not w.radio_enabled:
             return
         data = sample.payload.to_bytes()
         try:

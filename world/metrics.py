@@ -19,6 +19,6 @@ def mean_heading(vel: np.ndarray) -> float:
 
 def percentiles(samples, qs=(50, 99)) -> dict[str, float | None]:
     if len(samples) == 0:
-        return {f"p{q}": None for q in qs}
+        return {("max" if q == 100 else f"p{q}"): None for q in qs}
     a = np.asarray(samples, dtype=float)
-    return {f"p{q}": round(float(np.percentile(a, q)), 4) for q in qs}
+    return {("max" if q == 100 else f"p{q}"): round(float(np.percentile(a, q)), 4) for q in qs}

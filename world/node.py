@@ -25,17 +25,17 @@ from mesh.keys import Keys
 from mesh.messages import Cmd, Mission, Obs, Status, Summary, Telemetry, Truth
 from mesh.rng import stream
 from mesh.transport import Transport, undeclare_quietly
-from world.broker import RadioBroker
+from world.broker import BrokerLink
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
 from world.metrics import order_parameter, percentiles, steady_mean
 from world.physics import Arena
-from world.radio import RadioModel
 from world.shortest import shortest_path
 from world.spatial import Snapshot
 from world.supervisor import Supervisor
 
 log = logging.getLogger("world")
 GOAL_TOLERANCE = 0.3          # m
+LAG_WARN_PERIODS = 3          # radio lag (p99) beyond this many control periods: warn
 SERIES_EVERY = 0.5            # s between order-parameter series samples
 
 
@@ -55,6 +55,9 @@ class World:
         self.alive_since: dict[int, float] = {}
         self.liveliness_events: list[dict] = []
         self.cmds: dict[int, tuple[float, float, float]] = {}   # id -> (vx, vy, recv time)
+        self.radio_enabled = False        # the run has started: radio traffic counts
+        self.lag_warned = False
+        self._recent_lat: list[float] = []  # agent-measured radio latency since last second
         self.status: dict[int, Status] = {}
         self.agent_latency_ms: list[float] = []
         self.sim_t = 0.0
@@ -78,32 +81,36 @@ class World:
         self._lock = threading.Lock()
 
     # ---------------------------------------------------------------- callbacks (zenoh threads)
-    def _on_cmd(self, sample: zenoh.Sample) -> None:
+    def _take(self, sample: zenoh.Sample, cls):
+        """Decode one sample of an agent's key; None (counted) if bad or spoofed."""
         key = str(sample.key_expr)
         try:
-            c = decode(sample.payload.to_bytes(), expect=Cmd, max_id=self.n)
+            m = decode(sample.payload.to_bytes(), expect=cls, max_id=self.n)
         except CodecError as e:
             self.rejections.reject(e, key)
-            return
-        if c.id != self.keys.agent_id_from(key):
-            self.rejections.add("spoofed", f"cmd says id {c.id}", key)
-            return
-        self.cmds[c.id] = (c.vx, c.vy, time.time())
+            return None
+        if m.id != self.keys.agent_id_from(key):
+            self.rejections.add("spoofed", f"{cls.KIND} says id {m.id}", key)
+            return None
+        return m
 
-    def _on_status(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            s = decode(sample.payload.to_bytes(), expect=Status, max_id=self.n)
-        except CodecError as e:
-            self.rejections.reject(e, key)
-            return
-        if s.id != self.keys.agent_id_from(key):
-            self.rejections.add("spoofed", f"status says id {s.id}", key)
-            return
-        with self._lock:
-            self.status[s.id] = s
-            if self.started_wall is not None:
-                self.agent_latency_ms.extend(s.lat_ms[:1000])
+    def _drain_cmds(self) -> None:
+        now = time.time()
+        while (sample := self._sub_cmd.try_recv()) is not None:
+            c = self._take(sample, Cmd)
+            if c is not None:
+                self.cmds[c.id] = (c.vx, c.vy, now)
+
+    def _drain_status(self) -> None:
+        while (sample := self._sub_status.try_recv()) is not None:
+            s = self._take(sample, Status)
+            if s is None:
+                continue
+            with self._lock:
+                self.status[s.id] = s
+                if self.started_wall is not None:
+                    self.agent_latency_ms.extend(s.lat_ms[:1000])
+                    self._recent_lat.extend(s.lat_ms[:1000])
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         i = self.keys.agent_id_from(str(sample.key_expr))
@@ -160,16 +167,16 @@ class World:
             arena.add_agent(i, p)
         self.spawn = spawn
         self.last_pos = {i: p for i, p in enumerate(spawn)}
-        self.model = RadioModel(self.radio_cfg, stream(cfg.seed, "world", "radio"))
-        self.broker = RadioBroker(session, keys, self.model, self.n, self.rejections, self.run_time)
         pub_obs = {i: session.declare_publisher(keys.obs(i), express=True,
                                                 congestion_control=zenoh.CongestionControl.DROP)
                    for i in range(self.n)}
         pub_mission = {i: session.declare_publisher(keys.mission(i)) for i in range(self.n)}
         pub_truth = session.declare_publisher(keys.truth)
         pub_tel = session.declare_publisher(keys.telemetry)
-        subs = [session.declare_subscriber(keys.cmd("*"), self._on_cmd),
-                session.declare_subscriber(keys.status("*"), self._on_status),
+        RC = zenoh.handlers.RingChannel         # newest samples; never blocks zenoh
+        self._sub_cmd = session.declare_subscriber(keys.cmd("*"), RC(max(64, 8 * self.n)))
+        self._sub_status = session.declare_subscriber(keys.status("*"), RC(max(64, 4 * self.n)))
+        subs = [self._sub_cmd, self._sub_status,
                 session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
                                                         history=True)]
         self.subs = subs
@@ -180,7 +187,9 @@ class World:
         install_coordination(self)        # tasks / coverage / mapping hooks, by scenario
         for hook in self.on_start:
             hook(self)
+        self.broker = BrokerLink(self)
         try:
+            self.broker.start()            # the radio is up before any agent speaks
             if cfg.spawn:
                 for i in range(self.n):
                     sup.spawn(i)
@@ -192,7 +201,7 @@ class World:
             return summary
         finally:
             sup.shutdown()
-            self.broker.close()
+            self.broker.stop()
             undeclare_quietly(subs)
             session.close()
 
@@ -216,6 +225,8 @@ class World:
                 if self.cfg.progress:
                     self._progress(f"waiting for agents: {up}/{self.n} alive")
             self.supervisor.poll()
+            self.broker.poll()
+            self._drain_status()
             time.sleep(0.02)
         self.startup_s = time.monotonic() - t0
         log.info("%d/%d agents alive after %.2f s", len(self.alive), self.n, self.startup_s)
@@ -244,13 +255,14 @@ class World:
         last_mission = 0.0
         wall0 = time.monotonic()
         self.started_wall = time.time()
-        self.broker.enabled = True
+        self.radio_enabled = True
         self.epoch = self.started_wall
         k = 0
         snap = None
         while not self.stop_event.is_set():
             tick_start = time.perf_counter()
             # commands -> physics (hold still when an agent's command is stale)
+            self._drain_cmds()
             now_w = time.time()
             for i, (vx, vy, tr) in list(self.cmds.items()):
                 if i in arena.bodies:
@@ -269,8 +281,15 @@ class World:
                 ids, pos, vel = arena.state()
                 snap = Snapshot(self.sim_t, ids, pos, vel)
                 self.snapshot = snap
-                self.broker.snapshot = snap
                 wall = time.time()
+                # truth first: the radio broker routes against it
+                hits = (arena.collisions["agent_agent"], arena.collisions["agent_obstacle"])
+                prev_hits, self._hits_published = getattr(self, "_hits_published", (0, 0)), hits
+                pub_truth.put(encode(Truth(seq=seq, t=wall, sim_t=self.sim_t, ids=ids,
+                                           x=pos[:, 0].tolist(), y=pos[:, 1].tolist(),
+                                           vx=vel[:, 0].tolist(), vy=vel[:, 1].tolist(),
+                                           hits_aa=hits[0] - prev_hits[0],
+                                           hits_ao=hits[1] - prev_hits[1])))
                 for idx, i in enumerate(ids):
                     if i not in self.alive:
                         continue
@@ -282,13 +301,7 @@ class World:
                             scan=arena.scan(i), scan_range=phys.scan_range, n=self.n,
                             ext=self._obs_ext(i, idx, snap))
                     pub_obs[i].put(encode(o))
-                hits = (arena.collisions["agent_agent"], arena.collisions["agent_obstacle"])
-                prev_hits, self._hits_published = getattr(self, "_hits_published", (0, 0)), hits
-                pub_truth.put(encode(Truth(seq=seq, t=wall, sim_t=self.sim_t, ids=ids,
-                                           x=pos[:, 0].tolist(), y=pos[:, 1].tolist(),
-                                           vx=vel[:, 0].tolist(), vy=vel[:, 1].tolist(),
-                                           hits_aa=hits[0] - prev_hits[0],
-                                           hits_ao=hits[1] - prev_hits[1])))
+                self._drain_status()
                 phi = order_parameter(vel)
                 deg = snap.mean_degree(self.radio_cfg.range)
                 degree_samples.append(deg)
@@ -314,18 +327,23 @@ class World:
                     last_mission = wall
                 if wall - last_tel >= 1.0:
                     rtf = self.sim_t / max(1e-9, time.monotonic() - wall0)
-                    c = self.model.counters
+                    c = self.broker.counters()
+                    lag = self._radio_lag(cfg.rate)
                     pub_tel.put(encode(Telemetry(seq=seq, t=wall, sim_t=self.sim_t, order=min(1.0, phi),
-                                                 degree=deg, deliveries=c.delivered,
-                                                 alive=len(self.alive), rtf=rtf)))
+                                                 degree=deg, deliveries=c.get("delivered", 0),
+                                                 alive=len(self.alive), rtf=rtf,
+                                                 ext={"radio_lag_ms": lag})))
                     if cfg.progress:
                         self._progress(
                             f"t={self.sim_t:6.1f}s order={phi:.3f} degree={deg:4.1f} "
-                            f"alive={len(self.alive)}/{self.n} delivered={c.delivered} "
-                            f"rtf={rtf:.2f} rejected={self.rejections.total}")
+                            f"alive={len(self.alive)}/{self.n} rtf={rtf:.2f} "
+                            f"radio lag p50/p99={_ms(lag['p50'])}/{_ms(lag['p99'])} ms "
+                            f"late={lag['late']} delivered={c.get('delivered', 0)} "
+                            f"rejected={self.rejections.total}")
                     last_tel = wall
             if k % 10 == 0:       # exit codes need no 100 Hz polling
                 self.supervisor.poll()
+                self.broker.poll()
             tick_ms.append((time.perf_counter() - tick_start) * 1000.0)
             if duration is not None and self.sim_t >= duration - 1e-9:
                 break
@@ -338,6 +356,44 @@ class World:
             sys.stderr.write("\n")
         return self._summary(order_series, degree_samples, components_samples, tick_ms, wall_s,
                              goal)
+
+    def agents_rx(self) -> dict[str, int]:
+        """The agents' radio inbox accounts (Status.rx totals), summed over agents."""
+        out: dict[str, int] = {}
+        with self._lock:
+            for st in self.status.values():
+                for k, v in st.rx.items():
+                    if isinstance(v, int) and not isinstance(v, bool):
+                        out[k] = out.get(k, 0) + v
+        return out
+
+    def _radio_lag(self, rate: float) -> dict:
+        """Radio lag over the last second (send -> taken by the receiver, from the agents'
+        reports; send -> published by the broker where no agent reported), late drops so
+        far; warns once, loudly, when p99 is over a few control periods."""
+        with self._lock:
+            recent, self._recent_lat = self._recent_lat, []
+        st = self.broker.stats
+        if recent:
+            a = np.asarray(recent, dtype=float)
+            p50, p99 = (float(x) for x in np.percentile(a, (50, 99)))
+        elif st is not None and st.recent_ms.get("n"):
+            p50, p99 = st.recent_ms["p50"], st.recent_ms["p99"]
+        else:
+            p50 = p99 = None
+        c = self.broker.counters()
+        late = c.get("late_in", 0) + c.get("late_out", 0) + self.agents_rx().get("late", 0)
+        bound_ms = LAG_WARN_PERIODS * 1000.0 / rate
+        if p99 is not None and p99 > bound_ms and not self.lag_warned:
+            self.lag_warned = True
+            sys.stderr.write(
+                "\n" + "!" * 78 + f"\n!!  RADIO LAG: p99 {p99:.0f} ms over the last second, more "
+                f"than {LAG_WARN_PERIODS} control periods\n!!  ({bound_ms:.0f} ms). Stale "
+                "packets are dropped as late; the machine is overloaded for this swarm.\n"
+                + "!" * 78 + "\n")
+            sys.stderr.flush()
+            log.warning("radio lag p99 %.1f ms > %.1f ms", p99, bound_ms)
+        return {"p50": p50, "p99": p99, "late": late}
 
     def _sync_bodies(self) -> None:
         """Bodies follow liveliness: a dead agent's drone leaves the arena; a rejoining one
@@ -365,10 +421,14 @@ class World:
 
     def _summary(self, order_series, degree_samples, components_samples, tick_ms, wall_s,
                  goal) -> dict:
-        routed = self.broker.freeze()     # counters final; routed_upto marks where they end
-        c = self.model.counters
+        self.radio_enabled = False
+        final = self.broker.freeze()      # counters final; routed_upto marks where they end
+        c = self.broker.counters()
+        broker_rejected = c.pop("rejected")
+        sent, delivered = c.get("sent", 0), c.get("delivered", 0)
         n_mean = max(1, self.n)
-        rounds = c.sent / n_mean if c.sent else 0
+        rounds = sent / n_mean if sent else 0
+        rx = self.agents_rx()
         deg = float(np.mean(degree_samples)) if degree_samples else 0.0
         with self._lock:
             agent_lat = list(self.agent_latency_ms)
@@ -379,6 +439,10 @@ class World:
                 if isinstance(count, int):
                     agent_rejected[reason] = agent_rejected.get(reason, 0) + count
         rejected_world = self.rejections.snapshot()
+        bstats = final or self.broker.stats
+        late = {"at_broker_in": c.get("late_in", 0), "at_broker_out": c.get("late_out", 0),
+                "at_agents": rx.get("late", 0)}
+        late["total"] = sum(late.values())
         summary = {
             "agents": self.n,
             "scenario": self.sc.name,
@@ -395,21 +459,33 @@ class World:
                 "series": order_series,
             },
             "radio": {
-                **c.as_dict(),
-                "routed_upto": {str(i): q for i, q in sorted(routed.items())},
+                "model": self.radio_cfg.model,
+                **{k: c.get(k, 0) for k in ("sent", "delivered", "dropped_range",
+                                            "dropped_loss", "dropped_fault")},
+                "late": late,
+                "late_bound_ms": {"delay_plus_period": round(
+                    self.radio_cfg.delay_ms + self.radio_cfg.jitter_ms + 1000.0 / self.cfg.rate, 3)},
+                "routed_upto": dict(final.routed_upto) if final is not None else {},
                 "range": self.radio_cfg.range,
                 "mean_degree": round(deg, 3),
-                "deliveries_per_round": round(c.delivered / rounds, 2) if rounds else 0.0,
+                "deliveries_per_round": round(delivered / rounds, 2) if rounds else 0.0,
                 "n_times_degree": round(self.n * deg, 2),
                 "all_to_all_per_round": self.n * (self.n - 1),
                 "connected_fraction": round(float(np.mean([x == 1 for x in components_samples])), 4)
                 if components_samples else None,
-                "latency_ms": percentiles(agent_lat),
-                "broker_latency_ms": percentiles(self.broker.latency_ms),
+                "latency_ms": percentiles(agent_lat, (50, 99, 100)),
+                "broker_latency_ms": dict(bstats.latency_ms) if bstats is not None else {},
+                "lag_warned": self.lag_warned,
+                "agents_rx": rx,
+                "broker": {"batches": c.get("batches", 0), "bytes_out": c.get("bytes_out", 0),
+                           "unrouted": c.get("unrouted", 0), "restarts": self.broker.restarts,
+                           "final_account": final is not None},
             },
             "collisions": dict(self.arena.collisions),
-            "rejected_messages": sum(rejected_world.values()) + sum(agent_rejected.values()),
-            "rejected": {"world": rejected_world, "agents": agent_rejected},
+            "rejected_messages": (sum(rejected_world.values()) + sum(agent_rejected.values())
+                                  + sum(broker_rejected.values())),
+            "rejected": {"world": rejected_world, "agents": agent_rejected,
+                         "broker": broker_rejected},
             "agents_alive_end": len(self.alive),
             "liveliness_events": list(self.liveliness_events),   # as of the run's end
             "world_tick_ms": percentiles(tick_ms),
@@ -445,6 +521,10 @@ class World:
 
     def arena_start(self, i: int) -> tuple[float, float]:
         return self.spawn[i]
+
+
+def _ms(v) -> str:
+    return "-" if v is None else f"{v:.1f}"
 
 
 def print_table(s: dict, out=sys.stdout) -> None:
