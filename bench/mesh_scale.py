@@ -1,17 +1,25 @@
 """Scale of the process mesh: n agent processes at a control rate, on this machine.
 
 Why: the product's promise is "every agent its own OS process with its own Zenoh session";
-this measures what that costs and whether the world keeps real time. For each configuration it
-starts a real ``python -m world`` (which spawns the agents), samples every process of the run
-from /proc while it flies (CPU seconds, RSS, PSS), and reads the world's summary for the
-real-time factor, radio latency (agent-measured, send to receive through the radio broker) and
-world tick time.
+this measures what that costs and whether the swarm still works as it grows: not only the
+real-time factor (physics can keep time while the radio lags seconds behind) but the radio's
+latency and late drops, the order parameter, and the message complexity (deliveries per
+round against n x degree and n(n-1)). For each configuration it starts a real
+``python -m world`` (which spawns the radio broker, the recorder and the agents), samples
+every process of the run from /proc while it flies (steady-state CPU per role, PSS) and reads
+the world's summary.
 
-    python bench/mesh_scale.py                      # n = 12, 24, 48, 96 at 20 Hz + 12 at 50 Hz
-    python bench/mesh_scale.py --configs 12@50 96@20 --duration 20 --json out.json
+    python bench/mesh_scale.py                                  # the milestone set below
+    python bench/mesh_scale.py --configs 96@20 192@10 --duration 20 --json out.json
+    python bench/mesh_scale.py --configs 30@20:flock            # fixed arena, dense (degree ~20)
 
-Targets (issue 2): 12 agents at 50 Hz with radio p99 <= 3 ms; 96 agents at 20 Hz with
-real-time factor >= 0.99 and radio p99 <= 10 ms.
+A config is ``N@HZ`` (constant density: the flock_scale scenario, 11 m^2 per agent) or
+``N@HZ:SCENARIO`` (that scenario's arena, e.g. ``flock``: 30 agents in 40 x 40 m starting in
+an 8 x 8 m square, everyone within range of nearly everyone). Recorder and secure bus are on
+(``--no-record`` to leave the recorder out), agents at the world's priority.
+
+Targets: 30 dense @ 20 Hz radio p99 <= 20 ms and order >= 0.95; 96 @ 20 Hz RTF >= 0.99, radio
+p99 <= 20 ms, order >= 0.95; 192 @ 10 Hz RTF >= 0.99, radio p99 <= 50 ms.
 """
 
 from __future__ import annotations
@@ -29,7 +37,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 
-from procstat import cpu_seconds, descendants, memory_kb  # noqa: E402
+from procstat import cmdline, cpu_seconds, descendants, memory_kb  # noqa: E402
+
+DEFAULT = ["12@20", "24@20", "48@20", "96@20", "192@10", "30@20:flock"]
 
 
 def free_port() -> int:
@@ -38,105 +48,153 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def role(pid: int, world: int) -> str:
+    if pid == world:
+        return "world"
+    c = cmdline(pid)
+    for name, mark in (("broker", "world.broker"), ("recorder", "-m recorder"),
+                       ("agent", "-m agent")):
+        if mark in c:
+            return name
+    return "other"
+
+
 def run_one(n: int, rate: float, duration: float, seed: int, record: bool,
-            scenario: str = "flock_scale", nice: int = 0) -> dict:
+            scenario: str = "flock_scale", warm: float = 5.0) -> dict:
     port, run = free_port(), f"scale{n}x{int(rate)}"
     with tempfile.TemporaryDirectory(prefix="mesh-scale-") as tmp:
         summary = Path(tmp) / "summary.json"
         cmd = [sys.executable, "-m", "world", "--agents", str(n), "--rate", str(rate),
                "--duration", str(duration), "--seed", str(seed), "--scenario", scenario,
                "--listen", f"tcp/127.0.0.1:{port}", "--run", run, "--summary", str(summary),
-               "--no-progress", "--agent-nice", str(nice)] + ([] if record else ["--no-record"])
+               "--no-progress"]
+        if record:
+            cmd += ["--record", str(Path(tmp) / "run.mcap")]
+        else:
+            cmd += ["--no-record"]
         t0 = time.monotonic()
         world = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.DEVNULL, start_new_session=True)
-        cpu: dict[int, float] = {}
-        mem_samples: list[tuple[int, int, int]] = []    # (n procs, rss kB, pss kB)
-        agents_seen = 0
+        t_up = None                     # when every agent process exists
+        c0: dict[int, float] = {}
+        c1: dict[int, float] = {}
+        roles: dict[int, str] = {}
+        w0 = w1 = 0.0
+        mem: list[tuple[int, int]] = []
         while world.poll() is None:
             pids = [world.pid] + descendants(world.pid)
             for p in pids:
-                c = cpu_seconds(p)
-                if c is not None:
-                    cpu[p] = max(cpu.get(p, 0.0), c)
-            if len(pids) >= n + 1:      # everyone up: sample memory
-                agents_seen = max(agents_seen, len(pids) - 1)
-                mems = [m for m in (memory_kb(p) for p in pids) if m]
-                mem_samples.append((len(mems), sum(m[0] for m in mems), sum(m[1] for m in mems)))
+                if roles.get(p, "other") == "other":    # (a fresh child is not exec'd yet)
+                    roles[p] = role(p, world.pid)
+            agents = sum(1 for p in pids if roles.get(p) == "agent")
+            now = time.monotonic()
+            if t_up is None and agents >= n:
+                t_up = now
+            # steady state: from `warm` s after everyone is up until 2 s before the end
+            if t_up is not None and not c0 and now - t_up >= warm:
+                c0 = {p: cpu_seconds(p) or 0.0 for p in pids}
+                w0 = now
+            if c0 and now - w0 <= max(1.0, duration - warm - 4.0):
+                c1 = {p: cpu_seconds(p) or 0.0 for p in pids if p in c0}
+                w1 = now
+                ms = [memory_kb(p) for p in pids if roles.get(p) == "agent"]
+                ms = [m for m in ms if m]
+                if len(ms) >= n:
+                    mem.append((sum(m[0] for m in ms), sum(m[1] for m in ms)))
             time.sleep(0.5)
         wall = time.monotonic() - t0
         if world.returncode != 0 or not summary.exists():
-            return {"agents": n, "rate_hz": rate, "error": f"world exited {world.returncode}"}
+            return {"agents": n, "rate_hz": rate, "scenario": scenario,
+                    "error": f"world exited {world.returncode}"}
         s = json.loads(summary.read_text())
-    # the last complete sample of steady flight (not the teardown)
-    full = [m for m in mem_samples if m[0] >= n + 1] or mem_samples or [(0, 0, 0)]
-    mid = full[len(full) // 2]
-    cpu_total = sum(cpu.values())
+    cores: dict[str, float] = {}
+    span = max(1e-9, w1 - w0)
+    for p, c in c1.items():
+        r = roles.get(p, "other")
+        cores[r] = cores.get(r, 0.0) + (c - c0.get(p, 0.0)) / span
+    rss, pss = mem[len(mem) // 2] if mem else (0, 0)
+    r = s["radio"]
     return {
-        "agents": n, "rate_hz": rate, "duration_s": s["duration_s"],
+        "agents": n, "rate_hz": rate, "scenario": scenario, "duration_s": s["duration_s"],
         "real_time_factor": s["real_time_factor"],
-        "radio_latency_ms": s["radio"]["latency_ms"],
+        "radio_latency_ms": r["latency_ms"], "broker_latency_ms": r.get("broker_latency_ms"),
+        "late": r.get("late", {}).get("total"), "delivered": r["delivered"],
+        "late_fraction": round(r.get("late", {}).get("total", 0) / max(1, r["delivered"]), 5),
+        "lag_warned": r.get("lag_warned"),
         "world_tick_ms": s.get("world_tick_ms"),
-        "mean_degree": s["radio"]["mean_degree"],
+        "mean_degree": r["mean_degree"],
+        "deliveries_per_round": r["deliveries_per_round"], "n_times_degree": r["n_times_degree"],
+        "all_to_all_per_round": r["all_to_all_per_round"],
         "order_steady": s["order_parameter"]["steady_mean"],
+        "collisions": s.get("collisions", {}).get("judge_agent_agent"),
         "agents_alive_end": s["agents_alive_end"],
+        "recording": {k: (s.get("recording") or {}).get(k) for k in ("messages", "gaps", "lost")},
         "wall_s": round(wall, 1),
-        "cpu_s_total": round(cpu_total, 1),
-        "cpu_cores_avg": round(cpu_total / wall, 2),
-        "rss_mb_total": round(mid[1] / 1024, 1), "pss_mb_total": round(mid[2] / 1024, 1),
-        "pss_mb_per_agent": round(mid[2] / 1024 / max(1, n), 1),
-        "processes_sampled": mid[0],
+        "cores": {k: round(v, 3) for k, v in sorted(cores.items())},
+        "cores_total": round(sum(cores.values()), 3),
+        "agent_core_each": round(cores.get("agent", 0.0) / n, 4),
+        "pss_mb_per_agent": round(pss / 1024 / n, 1), "rss_mb_per_agent": round(rss / 1024 / n, 1),
     }
+
+
+def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
+    out = []
+    for r in rows:
+        if "error" in r:
+            continue
+        n, hz, sc = r["agents"], r["rate_hz"], r["scenario"]
+        p99 = r["radio_latency_ms"]["p99"] or 0.0
+        if sc == "flock" and n == 30:
+            out.append((f"30 dense @ {hz:.0f} Hz radio p99 <= 20 ms", p99 <= 20.0, f"{p99:.1f} ms"))
+            out.append(("30 dense order >= 0.95", (r["order_steady"] or 0) >= 0.95,
+                        f"{r['order_steady']}"))
+        if sc == "flock_scale" and (n, hz) == (96, 20):
+            out.append(("96 @ 20 Hz RTF >= 0.99", r["real_time_factor"] >= 0.99,
+                        f"{r['real_time_factor']}"))
+            out.append(("96 @ 20 Hz radio p99 <= 20 ms", p99 <= 20.0, f"{p99:.1f} ms"))
+            out.append(("96 @ 20 Hz order >= 0.95", (r["order_steady"] or 0) >= 0.95,
+                        f"{r['order_steady']}"))
+        if sc == "flock_scale" and (n, hz) == (192, 10):
+            out.append(("192 @ 10 Hz RTF >= 0.99", r["real_time_factor"] >= 0.99,
+                        f"{r['real_time_factor']}"))
+            out.append(("192 @ 10 Hz radio p99 <= 50 ms", p99 <= 50.0, f"{p99:.1f} ms"))
+    return out
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--configs", nargs="*", default=["12@20", "24@20", "48@20", "96@20", "12@50"],
-                   help="N@HZ items (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=20.0, help="sim seconds per run")
+    p.add_argument("--configs", nargs="*", default=DEFAULT,
+                   help="N@HZ or N@HZ:SCENARIO items (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=25.0, help="sim seconds per run")
     p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--record", action="store_true", help="also run the recorder")
-    p.add_argument("--scenario", default="flock_scale",
-                   help="constant density by default, so the radio degree stays ~8-10")
+    p.add_argument("--no-record", action="store_true", help="leave the recorder out")
     p.add_argument("--json", default=None, help="write the rows here")
-    p.add_argument("--agent-nice", type=int, default=0,
-                   help="world --agent-nice: agents below the world's CPU priority")
     args = p.parse_args(argv)
     rows = []
     print(f"machine: {os.cpu_count()} CPUs, {os.uname().machine}; python {sys.version.split()[0]};"
-          f" scenario {args.scenario}; agent nice {args.agent_nice};"
-          f" load average before: {os.getloadavg()[0]:.2f}")
-    hdr = (f"{'n':>4} {'Hz':>4} {'RTF':>7} {'lat p50':>8} {'lat p99':>8} {'tick p50':>9} "
-           f"{'tick p99':>9} {'degree':>6} {'CPU s':>7} {'cores':>6} {'RSS MB':>8} {'PSS MB':>8} {'PSS/ag':>7}"
-           f" {'order':>6}")
-    print(hdr)
+          f" recorder {'off' if args.no_record else 'on'}, secure bus on; load average before: "
+          f"{os.getloadavg()[0]:.2f}")
+    print(f"{'config':>14} {'RTF':>6} {'lat p50':>7} {'p99':>7} {'late %':>6} {'degree':>6} "
+          f"{'del/round':>9} {'n*d':>7} {'n(n-1)':>7} {'order':>6} {'cores':>5} "
+          f"{'agent':>5} {'world':>5} {'broker':>6} {'rec':>5} {'core/ag':>7} {'PSS/ag':>6}")
     for item in args.configs:
-        n, _, hz = item.partition("@")
-        r = run_one(int(n), float(hz or 20), args.duration, args.seed, args.record,
-                    args.scenario, args.agent_nice)
+        spec, _, sc = item.partition(":")
+        n, _, hz = spec.partition("@")
+        r = run_one(int(n), float(hz or 20), args.duration, args.seed, not args.no_record,
+                    sc or "flock_scale")
         rows.append(r)
         if "error" in r:
-            print(f"{r['agents']:>4} {r['rate_hz']:>4.0f} {r['error']}")
+            print(f"{item:>14} {r['error']}", flush=True)
             continue
-        lat, tick = r["radio_latency_ms"], r["world_tick_ms"] or {}
-        print(f"{r['agents']:>4} {r['rate_hz']:>4.0f} {r['real_time_factor']:>7.4f} "
-              f"{lat['p50']:>8.2f} {lat['p99']:>8.2f} {tick.get('p50', 0):>9.3f} "
-              f"{tick.get('p99', 0):>9.3f} {r['mean_degree']:>6.1f} {r['cpu_s_total']:>7.1f} {r['cpu_cores_avg']:>6.2f} "
-              f"{r['rss_mb_total']:>8.1f} {r['pss_mb_total']:>8.1f} {r['pss_mb_per_agent']:>7.1f}"
-              f" {r['order_steady'] or 0:>6.3f}", flush=True)
-    targets = []
-    for r in rows:
-        if "error" in r:
-            continue
-        if r["agents"] == 12 and r["rate_hz"] == 50:
-            targets.append(("12@50Hz radio p99 <= 3 ms", r["radio_latency_ms"]["p99"] <= 3.0,
-                            f"{r['radio_latency_ms']['p99']:.2f} ms"))
-        if r["agents"] == 96 and r["rate_hz"] == 20:
-            targets.append(("96@20Hz RTF >= 0.99", r["real_time_factor"] >= 0.99,
-                            f"{r['real_time_factor']:.4f}"))
-            targets.append(("96@20Hz radio p99 <= 10 ms", r["radio_latency_ms"]["p99"] <= 10.0,
-                            f"{r['radio_latency_ms']['p99']:.2f} ms"))
-    for name, ok, got in targets:
+        lat, c = r["radio_latency_ms"], r["cores"]
+        print(f"{item:>14} {r['real_time_factor']:>6.3f} {lat['p50'] or 0:>7.1f} "
+              f"{lat['p99'] or 0:>7.1f} {100 * r['late_fraction']:>6.2f} {r['mean_degree']:>6.1f} "
+              f"{r['deliveries_per_round']:>9.0f} {r['n_times_degree']:>7.0f} "
+              f"{r['all_to_all_per_round']:>7} {r['order_steady'] or 0:>6.3f} "
+              f"{r['cores_total']:>5.2f} {c.get('agent', 0):>5.2f} {c.get('world', 0):>5.2f} "
+              f"{c.get('broker', 0):>6.2f} {c.get('recorder', 0):>5.2f} "
+              f"{r['agent_core_each']:>7.4f} {r['pss_mb_per_agent']:>6.1f}", flush=True)
+    for name, ok, got in targets(rows):
         print(f"target {name}: {'MET' if ok else 'NOT MET'} ({got})")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))

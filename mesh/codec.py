@@ -44,7 +44,11 @@ class CodecError(ValueError):
 # --- field validators: each takes (name, value) and returns the value or raises ----------
 
 def _f(lo: float = -1e9, hi: float = 1e9) -> Callable[[str, Any], float]:
+    fast = math.isfinite(lo) and math.isfinite(hi)   # then NaN and inf fail the range test
+
     def check(name: str, v: Any) -> float:
+        if fast and v.__class__ is float and lo <= v <= hi:
+            return v
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise CodecError("type", f"{name} must be a number, got {type(v).__name__}")
         v = float(v)
@@ -53,16 +57,20 @@ def _f(lo: float = -1e9, hi: float = 1e9) -> Callable[[str, Any], float]:
         if not lo <= v <= hi:
             raise CodecError("range", f"{name}={v} outside [{lo}, {hi}]")
         return v
+    check.shape = ("f", lo, hi) if fast else ("call",)
     return check
 
 
 def _i(lo: int = 0, hi: int = 2**53) -> Callable[[str, Any], int]:
     def check(name: str, v: Any) -> int:
+        if v.__class__ is int and lo <= v <= hi:
+            return v
         if isinstance(v, bool) or not isinstance(v, int):
             raise CodecError("type", f"{name} must be an int, got {type(v).__name__}")
         if not lo <= v <= hi:
             raise CodecError("range", f"{name}={v} outside [{lo}, {hi}]")
         return v
+    check.shape = ("i", lo, hi)
     return check
 
 
@@ -73,6 +81,7 @@ def _s(maxlen: int = MAX_STR) -> Callable[[str, Any], str]:
         if len(v) > maxlen:
             raise CodecError("range", f"{name} longer than {maxlen}")
         return v
+    check.shape = ("s", maxlen)
     return check
 
 
@@ -83,6 +92,7 @@ def _b(maxlen: int = MAX_EXT_BYTES) -> Callable[[str, Any], bytes]:
         if len(v) > maxlen:
             raise CodecError("range", f"{name} longer than {maxlen} bytes")
         return bytes(v)
+    check.shape = ("b", maxlen)
     return check
 
 
@@ -93,12 +103,14 @@ def _l(item: Callable[[str, Any], Any], maxlen: int = MAX_LIST, minlen: int = 0)
         if not minlen <= len(v) <= maxlen:
             raise CodecError("range", f"{name} has {len(v)} items, expected {minlen}..{maxlen}")
         return [item(name, x) for x in v]
+    check.shape = ("l", item, minlen, maxlen)
     return check
 
 
 def _opt(inner: Callable[[str, Any], Any]):
     def check(name: str, v: Any):
         return None if v is None else inner(name, v)
+    check.shape = ("call",)
     return check
 
 
@@ -106,6 +118,8 @@ def _ext(name: str, v: Any) -> dict:
     """A bounded free-form map for mechanism payloads (bids, map deltas, ...)."""
     if not isinstance(v, dict):
         raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
+    if not v:
+        return v
     budget = [MAX_EXT_ITEMS]
 
     def walk(x: Any, depth: int, path: str) -> Any:
@@ -169,11 +183,55 @@ def message(_kind: str, **spec: Callable[[str, Any], Any]):
         cls.SPEC = spec
         cls.FIELDS = tuple(names)
         cls.REQUIRED = frozenset(required)
+        cls.FAST = _compile_fast(cls, names, spec)
         if _kind in _REGISTRY:
             raise TypeError(f"message kind {_kind!r} registered twice")
         _REGISTRY[_kind] = cls
         return cls
     return wrap
+
+
+def _compile_fast(cls, names, spec):
+    """A fast path for the common case, generated once per message class: every field
+    present, each of exactly the expected type and in range, checked inline. It accepts a
+    subset of what the per-field checks accept (never more) and returns None for anything
+    else, which ``decode`` then runs through the precise checks for the exact reason."""
+    env: dict = {"cls": cls, "CodecError": CodecError}
+    body = [f"    if len(d) != {len(names)}: return None", "    try:"]
+    body += [f"        v{k} = d[{n!r}]" for k, n in enumerate(names)]
+    body += ["    except KeyError:", "        return None"]
+    for k, n in enumerate(names):
+        shape = getattr(spec[n], "shape", ("call",))
+        v = f"v{k}"
+        if shape[0] == "f":
+            body.append(f"    if {v}.__class__ is not float or not ({shape[1]!r} <= {v} <= "
+                        f"{shape[2]!r}): return None")
+        elif shape[0] == "i":
+            body.append(f"    if {v}.__class__ is not int or not ({shape[1]!r} <= {v} <= "
+                        f"{shape[2]!r}): return None")
+        elif shape[0] == "l" and getattr(shape[1], "shape", ("call",))[0] in ("f", "i", "b"):
+            item = shape[1].shape
+            body.append(f"    if {v}.__class__ is not list or not ({shape[2]} <= len({v}) <= "
+                        f"{shape[3]}): return None")
+            if item[0] == "b":
+                body.append(f"    for e in {v}:")
+                body.append(f"        if e.__class__ is not bytes or len(e) > {item[1]}: "
+                            "return None")
+            else:
+                typ = "float" if item[0] == "f" else "int"
+                body.append(f"    for e in {v}:")
+                body.append(f"        if e.__class__ is not {typ} or not ({item[1]!r} <= e <= "
+                            f"{item[2]!r}): return None")
+        else:                             # maps, strings, optionals: the field's own check
+            env[f"C{k}"] = spec[n]
+            body.append("    try:")
+            body.append(f"        {v} = C{k}({n!r}, {v})")
+            body.append("    except CodecError:")
+            body.append("        return None")
+    body.append(f"    return cls({', '.join(f'v{k}' for k in range(len(names)))})")
+    src = "def fast(d):\n" + "\n".join(body) + "\n"
+    exec(compile(src, f"<fast decode {cls.__name__}>", "exec"), env)
+    return env["fast"]
 
 
 def kinds() -> dict[str, type]:
@@ -216,9 +274,10 @@ def decode(data: Any, expect: type | tuple[type, ...] | None = None,
             raise CodecError("malformed", f"not msgpack: {type(e).__name__}") from None
         if not isinstance(d, dict):
             raise CodecError("malformed", f"top level must be a map, got {type(d).__name__}")
-        if d.get("v") != PROTOCOL_VERSION:
-            raise CodecError("version", f"version {d.get('v')!r} != {PROTOCOL_VERSION}")
-        kind = d.get("k")
+        version = d.pop("v", None)
+        if version != PROTOCOL_VERSION:
+            raise CodecError("version", f"version {version!r} != {PROTOCOL_VERSION}")
+        kind = d.pop("k", None)
         cls = _REGISTRY.get(kind) if isinstance(kind, str) else None
         if cls is None:
             raise CodecError("kind", f"unknown kind {kind!r}")
@@ -226,24 +285,26 @@ def decode(data: Any, expect: type | tuple[type, ...] | None = None,
             allowed = expect if isinstance(expect, tuple) else (expect,)
             if cls not in allowed:
                 raise CodecError("kind", f"kind {kind!r} not accepted here")
-        fields = {}
-        for name, value in d.items():
-            if name in ("v", "k"):
-                continue
-            check = cls.SPEC.get(name) if isinstance(name, str) else None
-            if check is None:
-                raise CodecError("schema", f"unknown field {name!r} in {kind}")
-            fields[name] = check(name, value)
-        absent = cls.REQUIRED - fields.keys()
-        if absent:
-            raise CodecError("schema", f"{kind} lacks {sorted(absent)}")
+        msg = cls.FAST(d)
+        if msg is None:                 # something unusual: the precise checks say what
+            fields = {}
+            spec = cls.SPEC
+            for name, value in d.items():
+                check = spec.get(name) if isinstance(name, str) else None
+                if check is None:
+                    raise CodecError("schema", f"unknown field {name!r} in {kind}")
+                fields[name] = check(name, value)
+            absent = cls.REQUIRED - fields.keys()
+            if absent:
+                raise CodecError("schema", f"{kind} lacks {sorted(absent)}")
+            msg = cls(**fields)
         if max_id is not None:
             for name in getattr(cls, "ID_FIELDS", ()):
-                ids = fields.get(name)
+                ids = getattr(msg, name)
                 for i in (ids if isinstance(ids, list) else [ids]):
                     if i is not None and i >= max_id:
                         raise CodecError("unknown_id", f"{name}={i} not in this run (< {max_id})")
-        return cls(**fields)
+        return msg
     except CodecError:
         raise
     except Exception as e:  # last line of defence: never let odd input escape as a crash

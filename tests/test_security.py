@@ -17,7 +17,7 @@ import zenoh
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Heartbeat, Status, Truth
-from mesh.security import INSECURE_WARNING, acl, agent_user, generate
+from mesh.security import INSECURE_WARNING, ROLES, acl, agent_user, generate
 from mesh.transport import Credentials, Transport
 from tests.conftest import assert_no_orphans, load_summary
 from world.access import secure
@@ -28,7 +28,7 @@ MARK = 2**45          # sequence numbers of the probes' messages
 def test_credentials_are_private_and_distinct_and_the_acl_denies_by_default(tmp_path):
     creds = generate(tmp_path / "c", 3)
     pw = set(creds.users.values())
-    assert len(pw) == len(creds.users) == 3 + 4
+    assert len(pw) == len(creds.users) == 3 + len(ROLES)
     for u in creds.users:
         f = creds.file_for(u)
         assert stat.S_IMODE(os.stat(f).st_mode) == 0o600 and Credentials.load(f).user == u

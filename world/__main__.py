@@ -27,6 +27,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="extra loss probability at the edge of the range")
     p.add_argument("--radio-delay-ms", type=float, default=None)
     p.add_argument("--radio-jitter-ms", type=float, default=None)
+    p.add_argument("--radio", choices=("physical", "perfect"), default="physical",
+                   help="the channel: physical (range, loss, delay as configured) or perfect "
+                        "(no loss, no delay, every agent hears every other: the all-to-all "
+                        "reference) (default %(default)s)")
     p.add_argument("--eta", type=float, default=None, help="heading noise width, rad")
     p.add_argument("--mode", default=None,
                    help="override the scenario's agent behaviour, e.g. on antipodal/crossing/"
@@ -72,7 +76,8 @@ def main(argv=None) -> int:
         sc.eta = args.eta
     if args.mode is not None:
         sc.mode = args.mode
-    radio = RadioConfig(range=args.radio_range if args.radio_range is not None else sc.radio_range)
+    radio = RadioConfig(range=args.radio_range if args.radio_range is not None else sc.radio_range,
+                        model=args.radio)
     for flag, attr in (("radio_loss", "base_loss"), ("radio_edge_loss", "edge_loss"),
                        ("radio_delay_ms", "delay_ms"), ("radio_jitter_ms", "jitter_ms")):
         if getattr(args, flag) is not None:

@@ -19,6 +19,7 @@ tests drive it without a network. ``main`` is the Zenoh shell.
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import json
 import logging
@@ -27,12 +28,11 @@ import subprocess
 import sys
 import threading
 import time
-from collections import defaultdict
 
 import numpy as np
 import zenoh
 
-from mesh.codec import MAX_MESSAGE_BYTES, CodecError, Rejections, decode, encode
+from mesh.codec import MAX_LIST, MAX_MESSAGE_BYTES, CodecError, Rejections, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Control, Heartbeat, RadioBatch, RadioLog, RadioStats, Truth
 from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
@@ -43,8 +43,9 @@ from world.spatial import Snapshot
 log = logging.getLogger("world.broker")
 BATCH_BYTES = 192 * 1024          # a batch is split before it nears the message size limit
 LATENCY_KEEP = 4_000_000          # latency samples kept for the run's percentiles
-POLL_S = 0.001                    # the shell's flush period when idle
-TX_INBOX = 1 << 16                # newest tx samples Zenoh keeps for us (ring: never blocks)
+IDLE_WAKE_S = 0.05                # the loop wakes at least this often (truth, control)
+HOLD_S = 0.002                    # due packets wait at most this long to share a batch
+TX_INBOX = 1 << 16                # broadcasts waiting for the loop (newest kept)
 STATS_EVERY = 1.0                 # s
 LOG_EVERY = 0.1                   # s between RadioLog messages (or when one is full)
 LOG_MAX = 4096                    # deliveries per RadioLog message
@@ -65,20 +66,28 @@ class BrokerCore:
     run time of the latest snapshot (fault windows are in run time)."""
 
     def __init__(self, model: RadioModel, n_agents: int, period_s: float,
-                 rejections: Rejections | None = None, batch_bytes: int = BATCH_BYTES):
+                 rejections: Rejections | None = None, batch_bytes: int = BATCH_BYTES,
+                 hold_s: float = 0.0):
         self.model = model
         self.n = n_agents
         self.period = period_s
         self.rejections = rejections or Rejections("world.broker.rejected")
         self.batch_bytes = batch_bytes
+        self.hold = hold_s                  # publish due packets at most every hold_s
+        self._next_publish = 0.0
         self.snapshot: Snapshot | None = None
         self.sim_now = 0.0
         self.enabled = True
         cfg = model.cfg
         self.bound_in = (cfg.delay_ms + cfg.jitter_ms) / 1000.0 + period_s
         self._in: list[tuple[bytes, int, int, float]] = []     # (data, id, seq, t_sent)
-        self._due: dict[int, list] = defaultdict(list)          # due ms -> deliveries
-        self._batch_seq: dict[int, int] = defaultdict(int)
+        # routed, not yet published: packet store + one array chunk per routing pass
+        self._data: list[bytes] = []                             # packet bytes, by index
+        self._meta: list[np.ndarray] = []                        # (sender, seq, t) chunks
+        self._base = 0                                           # index of _data[0]
+        self._pend: list[tuple] = []       # (due ms, receiver, packet index, delay s) chunks
+        self._npend = 0
+        self._batch_seq = np.zeros(n_agents + 1, dtype=np.int64)
         self.last_seq: dict[int, int] = {}
         self.late_in = 0          # arrived at the broker already older than any deadline
         self.late_out = 0         # due, but older than its delay + one period when due
@@ -88,7 +97,8 @@ class BrokerCore:
         self._lat = np.empty(1 << 16, dtype=np.float32)
         self._nlat = 0
         self._recent: list[np.ndarray] = []
-        self._log: list[tuple] = []            # (src, sseq, dst, bseq, delay ms) published
+        self._log: list[np.ndarray] = []   # (src, sseq, dst, bseq, delay ms) rows, published
+        self._nlog = 0
         self.log_seq = 0
 
     # -- in
@@ -117,67 +127,107 @@ class BrokerCore:
     # -- out
     def flush(self, now: float) -> list[tuple[int, bytes]]:
         """Route what arrived, then every receiver's due packets as (receiver, RadioBatch
-        bytes), receivers and packets in a fixed order (by receiver, then sender, seq)."""
+        bytes), receivers and packets in a fixed order (by receiver, then sender, seq).
+        With ``hold`` > 0 the due packets are published at most every ``hold`` seconds, so
+        the broadcasts of a swarm that speaks at about the same moment share batches."""
         if self._in and self.snapshot is not None:
             self._route(now)
-        return self._due_batches(now)
+        if now < self._next_publish or not self._npend:
+            return []
+        out = self._due_batches(now)
+        if out:
+            self._next_publish = now + self.hold
+        return out
 
     def _route(self, now: float) -> None:
         pk = self._in
         self._in = []
-        senders = np.fromiter((p[1] for p in pk), dtype=np.int64, count=len(pk))
-        seqs = np.fromiter((p[2] for p in pk), dtype=np.int64, count=len(pk))
+        meta = np.array([(p[1], p[2], p[3]) for p in pk], dtype=np.float64)
+        senders, seqs = meta[:, 0].astype(np.int64), meta[:, 1].astype(np.int64)
         for _, i, q, _ in pk:
             if q > self.last_seq.get(i, -1):
                 self.last_seq[i] = q
         d = self.model.route(senders, seqs, self.snapshot, self.sim_now)
         if not len(d):
             return
-        sent_t = np.fromiter((p[3] for p in pk), dtype=np.float64, count=len(pk))
-        due = np.maximum(sent_t[d.packet] + d.delay_s, now)
-        due_ms = np.floor(due * 1000.0).astype(np.int64)
-        for k, r, dl, ms in zip(d.packet.tolist(), d.receiver.tolist(), d.delay_s.tolist(),
-                                due_ms.tolist()):
-            data, i, q, t = pk[k]
-            self._due[ms].append((r, i, q, t, dl, data))
+        first = self._base + len(self._data)
+        self._data += [p[0] for p in pk]
+        self._meta.append(meta)
+        due = np.maximum(meta[d.packet, 2] + d.delay_s, now)
+        self._pend.append((np.floor(due * 1000.0).astype(np.int64), d.receiver,
+                           d.packet + first, d.delay_s))
+        self._npend += len(d)
 
     def _due_batches(self, now: float) -> list[tuple[int, bytes]]:
-        upto = int(np.floor(now * 1000.0))
-        ready = [ms for ms in self._due if ms <= upto]
-        if not ready:
+        due_ms, rec, pkt, delay = (np.concatenate(c) for c in zip(*self._pend))
+        ready = due_ms <= int(np.floor(now * 1000.0))
+        if not ready.any():
             return []
-        items = []
-        for ms in ready:
-            items += self._due.pop(ms)
-        items.sort(key=lambda x: (x[0], x[1], x[2]))
+        keep = ~ready
+        self._pend = [(due_ms[keep], rec[keep], pkt[keep], delay[keep])] if keep.any() else []
+        self._npend = int(keep.sum())
+        rec, pkt, delay = rec[ready], pkt[ready], delay[ready]
+        meta = np.concatenate(self._meta)                  # rows for packets _base, ...
+        row = pkt - self._base
+        src, sseq, sent_t = meta[row, 0].astype(np.int64), meta[row, 1].astype(np.int64), meta[row, 2]
+        age = now - sent_t
+        late = age > delay + self.period
+        self.late_out += int(late.sum())
+        ok = ~late
+        rec, pkt, delay, src, sseq, age = (a[ok] for a in (rec, pkt, delay, src, sseq, age))
+        if not len(rec):
+            self._drop_published()
+            return []
+        order = np.lexsort((sseq, src, rec))               # by receiver, sender, seq
+        rec, pkt, delay, src, sseq, age = (a[order] for a in (rec, pkt, delay, src, sseq, age))
+        bounds = np.flatnonzero(np.diff(rec)) + 1
+        starts = np.concatenate(([0], bounds))
+        ends = np.concatenate((bounds, [len(rec)]))
+        data, base = self._data, self._base
+        delay_ms = np.round(delay * 1000.0, 3)
+        bseq = np.empty(len(rec), dtype=np.int64)
         out: list[tuple[int, bytes]] = []
-        lat: list[float] = []
-        cur, pks, delays, size = None, [], [], 0
-        log = self._log
-        for r, i, q, t, dl, data in items:
-            age = now - t
-            if age > dl + self.period:
-                self.late_out += 1
+        for a, b, r in zip(starts.tolist(), ends.tolist(), rec[starts].tolist()):
+            pks = [data[k - base] for k in pkt[a:b].tolist()]
+            dl = delay_ms[a:b].tolist()
+            size = sum(map(len, pks)) + 16 * len(pks)
+            if size <= self.batch_bytes and len(pks) <= MAX_LIST:
+                out.append(self._batch(r, pks, dl, now))
+                bseq[a:b] = self._batch_seq[r]
                 continue
-            if r != cur or size + len(data) > self.batch_bytes or len(pks) >= 4096:
-                if pks:
-                    out.append(self._batch(cur, pks, delays, now))
-                cur, pks, delays, size = r, [], [], 0
-            pks.append(data)
-            delays.append(round(dl * 1000.0, 3))
-            size += len(data) + 8
-            lat.append(age * 1000.0)
-            log.append((i, q, r, self._batch_seq[r] + 1, delays[-1]))
-        if pks:
-            out.append(self._batch(cur, pks, delays, now))
-        if lat:
-            self._record(np.asarray(lat, dtype=np.float32))
+            lo, acc = 0, 0                                 # split below the size limit
+            for k, p in enumerate(pks):
+                if k > lo and (acc + len(p) + 16 > self.batch_bytes or k - lo >= MAX_LIST):
+                    out.append(self._batch(r, pks[lo:k], dl[lo:k], now))
+                    bseq[a + lo:a + k] = self._batch_seq[r]
+                    lo, acc = k, 0
+                acc += len(p) + 16
+            out.append(self._batch(r, pks[lo:], dl[lo:], now))
+            bseq[a + lo:b] = self._batch_seq[r]
+        self._record((age * 1000.0).astype(np.float32))
+        self._log.append(np.column_stack([src, sseq, rec, bseq]).astype(np.float64))
+        self._log[-1] = np.column_stack([self._log[-1], delay_ms])
+        self._nlog += len(rec)
+        self._drop_published()
         return out
+
+    def _drop_published(self) -> None:
+        """Forget packet bytes no pending delivery refers to any more."""
+        if self._pend:
+            lowest = int(min(c[2].min() for c in self._pend if len(c[2])))
+        else:
+            lowest = self._base + len(self._data)
+        cut = lowest - self._base
+        if cut > 0:
+            del self._data[:cut]
+            meta = np.concatenate(self._meta)[cut:] if self._meta else np.zeros((0, 3))
+            self._meta = [meta] if len(meta) else []
+            self._base = lowest
 
     def _batch(self, r: int, pks: list, delays: list, now: float) -> tuple[int, bytes]:
         self._batch_seq[r] += 1
         self.batches += 1
-        data = encode(RadioBatch(seq=self._batch_seq[r], t=now, to=r, pk=pks, delay=delays))
+        data = encode(RadioBatch(seq=int(self._batch_seq[r]), t=now, to=r, pk=pks, delay=delays))
         if len(data) > MAX_MESSAGE_BYTES:          # cannot happen with batch_bytes < limit
             raise ValueError(f"batch of {len(data)} bytes")
         self.bytes_out += len(data)
@@ -198,18 +248,33 @@ class BrokerCore:
         self._nlat = n + len(a)
 
     def pending(self) -> int:
-        return len(self._in) + sum(len(v) for v in self._due.values())
+        return len(self._in) + self._npend
+
+    def next_due(self, now: float) -> float | None:
+        """When ``flush`` next has something to do (None: nothing waits)."""
+        if self._in:
+            return now
+        if not self._npend:
+            return None
+        first = min(int(c[0].min()) for c in self._pend if len(c[0])) / 1000.0
+        return max(first, self._next_publish)
 
     def take_log(self, now: float, force: bool = False) -> list[RadioLog]:
         """The deliveries published since the last call, as RadioLog messages of at most
         ``LOG_MAX`` entries (only full ones unless ``force``)."""
+        if self._nlog < LOG_MAX and not (force and self._nlog):
+            return []
+        rows = np.concatenate(self._log)
         out = []
-        while len(self._log) >= LOG_MAX or (force and self._log):
-            part, self._log = self._log[:LOG_MAX], self._log[LOG_MAX:]
+        while len(rows) >= LOG_MAX or (force and len(rows)):
+            part, rows = rows[:LOG_MAX], rows[LOG_MAX:]
             self.log_seq += 1
-            src, sseq, dst, bseq, delay = (list(c) for c in zip(*part))
-            out.append(RadioLog(seq=self.log_seq, t=now, src=src, sseq=sseq, dst=dst,
-                                bseq=bseq, delay=delay))
+            ints = part[:, :4].astype(np.int64)
+            out.append(RadioLog(seq=self.log_seq, t=now, src=ints[:, 0].tolist(),
+                                sseq=ints[:, 1].tolist(), dst=ints[:, 2].tolist(),
+                                bseq=ints[:, 3].tolist(), delay=part[:, 4].tolist()))
+        self._log = [rows] if len(rows) else []
+        self._nlog = len(rows)
         return out
 
     def counters(self) -> dict:
@@ -246,9 +311,11 @@ def snapshot_from_truth(t: Truth) -> Snapshot:
 
 
 class BrokerProcess:
-    """The Zenoh shell around ``BrokerCore``: one thread, no callbacks. Inputs land in
-    Zenoh ring channels (filled by Zenoh's threads without the GIL); each pass drains them,
-    flushes, publishes, and sleeps ``POLL_S`` when there was nothing to do."""
+    """The Zenoh shell around ``BrokerCore``, one decision thread. Broadcasts land in a
+    bounded inbox (newest kept, overflow counted) filled by a trivial callback that also
+    wakes the loop; truth and control requests wait in Zenoh ring channels. The loop sleeps
+    until a broadcast arrives or something held or delayed falls due, so it costs nothing
+    when the swarm is quiet and never polls."""
 
     def __init__(self, core: BrokerCore, keys: Keys, transport):
         self.core = core
@@ -256,12 +323,21 @@ class BrokerProcess:
         self.transport = transport
         self.stop_event = threading.Event()
         self.stats_seq = 0
+        self.inbox: collections.deque = collections.deque(maxlen=TX_INBOX)
+        self.inbox_overflow = 0
+        self._wake = threading.Event()
+
+    def _on_tx(self, sample) -> None:
+        if len(self.inbox) == TX_INBOX:
+            self.inbox_overflow += 1
+        self.inbox.append((str(sample.key_expr), sample.payload.to_bytes()))
+        self._wake.set()
 
     def run(self) -> int:
         core, keys = self.core, self.keys
         session = self.transport.open(retry_s=30.0)
         RC = zenoh.handlers.RingChannel
-        sub_tx = session.declare_subscriber(keys.radio_tx("*"), RC(TX_INBOX))
+        sub_tx = session.declare_subscriber(keys.radio_tx("*"), self._on_tx)
         sub_truth = session.declare_subscriber(keys.truth, RC(4))
         sub_ctl = session.declare_subscriber(keys.control("radio"), RC(1024))
         sub_me = session.declare_subscriber(keys.control("broker"), RC(64))
@@ -270,13 +346,19 @@ class BrokerProcess:
         pub_log = session.declare_publisher(keys.radio_log)
         token = session.liveliness().declare_token(keys.radio_alive)
         agent_id = keys.agent_id_from
+        inbox = self.inbox
         last_stats = last_log = 0.0
         frozen_at: float | None = None
         final_sent = False
         try:
             self._publish_stats(pub_stats, time.time())        # "up": the world waits for it
             while not self.stop_event.is_set():
-                busy = False
+                now = time.time()
+                due = core.next_due(now)
+                wait = IDLE_WAKE_S if due is None else due - now
+                if wait > 0:
+                    self._wake.wait(min(wait, IDLE_WAKE_S))
+                self._wake.clear()
                 newest = None
                 while (s := sub_truth.try_recv()) is not None:
                     newest = s
@@ -291,16 +373,15 @@ class BrokerProcess:
                     elif op == "stop":
                         self.stop_event.set()
                 now = time.time()
-                while (s := sub_tx.try_recv()) is not None:
-                    core.accept(agent_id(str(s.key_expr)), s.payload.to_bytes(), now)
-                    busy = True
+                while inbox:
+                    key, data = inbox.popleft()
+                    core.accept(agent_id(key), data, now)
                 for r, data in core.flush(time.time()):
                     pub = pubs.get(r)
                     if pub is None:
                         pub = pubs[r] = session.declare_publisher(
                             keys.radio_rx(r), congestion_control=zenoh.CongestionControl.DROP)
                     pub.put(data)
-                    busy = True
                 now = time.time()
                 drained = frozen_at is not None and (core.pending() == 0
                                                      or now - frozen_at > 2.0)
@@ -313,8 +394,6 @@ class BrokerProcess:
                 elif now - last_stats >= STATS_EVERY and frozen_at is None:
                     self._publish_stats(pub_stats, now)
                     last_stats = now
-                if not busy:
-                    time.sleep(POLL_S)
         finally:
             undeclare_quietly([sub_tx, sub_truth, sub_ctl, sub_me, token, pub_log, pub_stats,
                                *pubs.values()])
@@ -379,13 +458,16 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=20.0, help="control rate in Hz (late bound)")
     p.add_argument("--radio", default="{}", help="RadioConfig as JSON")
+    p.add_argument("--hold-ms", type=float, default=HOLD_S * 1000.0,
+                   help="due packets wait at most this long to share a batch (default %(default)s)")
     p.add_argument("-v", "--verbose", action="store_true")
     add_transport_args(p, role="client")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s broker %(levelname)s %(message)s")
     cfg = RadioConfig(**json.loads(args.radio))
-    core = BrokerCore(make_model(cfg, args.seed), args.agents, 1.0 / args.rate)
+    core = BrokerCore(make_model(cfg, args.seed), args.agents, 1.0 / args.rate,
+                      hold_s=args.hold_ms / 1000.0)
     proc = BrokerProcess(core, Keys(args.run), transport_from_args(args, role="client"))
 
     def on_signal(signum, frame):

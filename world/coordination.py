@@ -45,7 +45,13 @@ class RadioTap:
         self.bytes_map = 0
         self.bytes_cbba = 0
         self.t0: float | None = None
-        self.sub = world.session.declare_subscriber(world.keys.radio_tx("*"), self.on_tx)
+        # a ring the world's tick drains: no callback competing with physics for the GIL
+        self.sub = world.session.declare_subscriber(
+            world.keys.radio_tx("*"), zenoh.handlers.RingChannel(max(1024, 64 * world.n)))
+
+    def drain(self) -> None:
+        while (sample := self.sub.try_recv()) is not None:
+            self.on_tx(sample)
 
     def on_tx(self, sample: zenoh.Sample) -> None:
         w = self.w
@@ -120,6 +126,7 @@ def install(world) -> None:
             state["labels"] = truth_labels(sc.arena, sc.obstacles, float(p.get("map_cell", 0.5)))
 
     def on_tick(w, snap):
+        state["tap"].drain()
         dt = 1.0 / w.cfg.rate
         board = state.get("board")
         if board is not None:
@@ -145,6 +152,7 @@ def install(world) -> None:
         tap = state.get("tap")
         if tap is None:
             return
+        tap.drain()
         tap.close()
         dur = max(1e-9, w.sim_t - (tap.t0 or 0.0))
         with tap.lock:

@@ -540,6 +540,9 @@ def print_table(s: dict, out=sys.stdout) -> None:
         ("radio sent / delivered", f"{r['sent']} / {r['delivered']} (range drop "
                                    f"{r['dropped_range']}, loss {r['dropped_loss']})"),
         ("radio latency ms p50 / p99", f"{r['latency_ms']['p50']} / {r['latency_ms']['p99']}"),
+        ("radio late drops / batches", f"{r['late']['total']} "
+                                       f"({100.0 * r['late']['total'] / max(1, r['delivered']):.2f} %) / "
+                                       f"{r['broker']['batches']}"),
         ("collisions agent-agent / obstacle", f"{s['collisions']['agent_agent']} / "
                                               f"{s['collisions']['agent_obstacle']}"),
         ("rejected messages", str(s["rejected_messages"])),

@@ -1,0 +1,61 @@
+"""The radio under load, for real: a dense flock where everyone hears nearly everyone, and
+the antipodal crowd with CPU hogs on both cores beside the swarm. The radio must stay
+timely (no queue turns into seconds of stale data) and stale data must cost speed, never a
+collision."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from tests.conftest import assert_no_orphans, load_summary
+
+HOG = "import time\nend = time.time() + {s}\nwhile time.time() < end:\n    pass\n"
+
+
+@pytest.mark.slow
+def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
+    """30 agents starting in an 8 x 8 m square (radio degree ~20, recorder and secure bus
+    on): the radio's lag stays within a control period or two, nearly nothing is dropped as
+    late, and the flock aligns."""
+    p, summary, _, _ = procs.world("--agents", "30", "--scenario", "flock", "--duration", "15",
+                                   "--seed", "2027", "--record", str(tmp_path / "dense.mcap"))
+    assert procs.wait(p, 180) == 0, procs.log(p)[-3000:]
+    s = load_summary(summary)
+    r = s["radio"]
+    assert s["agents_alive_end"] == 30
+    assert r["mean_degree"] > 15                       # it is the dense case
+    assert r["broker"]["final_account"] and r["broker"]["restarts"] == 0
+    lat = r["latency_ms"]
+    assert lat["p99"] is not None and lat["p99"] < 100.0, lat     # 2 periods at 20 Hz
+    assert r["late"]["total"] < 0.02 * r["delivered"], r["late"]
+    # every packet and receiver is accounted for exactly once
+    assert r["sent"] > 30 * 20 * 10
+    assert r["broker"]["batches"] < r["delivered"] / 2   # batched: several packets per message
+    assert s["order_parameter"]["steady_mean"] >= 0.95
+    assert s["real_time_factor"] > 0.97
+    assert_no_orphans(s["agent_pids"])
+
+
+@pytest.mark.slow
+def test_antipodal_crowd_does_not_collide_with_cpu_hogs_beside_it(procs, tmp_path):
+    """24 agents swap sides through the centre while two busy processes (at the swarm's own
+    priority) compete for both CPUs: agents may run late and slow down, never collide."""
+    hogs = [subprocess.Popen([sys.executable, "-c", HOG.format(s=120)]) for _ in range(2)]
+    try:
+        p, summary, _, _ = procs.world("--agents", "24", "--scenario", "antipodal", "--seed",
+                                       "5", "--radio-loss", "0.1", "--radio-delay-ms", "50",
+                                       "--no-record")
+        assert procs.wait(p, 240) == 0, procs.log(p)[-3000:]
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait(timeout=10)
+    s = load_summary(summary)
+    a, c = s["avoidance"], s["collisions"]
+    assert a["completed"], a
+    assert c["judge_agent_agent"] == 0 and a["collisions"] == 0, a["events"][:5]
+    assert a["min_separation"] > 0.0
+    assert_no_orphans(s["agent_pids"])
