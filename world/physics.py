@@ -3,6 +3,11 @@
 Agents command a desired velocity; the world's motor model turns it into a force with an
 acceleration limit and a speed limit (agents cannot teleport or turn on a dime). Collisions
 are counted from pymunk contact begins, per pair of shapes.
+
+Per-body work is done on arrays: bodies are read and written with ``pymunk.batch`` and the
+motor model is evaluated in numpy, with the same floating-point operations as the per-body
+loop (``step_per_body``, ``state_per_body``, kept as the reference the tests and
+bench/world_tick.py compare against). Scans of every agent come from ``world.raycast``.
 """
 
 from __future__ import annotations
@@ -11,10 +16,34 @@ import math
 
 import numpy as np
 import pymunk
+import pymunk.batch as batch
 
 from world.config import PhysicsConfig, Scenario
+from world.raycast import Geometry, scan_all
 
 AGENT, OBSTACLE = 1, 2
+_ID = batch.BodyFields.BODY_ID
+_POS = batch.BodyFields.POSITION
+_VEL = batch.BodyFields.VELOCITY
+_FORCE = batch.BodyFields.FORCE
+_POS_VEL = _POS | _VEL
+_VEL_FORCE = _VEL | _FORCE
+# what each read asks pymunk for (with the body ids) and its record width
+_READS = {f: (_ID | f, batch.get_body_layout(f).float_stride)
+          for f in (_POS, _VEL, _POS_VEL, _VEL_FORCE)}
+ARRAY_STEP_MIN = 32     # bodies: below this the per-body loop is the cheaper way (measured)
+
+
+def over(x: np.ndarray, y: np.ndarray, limit: float) -> np.ndarray:
+    """``math.hypot(x, y) > limit`` elementwise, exactly: numpy's hypot can differ from
+    math.hypot in the last bit, so values within 1e-9 of the limit are decided by math.hypot."""
+    q = x * x + y * y
+    lim2 = limit * limit
+    out = q > lim2 * (1 + 1e-9)
+    unsure = np.nonzero(~out & (q >= lim2 * (1 - 1e-9)))[0]
+    for k in unsure:
+        out[k] = math.hypot(float(x[k]), float(y[k])) > limit
+    return out
 
 
 class Arena:
@@ -48,6 +77,18 @@ class Arena:
         self._ray_dirs = [(math.cos(2 * math.pi * k / phys.scan_rays),
                            math.sin(2 * math.pi * k / phys.scan_rays))
                           for k in range(phys.scan_rays)]
+        self._ray_arr = np.array(self._ray_dirs, dtype=float).reshape(-1, 2)
+        self.geometry = Geometry(
+            [(tuple(w.a), tuple(w.b), tuple(w.normal), w.radius) for w in self.walls],
+            [[tuple(v) for v in shape.get_vertices()] for shape in self.space.shapes
+             if isinstance(shape, pymunk.Poly)])
+        self._buf = batch.Buffer()               # reads (pymunk grows it)
+        self._wbuf = batch.Buffer()              # writes (points at our array; never grown)
+        self._agent_of: dict[int, int] = {}      # pymunk body id -> agent id
+        self._order_bid = np.zeros(0, dtype=np.uintp)
+        self._rows = np.zeros(0, dtype=np.intp)  # rows of agent bodies in batch records
+        self._order: list[int] = []              # agent ids in pymunk's body order
+        self._sorted = np.zeros(0, dtype=np.intp)  # that order -> ids sorted
 
     # -- collision counting -------------------------------------------------------------
     def _on_agent_agent(self, arbiter, space, data):
@@ -65,9 +106,10 @@ class Arena:
         return not hits
 
     def spawn_positions(self, n: int, rng: np.random.Generator,
-                        box: tuple[float, float, float, float] | None = None
-                        ) -> list[tuple[float, float]]:
-        """n free spots in the spawn region (or ``box``), at least 4 radii apart (seeded)."""
+                        box: tuple[float, float, float, float] | None = None,
+                        taken=()) -> list[tuple[float, float]]:
+        """n free spots in the spawn region (or ``box``), at least 4 radii apart from each
+        other and from ``taken`` (seeded)."""
         x0, y0, x1, y1 = box or self.sc.spawn
         r = self.cfg.radius
         out: list[tuple[float, float]] = []
@@ -77,10 +119,11 @@ class Arena:
             x, y = rng.uniform(x0, x1), rng.uniform(y0, y1)
             if not self.free_at(x, y, 2 * r):
                 continue
-            if all((x - a) ** 2 + (y - b) ** 2 >= (4 * r) ** 2 for a, b in out):
+            if all((x - a) ** 2 + (y - b) ** 2 >= (4 * r) ** 2 for a, b in (*out, *taken)):
                 out.append((float(x), float(y)))
         if len(out) < n:
-            raise SystemExit(f"cannot place {n} agents in spawn region {box or self.sc.spawn}")
+            raise SystemExit(f"{self.sc.name}: cannot place {n} agents {4 * r:g} m apart in "
+                             f"the region {tuple(box or self.sc.spawn)} (placed {len(out)})")
         return out
 
     def add_agent(self, i: int, pos: tuple[float, float]) -> None:
@@ -95,19 +138,86 @@ class Arena:
         self.space.add(body, shape)
         self.bodies[i] = body
         self.shapes[i] = shape
+        self._agent_of[body.id] = i
 
     def remove_agent(self, i: int) -> None:
         body = self.bodies.pop(i, None)
         shape = self.shapes.pop(i, None)
         self._commands.pop(i, None)
         if body is not None:
+            self._agent_of.pop(body.id, None)
             self.space.remove(body, shape)
 
     def command(self, i: int, vx: float, vy: float) -> None:
         self._commands[i] = (vx, vy)
 
+    def _read(self, fields) -> np.ndarray:
+        """Float records of ``fields``, one row per agent body in pymunk's body order (the
+        order ``self._order`` names; refreshed when bodies were added or removed)."""
+        return self._read_all(fields)[self._rows]
+
+    def _read_all(self, fields) -> np.ndarray:
+        """Records of every body pymunk iterates (the static body too, where it has shapes)."""
+        flags, width = _READS[fields]
+        buf = self._buf
+        buf.clear()
+        batch.get_space_bodies(self.space, flags, buf)
+        bid = np.frombuffer(buf.int_buf(), dtype=np.uintp)
+        if not np.array_equal(bid, self._order_bid):
+            self._order_bid = bid.copy()
+            rows = [k for k, b in enumerate(bid.tolist()) if b in self._agent_of]
+            self._rows = np.array(rows, dtype=np.intp)
+            self._order = [self._agent_of[int(bid[k])] for k in rows]
+            self._sorted = np.argsort(np.array(self._order, dtype=np.int64), kind="stable")
+        if not len(bid):
+            return np.zeros((0, width))
+        return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(len(bid), width).copy()
+
     def step(self, dt: float) -> None:
         """One physics step: motor forces from the latest commands, drag, integrate."""
+        if len(self.bodies) < ARRAY_STEP_MIN:
+            self.step_per_body(dt)
+        else:
+            self.step_arrays(dt)
+
+    def step_arrays(self, dt: float) -> None:
+        """``step`` on arrays: the same numbers as ``step_per_body``."""
+        c = self.cfg
+        rec = self._read_all(_VEL_FORCE)            # rows: [vx, vy, fx, fy]
+        rows = self._rows
+        n = len(rows)
+        if n:
+            vx, vy = rec[rows, 0], rec[rows, 1]
+            zero = (0.0, 0.0)
+            cmd = np.array([self._commands.get(i, zero) for i in self._order],
+                           dtype=float).reshape(n, 2)
+            dx, dy = cmd[:, 0].copy(), cmd[:, 1].copy()
+            for k in np.nonzero(over(dx, dy, c.speed_max))[0]:
+                s = math.hypot(dx[k], dy[k])
+                dx[k], dy[k] = dx[k] * c.speed_max / s, dy[k] * c.speed_max / s
+            ax, ay = (dx - vx) / c.tau, (dy - vy) / c.tau
+            for k in np.nonzero(over(ax, ay, c.accel_max))[0]:
+                a = math.hypot(ax[k], ay[k])
+                ax[k], ay[k] = ax[k] * c.accel_max / a, ay[k] * c.accel_max / a
+            # motor: acceleration-limited tracking plus drag feed-forward at the desired
+            # velocity; the linear drag itself acts on the real velocity
+            force = rec[:, 2:4].copy()                 # other bodies keep theirs
+            force[rows, 0] = c.mass * ax + c.drag * (dx - vx)
+            force[rows, 1] = c.mass * ay + c.drag * (dy - vy)
+            self._wbuf.set_float_buf(np.ascontiguousarray(force))
+            batch.set_space_bodies(self.space, _FORCE, self._wbuf)
+        self.space.step(dt)
+        if n:
+            vel = self._read(_VEL)
+            lim = c.speed_max * 1.05
+            for k in np.nonzero(over(vel[:, 0], vel[:, 1], lim))[0]:
+                vx, vy = float(vel[k, 0]), float(vel[k, 1])
+                s = math.hypot(vx, vy)
+                self.bodies[self._order[k]].velocity = (vx * c.speed_max * 1.05 / s,
+                                                        vy * c.speed_max * 1.05 / s)
+
+    def step_per_body(self, dt: float) -> None:
+        """The per-body reference of ``step`` (a Python loop over pymunk bodies)."""
         c = self.cfg
         for i, body in self.bodies.items():
             vx, vy = body.velocity
@@ -132,13 +242,31 @@ class Arena:
     # -- truth and sensors --------------------------------------------------------------
     def state(self) -> tuple[list[int], np.ndarray, np.ndarray]:
         """(ids, positions (n,2), velocities (n,2)) of every body, ids sorted."""
+        rec = self._read(_POS_VEL)[self._sorted]
+        ids = [self._order[k] for k in self._sorted]
+        return ids, rec[:, 0:2].reshape(-1, 2), rec[:, 2:4].reshape(-1, 2)
+
+    def positions(self) -> tuple[list[int], np.ndarray]:
+        """(ids sorted, positions (n,2)): what the collision judge reads after each step."""
+        rec = self._read(_POS)[self._sorted]
+        return [self._order[k] for k in self._sorted], rec.reshape(-1, 2)
+
+    def state_per_body(self) -> tuple[list[int], np.ndarray, np.ndarray]:
+        """The per-body reference of ``state``."""
         ids = sorted(self.bodies)
         pos = np.array([tuple(self.bodies[i].position) for i in ids], dtype=float).reshape(-1, 2)
         vel = np.array([tuple(self.bodies[i].velocity) for i in ids], dtype=float).reshape(-1, 2)
         return ids, pos, vel
 
+    def scan_all(self) -> tuple[list[int], np.ndarray]:
+        """(ids sorted, free distances (n x rays)): ``scan`` of every agent at once."""
+        ids, pos = self.positions()
+        return ids, scan_all(pos, self._ray_arr, self.cfg.scan_range, self.cfg.radius,
+                             self.geometry)
+
     def scan(self, i: int) -> list[float]:
-        """Free distance along each world-frame ray from agent i (other agents included)."""
+        """Free distance along each world-frame ray from agent i (other agents included): one
+        pymunk segment query per ray (``scan_all`` does every agent at once)."""
         body = self.bodies[i]
         px, py = body.position
         rng = self.cfg.scan_range
