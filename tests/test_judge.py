@@ -4,7 +4,9 @@ non-colliding, near misses and tunnelling that sampled positions alone would mis
 import math
 
 import numpy as np
+import pytest
 
+import world.judge as jmod
 from world.judge import Judge, closest_approach
 
 R = 0.25
@@ -133,3 +135,72 @@ def test_far_apart_crowd_costs_no_pair_checks():
     j.step(list(range(200)), g, g + 0.01, t=0.01, dt=0.01)
     assert j.checks == 0 and j.agent_agent == 0
     assert j.agent_steps == 200
+
+
+# -- the array broad phase against the per-pair visit ------------------------------------------
+OBSTACLES = [[(2, 2), (3, 2), (3, 3), (2, 3)], [(5, 5), (6.5, 5.2), (5.8, 6.4)]]
+# what the per-pair judge counted on random_walks(1, 20, 1500): agent-agent, agent-obstacle,
+# near misses, disagreements, min separation, min obstacle separation (as reported)
+PINNED = (34, 56, 55, 0, -0.4565, -0.25)
+
+
+def random_walks(seed, n, steps, arena=(8.0, 8.0), speed=1.2, dt=0.01):
+    """Seeded drone-like tracks at 100 Hz: smoothly varying velocities around 1 m/s, bouncing
+    off the walls with some overshoot (wall contacts), a burst of 40x speed now and then (a
+    pair tunnels within one step), and a body leaving or rejoining every half second.
+    Yields (ids, p0, p1) per step."""
+    rng = np.random.default_rng(seed)
+    w, h = arena
+    p = rng.uniform(0.3, [w - 0.3, h - 0.3], size=(n, 2))
+    v = rng.normal(0, speed / 2, size=(n, 2))
+    present = np.ones(n, dtype=bool)
+    for k in range(steps):
+        v += -5 * v * dt + rng.normal(0, speed * 0.6, size=(n, 2)) * np.sqrt(10 * dt)
+        if k % 97 == 0:
+            v[rng.integers(n)] *= 40
+        q = p + v * dt
+        for d, L in ((0, w), (1, h)):
+            v[(q[:, d] < 0.1) | (q[:, d] > L - 0.1), d] *= -1
+        if k % 50 == 0:
+            present[rng.integers(n)] ^= True
+        yield [i for i in range(n) if present[i]], p[present], q[present]
+        p = q
+
+
+def judged(step, walk) -> Judge:
+    j = Judge(R, OBSTACLES, (8.0, 8.0))
+    for k, (ids, p0, p1) in enumerate(walk):
+        getattr(j, step)(ids, p0, p1, t=(k + 1) * 0.01, dt=0.01)
+    return j
+
+
+def outcome(j: Judge) -> dict:
+    rep = j.report()
+    rep.pop("judge_checks")                 # work done, not a result
+    return {**rep, "events": j.events, "min_sep": j.min_separation,
+            "min_obst": j.min_obstacle_separation, "near": j._near, "contact": j.in_contact}
+
+
+@pytest.mark.parametrize("seed,n", [(2, 40), (4, 30)])
+@pytest.mark.parametrize("few", [1, jmod._FEW])
+def test_array_broad_phase_equals_visiting_every_pair(seed, n, few, monkeypatch):
+    """Every result (counts, events in order, near misses, both minimum separations to the
+    last bit, disagreements, the contact and near-miss state) is the same; few=1 forces the
+    array path on every step, the default leaves steps with few candidates to the visit."""
+    monkeypatch.setattr(jmod, "_FEW", few)
+    new = judged("step", random_walks(seed, n, 1000))
+    old = judged("step_per_pair", random_walks(seed, n, 1000))
+    assert outcome(new) == outcome(old)
+    if few == 1:
+        assert new.checks < old.checks             # fcl ran only inside the near-miss band
+    assert new.agent_agent > 0 and new.agent_obstacle > 0 and new.near_misses > 0
+
+
+def test_random_walk_counts_are_the_per_pair_judges():
+    """Pinned: what the per-pair judge counted on one walk (its independent check of fcl
+    against the analytic closest approach found no disagreement)."""
+    j = judged("step", random_walks(1, 20, 1500))
+    r = j.report()
+    assert (r["judge_agent_agent"], r["judge_agent_obstacle"], r["judge_near_misses"],
+            r["judge_disagreements"], r["judge_min_separation"],
+            r["judge_min_obstacle_separation"]) == PINNED

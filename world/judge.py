@@ -6,14 +6,17 @@ between consecutive physics poses ever touch? So a fast pair that passes *throug
 between two samples (tunnelling) still counts, and the count does not depend on pymunk.
 
 Per physics step: candidate pairs come from a KD-tree over the step's start positions
-(``world.spatial.Snapshot``; radius = both discs plus both displacements, never all pairs);
-each candidate is checked with ``fcl.continuousCollide`` (translation motion, conservative
-advancement, spheres in the z=0 plane are the discs). Bodies vs obstacles (convex polygons and
-the four walls as fcl convex prisms) use a KD-tree over the obstacles' bounding circles. A
+(radius = both discs plus both displacements plus the near-miss band, never all pairs); the
+closest approach of every candidate is computed at once in numpy, and the pairs that come
+within the near-miss band (or are in contact) are checked with ``fcl.continuousCollide``
+(translation motion, conservative advancement, spheres in the z=0 plane are the discs).
+Bodies vs obstacles (convex polygons and the four walls as fcl convex prisms): a box test,
+then the swept distance of each nearby body in numpy, then fcl for those within the band. A
 collision is an *event per pair*: counted when a pair that was apart comes into contact, not
 again while it stays in contact (it must separate by ``release`` first). The minimum
 separation (gap between disc edges, closest approach along the linear motion) over the run
-gives near misses.
+gives near misses. ``step_per_pair`` visits every candidate in Python instead: the same
+results, the reference of the tests and bench/world_tick.py.
 
 The pure part, ``Judge.step(ids, p0, p1)``, takes positions and needs no world, so its tests
 feed it known trajectories; ``attach(world)`` wires it to a running world.
@@ -21,6 +24,7 @@ feed it known trajectories; ``attach(world)`` wires it to a running world.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 
@@ -28,7 +32,7 @@ import fcl
 import numpy as np
 from scipy.spatial import cKDTree
 
-from world.spatial import Snapshot
+from mesh.geometry import dist_to_edges, dist_to_polygon
 
 log = logging.getLogger("world.judge")
 
@@ -36,6 +40,9 @@ _CCD = fcl.ContinuousCollisionRequest(
     num_max_iterations=10, ccd_motion_type=fcl.CCDMotionType.CCDM_TRANS,
     ccd_solver_type=fcl.CCDSolverType.CCDC_CONSERVATIVE_ADVANCEMENT)
 NEAR_MISS = 0.25        # m: gaps below this (but > 0) are counted as near misses
+_EPS = 1e-9             # m: the array distances differ from the exact ones by ~1e-15
+_KEY = 1 << 20          # pair code i * _KEY + j (agent ids are < 4096)
+_FEW = 24               # fewer candidate pairs than this: visiting each costs less than arrays
 
 
 def _prism(poly, half_h: float = 1.0) -> fcl.CollisionObject:
@@ -101,6 +108,38 @@ def _seg_poly_dist(poly, p0, p1) -> float:
     return min(_seg_seg_dist(p0, p1, poly[k], poly[(k + 1) % n]) for k in range(n))
 
 
+def _pt_seg(px, py, ax, ay, bx, by):
+    """Distances from points (px, py) to segments a-b, elementwise."""
+    ex, ey = bx - ax, by - ay
+    L = ex * ex + ey * ey
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.where(L == 0, 0.0, np.clip(((px - ax) * ex + (py - ay) * ey) / L, 0.0, 1.0))
+    return np.hypot(ax + t * ex - px, ay + t * ey - py)
+
+
+def poly_dist(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``_poly_dist`` for many points (to within rounding)."""
+    return dist_to_polygon(pts[:, 0], pts[:, 1], poly)
+
+
+def seg_poly_dist(poly: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """``_seg_poly_dist`` for many segments q0 -> q1 (to within rounding): 0 where the
+    segment starts inside or crosses an edge, else the least vertex-segment distance."""
+    ax, ay, bx, by = q0[:, 0], q0[:, 1], q1[:, 0], q1[:, 1]
+    d = np.minimum(dist_to_edges(ax, ay, poly), dist_to_edges(bx, by, poly))
+    zero = dist_to_polygon(ax, ay, poly) == 0.0
+    m = len(poly)
+    for k in range(m):
+        (cx, cy), (ex, ey) = poly[k], poly[(k + 1) % m]
+        d = np.minimum(d, _pt_seg(cx, cy, ax, ay, bx, by))
+        o1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+        o2 = (bx - ax) * (ey - ay) - (by - ay) * (ex - ax)
+        o3 = (ex - cx) * (ay - cy) - (ey - cy) * (ax - cx)
+        o4 = (ex - cx) * (by - cy) - (ey - cy) * (bx - cx)
+        zero |= (o1 * o2 < 0) & (o3 * o4 < 0)
+    return np.where(zero, 0.0, d)
+
+
 def closest_approach(p0a, p1a, p0b, p1b) -> float:
     """Minimum centre distance of two points moving linearly over [0, 1]."""
     rx, ry = p0b[0] - p0a[0], p0b[1] - p0a[1]
@@ -129,18 +168,12 @@ class Judge:
                            [(-t, -t), (t, -t), (t, h + t), (-t, h + t)],        # left
                            [(w - t, -t), (w + t, -t), (w + t, h + t), (w - t, h + t)]]
         self.obj_obst = [_prism(p) for p in self.polys]
+        self.polys_arr = [np.asarray(p, dtype=float) for p in self.polys]
         if self.polys:
-            cs = np.array([np.mean(np.asarray(p, float), axis=0) for p in self.polys])
-            self.obst_r = np.array([max(math.dist(c, q) for q in p)
-                                    for c, p in zip(cs, self.polys)])
-            self.obst_tree = cKDTree(cs)
-            self.obst_rmax = float(self.obst_r.max())
             # axis-aligned boxes: a cheap lower bound of the distance to each polygon, so the
-            # exact checks run only near an obstacle (long walls defeat the centre KD-tree)
-            self.obst_lo = np.array([np.min(np.asarray(p, float), axis=0) for p in self.polys])
-            self.obst_hi = np.array([np.max(np.asarray(p, float), axis=0) for p in self.polys])
-        else:
-            self.obst_tree = None
+            # exact checks run only near an obstacle
+            self.obst_lo = np.array([np.min(p, axis=0) for p in self.polys_arr])
+            self.obst_hi = np.array([np.max(p, axis=0) for p in self.polys_arr])
         self._a = fcl.CollisionObject(self.sphere, fcl.Transform())
         self._b = fcl.CollisionObject(self.sphere, fcl.Transform())
         self.in_contact: set = set()        # pairs (i, j) i<j, or (i, "o", k)
@@ -213,7 +246,22 @@ class Judge:
     def step(self, ids: list[int], p0: np.ndarray, p1: np.ndarray, t: float = 0.0,
              dt: float = 0.0) -> None:
         """Judge the motion of bodies ``ids`` from positions ``p0`` to ``p1`` (n x 2) over one
-        physics step that ends at time ``t``."""
+        physics step that ends at time ``t``.
+
+        Broad phase on arrays: the closest approach of every candidate pair (and the swept
+        distance of every body to each obstacle near it) in numpy; only pairs whose swept gap
+        is inside the near-miss band, or that are in contact or in a near miss, go on to the
+        exact per-pair bookkeeping and fcl. The rest can neither touch nor start a near miss;
+        they only feed the minimum separations, exactly (``step_per_pair`` visits them all)."""
+        self._step(ids, p0, p1, t, dt, per_pair=False)
+
+    def step_per_pair(self, ids: list[int], p0: np.ndarray, p1: np.ndarray, t: float = 0.0,
+                      dt: float = 0.0) -> None:
+        """``step`` with every candidate pair visited in Python (and checked with fcl): the
+        reference the vectorized broad phase must equal."""
+        self._step(ids, p0, p1, t, dt, per_pair=True)
+
+    def _step(self, ids, p0, p1, t, dt, per_pair: bool) -> None:
         n = len(ids)
         self.steps += 1
         self.agent_steps += n
@@ -225,70 +273,143 @@ class Judge:
         dmax = float(disp.max()) if n else 0.0
         still: set = set()
         if n > 1:
-            snap = Snapshot(t, ids, p0, p1 - p0)
-            # nearest other body at the step's start (same-instant poses: the tree holds p0;
-            # the step's end is the next step's start), for the minimum separation
-            nn, _ = snap.tree.query(p0, k=2)
-            self.min_separation = min(self.min_separation, float(nn[:, 1].min()) - 2 * self.r)
+            tree = cKDTree(p0)
             reach = 2 * self.r + 2 * dmax + max(NEAR_MISS, self.release) + 1e-6
-            for a, b in snap.tree.query_pairs(reach):
-                i, j = ids[a], ids[b]
-                key = (i, j) if i < j else (j, i)
-                dmin = closest_approach(p0[a], p1[a], p0[b], p1[b])
-                gap = dmin - 2 * self.r
-                end_gap = math.dist(p1[a], p1[b]) - 2 * self.r
-                if gap < self.min_separation:
-                    self.min_separation = gap
-                if 0.0 < gap < NEAR_MISS and key not in self._near:
-                    self.near_misses += 1
-                    self._near.add(key)
-                elif gap >= NEAR_MISS:
-                    self._near.discard(key)
-                if key in self.in_contact:
-                    if end_gap > self.release:
-                        continue                    # separated: may collide again later
-                    still.add(key)
-                    continue
-                toc = self._ccd_pair(p0[a], p1[a], p0[b], p1[b])
-                if (toc is not None and gap > 1e-3) or (toc is None and gap < -1e-3):
-                    self.disagreements += 1         # fcl vs the analytic closest approach
-                if toc is not None:
-                    self.agent_agent += 1
-                    still.add(key)
-                    where = p0[a] + toc * (p1[a] - p0[a])
-                    self._event(t - dt * (1 - toc), "agent_agent", [int(i), int(j)], where)
-        if self.obst_tree is not None:
+            pairs = tree.query_pairs(reach)      # a set: its order is the visiting order
+            if per_pair or len(pairs) < max(_FEW, 1):
+                # nearest other body at the step's start (same-instant poses: the tree holds
+                # p0; the step's end is the next step's start), for the minimum separation
+                nn, _ = tree.query(p0, k=2)
+                self.min_separation = min(self.min_separation,
+                                          float(nn[:, 1].min()) - 2 * self.r)
+                for a, b in pairs:
+                    self._agent_pair(a, b, ids, p0, p1, t, dt, still)
+            else:
+                self._agent_pairs(pairs, ids, p0, p1, t, dt, still)
+        if self.polys:
             # distance from each end pose to each obstacle's box (<= distance to the polygon)
             d_lo = self.obst_lo[None, :, :] - p1[:, None, :]
             d_hi = p1[:, None, :] - self.obst_hi[None, :, :]
             box = np.hypot(*np.maximum(np.maximum(d_lo, d_hi), 0.0).transpose(2, 0, 1))
             near = box - self.r <= (disp + NEAR_MISS)[:, None]
-            for a, k in zip(*np.nonzero(near)):
-                a, k = int(a), int(k)
-                i = ids[a]
-                key = (i, "o", k)
-                poly = self.polys[k]
-                gap = _poly_dist(poly, p1[a][0], p1[a][1]) - self.r
-                if gap > disp[a] + NEAR_MISS:
-                    continue        # it cannot have come within reach during the step
-                swept = _seg_poly_dist(poly, p0[a], p1[a]) - self.r
-                self.min_obstacle_separation = min(self.min_obstacle_separation, swept)
-                if key in self.in_contact:
-                    if gap > self.release:
-                        continue
-                    still.add(key)
-                    continue
-                toc = self._ccd_obst(p0[a], p1[a], k)
-                if (toc is not None and swept > 1e-3) or (toc is None and swept < -1e-3):
-                    self.disagreements += 1     # fcl vs the analytic swept distance
-                if toc is not None:
-                    self.min_obstacle_separation = min(self.min_obstacle_separation, 0.0)
-                    self.agent_obstacle += 1
-                    still.add(key)
-                    where = p0[a] + toc * (p1[a] - p0[a])
-                    self._event(t - dt * (1 - toc), "agent_obstacle", [int(i), int(k)],
-                                where)
+            ai, ki = np.nonzero(near)
+            if per_pair or len(ai) < _FEW:
+                for a, k in zip(ai.tolist(), ki.tolist()):
+                    self._obstacle_pair(a, k, ids, p0, p1, disp, t, dt, still)
+            else:
+                self._obstacle_pairs(ai, ki, ids, p0, p1, disp, t, dt, still)
         self.in_contact = still
+
+    def _agent_pairs(self, pairs, ids, p0, p1, t, dt, still) -> None:
+        """Vectorized broad phase over the candidate pairs (in the set's order)."""
+        ab = np.fromiter(itertools.chain.from_iterable(pairs), dtype=np.intp,
+                         count=2 * len(pairs)).reshape(-1, 2)
+        a, b = ab[:, 0], ab[:, 1]
+        r0 = p0[b] - p0[a]
+        # the nearest pair at the step's start is a candidate (it is within reach if any
+        # pair is): the same value the KD-tree's nearest-neighbour query gives
+        d0 = np.sqrt(r0[:, 0] * r0[:, 0] + r0[:, 1] * r0[:, 1])
+        self.min_separation = min(self.min_separation, float(d0.min()) - 2 * self.r)
+        v = (p1[b] - p0[b]) - (p1[a] - p0[a])
+        vv = np.einsum("ij,ij->i", v, v)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s = np.where(vv < 1e-18, 0.0,
+                         np.clip(-np.einsum("ij,ij->i", r0, v) / vv, 0.0, 1.0))
+        gap = np.hypot(*(r0 + s[:, None] * v).T) - 2 * self.r
+        visit = gap < NEAR_MISS + _EPS
+        if self.in_contact or self._near:
+            idv = np.asarray(ids)
+            lo, hi = np.minimum(idv[a], idv[b]), np.maximum(idv[a], idv[b])
+            code = lo * _KEY + hi
+            held = [x for x in (*self.in_contact, *self._near) if len(x) == 2]
+            if held:
+                visit |= np.isin(code, [i * _KEY + j for i, j in held])
+        # the rest only lower min_separation: the exact value of those within reach of it
+        low = ~visit & (gap < self.min_separation + _EPS)
+        for k in np.nonzero(visit | low)[0].tolist():
+            if visit[k]:
+                self._agent_pair(int(a[k]), int(b[k]), ids, p0, p1, t, dt, still)
+            else:
+                g = closest_approach(p0[a[k]], p1[a[k]], p0[b[k]], p1[b[k]]) - 2 * self.r
+                self.min_separation = min(self.min_separation, g)
+
+    def _agent_pair(self, a, b, ids, p0, p1, t, dt, still) -> None:
+        """Exact bookkeeping and fcl for one candidate pair of bodies (indices a, b)."""
+        i, j = ids[a], ids[b]
+        key = (i, j) if i < j else (j, i)
+        dmin = closest_approach(p0[a], p1[a], p0[b], p1[b])
+        gap = dmin - 2 * self.r
+        end_gap = math.dist(p1[a], p1[b]) - 2 * self.r
+        if gap < self.min_separation:
+            self.min_separation = gap
+        if 0.0 < gap < NEAR_MISS and key not in self._near:
+            self.near_misses += 1
+            self._near.add(key)
+        elif gap >= NEAR_MISS:
+            self._near.discard(key)
+        if key in self.in_contact:
+            if not end_gap > self.release:  # else separated: may collide again later
+                still.add(key)
+            return
+        toc = self._ccd_pair(p0[a], p1[a], p0[b], p1[b])
+        if (toc is not None and gap > 1e-3) or (toc is None and gap < -1e-3):
+            self.disagreements += 1         # fcl vs the analytic closest approach
+        if toc is not None:
+            self.agent_agent += 1
+            still.add(key)
+            where = p0[a] + toc * (p1[a] - p0[a])
+            self._event(t - dt * (1 - toc), "agent_agent", [int(i), int(j)], where)
+
+    def _obstacle_pairs(self, ai, ki, ids, p0, p1, disp, t, dt, still) -> None:
+        """Vectorized swept distances of the (body, obstacle) pairs the box test kept."""
+        gap = np.empty(len(ai))
+        swept = np.empty(len(ai))
+        for k in np.unique(ki).tolist():
+            m = ki == k
+            poly = self.polys_arr[k]
+            gap[m] = poly_dist(poly, p1[ai[m]]) - self.r
+            swept[m] = seg_poly_dist(poly, p0[ai[m]], p1[ai[m]]) - self.r
+        reach = gap <= disp[ai] + NEAR_MISS + _EPS      # else the pair is skipped outright
+        visit = reach & (swept < NEAR_MISS + _EPS)
+        if self.in_contact:
+            held = {(x[0], x[2]) for x in self.in_contact if len(x) == 3}
+            if held:
+                idv = np.asarray(ids)
+                visit |= np.fromiter(((i, k) in held for i, k in
+                                      zip(idv[ai].tolist(), ki.tolist())), dtype=bool,
+                                     count=len(ai))
+        low = ~visit & reach & (swept < self.min_obstacle_separation + _EPS)
+        for m in np.nonzero(visit | low)[0].tolist():
+            a, k = int(ai[m]), int(ki[m])
+            if visit[m]:
+                self._obstacle_pair(a, k, ids, p0, p1, disp, t, dt, still)
+            elif _poly_dist(self.polys[k], p1[a][0], p1[a][1]) - self.r <= disp[a] + NEAR_MISS:
+                sw = _seg_poly_dist(self.polys[k], p0[a], p1[a]) - self.r
+                self.min_obstacle_separation = min(self.min_obstacle_separation, sw)
+
+    def _obstacle_pair(self, a, k, ids, p0, p1, disp, t, dt, still) -> None:
+        """Exact bookkeeping and the swept-volume fcl check of body a against obstacle k."""
+        i = ids[a]
+        key = (i, "o", k)
+        poly = self.polys[k]
+        gap = _poly_dist(poly, p1[a][0], p1[a][1]) - self.r
+        if gap > disp[a] + NEAR_MISS:
+            return          # it cannot have come within reach during the step
+        swept = _seg_poly_dist(poly, p0[a], p1[a]) - self.r
+        self.min_obstacle_separation = min(self.min_obstacle_separation, swept)
+        if key in self.in_contact:
+            if not gap > self.release:
+                still.add(key)
+            return
+        toc = self._ccd_obst(p0[a], p1[a], k)
+        if (toc is not None and swept > 1e-3) or (toc is None and swept < -1e-3):
+            self.disagreements += 1     # fcl vs the analytic swept distance
+        if toc is not None:
+            self.min_obstacle_separation = min(self.min_obstacle_separation, 0.0)
+            self.agent_obstacle += 1
+            still.add(key)
+            where = p0[a] + toc * (p1[a] - p0[a])
+            self._event(t - dt * (1 - toc), "agent_obstacle", [int(i), int(k)], where)
 
     def report(self) -> dict:
         def r(x):
@@ -315,7 +436,7 @@ class Watch:
         self.world = world
         sc, phys = world.sc, world.phys
         self.judge = Judge(phys.radius, sc.obstacles, tuple(sc.arena))
-        self.prev: dict[int, tuple[float, float]] = {}
+        self.prev = (np.zeros(0, dtype=np.int64), np.zeros((0, 2)))   # ids, positions
         self.completed = False
         self.completion_time: float | None = None
         self.first_arrival: dict[int, float] = {}
@@ -372,13 +493,12 @@ class Watch:
                 "reports": len(reps)}
 
     def on_step(self, world, dt: float) -> None:
-        bodies = world.arena.bodies
-        now = {i: tuple(b.position) for i, b in bodies.items()}    # read pymunk once
-        ids = [i for i in sorted(now) if i in self.prev]
-        p1 = np.array([now[i] for i in ids], dtype=float).reshape(-1, 2)
-        p0 = np.array([self.prev[i] for i in ids], dtype=float).reshape(-1, 2)
-        self.judge.step(ids, p0, p1, world.sim_t, dt)
-        self.prev = now
+        ids, pos = world.arena.positions()          # read pymunk once, ids sorted
+        ids = np.asarray(ids, dtype=np.int64)
+        both, k1, k0 = np.intersect1d(ids, self.prev[0], assume_unique=True,
+                                      return_indices=True)
+        self.judge.step(both.tolist(), self.prev[1][k0], pos[k1], world.sim_t, dt)
+        self.prev = (ids, pos)
 
     def on_tick(self, world, snap) -> None:
         self._collect_status(world)
@@ -438,7 +558,8 @@ class Watch:
 def attach(world) -> None:
     """``World.on_start`` hook: judge every run; goal completion when the layout has goals."""
     w = Watch(world)
-    w.prev = {i: tuple(b.position) for i, b in world.arena.bodies.items()}
+    ids, pos = world.arena.positions()
+    w.prev = (np.asarray(ids, dtype=np.int64), pos)
     world.judge = w
     world.hooks_step.append(w.on_step)
     world.hooks_tick.append(w.on_tick)
