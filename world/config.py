@@ -29,6 +29,8 @@ class Scenario:
     duration: float | None = None                        # s, the scenario's own end
     params: dict = field(default_factory=dict)           # extra mission parameters
     layout: str = "random"                               # start/goal layout (world/layouts.py)
+    reference_agents: int = 12                           # the swarm size the spawn region /
+    # layout is drawn for: up to this many get exactly it, more grow it at its density
 
     @classmethod
     def load(cls, name_or_path: str) -> "Scenario":
