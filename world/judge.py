@@ -252,7 +252,8 @@ class Judge:
         distance of every body to each obstacle near it) in numpy; only pairs whose swept gap
         is inside the near-miss band, or that are in contact or in a near miss, go on to the
         exact per-pair bookkeeping and fcl. The rest can neither touch nor start a near miss;
-        they only feed the minimum separations, exactly (``step_per_pair`` visits them all)."""
+        they only feed the minimum separations, exactly (``step_per_pair`` visits them all).
+        A step with fewer than ``_FEW`` candidates visits each one: cheaper, the same result."""
         self._step(ids, p0, p1, t, dt, per_pair=False)
 
     def step_per_pair(self, ids: list[int], p0: np.ndarray, p1: np.ndarray, t: float = 0.0,
