@@ -167,8 +167,8 @@ def random_walks(seed, n, steps, arena=(8.0, 8.0), speed=1.2, dt=0.01):
         p = q
 
 
-def judged(step, walk) -> Judge:
-    j = Judge(R, OBSTACLES, (8.0, 8.0))
+def judged(step, walk, arena=(8.0, 8.0)) -> Judge:
+    j = Judge(R, OBSTACLES, arena)
     for k, (ids, p0, p1) in enumerate(walk):
         getattr(j, step)(ids, p0, p1, t=(k + 1) * 0.01, dt=0.01)
     return j
@@ -181,19 +181,21 @@ def outcome(j: Judge) -> dict:
             "min_obst": j.min_obstacle_separation, "near": j._near, "contact": j.in_contact}
 
 
-@pytest.mark.parametrize("seed,n", [(2, 40), (4, 30)])
+@pytest.mark.parametrize("seed,n,side", [(2, 40, 8.0), (4, 30, 8.0), (5, 12, 25.0)])
 @pytest.mark.parametrize("few", [1, jmod._FEW])
-def test_array_broad_phase_equals_visiting_every_pair(seed, n, few, monkeypatch):
+def test_array_broad_phase_equals_visiting_every_pair(seed, n, side, few, monkeypatch):
     """Every result (counts, events in order, near misses, both minimum separations to the
     last bit, disagreements, the contact and near-miss state) is the same; few=1 forces the
-    array path on every step, the default leaves steps with few candidates to the visit."""
+    array path on every step, the default leaves steps with few candidates to the visit.
+    The 25 m arena is sparse: most steps have no candidate pair at all."""
     monkeypatch.setattr(jmod, "_FEW", few)
-    new = judged("step", random_walks(seed, n, 1000))
-    old = judged("step_per_pair", random_walks(seed, n, 1000))
+    arena = (side, side)
+    new = judged("step", random_walks(seed, n, 1000, arena=arena), arena)
+    old = judged("step_per_pair", random_walks(seed, n, 1000, arena=arena), arena)
     assert outcome(new) == outcome(old)
-    if few == 1:
+    if few == 1 and side == 8.0:
         assert new.checks < old.checks             # fcl ran only inside the near-miss band
-    assert new.agent_agent > 0 and new.agent_obstacle > 0 and new.near_misses > 0
+    assert new.agent_obstacle > 0 and new.near_misses > 0
 
 
 def test_random_walk_counts_are_the_per_pair_judges():

@@ -277,7 +277,7 @@ class Judge:
             tree = cKDTree(p0)
             reach = 2 * self.r + 2 * dmax + max(NEAR_MISS, self.release) + 1e-6
             pairs = tree.query_pairs(reach)      # a set: its order is the visiting order
-            if per_pair or len(pairs) < max(_FEW, 1):
+            if per_pair:
                 # nearest other body at the step's start (same-instant poses: the tree holds
                 # p0; the step's end is the next step's start), for the minimum separation
                 nn, _ = tree.query(p0, k=2)
@@ -285,8 +285,14 @@ class Judge:
                                           float(nn[:, 1].min()) - 2 * self.r)
                 for a, b in pairs:
                     self._agent_pair(a, b, ids, p0, p1, t, dt, still)
-            else:
+            elif pairs:
                 self._agent_pairs(pairs, ids, p0, p1, t, dt, still)
+            elif self.min_separation > reach - 2 * self.r:
+                # no pair within reach: the nearest is farther, and only matters while no
+                # pair has come closer than that yet
+                nn, _ = tree.query(p0, k=2)
+                self.min_separation = min(self.min_separation,
+                                          float(nn[:, 1].min()) - 2 * self.r)
         if self.polys:
             # distance from each end pose to each obstacle's box (<= distance to the polygon)
             d_lo = self.obst_lo[None, :, :] - p1[:, None, :]
@@ -302,7 +308,8 @@ class Judge:
         self.in_contact = still
 
     def _agent_pairs(self, pairs, ids, p0, p1, t, dt, still) -> None:
-        """Vectorized broad phase over the candidate pairs (in the set's order)."""
+        """Vectorized broad phase over the candidate pairs (in the set's order); few of them
+        are visited one by one."""
         ab = np.fromiter(itertools.chain.from_iterable(pairs), dtype=np.intp,
                          count=2 * len(pairs)).reshape(-1, 2)
         a, b = ab[:, 0], ab[:, 1]
@@ -311,6 +318,10 @@ class Judge:
         # pair is): the same value the KD-tree's nearest-neighbour query gives
         d0 = np.sqrt(r0[:, 0] * r0[:, 0] + r0[:, 1] * r0[:, 1])
         self.min_separation = min(self.min_separation, float(d0.min()) - 2 * self.r)
+        if len(ab) < _FEW:
+            for x, y in ab.tolist():
+                self._agent_pair(x, y, ids, p0, p1, t, dt, still)
+            return
         v = (p1[b] - p0[b]) - (p1[a] - p0[a])
         vv = np.einsum("ij,ij->i", v, v)
         with np.errstate(invalid="ignore", divide="ignore"):
