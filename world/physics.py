@@ -12,6 +12,7 @@ bench/world_tick.py compare against). Scans of every agent come from ``world.ray
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -89,6 +90,7 @@ class Arena:
         self._rows = np.zeros(0, dtype=np.intp)  # rows of agent bodies in batch records
         self._order: list[int] = []              # agent ids in pymunk's body order
         self._sorted = np.zeros(0, dtype=np.intp)  # that order -> ids sorted
+        self._ids: list[int] = []                # agent ids sorted
 
     # -- collision counting -------------------------------------------------------------
     def _on_agent_agent(self, arbiter, space, data):
@@ -169,6 +171,7 @@ class Arena:
             self._rows = np.array(rows, dtype=np.intp)
             self._order = [self._agent_of[int(bid[k])] for k in rows]
             self._sorted = np.argsort(np.array(self._order, dtype=np.int64), kind="stable")
+            self._ids = sorted(self._order)
         if not len(bid):
             return np.zeros((0, width))
         return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(len(bid), width).copy()
@@ -188,9 +191,9 @@ class Arena:
         n = len(rows)
         if n:
             vx, vy = rec[rows, 0], rec[rows, 1]
-            zero = (0.0, 0.0)
-            cmd = np.array([self._commands.get(i, zero) for i in self._order],
-                           dtype=float).reshape(n, 2)
+            cmd = np.fromiter(itertools.chain.from_iterable(
+                map(self._commands.get, self._order, itertools.repeat((0.0, 0.0)))),
+                dtype=float, count=2 * n).reshape(n, 2)
             dx, dy = cmd[:, 0].copy(), cmd[:, 1].copy()
             for k in np.nonzero(over(dx, dy, c.speed_max))[0]:
                 s = math.hypot(dx[k], dy[k])
@@ -243,13 +246,12 @@ class Arena:
     def state(self) -> tuple[list[int], np.ndarray, np.ndarray]:
         """(ids, positions (n,2), velocities (n,2)) of every body, ids sorted."""
         rec = self._read(_POS_VEL)[self._sorted]
-        ids = [self._order[k] for k in self._sorted]
-        return ids, rec[:, 0:2].reshape(-1, 2), rec[:, 2:4].reshape(-1, 2)
+        return list(self._ids), rec[:, 0:2].reshape(-1, 2), rec[:, 2:4].reshape(-1, 2)
 
     def positions(self) -> tuple[list[int], np.ndarray]:
         """(ids sorted, positions (n,2)): what the collision judge reads after each step."""
         rec = self._read(_POS)[self._sorted]
-        return [self._order[k] for k in self._sorted], rec.reshape(-1, 2)
+        return list(self._ids), rec.reshape(-1, 2)
 
     def state_per_body(self) -> tuple[list[int], np.ndarray, np.ndarray]:
         """The per-body reference of ``state``."""
