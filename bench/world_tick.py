@@ -5,9 +5,9 @@ every agent process; its per-step work has to stay a small slice of the 10 ms st
 agents. This measures it in-process, with no Zenoh and no agent processes: the
 ``flock_scale`` scenario (11 m^2 per agent, the spawn square grows with n) with seeded random
 velocity commands, so every part sees a flock's neighbour counts. Each part is timed on the
-same states by its per-body reference ("before": ``Arena.step_per_body``,
+same states by its per-body reference ("per-body": ``Arena.step_per_body``,
 ``Judge.step_per_pair`` fed by a per-body read, one pymunk segment query per ray,
-``Arena.state_per_body``) and by the array path the world uses ("after": ``Arena.step``,
+``Arena.state_per_body``) and by the array path the world uses ("arrays": ``Arena.step``,
 ``Judge.step`` fed by ``Arena.positions``, ``Arena.scan_all``, ``Arena.state``). Two arenas
 fed the same commands stay bit-identical, and the bench checks that (positions, judge
 reports, scans within 1e-6) while it measures.
@@ -64,7 +64,7 @@ class Clock:
 
 
 def per_body_positions(arena: Arena):
-    """How the judge's hook read positions before: one pymunk call per body."""
+    """The per-body read of every position: one pymunk call per body."""
     now = {i: tuple(b.position) for i, b in arena.bodies.items()}
     ids = sorted(now)
     return ids, np.array([now[i] for i in ids], dtype=float).reshape(-1, 2)
@@ -89,15 +89,15 @@ def obs_bytes(seq, t, ids, pos, vel, scans, n) -> int:
 def measure(n: int, seconds: float, seed: int) -> dict:
     sc = Scenario.load("flock_scale")
     phys = PhysicsConfig()
-    arenas = {"before": Arena(sc, phys), "after": Arena(sc, phys)}
-    starts, _ = LAYOUTS[sc.layout](sc, n, stream(seed, "world", "spawn"), arenas["after"])
+    arenas = {"per-body": Arena(sc, phys), "arrays": Arena(sc, phys)}
+    starts, _ = LAYOUTS[sc.layout](sc, n, stream(seed, "world", "spawn"), arenas["arrays"])
     for a in arenas.values():
         for i, p in enumerate(starts):
             a.add_agent(i, p)
     judges = {k: Judge(phys.radius, sc.obstacles, tuple(sc.arena)) for k in arenas}
     rng = np.random.default_rng(seed)
     heading = rng.uniform(0, 2 * np.pi, n)
-    clocks = {"before": Clock(), "after": Clock()}
+    clocks = {"per-body": Clock(), "arrays": Clock()}
     shared = Clock()            # parts no path changes: timed once, shown in both rows
     dt = 1.0 / phys.hz
     steps = int(round(seconds * phys.hz))
@@ -111,37 +111,37 @@ def measure(n: int, seconds: float, seed: int) -> dict:
                 for i in range(n):
                     a.command(i, float(speed[i] * np.cos(heading[i])),
                               float(speed[i] * np.sin(heading[i])))
-        clocks["before"]("pymunk step", arenas["before"].step_per_body, dt)
-        clocks["after"]("pymunk step", arenas["after"].step, dt)
+        clocks["per-body"]("pymunk step", arenas["per-body"].step_per_body, dt)
+        clocks["arrays"]("pymunk step", arenas["arrays"].step, dt)
         for key, read, judge_step in (
-                ("before", per_body_positions, judges["before"].step_per_pair),
-                ("after", Arena.positions, judges["after"].step)):
+                ("per-body", per_body_positions, judges["per-body"].step_per_pair),
+                ("arrays", Arena.positions, judges["arrays"].step)):
             def judged(read=read, judge_step=judge_step, key=key):
                 ids, pos = read(arenas[key])
                 judge_step(ids, prev[key][1], pos, k * dt, dt)
                 return ids, pos
             prev[key] = clocks[key]("judge step", judged)
-        if not np.array_equal(prev["before"][1], prev["after"][1]):
+        if not np.array_equal(prev["per-body"][1], prev["arrays"][1]):
             raise SystemExit(f"n={n}: the two arenas diverged at step {k}")
         if k % 5 == 0:
             t = k * dt
-            b, a = arenas["before"], arenas["after"]
-            ids, pos, vel = clocks["before"]("state/snapshot",
+            b, a = arenas["per-body"], arenas["arrays"]
+            ids, pos, vel = clocks["per-body"]("state/snapshot",
                                              lambda: _snap(b.state_per_body(), t))
-            clocks["after"]("state/snapshot", lambda: _snap(a.state(), t))
-            old = clocks["before"]("scan", lambda: [b.scan(i) for i in ids])
-            _, new = clocks["after"]("scan", a.scan_all)
-            worst_scan = max(worst_scan, float(np.abs(np.array(old) - new).max()))
+            clocks["arrays"]("state/snapshot", lambda: _snap(a.state(), t))
+            ref = clocks["per-body"]("scan", lambda: [b.scan(i) for i in ids])
+            _, new = clocks["arrays"]("scan", a.scan_all)
+            worst_scan = max(worst_scan, float(np.abs(np.array(ref) - new).max()))
             shared("truth encode", truth_bytes, k // 5, t, ids, pos, vel)
             shared("obs encode", obs_bytes, k // 5, t, ids, pos, vel, new, n)
     rep = {key: {x: v for x, v in j.report().items() if x not in ("judge_checks",)}
            for key, j in judges.items()}
-    if rep["before"] != rep["after"] or worst_scan > 1e-6:
-        raise SystemExit(f"n={n}: before and after disagree (scan {worst_scan})")
+    if rep["per-body"] != rep["arrays"] or worst_scan > 1e-6:
+        raise SystemExit(f"n={n}: the two paths disagree (scan {worst_scan})")
     out = {"agents": n, "sim_s": seconds, "scan_max_diff": worst_scan,
            "judge": {k: judges[k].checks for k in judges},
-           "contacts": rep["after"]["judge_agent_agent"],
-           "near_misses": rep["after"]["judge_near_misses"]}
+           "contacts": rep["arrays"]["judge_agent_agent"],
+           "near_misses": rep["arrays"]["judge_near_misses"]}
     for key, c in clocks.items():
         c.t.update(shared.t)
         row = {p: round(c.ms(p), 4) for p in (*STEP_PARTS, *TICK_PARTS)}
@@ -169,15 +169,15 @@ def main() -> int:
     rows = [measure(n, args.seconds, args.seed) for n in args.agents]
     cols = (*STEP_PARTS, "per step", *TICK_PARTS, "per tick", "per sim s")
     print("ms per call (median); per sim s = 100 steps + 20 ticks, ms of one core")
-    print(f"{'n':>4} {'path':<7}" + "".join(f"{c:>15}" for c in cols))
+    print(f"{'n':>4} {'path':<9}" + "".join(f"{c:>15}" for c in cols))
     for r in rows:
-        for key in ("before", "after"):
-            print(f"{r['agents']:>4} {key:<7}" + "".join(f"{r[key][c]:>15.3f}" for c in cols))
-        speed = r["before"]["per sim s"] / max(1e-9, r["after"]["per sim s"])
-        print(f"{'':>4} {'x':<7}{'':>{15 * (len(cols) - 1)}}{speed:>15.2f}")
-    print("identical before/after: judge reports equal, positions equal, scans within "
-          f"{max(r['scan_max_diff'] for r in rows):.1e} m; fcl checks before -> after: "
-          + ", ".join(f"n={r['agents']} {r['judge']['before']} -> {r['judge']['after']}"
+        for key in ("per-body", "arrays"):
+            print(f"{r['agents']:>4} {key:<9}" + "".join(f"{r[key][c]:>15.3f}" for c in cols))
+        speed = r["per-body"]["per sim s"] / max(1e-9, r["arrays"]["per sim s"])
+        print(f"{'':>4} {'speed-up':<9}{'':>{15 * (len(cols) - 1)}}{speed:>15.2f}")
+    print("the paths agree: judge reports equal, positions equal, scans within "
+          f"{max(r['scan_max_diff'] for r in rows):.1e} m; fcl checks per-body -> arrays: "
+          + ", ".join(f"n={r['agents']} {r['judge']['per-body']} -> {r['judge']['arrays']}"
                       for r in rows))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
