@@ -62,7 +62,7 @@ class AgentNode:
         self.rejections = Rejections(f"agent{cfg.id}.rejected")
         self.rx: collections.deque = collections.deque(maxlen=INBOX)   # (arrival t, batch)
         self.rx_overflow = 0
-        self.obs_in: collections.deque = collections.deque(maxlen=8)  # newest readings
+        self.obs_in: collections.deque = collections.deque(maxlen=64)  # newest readings
         self.mission_in: collections.deque = collections.deque(maxlen=16)
         self.obs_overflow = 0
         self.obs_ready = threading.Event()
@@ -96,7 +96,9 @@ class AgentNode:
         self.rx.append((time.time(), sample.payload.to_bytes()))
 
     def _on_obs(self, sample: zenoh.Sample) -> None:
-        self.obs_in.append(sample.payload.to_bytes())     # older readings fall off the end
+        if len(self.obs_in) == self.obs_in.maxlen:         # a flood: the oldest is lost, counted
+            self.obs_overflow += 1
+        self.obs_in.append(sample.payload.to_bytes())
         self.obs_ready.set()
 
     def _on_mission(self, sample: zenoh.Sample) -> None:

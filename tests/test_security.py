@@ -130,6 +130,6 @@ def test_router_refuses_impostors_and_confines_a_compromised_agent(procs, tmp_pa
         obs_s.close()
     assert procs.wait(p, timeout=60) == 0, procs.log(p)[-2000:]
     s = load_summary(summary)
-    assert s["rejected"]["world"].get("spoofed", 0) >= 10      # the broker caught the forgeries
+    assert s["rejected"]["broker"].get("spoofed", 0) >= 10     # the broker caught the forgeries
     assert s["rejected"]["spoofed"] >= 10
     assert_no_orphans(s["agent_pids"])

@@ -324,12 +324,11 @@ class BrokerProcess:
         self.stop_event = threading.Event()
         self.stats_seq = 0
         self.inbox: collections.deque = collections.deque(maxlen=TX_INBOX)
-        self.inbox_overflow = 0
         self._wake = threading.Event()
 
     def _on_tx(self, sample) -> None:
-        if len(self.inbox) == TX_INBOX:
-            self.inbox_overflow += 1
+        if len(self.inbox) == TX_INBOX:                     # the oldest is lost: counted
+            self.core.rejections.add("overflow", "broker inbox full", "radio/tx")
         self.inbox.append((str(sample.key_expr), sample.payload.to_bytes()))
         self._wake.set()
 

@@ -7,6 +7,7 @@ router. Agents never see what the world publishes as truth.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import logging
@@ -94,16 +95,27 @@ class World:
             return None
         return m
 
+    def _inbox(self, q: collections.deque):
+        """A subscriber callback that only queues the sample (the main loop decodes it):
+        nothing slow runs on Zenoh's threads, and a full queue loses its oldest, counted."""
+        def on_sample(sample: zenoh.Sample) -> None:
+            if len(q) == q.maxlen:
+                self.rejections.add("overflow", "world inbox full", str(sample.key_expr))
+            q.append(sample)
+        return on_sample
+
     def _drain_cmds(self) -> None:
         now = time.time()
-        while (sample := self._sub_cmd.try_recv()) is not None:
-            c = self._take(sample, Cmd)
+        q = self._cmd_in
+        while q:
+            c = self._take(q.popleft(), Cmd)
             if c is not None:
                 self.cmds[c.id] = (c.vx, c.vy, now)
 
     def _drain_status(self) -> None:
-        while (sample := self._sub_status.try_recv()) is not None:
-            s = self._take(sample, Status)
+        q = self._status_in
+        while q:
+            s = self._take(q.popleft(), Status)
             if s is None:
                 continue
             with self._lock:
@@ -173,10 +185,10 @@ class World:
         pub_mission = {i: session.declare_publisher(keys.mission(i)) for i in range(self.n)}
         pub_truth = session.declare_publisher(keys.truth)
         pub_tel = session.declare_publisher(keys.telemetry)
-        RC = zenoh.handlers.RingChannel         # newest samples; never blocks zenoh
-        self._sub_cmd = session.declare_subscriber(keys.cmd("*"), RC(max(64, 8 * self.n)))
-        self._sub_status = session.declare_subscriber(keys.status("*"), RC(max(64, 4 * self.n)))
-        subs = [self._sub_cmd, self._sub_status,
+        self._cmd_in = collections.deque(maxlen=max(4096, 64 * self.n))
+        self._status_in = collections.deque(maxlen=max(4096, 16 * self.n))
+        subs = [session.declare_subscriber(keys.cmd("*"), self._inbox(self._cmd_in)),
+                session.declare_subscriber(keys.status("*"), self._inbox(self._status_in)),
                 session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
                                                         history=True)]
         self.subs = subs
@@ -290,6 +302,8 @@ class World:
                                            vx=vel[:, 0].tolist(), vy=vel[:, 1].tolist(),
                                            hits_aa=hits[0] - prev_hits[0],
                                            hits_ao=hits[1] - prev_hits[1])))
+                _, scans = arena.scan_all()      # every agent's rays, in the order of ids
+                scans = scans.tolist()
                 for idx, i in enumerate(ids):
                     if i not in self.alive:
                         continue
@@ -298,7 +312,7 @@ class World:
                     o = Obs(id=i, seq=seq, t=wall, sim_t=self.sim_t,
                             x=float(pos[idx, 0] + nx), y=float(pos[idx, 1] + ny),
                             vx=float(vel[idx, 0] + nvx), vy=float(vel[idx, 1] + nvy),
-                            scan=arena.scan(i), scan_range=phys.scan_range, n=self.n,
+                            scan=scans[idx], scan_range=phys.scan_range, n=self.n,
                             ext=self._obs_ext(i, idx, snap))
                     pub_obs[i].put(encode(o))
                 self._drain_status()
