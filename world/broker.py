@@ -513,16 +513,10 @@ class BrokerLink:
 
     def argv(self) -> list[str]:
         w = self.world
-        ep = w.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
-        argv = [w.cfg.python or sys.executable, "-m", "world.broker", "--run", w.keys.run,
+        return [w.cfg.python or sys.executable, "-m", "world.broker", "--run", w.keys.run,
                 "--agents", str(w.n), "--seed", str(w.cfg.seed), "--rate", str(w.cfg.rate),
-                "--radio", json.dumps(dataclasses.asdict(w.radio_cfg)), "--connect", ep]
-        if w.creds is not None:
-            argv += ["--credentials", str(w.creds.file_for("broker"))]
-        for k, v in w.transport.extra.items():
-            if k.startswith("transport/link/tx/queue"):
-                argv += ["--cfg", f"{k}:{v}"]
-        return argv
+                "--radio", json.dumps(dataclasses.asdict(w.radio_cfg)),
+                *w.child_link("broker")]
 
     def start(self) -> None:
         from world.supervisor import _die_with_parent

@@ -177,11 +177,8 @@ class ChaosControl:
 
     def _start_faults(self, world) -> subprocess.Popen:
         from world.supervisor import _die_with_parent
-        ep = world.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
         argv = [world.cfg.python or sys.executable, "-m", "faults", "--plan", self.plan,
-                "--connect", ep, "--run", self.keys.run]
-        if world.creds is not None:
-            argv += ["--credentials", str(world.creds.file_for("faults"))]
+                "--run", self.keys.run, *world.child_link("faults")]
         out = subprocess.DEVNULL
         log_dir = getattr(world.supervisor, "log_dir", None)
         if log_dir is not None:

@@ -144,9 +144,21 @@ class World:
     def run_time(self) -> float:
         return self.sim_t
 
-    def agent_argv(self, i: int) -> list[str]:
+    def child_link(self, user: str | None = None) -> list[str]:
+        """How a process the world starts on its own host reaches the world's router: the
+        endpoint it listens on (over loopback), the TLS root certificate when it listens on
+        TLS, the deeper link queue it gave itself, and ``user``'s credentials on a secure bus."""
         ep = self.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
-        argv = ["--id", str(i), "--connect", ep, "--run", self.keys.run,
+        argv = ["--connect", ep]
+        for k, v in self.transport.extra.items():
+            if k.startswith(("transport/link/tx/queue", "transport/link/tls/root_ca")):
+                argv += ["--cfg", f"{k}:{v}"]
+        if user is not None and self.creds is not None:
+            argv += ["--credentials", str(self.creds.file_for(user))]
+        return argv
+
+    def agent_argv(self, i: int) -> list[str]:
+        argv = ["--id", str(i), *self.child_link(), "--run", self.keys.run,
                 "--seed", str(self.cfg.seed), "--rate", str(self.cfg.rate)]
         argv += list(self.cfg.agent_args)
         for extra in self.agent_argv_extra:
