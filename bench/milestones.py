@@ -34,7 +34,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from world.tasks import claims_from_packets, score_claims  # noqa: E402
+from mesh.tasks import claims_from_packets, score_claims  # noqa: E402
 
 RANGE_BREAK = 1.25      # coverage time "breaks" once it exceeds the connected time by 25 %
 MAP_TOL = 0.05          # fused-map error tolerance on observed cells (every agent)

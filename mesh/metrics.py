@@ -7,6 +7,8 @@ the Truth messages in the recording. One formula, one place, so the two always a
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -66,3 +68,78 @@ def components(pos: np.ndarray, r: float, tree: cKDTree | None = None) -> int:
         if ra != rb:
             parent[ra] = rb
     return len({find(a) for a in range(n)})
+
+
+def window_mean(series: list[tuple[float, float]], lo: float, hi: float) -> float | None:
+    """Mean of a (t, value) series over lo <= t <= hi, rounded like the summaries."""
+    win = [v for t, v in series if lo <= t <= hi]
+    return round(float(np.mean(win)), 4) if win else None
+
+
+def consensus_summary(series: list[tuple[float, float]], flock_s: float, eta: float) -> dict:
+    """Stage 1 inside a longer mission: alignment during its flock phase (the second half of
+    it, so the transient from random headings is left out)."""
+    return {"flock_s": flock_s, "order_parameter": window_mean(series, flock_s / 2, flock_s),
+            "eta": eta}
+
+
+def circ_mean(angles) -> float | None:
+    angles = list(angles)
+    if not angles:
+        return None
+    return math.atan2(sum(math.sin(a) for a in angles), sum(math.cos(a) for a in angles))
+
+
+def wrap(a: float) -> float:
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def heading_of(vel: np.ndarray, min_speed: float = 0.05) -> float | None:
+    """The circular mean direction of the velocities faster than ``min_speed`` (None if
+    nobody moves)."""
+    if not len(vel):
+        return None
+    sp = np.hypot(vel[:, 0], vel[:, 1])
+    return circ_mean(math.atan2(v[1], v[0]) for v in vel[sp > min_speed])
+
+
+class Arrivals:
+    """Goal completion judged from truth at each control tick: when each agent first came
+    within ``tol`` of its goal, and when all of them were in at once (every one of the
+    ``n`` agents in the arena and at its goal)."""
+
+    def __init__(self, goals: list | None, n: int, tol: float = 0.3):
+        self.goals = goals
+        self.n = n
+        self.tol = tol
+        self.first_arrival: dict[int, float] = {}
+        self.completed = False
+        self.completion_time: float | None = None
+
+    def tick(self, ids: list[int], pos, now: float) -> bool:
+        """True at the tick everybody is in (once)."""
+        if not self.goals or self.completed:
+            return False
+        all_in = len(ids) == self.n
+        for k, i in enumerate(ids):
+            g = self.goals[i]
+            if g is None:
+                continue
+            inside = math.dist(pos[k], g) < self.tol
+            if inside and i not in self.first_arrival:
+                self.first_arrival[i] = now
+            all_in = all_in and inside
+        if all_in:
+            self.completed = True
+            self.completion_time = now
+        return all_in
+
+    def summary(self, starts: list, speed: float) -> dict:
+        arrivals = list(self.first_arrival.values())
+        ds = [math.dist(starts[i], g) for i, g in enumerate(self.goals or []) if g is not None]
+        bound = max(ds) / speed if ds and speed > 0 else None
+        return {"completed": self.completed,
+                "completion_time_s": round(self.completion_time, 3) if self.completed else None,
+                "arrived": len(arrivals),
+                "mean_arrival_s": round(float(np.mean(arrivals)), 3) if arrivals else None,
+                "straight_line_bound_s": round(bound, 3) if bound is not None else None}

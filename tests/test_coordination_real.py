@@ -10,7 +10,7 @@ import math
 import pytest
 
 from conftest import assert_no_orphans, load_summary
-from world.tasks import claims_from_packets, score_claims
+from mesh.tasks import claims_from_packets, score_claims
 
 pytestmark = pytest.mark.slow
 

@@ -5,9 +5,9 @@ import math
 
 import numpy as np
 
-from world.mapping import score_map, truth_labels
+from mesh.mapping import score_map, truth_labels
 from world.spatial import Snapshot
-from world.tasks import (TaskBoard, claims_from_packets, greedy_cost, hop_diameter,
+from mesh.tasks import (TaskBoard, claims_from_packets, greedy_cost, hop_diameter,
                          optimal_cost, score_claims)
 
 

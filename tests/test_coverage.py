@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from agent.coverage import CoverageGrid, choose_target
-from world.coverage import TruthCoverage, random_search_fraction
+from mesh.coverage import TruthCoverage, random_search_fraction
 
 
 def test_mark_disc_and_fraction():

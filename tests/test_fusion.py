@@ -107,7 +107,7 @@ def test_bad_input_is_rejected_and_counted():
 
 
 def test_report_round_trips_for_scoring():
-    from world.mapping import score_map, truth_labels
+    from mesh.mapping import score_map, truth_labels
     f = scanned(0, 4.0, 4.0)
     rep = f.report()["map"]
     lab = truth_labels(ARENA, [], 0.5)

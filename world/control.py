@@ -31,7 +31,7 @@ import numpy as np
 from mesh.codec import CodecError, decode, to_dict
 from mesh.keys import Keys
 from mesh.messages import Control, FaultEvent
-from world.metrics import order_parameter, steady_mean
+from mesh.metrics import circ_mean, heading_of, order_parameter, steady_mean, wrap
 from world.radio import RadioEffect
 
 log = logging.getLogger("world.control")
@@ -116,17 +116,6 @@ def detection(executed: list[dict], liveliness: list[dict], drops: dict) -> list
             d["rejoin_s"] = round(min(ups) - t, 3) if ups else None
         out.append(d)
     return out
-
-
-def circ_mean(angles) -> float | None:
-    angles = list(angles)
-    if not angles:
-        return None
-    return math.atan2(sum(math.sin(a) for a in angles), sum(math.cos(a) for a in angles))
-
-
-def wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
 
 
 class ChaosControl:
@@ -258,9 +247,7 @@ class ChaosControl:
             honest = [k for k, i in enumerate(snap.ids) if i not in self.malicious]
             vel = snap.vel[honest] if honest else np.zeros((0, 2))
             self.honest_series.append((round(world.sim_t, 3), round(order_parameter(vel), 4)))
-            sp = np.hypot(vel[:, 0], vel[:, 1]) if len(vel) else np.zeros(0)
-            moving = vel[sp > 0.05] if len(vel) else vel
-            h = circ_mean(math.atan2(v[1], v[0]) for v in moving)
+            h = heading_of(vel)
             self.honest_heading = h
             if h is not None:
                 self.heading_series.append((round(world.sim_t, 3), round(h, 4)))

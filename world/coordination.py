@@ -14,16 +14,16 @@ from __future__ import annotations
 import logging
 import threading
 
-import msgpack
 import numpy as np
 import zenoh
 
 from mesh.codec import CodecError, decode
+from mesh.coverage import TruthCoverage
+from mesh.mapping import mapping_summary, truth_labels
 from mesh.messages import Heartbeat
+from mesh.metrics import consensus_summary
 from mesh.rng import stream
-from world.coverage import TruthCoverage
-from world.mapping import score_map, truth_labels
-from world.tasks import TaskBoard, hop_diameter, place_tasks, score_claims
+from mesh.tasks import BroadcastTally, TaskBoard, allocation_summary, hop_diameter, place_tasks
 
 log = logging.getLogger("world.coordination")
 COVER_MODES = {"cover", "map", "mission"}
@@ -31,20 +31,13 @@ MAP_MODES = {"map", "mission"}
 
 
 class RadioTap:
-    """Reads every agent broadcast (the bytes on ``radio/tx``) for claims and map traffic."""
+    """Reads every agent broadcast (the bytes on ``radio/tx``) while the run is on, into a
+    ``BroadcastTally`` (claims, winners, bytes) stamped with the world's run clock."""
 
     def __init__(self, world):
         self.w = world
         self.lock = threading.Lock()
-        self.claims: dict[int, list[int]] = {}      # agent -> last broadcast path
-        self.winners: dict[int, tuple] = {}         # agent -> last broadcast winner vector
-        self.last_change: float | None = None       # sim time of the last winner change
-        self.first_bid: float | None = None
-        self.packets = 0
-        self.bytes_total = 0
-        self.bytes_map = 0
-        self.bytes_cbba = 0
-        self.t0: float | None = None
+        self.tally = BroadcastTally()
         self.sub = world.session.declare_subscriber(world.keys.radio_tx("*"), self.on_tx)
 
     def on_tx(self, sample: zenoh.Sample) -> None:
@@ -58,27 +51,8 @@ class RadioTap:
             return                       # the broker counts rejections
         if hb.id != w.keys.agent_id_from(str(sample.key_expr)):
             return
-        now = w.sim_t
         with self.lock:
-            if self.t0 is None:
-                self.t0 = now
-            self.packets += 1
-            self.bytes_total += len(data)
-            m = hb.ext.get("map")
-            if isinstance(m, bytes):
-                self.bytes_map += len(m)
-            c = hb.ext.get("cbba")
-            if isinstance(c, dict):
-                self.bytes_cbba += len(msgpack.packb(c, use_bin_type=True))
-                ids, z, path = c.get("ids"), c.get("z"), c.get("b")
-                if isinstance(ids, list) and isinstance(z, list) and isinstance(path, list):
-                    vec = tuple(zip(ids, z))
-                    if any(isinstance(x, int) and x >= 0 for x in z) and self.first_bid is None:
-                        self.first_bid = now
-                    if self.winners.get(hb.id) != vec:
-                        self.winners[hb.id] = vec
-                        self.last_change = now
-                    self.claims[hb.id] = [j for j in path if isinstance(j, int)]
+            self.tally.take(hb.id, hb.seq, hb.ext, len(data), w.sim_t)
 
     def close(self):
         try:
@@ -104,6 +78,7 @@ def install(world) -> None:
             tasks = place_tasks(w.spawn, n_tasks, float(p.get("task_near", 3.0)),
                                 float(p.get("task_service", 1.0)), w.arena.free_at, rng,
                                 sc.arena, anywhere=bool(p.get("tasks_anywhere", False)))
+            w.tasks = tasks
             board = TaskBoard(tasks, float(p.get("task_sense_r", 3.0)),
                               float(p.get("service_tol", 0.3)))
             state["board"] = board
@@ -124,17 +99,15 @@ def install(world) -> None:
         board = state.get("board")
         if board is not None:
             board.judge(snap, dt, w.sim_t)
-            if (p.get("stop_when_serviced") and len(board.serviced) == len(board.tasks)
+            if (p.get("stop_when_serviced") and board.all_serviced_s is not None
                     and "all_serviced" not in state):
-                state["all_serviced"] = w.sim_t
+                state["all_serviced"] = board.all_serviced_s
             cov_ok = p.get("stop_at_coverage") is None or "cov_done" in state
             if "all_serviced" in state and cov_ok and w.sim_t - state["all_serviced"] > 1.0:
                 w.stop_event.set()
         cov = state.get("cov")
         if cov is not None and len(snap.ids):
-            f = cov.sweep(snap.pos, w.sim_t)
-            if not cov.series or w.sim_t - cov.series[-1][0] >= 1.0:
-                cov.series.append((round(w.sim_t, 2), round(f, 4)))
+            f = cov.tick(snap.pos, w.sim_t)
             stop = p.get("stop_at_coverage")
             if stop is not None and f >= float(stop) and "cov_done" not in state:
                 state["cov_done"] = w.sim_t
@@ -146,84 +119,35 @@ def install(world) -> None:
         if tap is None:
             return
         tap.close()
-        dur = max(1e-9, w.sim_t - (tap.t0 or 0.0))
         with tap.lock:
-            claims = dict(tap.claims)
-            winners = dict(tap.winners)
+            tally = tap.tally
+        # where the tally began and ended: a recording re-counts exactly these broadcasts
+        summary["radio_tap"] = {"from_s": tally.t0,
+                                "upto": {str(i): q for i, q in sorted(tally.upto.items())}}
+        dur = tally.duration(w.sim_t)
         board = state.get("board")
         if board is not None:
-            starts = {i: tuple(w.spawn[i]) for i in range(w.n)}
-            s = score_claims(board.tasks, starts, claims, int(p.get("capacity", 1)))
-            vecs = set(winners.values())
-            rounds = None
-            if tap.first_bid is not None and tap.last_change is not None:
-                rounds = int(round((tap.last_change - tap.first_bid) * w.cfg.rate))
-            summary["allocation"] = {
-                "tasks": len(board.tasks), "claimed": s["claimed"],
-                "double_assigned": s["double_assigned"], "rounds": rounds,
-                "cost": s["cost"], "optimal_cost": s["optimal_cost"],
-                "cost_gap": round(s["cost"] / s["optimal_cost"] - 1, 4)
-                if s["optimal_cost"] else None,
-                "greedy_cost": s["greedy_cost"],
-                "double_serviced": board.double_serviced(),
-                "serviced": len(board.serviced),
-                "serviced_by_claimant": sum(1 for j, (a, _) in board.serviced.items()
-                                            if j in claims.get(a, [])),
-                "all_serviced_s": state.get("all_serviced"),
-                "service_times_s": sorted(t for _, t in board.serviced.values()),
-                "winner_lists_agree": len(vecs) == 1 and len(winners) == w.n,
-                "converged_s": round(tap.last_change, 3) if tap.last_change else None,
-                "network_diameter": state.get("diameter"),
-                "capacity": int(p.get("capacity", 1)),
-                "cbba_bytes_per_agent_s": round(tap.bytes_cbba / w.n / dur, 1),
-                "task_xy": [[round(t[0], 3), round(t[1], 3)] for t in board.tasks],
-                "starts": [[round(x, 3), round(y, 3)] for x, y in w.spawn],
-            }
+            summary["allocation"] = allocation_summary(
+                board, w.spawn, tally, w.n, int(p.get("capacity", 1)), w.cfg.rate, w.sim_t,
+                state.get("diameter"), state.get("all_serviced"))
         cov = state.get("cov")
         if cov is not None:
-            n_alive = max(1, len(w.snapshot.ids) if getattr(w, "snapshot", None) else w.n)
-            floor = cov.floor_s(n_alive, sc.speed)
-            summary["coverage"] = {
-                "fraction": round(cov.fraction(), 4), "time_to_95_s": cov.t95,
-                "floor_s": round(floor, 3),
-                "time_to_95_over_floor": round(cov.t95 / floor, 3) if cov.t95 else None,
-                "random_search_95_over_floor": 3.0, "sensor_r": cov.r,
-                "area_m2": round(cov.area, 2), "series": cov.series}
+            n_alive = len(w.snapshot.ids) if getattr(w, "snapshot", None) else w.n
+            summary["coverage"] = cov.summary(n_alive, sc.speed)
         labels = state.get("labels")
         if labels is not None:
             with w._lock:
                 statuses = dict(w.status)
-            per_agent = {}
-            for i, st in statuses.items():
-                rep = st.ext.get("map") if isinstance(st.ext, dict) else None
-                if isinstance(rep, dict):
-                    sc_ = score_map(rep, labels)
-                    if sc_ is not None:
-                        per_agent[i] = sc_
-            errs = [a["error"] for a in per_agent.values() if a["error"] is not None]
-            obs = [a["observed_fraction"] for a in per_agent.values()]
-            nself = [a["error_not_self"] for a in per_agent.values()
-                     if a["error_not_self"] is not None]
-            summary["mapping"] = {
-                "error": round(max(errs), 4) if errs else None,
-                "observed_fraction": round(min(obs), 4) if obs else None,
-                "bytes_per_agent_s": round(tap.bytes_map / w.n / dur, 1),
-                "error_mean": round(float(np.mean(errs)), 4) if errs else None,
-                "observed_fraction_mean": round(float(np.mean(obs)), 4) if obs else None,
-                "error_not_self_max": round(max(nself), 4) if nself else None,
-                "agents_scored": len(per_agent),
-                "radio_bytes_per_agent_s": round(tap.bytes_total / w.n / dur, 1),
-                "per_agent": {str(k): v for k, v in sorted(per_agent.items())}}
-
+            reports = {i: st.ext.get("map") for i, st in statuses.items()
+                       if isinstance(st.ext, dict)}
+            summary["mapping"] = mapping_summary(reports, labels, tally.bytes_map,
+                                                 tally.bytes_total, w.n, dur)
         if sc.mode == "mission":
             # stage 1 inside the mission: alignment during the flock phase (order parameter
             # from truth velocities, over the second half of the phase)
-            fs = float(p.get("flock_s", 10.0))
-            ser = summary.get("order_parameter", {}).get("series", [])
-            win = [v for t, v in ser if fs / 2 <= t <= fs]
-            summary["consensus"] = {"flock_s": fs,
-                                    "order_parameter": round(float(np.mean(win)), 4)
-                                    if win else None, "eta": sc.eta}
+            summary["consensus"] = consensus_summary(
+                summary.get("order_parameter", {}).get("series", []),
+                float(p.get("flock_s", 10.0)), sc.eta)
 
     world.on_start.append(on_start)
     world.hooks_tick.append(on_tick)

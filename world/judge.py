@@ -28,6 +28,7 @@ import fcl
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mesh.metrics import Arrivals
 from world.spatial import Snapshot
 
 log = logging.getLogger("world.judge")
@@ -316,9 +317,7 @@ class Watch:
         sc, phys = world.sc, world.phys
         self.judge = Judge(phys.radius, sc.obstacles, tuple(sc.arena))
         self.prev: dict[int, tuple[float, float]] = {}
-        self.completed = False
-        self.completion_time: float | None = None
-        self.first_arrival: dict[int, float] = {}
+        self.arrivals = Arrivals(world.goals, world.n, GOAL_TOLERANCE)
         self.stop_on_complete = bool(sc.params.get("stop_on_complete", True))
         self._status_seq: dict[int, int] = {}
         self.decision_reports: list[dict] = []   # agents' Status ext "orca" (1 Hz each)
@@ -382,21 +381,7 @@ class Watch:
 
     def on_tick(self, world, snap) -> None:
         self._collect_status(world)
-        goals = world.goals
-        if not goals or self.completed:
-            return
-        all_in = len(snap.ids) == world.n
-        for k, i in enumerate(snap.ids):
-            g = goals[i]
-            if g is None:
-                continue
-            inside = math.dist(snap.pos[k], g) < GOAL_TOLERANCE
-            if inside and i not in self.first_arrival:
-                self.first_arrival[i] = world.sim_t
-            all_in = all_in and inside
-        if all_in:
-            self.completed = True
-            self.completion_time = world.sim_t
+        if self.arrivals.tick(snap.ids, snap.pos, world.sim_t):
             log.info("every agent at its goal at %.2f s", world.sim_t)
             if self.stop_on_complete:
                 world.stop_event.set()
@@ -408,28 +393,24 @@ class Watch:
         summary["collisions"]["counted_by"] = "judge (fcl continuous); agent_agent/agent_obstacle are pymunk contact begins"
         collisions = j.agent_agent + j.agent_obstacle
         self._collect_status(world)
-        arrivals = list(self.first_arrival.values())
         sc = world.sc
-        bound = None
-        if world.goals and sc.speed > 0:
-            bound = max(math.dist(world.spawn[i], g) for i, g in enumerate(world.goals)
-                        if g is not None) / sc.speed
+        arr = self.arrivals.summary(world.spawn, sc.speed)
         summary["avoidance"] = {
             "mode": sc.mode,
-            "completed": self.completed,
-            "completion_time_s": round(self.completion_time, 3) if self.completed else None,
+            "completed": arr["completed"],
+            "completion_time_s": arr["completion_time_s"],
             "min_separation": None if not math.isfinite(j.min_separation)
             else round(j.min_separation, 4),
             "collision_rate": collisions / j.agent_steps if j.agent_steps else 0.0,
             "collisions": collisions,
             "agent_steps": j.agent_steps,
             "agent_steps_are": "bodies x physics steps",
-            "arrived": len(arrivals),
-            "mean_arrival_s": round(float(np.mean(arrivals)), 3) if arrivals else None,
+            "arrived": arr["arrived"],
+            "mean_arrival_s": arr["mean_arrival_s"],
             "density_per_m2": round(world.n / (world.sc.arena[0] * world.sc.arena[1]), 5),
             "area_fraction": round(world.n * math.pi * world.phys.radius ** 2
                                    / (world.sc.arena[0] * world.sc.arena[1]), 5),
-            "straight_line_bound_s": round(bound, 3) if bound is not None else None,
+            "straight_line_bound_s": arr["straight_line_bound_s"],
             "decision_ms": self.decision_summary(),
             "events": j.events[:200],
         }

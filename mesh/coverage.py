@@ -5,6 +5,8 @@ positions. A cell counts when its centre has been within r of a true agent posit
 control tick (at 20 Hz and 1 m/s the disc moves 5 cm between ticks, far below r). Cells whose
 centre lies inside an obstacle are not part of the area. The floor is
 T0 = A / (n v 2r); uncoordinated random search covers 1 - exp(-t/T0) (95 % at 3.0 T0).
+In ``mesh`` because the world scores a run with it live and ``python -m recorder metrics``
+again from the recorded truth.
 """
 
 from __future__ import annotations
@@ -46,6 +48,22 @@ class TruthCoverage:
         if self.t95 is None and f >= 0.95:
             self.t95 = round(now, 3)
         return f
+
+    def tick(self, pos: np.ndarray, now: float) -> float:
+        """One control tick: sweep, and sample the series about once a second."""
+        f = self.sweep(pos, now)
+        if not self.series or now - self.series[-1][0] >= 1.0:
+            self.series.append((round(now, 2), round(f, 4)))
+        return f
+
+    def summary(self, n_alive: int, speed: float) -> dict:
+        """The ``coverage`` summary with ``n_alive`` agents at the end flying at ``speed``."""
+        floor = self.floor_s(max(1, n_alive), speed)
+        return {"fraction": round(self.fraction(), 4), "time_to_95_s": self.t95,
+                "floor_s": round(floor, 3),
+                "time_to_95_over_floor": round(self.t95 / floor, 3) if self.t95 else None,
+                "random_search_95_over_floor": 3.0, "sensor_r": self.r,
+                "area_m2": round(self.area, 2), "series": self.series}
 
     def fraction(self) -> float:
         v = self.valid.sum()

@@ -1,17 +1,21 @@
-"""Tasks in the arena: placement, the agents' task sensor, and the truth judge of service.
+"""Tasks in the arena: placement, the agents' task sensor, the truth judge of service, and
+the allocation score.
 
 Why: stage 2 needs work that no scheduler hands out. The world only places tasks and says
 what each agent's sensor sees (tasks within radius r of its true position); whether a task was
 *serviced* is judged here from truth (an agent stayed within ``tol`` of it for its service
 time), never from what agents claim. The allocation scorer compares the agents' broadcast
-claims (read off the radio) with the centralized optimum (Hungarian,
+claims (read off the radio, ``BroadcastTally``) with the centralized optimum (Hungarian,
 ``scipy.optimize.linear_sum_assignment``): the optimum lives in the world/bench only.
+It lives in ``mesh`` because two processes score with it: the world live, and
+``python -m recorder metrics`` again from a recording (same code, same numbers).
 """
 
 from __future__ import annotations
 
 import math
 
+import msgpack
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
@@ -61,6 +65,7 @@ class TaskBoard:
         self.dwell: dict[tuple[int, int], float] = {}      # (task, agent) -> s within tol
         self.serviced: dict[int, tuple[int, float]] = {}   # task -> (agent, sim time)
         self.done_by: dict[int, set[int]] = {}             # task -> every agent that dwelt
+        self.all_serviced_s: float | None = None           # when the last one was serviced
 
     def sensed(self, pos) -> list[list]:
         if self.tree is None:
@@ -85,6 +90,8 @@ class TaskBoard:
                     self.done_by.setdefault(j, set()).add(a)
                     if j not in self.serviced:
                         self.serviced[j] = (a, round(now, 3))
+        if self.all_serviced_s is None and self.tasks and len(self.serviced) == len(self.tasks):
+            self.all_serviced_s = round(now, 3)
 
     def double_serviced(self) -> int:
         """Tasks that more than one agent physically serviced (truth's double assignment)."""
@@ -142,15 +149,69 @@ def greedy_cost(starts, tasks_xy, capacity: int = 1) -> float:
     return total
 
 
+def _path(c) -> list[int] | None:
+    """The task ids of a CBBA payload's path (``b``), or None if it is malformed."""
+    if isinstance(c, dict) and isinstance(c.get("b"), list):
+        return [j for j in c["b"] if isinstance(j, int) and not isinstance(j, bool)]
+    return None
+
+
 def claims_from_packets(packets) -> dict[int, list[int]]:
     """The last broadcast CBBA path of each agent from ``(agent id, Heartbeat.ext)`` in the
     order they crossed the bus (live radio tap or a recording); malformed payloads skipped."""
     claims: dict[int, list[int]] = {}
     for agent, ext in packets:
-        c = ext.get("cbba") if isinstance(ext, dict) else None
-        if isinstance(c, dict) and isinstance(c.get("b"), list):
-            claims[agent] = [j for j in c["b"] if isinstance(j, int) and not isinstance(j, bool)]
+        path = _path(ext.get("cbba") if isinstance(ext, dict) else None)
+        if path is not None:
+            claims[agent] = path
     return claims
+
+
+class BroadcastTally:
+    """What the agents' broadcasts carried, packet by packet in the order they crossed the
+    bus: each agent's last CBBA path (its claims) and winner vector, when bidding began and
+    when any winner vector last changed (``now``: run seconds at which the packet was
+    read), packets and bytes (all, map payloads, CBBA payloads), and the last sequence
+    number taken per agent (``upto``: where the tally ends)."""
+
+    def __init__(self):
+        self.claims: dict[int, list[int]] = {}
+        self.winners: dict[int, tuple] = {}
+        self.last_change: float | None = None
+        self.first_bid: float | None = None
+        self.t0: float | None = None
+        self.packets = 0
+        self.bytes_total = 0
+        self.bytes_map = 0
+        self.bytes_cbba = 0
+        self.upto: dict[int, int] = {}
+
+    def take(self, agent: int, seq: int, ext: dict, nbytes: int, now: float) -> None:
+        if self.t0 is None:
+            self.t0 = now
+        self.packets += 1
+        self.bytes_total += nbytes
+        if seq > self.upto.get(agent, -1):
+            self.upto[agent] = seq
+        m = ext.get("map")
+        if isinstance(m, bytes):
+            self.bytes_map += len(m)
+        c = ext.get("cbba")
+        if isinstance(c, dict):
+            self.bytes_cbba += len(msgpack.packb(c, use_bin_type=True))
+            ids, z, path = c.get("ids"), c.get("z"), c.get("b")
+            if isinstance(ids, list) and isinstance(z, list) and isinstance(path, list):
+                vec = tuple(zip(ids, z))
+                if any(isinstance(x, int) and x >= 0 for x in z) and self.first_bid is None:
+                    self.first_bid = now
+                if self.winners.get(agent) != vec:
+                    self.winners[agent] = vec
+                    self.last_change = now
+                self.claims[agent] = _path(c)
+
+    def duration(self, end: float) -> float:
+        """Run seconds the tally covers (from its first packet to ``end``)."""
+        return max(1e-9, end - (self.t0 or 0.0))
 
 
 def score_claims(tasks, starts: dict, claims: dict, capacity: int) -> dict:
@@ -172,3 +233,36 @@ def score_claims(tasks, starts: dict, claims: dict, capacity: int) -> dict:
                                                [t[:2] for t in tasks], capacity), 3),
             "greedy_cost": round(greedy_cost(list(starts.values()),
                                              [t[:2] for t in tasks], capacity), 3)}
+
+
+def allocation_summary(board: TaskBoard, starts: list, tally: BroadcastTally, n: int,
+                       capacity: int, rate: float, end: float, diameter: int | None,
+                       all_serviced_s: float | None) -> dict:
+    """The ``allocation`` summary: claims (from the broadcasts) against the optimum, service
+    (from truth), convergence of the winner lists."""
+    s = score_claims(board.tasks, {i: tuple(p) for i, p in enumerate(starts)}, tally.claims,
+                     capacity)
+    rounds = None
+    if tally.first_bid is not None and tally.last_change is not None:
+        rounds = int(round((tally.last_change - tally.first_bid) * rate))
+    claims = tally.claims
+    return {
+        "tasks": len(board.tasks), "claimed": s["claimed"],
+        "double_assigned": s["double_assigned"], "rounds": rounds,
+        "cost": s["cost"], "optimal_cost": s["optimal_cost"],
+        "cost_gap": round(s["cost"] / s["optimal_cost"] - 1, 4) if s["optimal_cost"] else None,
+        "greedy_cost": s["greedy_cost"],
+        "double_serviced": board.double_serviced(),
+        "serviced": len(board.serviced),
+        "serviced_by_claimant": sum(1 for j, (a, _) in board.serviced.items()
+                                    if j in claims.get(a, [])),
+        "all_serviced_s": all_serviced_s,
+        "service_times_s": sorted(t for _, t in board.serviced.values()),
+        "winner_lists_agree": len(set(tally.winners.values())) == 1 and len(tally.winners) == n,
+        "converged_s": round(tally.last_change, 3) if tally.last_change else None,
+        "network_diameter": diameter,
+        "capacity": capacity,
+        "cbba_bytes_per_agent_s": round(tally.bytes_cbba / n / tally.duration(end), 1),
+        "task_xy": [[round(t[0], 3), round(t[1], 3)] for t in board.tasks],
+        "starts": [[round(x, 3), round(y, 3)] for x, y in starts],
+    }

@@ -6,6 +6,8 @@ touched) cell by cell. Truth per cell, from 4x4 sub-samples: *free* (no sub-samp
 ``margin`` of an obstacle or wall), *occupied* (at least one sub-sample inside an obstacle or
 wall), otherwise *mixed* and not scored (a 0.5 m cell that a surface crosses is both). A cell is
 observed when its fused |log-odds| exceeds ``seen``; error = misclassified / scored observed.
+In ``mesh`` because the world scores the reports live and ``python -m recorder metrics``
+again from the recorded Status messages.
 """
 
 from __future__ import annotations
@@ -65,3 +67,28 @@ def score_map(report: dict, labels: np.ndarray, seen: float = 0.3) -> dict | Non
             "from_others_fraction": round(float(others_only.sum() / max(1, n_obs)), 4),
             "occupied_recall": round(float((observed & (fused > 0) & (labels == 1)).sum() /
                                            max(1, (labels == 1).sum())), 4)}
+
+
+def mapping_summary(reports: dict, labels: np.ndarray, bytes_map: int, bytes_total: int,
+                    n: int, dur: float) -> dict:
+    """The ``mapping`` summary from each agent's last reported map (``reports[agent]`` =
+    ``Status.ext["map"]``) and the map / all bytes the broadcasts carried over ``dur`` s."""
+    per_agent = {}
+    for i, rep in reports.items():
+        if isinstance(rep, dict):
+            sc = score_map(rep, labels)
+            if sc is not None:
+                per_agent[i] = sc
+    errs = [a["error"] for a in per_agent.values() if a["error"] is not None]
+    obs = [a["observed_fraction"] for a in per_agent.values()]
+    nself = [a["error_not_self"] for a in per_agent.values() if a["error_not_self"] is not None]
+    return {
+        "error": round(max(errs), 4) if errs else None,
+        "observed_fraction": round(min(obs), 4) if obs else None,
+        "bytes_per_agent_s": round(bytes_map / n / dur, 1),
+        "error_mean": round(float(np.mean(errs)), 4) if errs else None,
+        "observed_fraction_mean": round(float(np.mean(obs)), 4) if obs else None,
+        "error_not_self_max": round(max(nself), 4) if nself else None,
+        "agents_scored": len(per_agent),
+        "radio_bytes_per_agent_s": round(bytes_total / n / dur, 1),
+        "per_agent": {str(k): v for k, v in sorted(per_agent.items())}}
