@@ -241,17 +241,23 @@ class Summary:
 
 
 @message("arena", t=TIME, size=POINT, obstacles=_l(POLYGON, maxlen=256), radio_range=_f(0.0, 1e6),
-         radius=_f(0.0, 100.0), config=_ext)
+         radius=_f(0.0, 100.0), config=_ext, starts=_l(POINT), goals=_l(_opt(POINT)),
+         tasks=_l(_l(F, maxlen=3, minlen=3)))
 class ArenaInfo:
-    """The arena (walled rectangle ``size``, convex obstacle polygons) and the run's resolved
-    config, published by the world about once per second on ``world/arena`` for recorders and
-    viewers (agents never read it: swarm agents must sense obstacles)."""
+    """The arena (walled rectangle ``size``, convex obstacle polygons), the run's resolved
+    config and its layout (``starts[i]``, ``goals[i]`` (None: no goal) of agent i, the tasks
+    placed as ``[x, y, service s]``), published by the world about once per second on
+    ``world/arena`` for recorders and viewers (agents never read it: swarm agents must sense
+    obstacles and tasks). The layout is what a recording is re-scored against."""
     t: float
     size: list
     obstacles: list
     radio_range: float
     radius: float
     config: dict = field(default_factory=dict)
+    starts: list = field(default_factory=list)
+    goals: list = field(default_factory=list)
+    tasks: list = field(default_factory=list)
 
 
 @message("recstats", seq=SEQ, t=TIME, path=_s(4096), messages=_i(0, 2**62), bytes=_i(0, 2**62),

@@ -69,6 +69,7 @@ class World:
         self.on_end: list = []            # callables(world, summary) once it is final and
                                           # published, session still open (the recorder)
         self.goals: list | None = None    # per-agent goals from the layout, if any
+        self.tasks: list = []             # tasks placed by the coordination hooks (x, y, s)
         self.summary_extra: dict = {}
         self.agent_argv_extra: list = []  # callables(i) -> extra flags for agent i (issue 4)
         self.creds = None                 # mesh.security.CredentialSet when the bus is secure
@@ -487,6 +488,9 @@ class World:
             "rejected": {"world": rejected_world, "agents": agent_rejected,
                          "broker": broker_rejected},
             "agents_alive_end": len(self.alive),
+            # the last Status taken from each agent: every figure from agent reports used
+            # these (a recording re-scores the same ones)
+            "status_seq": {str(i): st.seq for i, st in sorted(statuses.items())},
             "liveliness_events": list(self.liveliness_events),   # as of the run's end
             "world_tick_ms": percentiles(tick_ms),
             "params": {"eta": self.sc.eta, "speed": self.sc.speed,

@@ -6,8 +6,8 @@ up in the summary.
 still finishes its file), waits for the recorder's first account on ``recorder/stats`` with
 this file's path -- it sends it once subscribed; the ``recorder/alive`` token could be another
 recorder's -- and only then lets the world spawn agents, so the recording holds every message
-of the run. Each second it publishes the arena and the resolved config (``ArenaInfo``) for
-the recording's scene and metadata. At the end, after the world has published its summary,
+of the run. Each second it publishes the arena, the resolved config and the layout (starts, goals,
+tasks: ``ArenaInfo``) for the recording's scene, metadata and re-scoring. At the end, after the world has published its summary,
 it stops the recorder with SIGTERM, waits for the file to be complete, and puts the
 recorder's final account (messages, sequence gaps, losses) into the summary as ``recording``.
 No recorder code is imported: the two talk over Zenoh like every other process.
@@ -101,7 +101,11 @@ class Recording:
                         obstacles=[[[float(a), float(b)] for a, b in poly]
                                    for poly in sc.obstacles],
                         radio_range=float(world.radio_cfg.range), radius=float(world.phys.radius),
-                        config=cfg)
+                        config=cfg,
+                        starts=[[float(x), float(y)] for x, y in world.spawn],
+                        goals=[[float(g[0]), float(g[1])] if g is not None else None
+                               for g in world.goals] if world.goals else [],
+                        tasks=[[float(v) for v in t[:3]] for t in world.tasks])
         try:
             world.session.put(world.keys.arena, encode(msg))
         except zenoh.ZError as e:
