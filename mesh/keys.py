@@ -25,10 +25,40 @@ class Keys:
         self.run = check_run(run)
         self.base = f"{ROOT}/{run}"
 
-    # everything of the run (recorder)
+    # everything of the run
     @property
     def all(self) -> str:
         return f"{self.base}/**"
+
+    @property
+    def recorded(self) -> list[str]:
+        """What a recorder subscribes to: every key family of the run that carries messages,
+        except the per-receiver radio copies (``unrecorded``). One key expression each
+        (Zenoh subscribes to one expression at a time)."""
+        b = self.base
+        return [self.obs("*"), self.mission("*"), self.cmd("*"), self.status("*"),
+                self.radio_tx("*"), self.radio_log, self.radio_stats, f"{b}/world/**",
+                f"{b}/faults/**", f"{b}/control/**", f"{b}/recorder/**"]
+
+    @property
+    def recorded_tokens(self) -> list[str]:
+        """Liveliness tokens a recorder follows (up / down changes)."""
+        return [self.alive("*")]
+
+    @property
+    def unrecorded(self) -> dict[str, str]:
+        """Keys a recorder deliberately leaves out, and why."""
+        return {
+            self.radio_rx("*"): "per-receiver batches of radio/tx packets: the broker's "
+                                "radio/log says which packet went to whom, so radio/tx + "
+                                "radio/log rebuild them exactly; at 192 agents they are ~15k "
+                                "messages/s the recorder would spend most of a CPU on",
+            self.radio_alive: "the radio broker's liveliness token (its radio/stats say it is up)",
+            self.recorder_alive: "recorders' liveliness tokens",
+            self.host_alive("*"): "compose host launchers' liveliness tokens",
+            self.replay_step("*"): "lockstep replay queries on a replay's private router, not "
+                                   "messages of the run",
+        }
 
     # world -> agent i (sensors; only that agent may read them)
     def obs(self, i: int | str) -> str:

@@ -1,11 +1,11 @@
 """``python -m recorder VERB ...``: record a run to MCAP; inspect, play, replay, re-score and
 render a recording.
 
-  record        subscribe to swarm/<run>/** and write everything to an MCAP file
-  info          duration, messages and rates per topic, agents, faults, losses
+  record        subscribe to every key family of swarm/<run>/ and write it to an MCAP file
+  info          duration, messages and rates per topic, agents, faults, losses (files...)
   play          republish a recording onto Zenoh with its original timing (scaled)
   replay-agent  feed a fresh agent process one agent's recorded inputs; compare its commands
-  metrics       recompute the run's metrics from the log; compare with the live summary
+  metrics       re-score every stage of the run from the log; compare with the live summary
   render        trajectories over the arena + order parameter and degree over time (PNG/GIF)
   recover       rewrite the readable part of a broken (killed) recording as a valid file
 """
@@ -39,9 +39,13 @@ def _parser() -> argparse.ArgumentParser:
                         "about half the throughput)")
     add_transport_args(r, role="client")
 
-    i = sub.add_parser("info", help="what is in a recording")
-    i.add_argument("file")
-    i.add_argument("--json", action="store_true", help="print the report as JSON")
+    i = sub.add_parser("info", help="what is in a recording (one or more files)")
+    i.add_argument("file", nargs="+")
+    i.add_argument("--json", action="store_true",
+                   help="print the report as JSON (a list when several files are given)")
+    i.add_argument("--scan", action="store_true",
+                   help="read every message (and check every chunk's CRC) even when the file "
+                        "has a summary section")
 
     pl = sub.add_parser("play", help="republish a recording onto Zenoh")
     pl.add_argument("file")
@@ -117,15 +121,24 @@ def _run(args) -> int:
               f"lost {acc.get('lost')}, rejected {acc.get('rejected')})", flush=True)
         return 0
     if args.verb == "info":
-        from recorder.info import info, print_info
-        rep = info(args.file)
-        if args.json:
-            print(json.dumps(rep, indent=1))
+        from recorder.info import info_many, print_info
+        reps, errors = info_many(args.file, scan=args.scan)
+        if args.json and len(args.file) == 1:
+            if reps:
+                print(json.dumps(reps[0], indent=1))
+        elif args.json:
+            print(json.dumps(reps, indent=1))
         else:
-            print_info(rep)
-        if not rep["complete"]:
-            print(f"warning: {rep['status']}", file=sys.stderr)
-        return 0
+            for k, rep in enumerate(reps):
+                if k:
+                    print()
+                print_info(rep)
+        for rep in reps:
+            if not rep["complete"]:
+                print(f"warning: {rep['path']}: {rep['status']}", file=sys.stderr)
+        for e in errors:
+            print(f"error: {e}", file=sys.stderr)
+        return 2 if errors else 0
     if args.verb == "recover":
         from recorder.recover import recover
         rep = recover(args.file, args.output)
@@ -135,10 +148,13 @@ def _run(args) -> int:
     if args.verb == "metrics":
         from recorder.metrics import compare, metrics_from_log, print_metrics
         res = metrics_from_log(args.file)
-        cmp = compare(res["metrics"], res["summary"]) if res["summary"] else None
+        cmp = compare(res["metrics"], res["summary"], res["rules"], res["deps"],
+                      res["missing"]) if res["summary"] else None
         if args.json:
             print(json.dumps({"metrics": res["metrics"], "comparison": cmp,
-                              "notes": res["notes"]}, indent=1))
+                              "notes": res["notes"], "missing": res["missing"],
+                              "recorder_missing": res["recorder_missing"],
+                              "not_derived": res["not_derived"]}, indent=1))
         else:
             print_metrics(res, cmp)
         return 0 if not cmp or all(c["match"] for c in cmp) else 1

@@ -1,9 +1,13 @@
-"""``info FILE``: what is in a recording, like ``ros2 bag info``.
+"""``info FILE...``: what is in a recording, like ``ros2 bag info``.
 
 Duration, messages, bytes and rates per topic, the agents seen, liveliness changes, faults,
-and losses. Losses are recounted from the messages themselves (sequence gaps per sender, the
-raw channel of rejected messages), so a broken file that has no final account still gets
-one; the recorder's own account is shown beside it when the file has it.
+radio deliveries, and losses. A complete file written by our recorder is answered from its
+summary section alone (the statistics record, the channel list, and the ``recording``
+account the recorder stores as metadata, reached through the metadata index): a few reads at
+the end of the file however large it is, and no chunk is decompressed or CRC-checked
+(``--scan`` does that). Any other file (a killed recorder's, a recovered one) is read
+message by message and counted with the same ``Census`` the recorder uses, so a broken file
+still gets an account; ``source`` says which way a report was made.
 """
 
 from __future__ import annotations
@@ -11,86 +15,118 @@ from __future__ import annotations
 import json
 import sys
 
-from recorder.gaps import GapTracker
-from recorder.logfile import Log
-from recorder.wire import ALIVE_TOPIC, NOT_FROM_ONE, RAW_TOPIC, SEQ_STREAMS
-
-FAULT_TOPIC = "/faults/event"
+from recorder.census import Census, needs_fields
+from recorder.logfile import Log, LogError
 
 
-def info(path: str) -> dict:
+def info(path: str, scan: bool = False) -> dict:
+    """The report of one file (``LogError`` if it is no recording at all)."""
     log = Log(path)
-    per: dict[str, dict] = {}
-    gaps = GapTracker()
-    agents: set[int] = set()
-    alive = {"up": 0, "down": 0}
-    faults: list[dict] = []
-    rejected: dict[str, int] = {}
-    t0 = t1 = None
-    n = 0
+    if not scan:
+        rep = _from_summary(log)
+        if rep is not None:
+            return rep
+    return _from_scan(log)
+
+
+def _from_summary(log: Log) -> dict | None:
+    """The report from the summary section, or None when the file has no usable one."""
+    from mcap.reader import make_reader
+    try:
+        with open(log.path, "rb") as f:
+            reader = make_reader(f)
+            summ = reader.get_summary()
+            if summ is None or summ.statistics is None:
+                return None
+            meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    except Exception:               # no footer, a damaged summary: read it the long way
+        return None
+    rec = meta.get("recording") or {}
+    acc = {k: _maybe_json(v) for k, v in rec.items()}
+    if not isinstance(acc.get("topics"), dict) or not isinstance(acc.get("streams"), dict):
+        return None                 # not our recorder's account (or an older one)
+    st = summ.statistics
+    counts: dict[str, int] = {}
+    for cid, ch in summ.channels.items():
+        counts[ch.topic] = counts.get(ch.topic, 0) + st.channel_message_counts.get(cid, 0)
+    topics = {t: dict(p) for t, p in acc["topics"].items()}
+    agree = (st.message_count == acc.get("messages")
+             and all(counts.get(t, 0) == p.get("messages") for t, p in topics.items())
+             and set(counts) <= set(topics) | {t for t, c in counts.items() if c == 0})
+    if not agree:                   # the account does not describe this file: count it
+        return None
+    census = {"messages": st.message_count,
+              "start_ns": st.message_start_time if st.message_count else None,
+              "end_ns": st.message_end_time if st.message_count else None, "topics": topics,
+              **{k: acc.get(k) for k in ("agents_seen", "liveliness", "faults", "fault_events",
+                                         "gaps", "streams", "rejected", "rejected_by_reason",
+                                         "radio")}}
+    return _report(log, census, meta, acc, source="summary section", complete=True,
+                   status="complete (from the summary section; --scan reads and CRC-checks "
+                          "every chunk)")
+
+
+def _from_scan(log: Log) -> dict:
+    c = Census()
     for e in log.messages():
-        n += 1
-        p = per.get(e.topic)
-        if p is None:
-            p = per[e.topic] = {"messages": 0, "bytes": 0, "first_ns": e.log_time,
-                                "last_ns": e.log_time}
-        p["messages"] += 1
-        p["bytes"] += len(e.data)
-        if e.log_time < p["first_ns"]:
-            p["first_ns"] = e.log_time
-        if e.log_time > p["last_ns"]:
-            p["last_ns"] = e.log_time
-        t0 = e.log_time if t0 is None or e.log_time < t0 else t0
-        t1 = e.log_time if t1 is None or e.log_time > t1 else t1
-        if e.topic in SEQ_STREAMS:
-            if e.sequence:
-                sender = None
-                if SEQ_STREAMS[e.topic]:
-                    d = json.loads(e.data)
-                    sender = d.get("id")
-                    if isinstance(sender, int):
-                        agents.add(sender)
-                gaps.observe(e.topic, sender, e.sequence, e.topic not in NOT_FROM_ONE)
-        elif e.topic == ALIVE_TOPIC:
-            d = json.loads(e.data)
-            alive[d.get("event", "up")] = alive.get(d.get("event", "up"), 0) + 1
-            if isinstance(d.get("agent"), int):
-                agents.add(d["agent"])
-        elif e.topic == FAULT_TOPIC:
-            d = json.loads(e.data)
-            faults.append({"t": d.get("t"), "kind": d.get("kind"), "phase": d.get("phase"),
-                           "agents": d.get("agents")})
-        elif e.topic == RAW_TOPIC:
-            d = json.loads(e.data)
-            rejected[d.get("reason", "?")] = rejected.get(d.get("reason", "?"), 0) + 1
-    duration = (t1 - t0) / 1e9 if n else 0.0
-    for p in per.values():
-        p["rate_hz"] = round(p["messages"] / duration, 2) if duration > 0 else None
-    rec = log.metadata.get("recording")
-    account = None
-    if rec:
-        account = {k: _maybe_json(rec.get(k)) for k in ("messages", "gaps", "lost", "rejected")}
-    cfg = log.meta_json("config") or {}
+        fields = None
+        if needs_fields(e.topic):
+            try:
+                fields = json.loads(e.data)
+            except ValueError:
+                fields = None
+        c.add(e.topic, e.log_time, len(e.data), fields, e.sequence)
+    c.close()
+    meta = dict(log.metadata)
+    rec = meta.get("recording")
+    acc = {k: _maybe_json(v) for k, v in rec.items()} if rec else None
+    return _report(log, c.as_dict(), meta, acc, source="scan",
+                   complete=log.complete and not log.problem, status=log.status_line(),
+                   problem=log.problem)
+
+
+def _report(log: Log, c: dict, meta: dict, acc: dict | None, source: str, complete: bool,
+            status: str, problem: str | None = None) -> dict:
+    cfg = _maybe_json((meta.get("config") or {}).get("json")) or {}
     run_cfg = cfg.get("run", {}) if isinstance(cfg, dict) else {}
     sc = cfg.get("scenario", {}) if isinstance(cfg, dict) else {}
+    t0, t1 = c["start_ns"], c["end_ns"]
+    duration = (t1 - t0) / 1e9 if c["messages"] and t0 is not None else 0.0
+    topics = c["topics"]
+    for p in topics.values():
+        p["rate_hz"] = round(p["messages"] / duration, 2) if duration > 0 else None
+    account = {k: acc.get(k) for k in ("messages", "gaps", "lost", "rejected")} if acc else None
     return {
-        "path": str(log.path), "bytes": log.size, "status": log.status_line(),
-        "complete": log.complete and not log.problem, "problem": log.problem,
-        "run": (log.metadata.get("recorder") or {}).get("run"),
+        "path": str(log.path), "bytes": log.size, "status": status, "source": source,
+        "complete": complete, "problem": problem,
+        "run": (meta.get("recorder") or {}).get("run"),
         "scenario": sc.get("name"), "seed": run_cfg.get("seed"), "agents": run_cfg.get("agents"),
-        "start_ns": t0, "end_ns": t1, "duration_s": round(duration, 3), "messages": n,
-        "topics": dict(sorted(per.items())),
-        "agents_seen": sorted(agents), "liveliness": alive, "faults": faults,
-        "losses": {"gaps": gaps.total_gaps, "streams": gaps.by_stream(),
-                   "rejected": sum(rejected.values()), "rejected_by_reason": rejected,
+        "start_ns": t0, "end_ns": t1, "duration_s": round(duration, 3),
+        "messages": c["messages"], "topics": topics,
+        "agents_seen": c["agents_seen"], "liveliness": c["liveliness"],
+        "faults": c["faults"], "fault_events": c.get("fault_events", len(c["faults"])),
+        "radio": c.get("radio") or {},
+        "losses": {"gaps": c["gaps"], "streams": c["streams"], "rejected": c["rejected"],
+                   "rejected_by_reason": c["rejected_by_reason"],
                    "recorder_lost": account.get("lost") if account else None},
-        "recorder_account": account, "metadata": sorted(log.metadata),
+        "recorder_account": account, "metadata": sorted(meta),
     }
 
 
+def info_many(paths: list[str], scan: bool = False) -> tuple[list[dict], list[str]]:
+    """Reports of every readable file, and one error line per file that is not."""
+    reps, errors = [], []
+    for p in paths:
+        try:
+            reps.append(info(p, scan=scan))
+        except LogError as e:
+            errors.append(str(e))
+    return reps, errors
+
+
 def _maybe_json(v):
-    if v is None:
-        return None
+    if v is None or not isinstance(v, str):
+        return v
     try:
         return json.loads(v)
     except ValueError:
@@ -112,16 +148,24 @@ def print_info(r: dict, out=sys.stdout) -> None:
     w(f"Agents seen:       {len(ag)} {_ranges(ag)}\n")
     lv = r["liveliness"]
     w(f"Liveliness:        {lv.get('up', 0)} up, {lv.get('down', 0)} down\n")
-    w(f"Faults:            {len(r['faults'])}\n")
+    w(f"Faults:            {r['fault_events']}\n")
     for f in r["faults"][:20]:
         w(f"                   {f['kind']} {f['phase']} agents={f['agents']}\n")
+    ra = r["radio"]
+    if ra.get("deliveries_logged") or ra.get("deliveries_counted") is not None:
+        line = f"{ra.get('deliveries_logged', 0)} deliveries in the broker's log"
+        if ra.get("deliveries_counted") is not None:
+            line += (f" (its final account: {ra['deliveries_counted']}, "
+                     f"{ra.get('deliveries_unknown') or 0} unknown)")
+        w(f"Radio:             {line}\n")
     lo = r["losses"]
-    w(f"Losses:            {lo['gaps']} sequence gaps, {lo['rejected']} rejected (kept raw)"
-      + (f", {lo['recorder_lost']} lost by the recorder" if lo["recorder_lost"] is not None
-         else "") + "\n")
+    w(f"Losses:            {lo['gaps']} missing by sequence number, {lo['rejected']} rejected "
+      f"(kept raw)" + (f", {lo['recorder_lost']} lost by the recorder"
+                       if lo["recorder_lost"] is not None else "") + "\n")
     for s, v in lo["streams"].items():
         if v["gaps"] or v["restarts"] or v["reordered"]:
-            w(f"                   {s}: {v['gaps']} gaps, {v['restarts']} restarts, "
+            tail = f" ({v['tail']} after the last one seen)" if v.get("tail") else ""
+            w(f"                   {s}: {v['gaps']} missing{tail}, {v['restarts']} restarts, "
               f"{v['reordered']} reordered over {v['senders']} senders\n")
     w("Topic information:\n")
     tw = max([len(t) for t in r["topics"]] + [5])

@@ -1,28 +1,33 @@
 """``python -m recorder record``: every message of a run into one MCAP file, crash-safe.
 
-Its own process and Zenoh client session, subscribed to ``swarm/<run>/**`` and to the agents'
-liveliness. Samples land in a Zenoh FIFO channel, which is filled by Zenoh's own threads
+Its own process and Zenoh client session, subscribed to every key family of the run
+(``Keys.recorded``: all but the per-receiver radio copies, which ``radio/tx`` and the
+broker's ``radio/log`` determine, see ``recorder/radio.py``) and to the agents' liveliness.
+Samples land in one Zenoh FIFO channel per subscription, filled by Zenoh's own threads
 without Python's GIL: a Python callback would wait for the GIL on Zenoh's receive thread,
-stall the socket and make the world's router drop express/DROP messages on their way to us
-(that was the "gaps" of early runs: real loss, 106 of 37k messages in a 12-agent run). A
-receiver thread moves ``(receive time, key, bytes)`` from that channel to a queue, so the
-recorder never slows the swarm down; a writer thread decodes each message (its structure by
-default: values are kept as sent, since receivers validate them and a replay must feed them
-the same; ``--validate`` applies the full mesh codec), keeps what it rejects byte for byte
-on ``/raw`` and counts it, writes the rest as JSON on its key family's channel (log_time =
-receive time, publish_time = the sender's ``t``, sequence =
-the sender's ``seq``), accounts sequence gaps per sender, builds the Foxglove scene from truth
-and closes a chunk at least every ``flush_every`` seconds, so a SIGKILL loses at most that
-much. Once subscribed it publishes a first account on ``recorder/stats`` (the world waits for
-one with its file's path before it starts agents: a token alone could be another recorder's)
-and declares the ``recorder/alive`` token; then the account about once a second, and once
-more, ``final``, when the file is complete.
+stall the socket and make the world's router drop express/DROP messages on their way to us.
+A receiver thread moves ``(receive time, key, bytes)`` from those channels to a queue, so
+the recorder never slows the swarm down; a writer thread decodes each message (its
+structure by default: values are kept as sent, since receivers validate them and a replay
+must feed them the same; ``--validate`` applies the full mesh codec), keeps what it rejects
+byte for byte on ``/raw`` and counts it, writes the rest as JSON on its key family's channel
+(log_time = receive time, publish_time = the sender's ``t``, sequence = the sender's
+``seq``), counts everything in a ``Census`` (per topic, sequence gaps per sender, agents,
+faults), builds the Foxglove scene from truth and the links the broker's log shows, and
+closes a chunk at least every ``flush_every`` seconds, so a SIGKILL loses at most that much.
+At the end the census is closed with the senders' final words (the summary, the broker's
+final account), so what a stream lost after its last message counts too, and written as the
+file's ``recording`` account (what ``info`` reads from the summary section). Once subscribed
+it publishes a first account on ``recorder/stats`` (the world waits for one with its file's
+path before it starts agents: a token alone could be another recorder's) and declares the
+``recorder/alive`` token; then the account about once a second, and once more, ``final``,
+when the file is complete.
 """
 
 from __future__ import annotations
 
-import collections
 import base64
+import collections
 import json
 import logging
 import threading
@@ -35,20 +40,21 @@ from mcap.writer import CompressionType
 from mesh import PROTOCOL_VERSION
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
-from mesh.messages import ArenaInfo, RecorderStats, Summary, Truth
+from mesh.messages import ArenaInfo, RadioLog, RecorderStats, Summary, Truth
 from mesh.transport import Transport, undeclare_quietly
 from recorder import VERSION
 from recorder import scene as scene_mod
 from recorder.fastwrite import FastWriter
-from recorder.gaps import GapTracker
+from recorder.census import Census
 from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC, SCENE_TOPIC,
-                           SEQ_STREAMS, NOT_FROM_ONE, family, fields_json, json_schema,
-                           structural_decode)
+                           family, fields_json, json_schema, structural_decode)
 
 log = logging.getLogger("recorder")
 MAX_QUEUE = 4_000_000        # messages waiting for the writer before we must drop (and count)
 FIFO = 1 << 20               # samples Zenoh may hold for the receiver thread (GIL-free)
 SCENE_EVERY = 0.1            # s of truth time between scene updates
+LINKS_S = 0.3                # s of radio log the scene's links are drawn from
+RECEIVE_BATCH = 64           # samples taken from one channel before looking at the next
 
 
 class McapLog:
@@ -68,12 +74,11 @@ class McapLog:
         self._last_flush = time.monotonic()
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
+        self._names: dict[int, str] = {}            # channel id -> its topic in the file
         self._families: dict[str, tuple[str, int | None, str]] = {}
-        self.gaps = GapTracker()
-        self.messages = 0
+        self.census = Census()
         self.bytes_in = 0
-        self.rejected: dict[str, int] = {}
-        self.per_topic: dict[str, int] = {}
+        self._links: collections.deque = collections.deque()   # (receive ns, src, dst)
         self.arena: dict | None = None
         self._last_scene_t = -1e18
         self.summary_seen = False
@@ -96,14 +101,18 @@ class McapLog:
             ch = self.w.register_channel(name, "json", self._schema(schema_name, schema),
                                          {"run": self.run, "kind": kind})
             self._channels[(topic, kind)] = ch
+            self._names[ch] = name
         return ch
 
-    def _add(self, ch: int, topic: str, log_time: int, data: bytes, publish_time: int,
-             seq: int) -> None:
+    @property
+    def messages(self) -> int:
+        return self.census.messages
+
+    def _add(self, ch: int, log_time: int, data: bytes, publish_time: int, seq: int,
+             fields: dict | None = None) -> None:
         self.w.add_message(ch, log_time=log_time, data=data, publish_time=publish_time,
                            sequence=seq & 0xFFFFFFFF)
-        self.messages += 1
-        self.per_topic[topic] = self.per_topic.get(topic, 0) + 1
+        self.census.add(self._names[ch], log_time, len(data), fields, seq & 0xFFFFFFFF)
 
     # -- one bus message
     def write(self, t_ns: int, key: str, data: bytes) -> None:
@@ -120,27 +129,22 @@ class McapLog:
             else:
                 cls, f = structural_decode(data)
             if ident is not None:
-                if topic == "/radio/rx":
-                    extra = {"receiver": ident}
-                elif "id" not in cls.SPEC:
+                if "id" not in cls.SPEC:
                     extra = {"agent": ident}
                 elif f.get("id") != ident:
                     extra = {"key_id": ident}       # says another id than its key
             payload = fields_json(cls, f, extra)
         except (CodecError, ValueError) as e:
             reason = e.reason if isinstance(e, CodecError) else "nonfinite"
-            self.rejected[reason] = self.rejected.get(reason, 0) + 1
             ch = self._channel(RAW_TOPIC, "raw", "swarm.Raw", RAW_SCHEMA)
-            raw = json.dumps({"key": rest, "reason": reason,
-                              "detail": getattr(e, "detail", str(e))[:200],
-                              "data": base64.b64encode(data).decode()}).encode()
-            self._add(ch, RAW_TOPIC, t_ns, raw, t_ns, 0)
+            raw = {"key": rest, "reason": reason, "detail": getattr(e, "detail", str(e))[:200],
+                   "data": base64.b64encode(data).decode()}
+            self._add(ch, t_ns, json.dumps(raw).encode(), t_ns, 0, raw)
             return
         ch = self._channels.get((topic, cls.KIND))
         if ch is None:
-            spec = {"receiver": {"type": "integer"}} if topic == "/radio/rx" else (
-                {"agent": {"type": "integer"}} if ident is not None and "id" not in cls.SPEC
-                else {"key_id": {"type": "integer"}} if ident is not None else None)
+            spec = ({"agent": {"type": "integer"}} if ident is not None and "id" not in cls.SPEC
+                    else {"key_id": {"type": "integer"}} if ident is not None else None)
             ch = self._channel(topic, cls.KIND, f"swarm.{cls.__name__}", json_schema(cls, spec))
         sent_t = f.get("t", f.get("now"))
         try:
@@ -148,11 +152,10 @@ class McapLog:
             seq = int(f.get("seq") or 0)
         except (TypeError, ValueError, OverflowError):
             pub_ns, seq = t_ns, 0
-        self._add(ch, topic, t_ns, payload, pub_ns, seq)
-        if seq and topic in SEQ_STREAMS:
-            sender = f.get("id") if SEQ_STREAMS[topic] else None
-            self.gaps.observe(topic, sender, seq, topic not in NOT_FROM_ONE)
-        if cls is Truth or cls is ArenaInfo or cls is Summary:
+        self._add(ch, t_ns, payload, pub_ns, seq, f)
+        if cls is RadioLog:
+            self._take_links(t_ns, f)
+        elif cls is Truth or cls is ArenaInfo or cls is Summary:
             try:
                 self._special(t_ns, cls(**f))
             except Exception as e:       # odd values in a well-formed message: keep going
@@ -173,21 +176,32 @@ class McapLog:
             self.summary_seen = True
             self.w.add_metadata("summary", {"json": json.dumps(msg.data)})
 
+    def _take_links(self, t_ns: int, f: dict) -> None:
+        """Keep who-heard-whom of the broker's recent log for the scene's radio links."""
+        src, dst = f.get("src"), f.get("dst")
+        if isinstance(src, list) and isinstance(dst, list) and len(src) == len(dst):
+            self._links.append((t_ns, src, dst))
+        while self._links and self._links[0][0] < t_ns - int(LINKS_S * 1e9):
+            self._links.popleft()
+
     def _scene(self, t_ns: int, truth: Truth) -> None:
         if truth.sim_t - self._last_scene_t < SCENE_EVERY - 1e-9:
             return
         self._last_scene_t = truth.sim_t
+        links = scene_mod.heard_pairs([s for _, s, _ in self._links],
+                                      [d for _, _, d in self._links])
         upd = scene_mod.scene_update(truth.t, {"ids": truth.ids, "x": truth.x, "y": truth.y,
-                                               "vx": truth.vx, "vy": truth.vy}, self.arena)
+                                               "vx": truth.vx, "vy": truth.vy}, self.arena,
+                                     links=links)
         ch = self._channel(SCENE_TOPIC, "scene", scene_mod.SCHEMA_NAME, scene_mod.SCHEMA)
-        self._add(ch, SCENE_TOPIC, t_ns, json.dumps(upd, separators=(",", ":")).encode(),
+        self._add(ch, t_ns, json.dumps(upd, separators=(",", ":")).encode(),
                   int(truth.t * 1e9), truth.seq)
 
     def liveliness(self, t_ns: int, key: str, up: bool) -> None:
         topic, ident, rest = family(key, self.prefix)
         ch = self._channel(ALIVE_TOPIC, "alive", "swarm.Alive", ALIVE_SCHEMA)
-        payload = json.dumps({"key": rest, "agent": ident, "event": "up" if up else "down"})
-        self._add(ch, ALIVE_TOPIC, t_ns, payload.encode(), t_ns, 0)
+        d = {"key": rest, "agent": ident, "event": "up" if up else "down"}
+        self._add(ch, t_ns, json.dumps(d).encode(), t_ns, 0, d)
 
     def maybe_flush(self, force: bool = False) -> bool:
         now = time.monotonic()
@@ -198,15 +212,16 @@ class McapLog:
         return False
 
     def account(self, lost: int) -> dict:
-        return {"path": str(self.path), "messages": self.messages, "bytes": self.bytes_in,
-                "gaps": self.gaps.total_gaps, "lost": lost,
-                "rejected": sum(self.rejected.values()), "rejected_by_reason": dict(self.rejected),
-                "streams": self.gaps.by_stream(), "topics": dict(self.per_topic)}
+        """The census so far (the final one once ``finish`` closed it) with our own losses."""
+        acc = self.census.as_dict()
+        acc.update(path=str(self.path), bytes=self.bytes_in, lost=lost)
+        return acc
 
     def finish(self, lost: int, extra: dict | None = None) -> dict:
+        self.census.close()
         acc = self.account(lost)
         meta = {k: (v if isinstance(v, str) else json.dumps(v)) for k, v in acc.items()}
-        meta["per_sender"] = json.dumps(self.gaps.per_sender())
+        meta["per_sender"] = json.dumps(self.census.gaps.per_sender())
         meta["ended"] = f"{time.time():.6f}"
         for k, v in (extra or {}).items():
             meta[k] = v if isinstance(v, str) else json.dumps(v)
@@ -239,24 +254,32 @@ class Recorder:
         self._account: dict = {}
         self._final: dict | None = None
 
-    def _receiver(self, sub) -> None:
-        """Stamp and queue every sample from the Zenoh FIFO (its own thread, never blocks)."""
+    def _receiver(self, subs) -> None:
+        """Stamp and queue every sample from the Zenoh FIFOs (its own thread, never blocks),
+        at most ``RECEIVE_BATCH`` from one before the next, so receive order holds across
+        key families within a pass."""
         q, stop = self.q, self._rx_stop
-        try_recv, now = sub.try_recv, time.time_ns
+        recvs, now = [s.try_recv for s in subs], time.time_ns
         nap = 0.00025
         while True:
-            sample = try_recv()
-            if sample is None:
-                if stop.is_set():
-                    return
-                time.sleep(nap)
-                nap = min(0.002, nap * 2)      # idle: fewer wake-ups; busy: ~0.25 ms
+            got = 0
+            for try_recv in recvs:
+                for _ in range(RECEIVE_BATCH):
+                    sample = try_recv()
+                    if sample is None:
+                        break
+                    got += 1
+                    if len(q) >= MAX_QUEUE:
+                        self.lost += 1
+                        continue
+                    q.append((now(), str(sample.key_expr), sample.payload.to_bytes()))
+            if got:
+                nap = 0.00025
                 continue
-            nap = 0.00025
-            if len(q) >= MAX_QUEUE:
-                self.lost += 1
-                continue
-            q.append((now(), str(sample.key_expr), sample.payload.to_bytes()))
+            if stop.is_set():
+                return
+            time.sleep(nap)
+            nap = min(0.002, nap * 2)          # idle: fewer wake-ups; busy: ~0.25 ms
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self.q.append((time.time_ns(), str(sample.key_expr),
@@ -296,18 +319,19 @@ class Recorder:
         writer = threading.Thread(target=self._writer, args=(mlog,), name="mcap-writer",
                                   daemon=True)
         writer.start()
-        sub = session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(FIFO))
-        receiver = threading.Thread(target=self._receiver, args=(sub,), name="zenoh-receiver",
+        subs = [session.declare_subscriber(k, zenoh.handlers.FifoChannel(FIFO))
+                for k in keys.recorded]
+        receiver = threading.Thread(target=self._receiver, args=(subs,), name="zenoh-receiver",
                                     daemon=True)
         receiver.start()
-        alive = session.liveliness().declare_subscriber(keys.alive("*"), self._on_alive,
-                                                        history=True)
+        alive = [session.liveliness().declare_subscriber(k, self._on_alive, history=True)
+                 for k in keys.recorded_tokens]
         pub = session.declare_publisher(keys.recorder_stats)
         self._account = {"messages": 0, "bytes": 0, "gaps": 0, "rejected": 0, "streams": {},
                          "rejected_by_reason": {}}   # (the writer thread owns mlog)
         self._publish(pub, 0, final=False)      # "subscribed": the world waits for its path
         token = session.liveliness().declare_token(keys.recorder_alive)
-        log.info("recording %s to %s", keys.all, self.path)
+        log.info("recording %s to %s", ", ".join(keys.recorded), self.path)
         seq = 0
         t_end = time.monotonic() + duration if duration else None
         try:
@@ -321,7 +345,7 @@ class Recorder:
             token.undeclare()
             self._rx_stop.set()             # the receiver empties the FIFO, then ends
             receiver.join()
-            undeclare_quietly((sub, alive))
+            undeclare_quietly((*subs, *alive))
             self._drain.set()
             writer.join()
             seq += 1

@@ -3,9 +3,12 @@ the recorded run, tick by tick, and compare what it decides with what was record
 
 Every recorded ``Cmd`` says what its decision was based on: ``t`` (the tick's clock),
 ``obs_seq`` (the sensor reading) and ``rx_n`` (radio packets taken from the inbox so far).
-So decision k is replayed as one ``ReplayStep``: clock = that ``t``, the Obs with
-``obs_seq`` if it is new, the radio packets ``rx[rx_n(k-1):rx_n(k)]`` of the recorded
-``radio/rx/I`` stream (in order), the missions recorded since the previous decision, and
+Agent I's radio input is rebuilt from the recording (``recorder/radio.py``: its batches from
+the broker's ``radio/log``, their packets from ``radio/tx``). So decision k is replayed as
+one ``ReplayStep``: clock = that ``t``, the Obs with ``obs_seq`` if it is new, the rebuilt
+batches that bring the packets taken to ``rx_n(k)`` (an agent takes whole batches, so each
+decision's count falls on a batch boundary; where it does not, a batch is missing on one
+side and the step says so), the missions recorded since the previous decision, and
 ``status`` when the agent also reported in that tick. A fresh ``python -m agent --lockstep``
 (same id, run, seed, rate and recorded agent flags, on a private router of ours) answers each
 step with its Cmd and Heartbeat bytes; they must equal the recorded ones field by field
@@ -29,6 +32,7 @@ from mesh.keys import Keys
 from mesh.messages import Cmd, Heartbeat, ReplayOut, ReplayStep
 from mesh.transport import Transport
 from recorder.logfile import Log, LogError
+from recorder.radio import RadioRebuild
 from recorder.wire import from_json, to_wire
 
 HB_IGNORE = ("t",)          # wall clock of the sender
@@ -45,24 +49,25 @@ def load_inputs(path: str, agent: int) -> dict:
     log = Log(path)
     missions: list[tuple[int, bytes]] = []
     obs: dict[int, bytes] = {}
-    rx: list[bytes] = []
+    radio = RadioRebuild(receivers={agent})
+    batches = []
     cmds: list[dict] = []
     txs: dict[int, dict] = {}
     status_t: set[float] = set()
     config = None
-    want = {"/agent/mission", "/agent/obs", "/radio/rx", "/agent/cmd", "/radio/tx",
+    want = {"/agent/mission", "/agent/obs", "/radio/log", "/agent/cmd", "/radio/tx",
             "/agent/status", "/world/arena"}
     for e in log.messages(want):
         t = e.topic
-        if t == "/radio/rx":
-            d = json.loads(e.data)
-            if d.get("receiver") == agent:
-                rx.append(to_wire(from_json(e.data)))
+        if t == "/radio/log":
+            batches += radio.log(e.log_time, json.loads(e.data))
             continue
         if t == "/world/arena":
             if config is None:
                 config = json.loads(e.data).get("config") or {}
             continue
+        if t == "/radio/tx":
+            batches += radio.tx(e.log_time, e.data)
         d = json.loads(e.data)
         if d.get("id") != agent:
             continue
@@ -77,24 +82,43 @@ def load_inputs(path: str, agent: int) -> dict:
             txs[d["seq"]] = d
         elif t == "/agent/status":
             status_t.add(d["t"])
+    batches += radio.finish()
     if not cmds:
         raise LogError(f"{path}: agent {agent} made no recorded decision (no /agent/cmd with "
                        f"id {agent}); agents in this file: see `python -m recorder info`")
     cmds.sort(key=lambda c: c["seq"])
+    batches.sort(key=lambda b: (b.instance, b.seq))
     run = (log.metadata.get("recorder") or {}).get("run") or \
         ((config or {}).get("run") or {}).get("run")
-    return {"missions": missions, "obs": obs, "rx": rx, "cmds": cmds, "txs": txs,
+    return {"missions": missions, "obs": obs, "batches": batches, "cmds": cmds, "txs": txs,
             "status_t": status_t, "config": config or {}, "run": run,
-            "complete": log.complete and not log.problem}
+            "log_gaps": radio.log_gaps, "complete": log.complete and not log.problem}
+
+
+def _batch_notes(b, prev) -> list[str]:
+    """What is known to be wrong with one rebuilt batch (and the gap before it)."""
+    notes = []
+    if prev is not None and b.instance == prev.instance and b.seq > prev.seq + 1:
+        notes.append(f"radio batches {prev.seq + 1}..{b.seq - 1} to agent {b.to} are in no "
+                     f"recorded radio/log message")
+    if b.missing:
+        notes.append(f"radio batch {b.seq}: packets {b.missing[:5]} (sender, seq) are not in "
+                     f"the recorded radio/tx")
+    if b.uncertain:
+        notes.append(f"radio batch {b.seq} is next to a missing radio/log message: it may "
+                     f"lack packets")
+    return notes
 
 
 def build_steps(inp: dict, max_steps: int | None = None) -> list[dict]:
     """One step per recorded decision: the ReplayStep and what it should produce."""
     steps = []
-    prev_obs, prev_rx = None, 0
+    prev_obs = None
     mi = 0
     missions = inp["missions"]
-    rx = inp["rx"]
+    batches = inp["batches"]
+    bi, taken = 0, 0                # batches fed so far, and their packets
+    off = False                     # the packet counts disagree (said once)
     for k, c in enumerate(inp["cmds"]):
         if max_steps is not None and k >= max_steps:
             break
@@ -113,16 +137,31 @@ def build_steps(inp: dict, max_steps: int | None = None) -> list[dict]:
             mi += 1
         if not steps and mission is None and missions:
             mission, mi = missions[0][1], 1
-        lo, hi = prev_rx, c["rx_n"]
-        if hi > len(rx):
-            missing.append(f"radio packets {len(rx)}..{hi} are not in the recording "
-                           f"({hi - len(rx)} missing)")
-        pkts = rx[lo:min(hi, len(rx))]
-        step = ReplayStep(seq=k + 1, now=c["t"], obs=obs, mission=mission, rx=pkts,
+        rx = []
+        while bi < len(batches) and taken + batches[bi].packets <= c["rx_n"]:
+            b = batches[bi]
+            missing += _batch_notes(b, batches[bi - 1] if bi else None)
+            data = b.data()
+            if data is not None:
+                rx.append(data)
+            taken += b.packets
+            bi += 1
+        if taken != c["rx_n"] and not off:
+            off = True              # said once, where the counts part
+            nxt = batches[bi].packets if bi < len(batches) else None
+            missing.append(f"the agent had taken {c['rx_n']} radio packets by this decision; "
+                           f"the rebuilt batches give {taken}" +
+                           (f" (the next has {nxt})" if nxt is not None else
+                            " (no more in the log)") +
+                           ": a batch it got is not in the log, or one in the log never "
+                           "reached it")
+        elif taken == c["rx_n"]:
+            off = False
+        step = ReplayStep(seq=k + 1, now=c["t"], obs=obs, mission=mission, rx=rx,
                           status=int(c["t"] in inp["status_t"]))
         expect_tx = inp["txs"].get(c["seq"])
         steps.append({"step": step, "cmd": c, "tx": expect_tx, "missing": missing})
-        prev_obs, prev_rx = c["obs_seq"], hi
+        prev_obs = c["obs_seq"]
     return steps
 
 
@@ -198,7 +237,7 @@ def replay_agent(path: str, agent: int, max_steps: int | None = None,
                 st = s["step"]
                 first = {"step": st.seq, "cmd_seq": s["cmd"]["seq"], "t": st.now, **bad,
                          "inputs": {"obs_seq": s["cmd"]["obs_seq"] if st.obs else None,
-                                    "rx_packets": len(st.rx), "mission": st.mission is not None,
+                                    "rx_batches": len(st.rx), "mission": st.mission is not None,
                                     "status": bool(st.status)},
                          "missing_inputs": s["missing"]}
                 break

@@ -1,5 +1,6 @@
 """A Foxglove 3-D scene from the arena and the world's truth: walls, obstacles, agents with
-their headings, and the radio links of the disc graph.
+their headings, and the radio links that actually carried packets lately (from the broker's
+delivery log: losses, partitions and range show as missing links).
 
 Written as ``foxglove.SceneUpdate`` (JSON encoding with Foxglove's JSON Schema), so opening
 the recording in Foxglove's 3D panel shows the arena directly. Pure: dicts in, dict out.
@@ -12,13 +13,11 @@ import math
 
 import numpy as np
 
-from mesh.metrics import disc_pairs
-
 FRAME = "arena"
 WALL = {"r": 0.8, "g": 0.8, "b": 0.8, "a": 1.0}
 OBSTACLE = {"r": 0.55, "g": 0.45, "b": 0.35, "a": 1.0}
 AGENT = {"r": 0.2, "g": 0.6, "b": 1.0, "a": 1.0}
-LINK = {"r": 0.3, "g": 0.9, "b": 0.4, "a": 0.5}
+LINK = {"r": 0.1, "g": 1.0, "b": 0.3, "a": 0.9}
 IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 
 
@@ -47,9 +46,23 @@ def _entity(eid: str, t: float, **prims) -> dict:
     return e
 
 
+def heard_pairs(srcs: list[list[int]], dsts: list[list[int]]) -> list[tuple[int, int]]:
+    """Agent id pairs (a < b) that exchanged at least one packet, either way, in these
+    radio-log columns (one list per log message)."""
+    if not srcs:
+        return []
+    s = np.concatenate([np.asarray(x, dtype=np.int64) for x in srcs]) if srcs else np.zeros(0)
+    d = np.concatenate([np.asarray(x, dtype=np.int64) for x in dsts]) if dsts else np.zeros(0)
+    if not len(s) or len(s) != len(d):
+        return []
+    pairs = np.unique(np.column_stack([np.minimum(s, d), np.maximum(s, d)]), axis=0)
+    return [(int(a), int(b)) for a, b in pairs if a != b]
+
+
 def scene_update(t: float, truth: dict, arena: dict | None, radius: float = 0.25,
-                 radio_range: float | None = None) -> dict:
-    """One SceneUpdate: the arena entity (if known) and the agents at this truth instant."""
+                 links: list[tuple[int, int]] | None = None) -> dict:
+    """One SceneUpdate: the arena entity (if known), the agents at this truth instant, and a
+    line for each pair of agent ids in ``links`` that are both in the truth."""
     entities = []
     if arena is not None:
         w, h = arena["size"]
@@ -57,7 +70,6 @@ def scene_update(t: float, truth: dict, arena: dict | None, radius: float = 0.25
         lines += [_line(poly, OBSTACLE, 0.12) for poly in arena.get("obstacles", [])]
         entities.append(_entity("arena", t, lines=lines))
         radius = arena.get("radius", radius)
-        radio_range = arena.get("radio_range", radio_range)
     xs, ys, vxs, vys = truth["x"], truth["y"], truth["vx"], truth["vy"]
     spheres, arrows, texts = [], [], []
     for i, x, y, vx, vy in zip(truth["ids"], xs, ys, vxs, vys):
@@ -70,13 +82,14 @@ def scene_update(t: float, truth: dict, arena: dict | None, radius: float = 0.25
                       "scale_invariant": True, "color": {"r": 1, "g": 1, "b": 1, "a": 1},
                       "text": str(i)})
     lines = []
-    if radio_range and len(xs) > 1:
-        pos = np.column_stack([xs, ys])
-        pts = []
-        for a, b in sorted(disc_pairs(pos, radio_range)):
-            pts += [(xs[a], ys[a]), (xs[b], ys[b])]
-        if pts:
-            lines.append(_line(pts, LINK, 0.03, kind=2))
+    at = {i: k for k, i in enumerate(truth["ids"])}
+    pts = []
+    for a, b in links or ():
+        ka, kb = at.get(a), at.get(b)
+        if ka is not None and kb is not None:
+            pts += [(xs[ka], ys[ka]), (xs[kb], ys[kb])]
+    if pts:
+        lines.append(_line(pts, LINK, 0.05, kind=2))
     entities.append(_entity("agents", t, spheres=spheres, arrows=arrows, texts=texts,
                             lines=lines))
     return {"deletions": [], "entities": entities}

@@ -27,14 +27,34 @@ RAW_TOPIC = "/raw"          # undecodable messages, kept byte for byte
 ALIVE_TOPIC = "/alive"      # liveliness changes (agent up / down)
 SCENE_TOPIC = "/scene"      # foxglove.SceneUpdate built from truth + arena
 
-# fields whose sequence numbers count one stream per sender (gap accounting): family -> how
-# the sender is named. radio/rx is not here: its gaps are the radio's losses, not ours.
+# channels whose ``seq`` counts one sender's messages (gap accounting): topic -> the field
+# that names the sender (None: the one process that publishes it). A gap in /radio/log is a
+# set of deliveries nobody can tell any more; /radio/rx is never recorded (Keys.unrecorded).
 SEQ_STREAMS = {"/radio/tx": "id", "/agent/cmd": "id", "/agent/status": "id",
-               "/agent/obs": "id", "/world/truth": None}
+               "/agent/obs": "id", "/world/truth": None, "/radio/log": None,
+               "/radio/stats": None}
 # Obs carry the world's tick number, not a count of the agent's own readings: an agent that
 # joins late starts above 1 (no gap), and one that was down for a while jumps (counted as a
 # gap, though nothing was lost: read obs gaps next to the liveliness changes).
 NOT_FROM_ONE = {"/agent/obs"}
+# the faults process numbers its control requests and its fault events in one sequence
+FAULTS_STREAM = "/faults"
+
+
+def seq_stream(topic: str, fields: dict) -> tuple[str, object, bool] | None:
+    """``(stream, sender, numbered from 1)`` of a message whose ``seq`` counts its sender's
+    messages, or None when it does not."""
+    rule = SEQ_STREAMS.get(topic, "")
+    if rule != "":
+        return topic, (fields.get(rule) if rule else None), topic not in NOT_FROM_ONE
+    if topic == "/faults/event":
+        return FAULTS_STREAM, "faults", True
+    if topic.startswith("/control/"):
+        origin = fields.get("origin")
+        if origin == "faults":
+            return FAULTS_STREAM, "faults", True
+        return topic, origin if isinstance(origin, str) else None, True
+    return None
 
 
 def family(key: str, run_prefix: str) -> tuple[str, int | None, str]:
