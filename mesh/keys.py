@@ -38,7 +38,7 @@ class Keys:
         b = self.base
         return [self.obs("*"), self.mission("*"), self.cmd("*"), self.status("*"),
                 self.radio_tx("*"), self.radio_log, self.radio_stats, f"{b}/world/**",
-                f"{b}/faults/**", f"{b}/control/**", f"{b}/recorder/**"]
+                f"{b}/faults/**", f"{b}/control/**", self.recorder_stats]
 
     @property
     def recorded_tokens(self) -> list[str]:

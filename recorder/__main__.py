@@ -51,7 +51,8 @@ def _parser() -> argparse.ArgumentParser:
     pl.add_argument("file")
     pl.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
     pl.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
-                    help="only these channels (e.g. /world/truth /radio/tx)")
+                    help="only these channels (e.g. /world/truth /radio/tx; /radio/rx: "
+                         "the receivers' batches, rebuilt from /radio/tx and /radio/log)")
     pl.add_argument("--loop", action="store_true", help="start again at the end")
     pl.add_argument("--run", dest="new_run", default=None, metavar="NEW_ID",
                     help="publish under swarm/NEW_ID/ (default: the recorded run id)")
@@ -153,7 +154,9 @@ def _run(args) -> int:
         if args.json:
             print(json.dumps({"metrics": res["metrics"], "comparison": cmp,
                               "notes": res["notes"], "missing": res["missing"],
+                              "missing_total": res["missing_total"],
                               "recorder_missing": res["recorder_missing"],
+                              "recorder_lost": res["recorder_lost"],
                               "not_derived": res["not_derived"]}, indent=1))
         else:
             print_metrics(res, cmp)
@@ -176,7 +179,9 @@ def _run(args) -> int:
             transport = transport_from_args(args, role="client")
         rep = play(args.file, transport, rate=args.rate, topics=args.topics, loop=args.loop,
                    new_run=args.new_run, start_delay=args.start_delay)
-        print(f"played {rep['published']} messages in {rep['wall_s']:.2f} s")
+        print(f"played {rep['published']} messages in {rep['wall_s']:.2f} s"
+              + (f" ({rep['rx_not_rebuilt']} radio batches not rebuilt: packets missing)"
+                 if rep["rx_not_rebuilt"] else ""))
         return 0
     if args.verb == "render":
         from recorder.render import render

@@ -47,6 +47,7 @@ class Census:
         self._radio_final_seen = False
         self.rate: float | None = None
         self.summary: dict | None = None
+        self._away: set[int] = set()        # agents whose liveliness went down since
 
     def add(self, topic: str, log_time: int, nbytes: int, fields: dict | None = None,
             seq: int = 0) -> None:
@@ -71,7 +72,11 @@ class Census:
             st = seq_stream(topic, fields or {})
             if st is not None:
                 stream, sender, from_one = st
-                self.gaps.observe(stream, sender, seq, from_one)
+                if topic == "/agent/obs" and sender in self._away:
+                    self._away.discard(sender)      # the world sends no readings to an
+                    self.gaps.resume(stream, sender, seq)   # agent it does not see alive
+                else:
+                    self.gaps.observe(stream, sender, seq, from_one)
                 if isinstance(sender, int) and not isinstance(sender, bool):
                     self.agents.add(sender)
         if fields is None:
@@ -82,6 +87,8 @@ class Census:
                 self.liveliness[ev] += 1
             if isinstance(fields.get("agent"), int):
                 self.agents.add(fields["agent"])
+                if ev == "down":
+                    self._away.add(fields["agent"])
         elif topic == FAULT_TOPIC:
             self.fault_count += 1
             if len(self.faults) < MAX_FAULTS:

@@ -4,13 +4,16 @@ The mcap package's ``add_message`` builds a ``Message`` object and writes it fie
 through small helpers: about half of the recorder's time per message. This subclass does the
 same bookkeeping (statistics, the chunk's message index and time range, chunk rollover) and
 appends the record's bytes in one go, so the file is byte for byte what the stock writer
-makes (``tests/test_recorder.py`` checks that). It reaches into the writer's private state;
-if a future mcap release renames it, ``FAST`` is False and the stock method is used.
+makes (``tests/test_recorder.py`` checks that). It reaches into the writer's private state,
+so it is used only with the mcap releases it was checked against (``TESTED``, the range
+pyproject pins); with any other release, or if the private names are gone, ``fast`` is False
+and the stock method writes.
 """
 
 from __future__ import annotations
 
 import struct
+from importlib.metadata import PackageNotFoundError, version
 
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
@@ -19,13 +22,22 @@ from mcap.writer import Writer
 _HEAD = struct.Struct("<BQHIQQ")    # opcode, record length, channel, sequence, log, publish
 _PRIVATE = ("_Writer__statistics", "_Writer__chunk_builder", "_Writer__chunk_size",
             "_Writer__finalize_chunk")
+TESTED = ("1.5.", "1.6.")           # mcap releases the byte-for-byte test passed on
+
+
+def tested_mcap() -> bool:
+    try:
+        return version("mcap").startswith(TESTED)
+    except PackageNotFoundError:
+        return False
 
 
 class FastWriter(Writer):
     def start(self, *a, **kw):
         super().start(*a, **kw)
         cb = getattr(self, "_Writer__chunk_builder", None)
-        self.fast = (all(hasattr(self, n) for n in _PRIVATE) and cb is not None
+        self.fast = (tested_mcap() and all(hasattr(self, n) for n in _PRIVATE)
+                     and cb is not None
                      and hasattr(getattr(cb, "record_writer", None), "_buffer"))
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,

@@ -69,6 +69,17 @@ class GapTracker:
             s.reordered += 1
         return 0
 
+    def resume(self, stream: str, sender, seq: int) -> None:
+        """Take ``seq`` as the start of a new stretch of a stream whose sender was away
+        (nothing was sent to it meanwhile, so nothing between is missing)."""
+        s = self.streams.get((stream, sender))
+        if s is None:
+            self.streams[(stream, sender)] = StreamCount(first=seq, last=seq, received=1)
+            return
+        s.received += 1
+        s.last = seq
+        s.holes.clear()
+
     def close(self, stream: str, sender, last_sent: int) -> int:
         """The sender says its last message was ``last_sent``: count what never came after
         the last one we saw (once; returns that tail)."""

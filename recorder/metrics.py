@@ -87,6 +87,7 @@ class Loaded:
     faults: list = field(default_factory=list)      # fault events before the summary
     summary: dict | None = None
     problem: str | None = None
+    account: dict | None = None                 # the recorder's own final account
 
 
 def load(path: str) -> Loaded:
@@ -131,6 +132,9 @@ def load(path: str) -> Loaded:
             r.alive_at_summary = dict(r.alive)
             r.alive_events_at_summary = r.alive_events
     r.census.close()
+    rec = log.metadata.get("recording")
+    if rec:
+        r.account = {k: _json(rec.get(k)) for k in ("gaps", "lost", "streams")}
     if log.problem or not log.complete:
         r.problem = log.status_line()
     return r
@@ -502,6 +506,13 @@ def _liars_at(liars, t: float) -> dict[int, str]:
     return bad
 
 
+def _json(v):
+    try:
+        return json.loads(v) if isinstance(v, str) else v
+    except ValueError:
+        return v
+
+
 def _count(x) -> int:
     return x if isinstance(x, int) and not isinstance(x, bool) and 0 <= x < 10**9 else 0
 
@@ -540,7 +551,9 @@ def metrics_from_log(path: str) -> dict:
     return {"metrics": m, "summary": r.summary, "notes": notes, "missing": missing,
             "deps": {k: sorted(v) for k, v in c.deps.items()}, "rules": c.rules,
             "truth_messages": len(r.truth), "not_derived": NOT_DERIVED,
-            "recorder_missing": r.census.gaps.total_gaps}
+            "missing_total": r.census.gaps.total_gaps,
+            "recorder_missing": (r.account or {}).get("gaps"),
+            "recorder_lost": (r.account or {}).get("lost")}
 
 
 # ------------------------------------------------------------------ comparison
@@ -634,7 +647,11 @@ def print_metrics(res: dict, cmp: list[dict] | None, out=sys.stdout) -> None:
     w(f"{len(cmp) - len(bad)}/{len(cmp)} metrics match the live summary"
       + (f"; {len(explained)} of the {len(bad)} that differ depend on missing messages"
          if bad else "") + "\n")
-    w(f"messages missing by the recorder's own account: {res.get('recorder_missing')}\n")
+    acc = res.get("recorder_missing")
+    w(f"messages missing by sequence number: {res.get('missing_total')} counted here, "
+      + (f"{acc} in the recorder's own account (lost by the recorder itself: "
+         f"{res.get('recorder_lost')})" if acc is not None else
+         "no account from the recorder (it did not finish the file)") + "\n")
     w("not re-derived from the recording:\n")
     for k, why in res.get("not_derived", {}).items():
         w(f"  {k}: {why}\n")

@@ -3,15 +3,27 @@
 Every recorded message is put again on its original key (under ``swarm/NEW_ID/`` if asked)
 at its original receive time, scaled by ``rate``, re-encoded exactly as the mesh codec wrote
 it (``wire.to_wire``); messages the codec had rejected are put back byte for byte from the
-raw channel, and liveliness changes become liveliness tokens again. Live tools and other
-processes cannot tell it from the run. Publishers use ``CongestionControl.BLOCK``: a player
-may be late under load, but it never drops. The recorder's own channels (``/scene``,
-``/recorder/stats``) are not played.
+raw channel, and liveliness changes become liveliness tokens again. Publishers use
+``CongestionControl.BLOCK``: a player may be late under load, but it never drops. The
+recorder's own channels (``/scene``, ``/recorder/stats``) are not played.
+
+The radio: ``radio/tx``, ``radio/log`` and ``radio/stats`` are played as recorded, and the
+per-receiver batches on ``radio/rx/<j>``, which the recorder does not keep, are rebuilt from
+the broadcasts and the broker's log (``recorder/radio.py``) and played at the moment each
+was due, so a listener on ``radio/rx/<j>`` hears what receiver j heard (every field but the
+broker's flush stamp ``t``, which is that estimate). Rebuilding, rather than letting a live
+broker route the played broadcasts again, keeps the recorded deliveries: a second broker
+would draw its own losses against its own clock. So play onto a bus with no broker of the
+same run id (``--run NEW_ID``), as for every other topic. ``--topics /radio/rx`` plays only
+the rebuilt batches; a batch whose packets are not all in the recording is not played
+(counted in ``rx_not_rebuilt``).
 """
 
 from __future__ import annotations
 
 import base64
+import heapq
+import itertools
 import json
 import logging
 import time
@@ -20,19 +32,22 @@ import zenoh
 
 from mesh.keys import Keys
 from recorder.logfile import Log, LogError
+from recorder.radio import RadioRebuild
 from recorder.wire import ALIVE_TOPIC, RAW_TOPIC, SCENE_TOPIC, from_json, to_wire
 
 log = logging.getLogger("recorder.play")
 SKIP = {SCENE_TOPIC, "/recorder/stats"}
+RX_TOPIC = "/radio/rx"          # not recorded: rebuilt from /radio/tx and /radio/log
+LOOKAHEAD_NS = 1_000_000_000    # rebuilt batches are due up to ~0.1 s before their log entry
 
 
 def key_for(topic: str, d: dict) -> str | None:
     """The bus key (after ``swarm/<run>/``) a recorded message came from.
 
     ``family`` took the first numeric chunk out of the key: it is the agent id of
-    ``agent/<i>/...``, the last chunk of ``radio/tx|rx/<i>`` and ``alive/<i>``."""
+    ``agent/<i>/...``, the last chunk of ``radio/tx/<i>`` and ``alive/<i>``."""
     parts = [p for p in topic.split("/") if p]
-    ident = d.get("key_id", d.get("receiver", d.get("agent", d.get("id"))))
+    ident = d.get("key_id", d.get("agent", d.get("id")))
     if not parts:
         return None
     if parts[0] == "agent" and ident is not None:
@@ -52,25 +67,55 @@ def _match(topic: str, wanted: list[str] | None) -> bool:
     return False
 
 
-def messages(path: str, topics: list[str] | None = None):
-    """``(log_time ns, key after the run prefix, bytes | ("alive", up))`` in file order."""
+def messages(path: str, topics: list[str] | None = None, stats: dict | None = None):
+    """``(log_time ns, key after the run prefix, bytes | ("alive", up))`` in time order,
+    the rebuilt radio batches among them."""
     lg = Log(path)
-    for e in lg.messages():
-        if e.topic in SKIP or not _match(e.topic, topics):
-            continue
-        if e.topic == RAW_TOPIC:
-            d = json.loads(e.data)
-            yield e.log_time, d["key"].strip("/"), base64.b64decode(d["data"])
-        elif e.topic == ALIVE_TOPIC:
-            d = json.loads(e.data)
-            yield e.log_time, d["key"].strip("/"), ("alive", d["event"] == "up")
-        else:
-            d = from_json(e.data)
-            key = key_for(e.topic, d)
-            data = to_wire(d)
-            if key is None or data is None:
+    radio = RadioRebuild() if _match(RX_TOPIC, topics) else None
+    heap: list = []
+    order = itertools.count()
+    stats = stats if stats is not None else {}
+    stats.setdefault("rx_not_rebuilt", 0)
+
+    def push_batches(batches):
+        for b in batches:
+            data = b.data()
+            if data is None:
+                stats["rx_not_rebuilt"] += 1
                 continue
-            yield e.log_time, key, data
+            heapq.heappush(heap, (int(b.due * 1e9), next(order), f"radio/rx/{b.to}", data))
+    for e in lg.messages():
+        if radio is not None and e.topic == "/radio/tx":
+            push_batches(radio.tx(e.log_time, e.data))
+        elif radio is not None and e.topic == "/radio/log":
+            push_batches(radio.log(e.log_time, json.loads(e.data)))
+        item = _item(e) if e.topic not in SKIP and _match(e.topic, topics) else None
+        if item is not None:
+            heapq.heappush(heap, (e.log_time, next(order), *item))
+        while heap and heap[0][0] <= e.log_time - LOOKAHEAD_NS:
+            t, _, key, data = heapq.heappop(heap)
+            yield t, key, data
+    if radio is not None:
+        push_batches(radio.finish())
+    while heap:
+        t, _, key, data = heapq.heappop(heap)
+        yield t, key, data
+
+
+def _item(e) -> tuple[str, object] | None:
+    """(key, bytes or ("alive", up)) of one recorded message."""
+    if e.topic == RAW_TOPIC:
+        d = json.loads(e.data)
+        return d["key"].strip("/"), base64.b64decode(d["data"])
+    if e.topic == ALIVE_TOPIC:
+        d = json.loads(e.data)
+        return d["key"].strip("/"), ("alive", d["event"] == "up")
+    d = from_json(e.data)
+    key = key_for(e.topic, d)
+    data = to_wire(d)
+    if key is None or data is None:
+        return None
+    return key, data
 
 
 def recorded_run(path: str) -> str:
@@ -92,13 +137,14 @@ def play(path: str, transport, rate: float = 1.0, topics: list[str] | None = Non
     tokens: dict[str, object] = {}
     published = 0
     late_ms: list[float] = []
+    stats: dict = {}
     time.sleep(start_delay)        # let subscribers' declarations reach us
     wall0 = time.monotonic()
     try:
         while True:
             t0 = None
             lap0 = time.monotonic()
-            for log_t, key, data in messages(path, topics):
+            for log_t, key, data in messages(path, topics, stats):
                 if t0 is None:
                     t0 = log_t
                 due = lap0 + (log_t - t0) / 1e9 / rate
@@ -138,4 +184,5 @@ def play(path: str, transport, rate: float = 1.0, topics: list[str] | None = Non
         session.close()
     late_ms.sort()
     return {"published": published, "wall_s": wall, "run": keys.run, "late": len(late_ms),
-            "late_p99_ms": late_ms[int(0.99 * (len(late_ms) - 1))] if late_ms else 0.0}
+            "late_p99_ms": late_ms[int(0.99 * (len(late_ms) - 1))] if late_ms else 0.0,
+            "rx_not_rebuilt": stats.get("rx_not_rebuilt", 0)}

@@ -152,7 +152,7 @@ class McapLog:
             seq = int(f.get("seq") or 0)
         except (TypeError, ValueError, OverflowError):
             pub_ns, seq = t_ns, 0
-        self._add(ch, t_ns, payload, pub_ns, seq, f)
+        self._add(ch, t_ns, payload, pub_ns, seq, {**f, **extra} if extra else f)
         if cls is RadioLog:
             self._take_links(t_ns, f)
         elif cls is Truth or cls is ArenaInfo or cls is Summary:

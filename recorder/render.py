@@ -1,7 +1,8 @@
 """``render FILE -o OUT.png [--gif OUT.gif]``: the picture of a run, from its recording alone.
 
 Left: the arena (walls, obstacles) with every agent's true trajectory, its start and its end
-pose with heading, and the radio links at the end. Right: the order parameter and the mean
+pose with heading, and the radio links that carried packets in the run's last half second
+(from the broker's delivery log). Right: the order parameter and the mean
 radio degree over sim time (from ``world/truth``, with the same ``mesh.metrics`` formulas the
 world uses), with injected faults marked. The GIF replays the positions with short trails.
 Matplotlib with the Agg backend: no display needed.
@@ -15,10 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from mesh.metrics import disc_pairs, mean_degree, order_parameter
+from mesh.metrics import mean_degree, order_parameter
 from recorder.logfile import Log
+from recorder.scene import heard_pairs
 
 MAX_FRAMES = 300
+LINKS_NS = 500_000_000       # the radio log's last half second draws the links
 
 
 def load_tracks(path: str) -> dict:
@@ -29,9 +32,14 @@ def load_tracks(path: str) -> dict:
     ids_seen: dict[int, int] = {}
     faults = []
     order, degree = [], []
-    for e in log.messages({"/world/truth", "/world/arena", "/faults/event"}):
+    links: list[tuple[int, list, list]] = []        # the radio log's last LINKS_NS
+    for e in log.messages({"/world/truth", "/world/arena", "/faults/event", "/radio/log"}):
         d = json.loads(e.data)
-        if e.topic == "/world/truth":
+        if e.topic == "/radio/log":
+            links.append((e.log_time, d.get("src") or [], d.get("dst") or []))
+            while links and links[0][0] < e.log_time - LINKS_NS:
+                links.pop(0)
+        elif e.topic == "/world/truth":
             times.append(d["sim_t"])
             rows.append(d)
             for i in d["ids"]:
@@ -60,7 +68,8 @@ def load_tracks(path: str) -> dict:
         wall_t[k] = d["t"]
     return {"log": log, "arena": arena, "t": np.asarray(times), "wall_t": wall_t, "ids": ids,
             "x": x, "y": y, "vx": vx, "vy": vy, "order": np.asarray(order),
-            "degree": np.asarray(degree), "faults": faults}
+            "degree": np.asarray(degree), "faults": faults,
+            "links": heard_pairs([x for _, x, _ in links], [y for _, _, y in links])}
 
 
 def _fault_times(tr: dict) -> list[tuple[float, str, str]]:
@@ -130,16 +139,17 @@ def render(path: str, out: str, gif: str | None = None, fps: float = 10.0) -> di
             ax.plot(tr["x"][f[0], k], tr["y"][f[0], k], "o", ms=3, color=colors[k], alpha=0.6)
     xe, ye, vxe, vye = (_last(tr[a]) for a in ("x", "y", "vx", "vy"))
     ok = np.isfinite(xe)
-    if arena is not None and ok.sum() > 1:
-        pos = np.column_stack([xe[ok], ye[ok]])
-        for a, b in disc_pairs(pos, arena["radio_range"]):
-            ax.plot(pos[[a, b], 0], pos[[a, b], 1], "-", color="#3cb44b", lw=0.6, alpha=0.45)
+    col = {i: k for k, i in enumerate(tr["ids"])}
+    for a, b in tr["links"]:
+        ka, kb = col.get(a), col.get(b)
+        if ka is not None and kb is not None and ok[ka] and ok[kb]:
+            ax.plot([xe[ka], xe[kb]], [ye[ka], ye[kb]], "-", color="#2ca02c", lw=1.1, alpha=0.8)
     sp = np.hypot(vxe, vye)
     sp[sp < 1e-9] = 1.0
     ax.quiver(xe[ok], ye[ok], (vxe / sp)[ok], (vye / sp)[ok], color=[c for c, o in
               zip(colors, ok) if o], angles="xy", scale_units="xy", scale=0.9, width=0.004)
-    ax.set_title(f"run {run}: {n} agents, {sc}, {t[-1]:.1f} s  (o start, arrow end heading)",
-                 fontsize=10)
+    ax.set_title(f"run {run}: {n} agents, {sc}, {t[-1]:.1f} s  (o start, arrow end heading, "
+                 f"green: radio links heard at the end)", fontsize=10)
 
     faults = _fault_times(tr)
     a1 = fig.add_subplot(gs[0, 1])

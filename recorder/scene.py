@@ -49,10 +49,10 @@ def _entity(eid: str, t: float, **prims) -> dict:
 def heard_pairs(srcs: list[list[int]], dsts: list[list[int]]) -> list[tuple[int, int]]:
     """Agent id pairs (a < b) that exchanged at least one packet, either way, in these
     radio-log columns (one list per log message)."""
-    if not srcs:
+    if not srcs or len(srcs) != len(dsts):
         return []
-    s = np.concatenate([np.asarray(x, dtype=np.int64) for x in srcs]) if srcs else np.zeros(0)
-    d = np.concatenate([np.asarray(x, dtype=np.int64) for x in dsts]) if dsts else np.zeros(0)
+    s = np.concatenate([np.asarray(x, dtype=np.int64) for x in srcs])
+    d = np.concatenate([np.asarray(x, dtype=np.int64) for x in dsts])
     if not len(s) or len(s) != len(d):
         return []
     pairs = np.unique(np.column_stack([np.minimum(s, d), np.maximum(s, d)]), axis=0)

@@ -34,8 +34,8 @@ SEQ_STREAMS = {"/radio/tx": "id", "/agent/cmd": "id", "/agent/status": "id",
                "/agent/obs": "id", "/world/truth": None, "/radio/log": None,
                "/radio/stats": None}
 # Obs carry the world's tick number, not a count of the agent's own readings: an agent that
-# joins late starts above 1 (no gap), and one that was down for a while jumps (counted as a
-# gap, though nothing was lost: read obs gaps next to the liveliness changes).
+# joins late starts above 1 (no gap), and one that was down for a while jumps (the census
+# starts a new stretch after its liveliness went down: nothing was sent to it meanwhile).
 NOT_FROM_ONE = {"/agent/obs"}
 # the faults process numbers its control requests and its fault events in one sequence
 FAULTS_STREAM = "/faults"
@@ -45,8 +45,9 @@ def seq_stream(topic: str, fields: dict) -> tuple[str, object, bool] | None:
     """``(stream, sender, numbered from 1)`` of a message whose ``seq`` counts its sender's
     messages, or None when it does not."""
     rule = SEQ_STREAMS.get(topic, "")
-    if rule != "":
-        return topic, (fields.get(rule) if rule else None), topic not in NOT_FROM_ONE
+    if rule != "":          # the publisher is the key's id where a message says another
+        sender = fields.get("key_id", fields.get(rule)) if rule else None
+        return topic, sender, topic not in NOT_FROM_ONE
     if topic == "/faults/event":
         return FAULTS_STREAM, "faults", True
     if topic.startswith("/control/"):
