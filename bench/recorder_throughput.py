@@ -7,9 +7,9 @@
    recorder took to drain its queue after the last put (its stats come once a second, so
    under ~1.5 s means it kept up), sustained msg/s (recorded / time from the first put to
    drained: a lower bound), file bytes per message, recorder CPU (cores).
-2. Real swarms: ``python -m world --agents N`` with its default recording; the recorder's
-   account from the summary, and its CPU share (of world + agents + recorder CPU seconds,
-   sampled from /proc).
+2. Real swarms: ``python -m world --agents N --scenario S`` (default flock) with its default
+   recording; the recorder's account from the summary, and its CPU share (of world + agents +
+   recorder CPU seconds, sampled from /proc).
 
     flock /tmp/swarm-heavy.lock python bench/recorder_throughput.py --rates 20000 50000 \\
         --swarms 12 48 --port 7620
@@ -150,14 +150,17 @@ def synthetic(rate: int, seconds: float, senders: int, procs: int, port: int,
 
 
 # ---------------------------------------------------------------- real swarm
-def swarm(n: int, duration: float, port: int, tmp: Path, keep: str | None = None) -> dict:
+def swarm(n: int, duration: float, port: int, tmp: Path, keep: str | None = None,
+          scenario: str = "flock") -> dict:
     run = f"recs{n}"
     summary = tmp / f"{run}.json"
     path = tmp / f"{run}.mcap"
     w = subprocess.Popen([sys.executable, "-m", "world", "--agents", str(n), "--duration",
-                          str(duration), "--listen", f"tcp/127.0.0.1:{port}", "--run", run,
+                          str(duration), "--scenario", scenario,
+                          "--listen", f"tcp/127.0.0.1:{port}", "--run", run,
                           "--record", str(path), "--summary", str(summary), "--no-progress"],
-                         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                         cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=open(tmp / f"{run}.err", "wb"))
     seen: dict[int, tuple[str, float]] = {}
     while w.poll() is None:
         for pid in [w.pid] + descendants(w.pid):
@@ -166,6 +169,9 @@ def swarm(n: int, duration: float, port: int, tmp: Path, keep: str | None = None
                 name = seen.get(pid, (None,))[0] or cmdline(pid)
                 seen[pid] = (name, c)
         time.sleep(0.5)
+    if not summary.exists():
+        err = (tmp / f"{run}.err").read_text(errors="replace")[-600:]
+        raise SystemExit(f"the {n}-agent world wrote no summary (exit {w.returncode}): {err}")
     s = json.load(open(summary))
     recs = [c for name, c in seen.values() if "recorder record" in name]
     total = sum(c for _, c in seen.values())
@@ -197,6 +203,8 @@ def main() -> int:
     p.add_argument("--procs", type=int, default=2, help="publisher processes")
     p.add_argument("--swarms", type=int, nargs="*", default=[12, 48])
     p.add_argument("--duration", type=float, default=15.0, help="sim s of each swarm run")
+    p.add_argument("--scenario", default="flock",
+                   help="scenario of the swarm runs (flock: a 40 x 40 m arena fits 48 agents)")
     p.add_argument("--port", type=int, default=7620)
     p.add_argument("--json", default=None, help="also write the figures here")
     p.add_argument("--keep", default=None, metavar="DIR",
@@ -218,7 +226,7 @@ def main() -> int:
             out["synthetic"].append(r)
             print("synthetic " + " ".join(f"{a}={b}" for a, b in r.items()), flush=True)
         for k, n in enumerate(args.swarms):
-            r = swarm(n, args.duration, args.port + 10 + k, tmp, args.keep)
+            r = swarm(n, args.duration, args.port + 10 + k, tmp, args.keep, args.scenario)
             out["swarm"].append(r)
             print("swarm " + " ".join(f"{a}={b}" for a, b in r.items()), flush=True)
     if args.json:

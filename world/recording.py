@@ -6,10 +6,11 @@ up in the summary.
 still finishes its file), waits for the recorder's first account on ``recorder/stats`` with
 this file's path -- it sends it once subscribed; the ``recorder/alive`` token could be another
 recorder's -- and only then lets the world spawn agents, so the recording holds every message
-of the run. Each second it publishes the arena, the resolved config and the layout (starts, goals,
-tasks: ``ArenaInfo``) for the recording's scene, metadata and re-scoring. At the end, after the world has published its summary,
-it stops the recorder with SIGTERM, waits for the file to be complete, and puts the
-recorder's final account (messages, sequence gaps, losses) into the summary as ``recording``.
+of the run. Each second it publishes the arena, the resolved config and the layout (starts,
+goals, tasks: ``ArenaInfo``) for the recording's scene, metadata and re-scoring. At the end,
+after the world has published its summary, it stops the recorder with SIGTERM, waits for the
+file to be complete, and puts the recorder's final account (messages, missing messages,
+losses) into the summary as ``recording``.
 No recorder code is imported: the two talk over Zenoh like every other process.
 
 Zero loss needs room on the router's side too: every message reaches the recorder through
