@@ -28,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="verb", required=True)
 
     r = sub.add_parser("record", help="record a run")
-    r.add_argument("--run", default="main", help="run id to record (swarm/<run>/**)")
+    r.add_argument("--run", default="main", help="run id to record (every key family of swarm/<run>/ but radio/rx)")
     r.add_argument("-o", "--output", default=None,
                    help="MCAP file (default runs/<run>-<time>.mcap)")
     r.add_argument("--duration", type=float, default=None, help="stop after S seconds")

@@ -132,23 +132,6 @@ class Log:
             elif isinstance(rec, Attachment):
                 self.attachments.append(rec)
 
-    def scan(self) -> dict:
-        """One pass without decoding: counts, bytes and time range per topic."""
-        per: dict[str, dict] = {}
-        t0 = t1 = None
-        n = 0
-        for e in self.messages():
-            n += 1
-            p = per.setdefault(e.topic, {"messages": 0, "bytes": 0, "first": e.log_time,
-                                         "last": e.log_time})
-            p["messages"] += 1
-            p["bytes"] += len(e.data)
-            p["first"] = min(p["first"], e.log_time)
-            p["last"] = max(p["last"], e.log_time)
-            t0 = e.log_time if t0 is None else min(t0, e.log_time)
-            t1 = e.log_time if t1 is None else max(t1, e.log_time)
-        return {"messages": n, "topics": per, "start_ns": t0, "end_ns": t1}
-
     def meta_json(self, name: str, field: str = "json"):
         m = self.metadata.get(name)
         if not m or field not in m:

@@ -10,7 +10,8 @@ the log (the broker builds batches receiver by receiver), so a batch is complete
 entry of another batch follows it. Every field of the rebuilt ``RadioBatch`` is the one the
 receiver got except ``t``, the broker's flush stamp, which no recorded message carries: it
 is estimated as the moment the last of its packets was due (sender stamp + delay, never
-before the broadcast reached the recorder), which receivers do not use.
+before the broadcast reached the recorder, never before the receiver's previous batch, never
+after the log entry), which receivers do not use.
 
 What cannot be rebuilt is named: a batch whose packet was never recorded (a radio/tx gap),
 and batches next to a missing radio/log message (``uncertain``). A broker that restarted
@@ -81,6 +82,7 @@ class RadioRebuild:
         self._open_key: tuple | None = None
         self._waiting: dict[tuple[int, int], list] = {}     # (src, sseq) -> [(batch, k)]
         self._pending: collections.deque = collections.deque()  # batches still missing some
+        self._last_due: dict[tuple[int, int], float] = {}
         self.instance = 0
         self._log_seq = 0
         self.log_gaps: list[tuple[int, int]] = []       # (instance, missing log seq)
@@ -191,6 +193,8 @@ class RadioRebuild:
                 else:
                     self._waiting.pop(key, None)
             b.due = min(b.due, b.log_ns / 1e9) if b.due else b.log_ns / 1e9
+            key = (b.instance, b.to)            # a receiver's batches left in order
+            b.due = self._last_due[key] = max(b.due, self._last_due.get(key, 0.0))
             out.append(b)
         return out
 

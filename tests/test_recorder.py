@@ -684,10 +684,13 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
     got += rb.finish()
     by = {(b.to, b.seq): b for b in got}
     assert sorted(by) == sorted((b.to, b.seq) for b in real) and len(got) == len(real)
-    missing = 0
-    for b in real:
+    missing = stamped = 0
+    late_from: set[int] = set()          # receivers from their first batch written late on
+    for b in sorted(real, key=lambda x: (x.to, x.seq)):
         g = by[(b.to, b.seq)]
-        written_late = {(3, 8), (5, 21)} & set(zip(g.src, g.sseq))
+        if {(3, 8), (5, 21)} & set(zip(g.src, g.sseq)):
+            late_from.add(b.to)
+        written_late = b.to in late_from
         if (6, 31) in zip(g.src, g.sseq):
             assert g.missing == [(6, 31)] and g.data() is None
             missing += 1
@@ -696,7 +699,8 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
         assert (r.to, r.seq, r.pk, r.delay) == (b.to, b.seq, b.pk, b.delay)
         if not written_late:                             # the estimated flush stamp
             assert abs(r.t - b.t) < 0.02
-    assert missing >= 1 and not rb.log_gaps
+            stamped += 1
+    assert missing >= 1 and not rb.log_gaps and stamped > len(real) // 4, (stamped, len(real))
 
 
 def test_radio_rebuild_flags_batches_next_to_a_missing_log_message():
