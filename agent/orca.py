@@ -387,6 +387,10 @@ class OrcaMode:
     # (age beyond the channel delay and one own period) times its top speed, capped. Late or
     # lost packets then cost speed (wider berths), never a collision with where it really is
     STALE_CAP = 1.0     # m
+    # our own lateness counts the same way: when our ticks come late (a starved CPU), our
+    # last command ran longer than planned and the neighbours extrapolate us from older
+    # news, so our own disc grows by how late our recent ticks were times our speed
+    LATE_WINDOW = 20    # ticks over which the worst lateness is remembered
     MEMORY_S = 0.0      # s: scan hits remembered (SurfaceMemory; 0 = this tick's only)
     MEMORY_REACH = 2.0  # m: remembered hits farther than this are not considered
     OBSTACLE_PAD = 0.0  # m: radius given to each sensed surface point
@@ -409,6 +413,8 @@ class OrcaMode:
         self.cpu_ms: list[float] = []   # the same decisions' thread CPU time (no preemption)
         self.ms_k: list[float] = []     # wall times of decisions with >= K neighbours
         self._k = 0
+        self._last_now: float | None = None
+        self._late: list[float] = []    # recent tick lateness beyond one period (s)
 
     def report(self) -> dict:
         def pct(xs, f):
@@ -464,8 +470,10 @@ class OrcaMode:
         keep = float(p.get("orca_memory_s", self.MEMORY_S))
         if keep > 0 and self.memory is None:
             self.memory = SurfaceMemory(keep)
+        speed = math.hypot(vx, vy)
         margin = (float(p.get("orca_margin", self.MARGIN))
-                  + float(p.get("orca_margin_speed", self.MARGIN_SPEED)) * math.hypot(vx, vy))
+                  + float(p.get("orca_margin_speed", self.MARGIN_SPEED)) * speed
+                  + min(self.STALE_CAP, self.lateness(v.now, v.period) * speed))
         r = m.radius + margin
         nbrs = []
         rel = []
@@ -509,6 +517,14 @@ class OrcaMode:
             self.infeasible += 1
         self.command = (ovx, ovy)
         return ovx, ovy
+
+    def lateness(self, now: float, period: float) -> float:
+        """The worst delay of our recent ticks beyond one control period (s)."""
+        if self._last_now is not None:
+            self._late.append(max(0.0, now - self._last_now - period))
+            del self._late[:-self.LATE_WINDOW]
+        self._last_now = now
+        return max(self._late) if self._late else 0.0
 
     def guard_velocity(self, v, pref_x: float, pref_y: float):
         """For other behaviours (the mission): fly ``pref`` through ``avoid``, timed like

@@ -170,11 +170,11 @@ def test_the_default_mission_takes_30_agents():
 
 
 def test_a_grown_spawn_region_keeps_the_reference_density():
-    """flock: 12 agents in its 8 x 8 m start square; 48 spread over about 4 x the area
-    (sqrt(48 / 12) = 2 x the side), about the same centre."""
+    """flock: 30 agents (its reference) in its 8 x 8 m start square; 120 spread over about
+    4 x the area (sqrt(120 / 30) = 2 x the side), about the same centre."""
     sc = Scenario.load("flock")
-    _, s12, _ = place(sc, 12)
-    _, s48, _ = place(sc, 48)
+    _, s12, _ = place(sc, 30)
+    _, s48, _ = place(sc, 120)
     a12, a48 = (np.ptp(np.asarray(s), axis=0).prod() for s in (s12, s48))
     assert 3.0 < a48 / a12 < 5.0
     assert np.allclose(np.mean(s48, axis=0), (20, 20), atol=1.5)
