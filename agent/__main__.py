@@ -28,7 +28,7 @@ def main(argv=None) -> int:
                    help="W-MSR: extreme neighbour headings dropped on each side")
     p.add_argument("--noise", choices=("state", "actuation"), default=None,
                    help="flock heading noise on the consensus state (Vicsek, default) or on "
-                        "the actuation only (agent/resilient.py: noise_choice)")
+                        "the actuation only (agent/resilient.py: consensus_step)")
     p.add_argument("--rejoin", action="store_true",
                    help="restarted: listen before moving, start from the neighbours' heading")
     p.add_argument("--byzantine", default=None,

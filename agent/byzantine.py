@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agent.resilient import circular_mean, wrap
+from mesh.geometry import circular_mean, wrap
 from mesh.rng import stream
 
 STRATEGIES = ("fixed", "random", "drift", "collude", "position")

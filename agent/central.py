@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import math
 
+from agent.behaviour import Behaviour, Decision, View
+
 KP = 2.0            # 1/s: position error -> velocity correction
 CATCH_UP = 1.25     # x cruise speed: the command cap (the world's speed_max is 1.5 m/s)
 
@@ -29,23 +31,21 @@ def track(x: float, y: float, ref, vmax: float, kp: float = KP,
     return vx, vy
 
 
-class CentralTrack:
+class CentralTrack(Behaviour):
     def __init__(self, agent_id: int, rng):
-        from agent.modes import Decision       # late: agent.modes registers this class
-        self._decision = Decision
-        self.heading = 0.0
+        super().__init__(agent_id, rng)
         self.missing = 0
 
     def report(self) -> dict:
         return {"central": {"missing_reference": self.missing}}
 
-    def step(self, v):
+    def step(self, v: View) -> Decision:
         ref = v.sensed.get("central")
         if not (isinstance(ref, list) and len(ref) == 4
                 and all(isinstance(q, (int, float)) and math.isfinite(q) for q in ref)):
             self.missing += 1
-            return self._decision(0.0, 0.0, self.heading)
+            return Decision(0.0, 0.0, self.heading)
         vx, vy = track(v.x, v.y, ref, v.mission.vmax)
         if math.hypot(vx, vy) > 1e-3:
             self.heading = math.atan2(vy, vx)
-        return self._decision(vx, vy, self.heading)
+        return Decision(vx, vy, self.heading)

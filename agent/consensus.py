@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from mesh.geometry import wrap
+
 
 def vicsek_heading(own: float, neighbours: list[float], eta: float,
                    rng: np.random.Generator) -> float:
@@ -19,8 +21,3 @@ def vicsek_heading(own: float, neighbours: list[float], eta: float,
     mean = math.atan2(sy, sx) if (sx or sy) else own
     noise = rng.uniform(-eta / 2, eta / 2) if eta > 0 else 0.0
     return wrap(mean + noise)
-
-
-def wrap(a: float) -> float:
-    """Angle into (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))

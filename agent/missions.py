@@ -12,9 +12,14 @@ import math
 import numpy as np
 
 from agent import cbba
+from agent.avoidance import OrcaMode
+from agent.behaviour import Behaviour, Decision, View
 from agent.coverage import CoverageGrid, choose_target
+from agent.flocking import Flock
 from agent.fusion import MapFusion
 from agent.steering import clamp_speed, scan_repulsion
+from mesh.geometry import extrapolate
+from mesh.params import (AllocateParams, CoverParams, FlockParams, MapParams, MissionParams)
 
 SAFE = 0.8            # m, scan distance that pushes an agent off walls and others
 PUSH = 1.2
@@ -49,7 +54,7 @@ def _new_heard(last_seq: dict, v, key: str):
     return out
 
 
-class Allocate:
+class Allocate(Behaviour):
     """CBBA over the radio, then drive the agreed path and service each task.
 
     Tasks are learned from the own task sensor (``View.sensed["tasks"]``) and from neighbours'
@@ -58,29 +63,22 @@ class Allocate:
     news still re-allocates."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
-        self.id = agent_id
+        super().__init__(agent_id, rng)
         self.st: cbba.CbbaState | None = None
         self.last_seq: dict[int, int] = {}
         self.stable_since: float | None = None
         self.at_task_since: float | None = None
-        self.heading = 0.0
         self.bad = 0
         self.ticks = 0
         self.tasks_until = 0      # send the task list on every tick up to this one
 
     TASKS_EVERY = 10              # ticks between task-list refreshes once nothing is new
 
-    def _params(self, m):
-        p = m.params
-        return cbba.CbbaParams(capacity=int(p.get("capacity", 1)),
-                               speed=float(p.get("speed", m.vmax)),
-                               reward=float(p.get("reward", 100.0)),
-                               discount=float(p.get("discount", 0.95)))
-
-    def cbba_tick(self, v) -> bool:
-        m = v.mission
+    def cbba_tick(self, v: View) -> bool:
         if self.st is None:
-            self.st = cbba.CbbaState(self.id, self._params(m))
+            p = self.params(v.mission, AllocateParams)
+            self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
+                capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount))
         st = self.st
         sensed = v.sensed.get("tasks") if isinstance(v.sensed, dict) else None
         if isinstance(sensed, list) and sensed:
@@ -115,12 +113,11 @@ class Allocate:
             d["tasks"] = []
         return d
 
-    def drive(self, v, speed: float):
+    def drive(self, v: View, speed: float):
         """Visit the path in order; service each task by staying on it for its service time."""
-        m = v.mission
         st = self.st
-        settle = float(m.params.get("settle_s", 1.0))
-        tol = float(m.params.get("service_tol", 0.3))
+        p = self.params(v.mission, AllocateParams)
+        settle, tol = p.settle_s, p.service_tol
         todo = [j for j in st.path if j not in st.done]
         if not todo or v.now - self.stable_since < settle:
             self.at_task_since = None
@@ -137,10 +134,9 @@ class Allocate:
             self.at_task_since = None
         return drive_to(v, t.x, t.y, speed, slow_within=1.0)
 
-    def step(self, v):
-        from agent.modes import Decision
+    def step(self, v: View) -> Decision:
         self.cbba_tick(v)
-        cmd = self.drive(v, float(v.mission.params.get("speed", v.mission.vmax)))
+        cmd = self.drive(v, self.params(v.mission, AllocateParams).speed)
         ext = {"cbba": self.allocation_ext()}
         if cmd is None:
             return Decision(0.0, 0.0, self.heading, ext)
@@ -151,7 +147,7 @@ class Allocate:
         return {"cbba_bad": self.bad}
 
 
-class Cover:
+class Cover(Behaviour):
     """Sweep the arena: go to the nearest cell not yet known to be covered inside the own
     Voronoi region (closer to us than to any neighbour we hear). Covered cells are learned
     from the own sensor footprint, from every neighbour's heard position, and from the
@@ -161,7 +157,7 @@ class Cover:
     RETARGET_S = 0.5
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
-        self.id = agent_id
+        super().__init__(agent_id, rng)
         self.rng = rng
         self.grid: CoverageGrid | None = None
         self.target = None
@@ -171,13 +167,13 @@ class Cover:
         self.heading = float(rng.uniform(-math.pi, math.pi))
         self.bad = 0
 
-    def cover_tick(self, v):
+    def cover_tick(self, v: View):
         m = v.mission
-        p = m.params
+        p = self.params(m, CoverParams)
         if self.grid is None:
-            self.grid = CoverageGrid(tuple(m.arena), float(p.get("cell", 0.5)))
+            self.grid = CoverageGrid(tuple(m.arena), p.cell)
         g = self.grid
-        r = float(p.get("sensor_r", 1.0))
+        r = p.sensor_r
         g.mark_disc(v.x, v.y, r)
         for n in v.neighbours.values():
             g.mark_disc(n.x, n.y, r)
@@ -193,15 +189,14 @@ class Cover:
             others = [(n.x, n.y) for n in v.neighbours.values()]
             self.target = choose_target(g, (v.x, v.y), others, self.heading)
             self.target_t = v.now
-        speed = float(p.get("speed", m.vmax))
+        speed = p.speed
         if self.target is None:
             return (0.0, 0.0, self.heading), ext
         vx, vy, h = drive_to(v, *self.target, speed)
         self.heading = h
         return (vx, vy, h), ext
 
-    def step(self, v):
-        from agent.modes import Decision
+    def step(self, v: View) -> Decision:
         (vx, vy, h), ext = self.cover_tick(v)
         return Decision(vx, vy, h, ext)
 
@@ -222,31 +217,28 @@ class MapBuild(Cover):
         self.fusion: MapFusion | None = None
         self.map_seq: dict[int, int] = {}
 
-    def map_tick(self, v) -> dict:
+    def map_tick(self, v: View) -> dict:
         m = v.mission
-        p = m.params
+        p = self.params(m, MapParams)
         if self.fusion is None:
-            self.fusion = MapFusion(self.id, tuple(m.arena), float(p.get("map_cell", 0.5)),
-                                    budget_bytes=int(p.get("map_budget", 200)))
+            self.fusion = MapFusion(self.id, tuple(m.arena), p.map_cell,
+                                    budget_bytes=p.map_budget)
         f = self.fusion
-        movers = []                 # the drones heard, where they should be now
-        for n in v.neighbours.values():
-            age = min(0.5, max(0.0, v.now - n.sent_t))
-            movers.append((n.x + n.vx * age, n.y + n.vy * age))
+        movers = [extrapolate(n.x, n.y, n.vx, n.vy, v.now - n.sent_t, 0.5)   # the drones
+                  for n in v.neighbours.values()]                             # heard, now
         f.integrate_scan(v.x, v.y, v.scan, v.scan_range, m.radius, v.now, movers,
                          m.radius + self.MOVER_SLACK)
         for n, payload in _new_heard(self.map_seq, v, "map"):
             if not f.receive(payload):
                 self.bad += 1
-        every = int(p.get("map_every", 2))
+        every = p.map_every
         if self.ticks % every == self.id % every:
             out = f.outgoing(v.now)
             if out:
                 return {"map": out}
         return {}
 
-    def step(self, v):
-        from agent.modes import Decision
+    def step(self, v: View) -> Decision:
         (vx, vy, h), ext = self.cover_tick(v)
         ext.update(self.map_tick(v))
         return Decision(vx, vy, h, ext)
@@ -264,31 +256,27 @@ class MissionMode(MapBuild):
     on the way with CBBA, then service the own tasks once the own coverage knowledge reaches
     ``service_at_known`` (or nothing is left it knows of, or at ``service_after`` s); with no
     task to service it keeps sweeping. In the sweep and service phases the velocity goes
-    through ORCA (``agent/orca.py``, params ``avoid = false`` to switch it off)."""
+    through ORCA (``agent/avoidance.py``, params ``avoid = false`` to switch it off)."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
-        from agent.modes import Flock
         self.flock = Flock(agent_id, rng)
         self.alloc = Allocate(agent_id, rng)
         self.phase = "flock"
-        from agent.orca import OrcaMode
         self.guard = OrcaMode(agent_id)       # ORCA under the sweep and service phases
 
-    def step(self, v):
+    def step(self, v: View) -> Decision:
         import dataclasses
-        from agent.modes import Decision
-        p = v.mission.params
+        p = self.params(v.mission, MissionParams)
         t = v.sensed.get("mission_t", 0.0) if isinstance(v.sensed, dict) else 0.0
         t = t if isinstance(t, (int, float)) else 0.0
         ext = self.map_tick(v)
         self.alloc.cbba_tick(v)
         ext["cbba"] = self.alloc.allocation_ext()
-        if t < float(p.get("flock_s", 10.0)):
+        if t < p.flock_s:
             self.phase = "flock"
-            fv = dataclasses.replace(v, mission=dataclasses.replace(
-                v.mission, params={**p, "speed": float(p.get("flock_speed", 0.5))}))
-            d = self.flock.step(fv)
+            fp = self.flock.params(v.mission, FlockParams)
+            d = self.flock.fly(v, dataclasses.replace(fp, speed=p.flock_speed))
             _, cext = self.cover_tick(v)          # keep marking what the sensor sweeps
             self.heading = d.heading
             self.guard.estimate(v)                # keep the own-state filter warm
@@ -297,15 +285,14 @@ class MissionMode(MapBuild):
         (vx, vy, h), cext = self.cover_tick(v)
         ext.update(cext)
         known = self.grid.fraction()
-        if (self.target is None or t >= float(p.get("service_after", 1e9))
-                or known >= float(p.get("service_at_known", 1.0))):
-            cmd = self.alloc.drive(v, float(p.get("speed", v.mission.vmax)))
+        if (self.target is None or t >= p.service_after or known >= p.service_at_known):
+            cmd = self.alloc.drive(v, self.params(v.mission, AllocateParams).speed)
             self.phase = "service" if cmd is not None else "sweep"
             if cmd is not None:            # nothing to service (yet): keep sweeping
                 vx, vy, h = cmd
         else:
             self.phase = "sweep"
-        if p.get("avoid", True):
+        if p.avoid:
             # the sweep and service targets are the preference; ORCA keeps the drones off each
             # other and off what the scan sees (the reactive scan push alone let them graze)
             vx, vy, est = self.guard.guard_velocity(v, vx, vy)

@@ -30,7 +30,8 @@ from mesh.keys import Keys
 from mesh.messages import Cmd, Heartbeat, Mission, Obs, RadioBatch, Status
 from mesh.rng import stream
 from mesh.transport import Transport
-from agent.modes import MODES, Decision, View
+from agent.behaviour import Decision, View
+from agent.registry import MODES
 from agent.neighbours import NeighbourTable
 
 log = logging.getLogger("agent")
@@ -234,8 +235,7 @@ class AgentNode:
 
     def _behaviour_report(self) -> dict:
         """What the behaviour reports in Status ext (e.g. its map, for scoring by the world)."""
-        report = getattr(self.behaviour, "report", None)
-        return report() if report is not None else {}
+        return self.behaviour.report() if self.behaviour is not None else {}
 
     def _rejoining(self, now: float, pub_cmd, obs: Obs) -> bool:
         """A restarted agent holds still and silent until it has heard its neighbours (or
@@ -248,7 +248,7 @@ class AgentNode:
         heard = [n.heading for n in self.neighbours.values()]
         if (heard and now - self.rejoin_from >= LISTEN_MIN) or now >= self.rejoin_until:
             h = rejoin_heading(heard)
-            if h is not None and hasattr(self.behaviour, "heading"):
+            if h is not None:
                 self.behaviour.heading = h
             self.rejoin_until = None
             return True
@@ -257,11 +257,11 @@ class AgentNode:
         return False
 
     def _resilience_report(self, now: float) -> dict:
-        """Status ext of issue 4: the local robustness this agent sees, the neighbours it
-        dropped lately (id, wall time: the world turns them into detection latencies), and
-        whether it was told to lie."""
+        """What a resilient swarm reports in Status ext: the local robustness this agent
+        sees, the neighbours it dropped lately (id, wall time: the world turns them into
+        detection latencies), and whether it was told to lie."""
         out = {}
-        stats = getattr(self.behaviour, "robustness", None)
+        stats = self.behaviour.robustness if self.behaviour is not None else None
         if stats:
             out["robust"] = stats
         dropped = [[i, round(t, 3)] for i, t in self.neighbours.dropped if now - t < 10.0]

@@ -13,21 +13,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from mesh.geometry import circular_mean, wrap
+
 METHODS = ("mean", "wmsr", "median")
-NOISE = ("state", "actuation")
 LISTEN_MIN = 0.3     # s a restarted agent listens before it moves and speaks
 LISTEN_MAX = 2.0     # s at most (alone: it starts from its own random heading)
-
-
-def wrap(a: float) -> float:
-    """Angle into (-pi, pi]."""
-    return math.atan2(math.sin(a), math.cos(a))
-
-
-def circular_mean(angles, default: float = 0.0) -> float:
-    sx = sum(math.cos(a) for a in angles)
-    sy = sum(math.sin(a) for a in angles)
-    return math.atan2(sy, sx) if (sx or sy) else default
 
 
 def mean_heading(own: float, heard: list[float]) -> float:
@@ -99,25 +89,17 @@ def local_robustness(degree: int, F: int, trimmed: int = 0) -> LocalRobustness:
                            f_max=max(0, (degree - 1) // 2))
 
 
-def noise_choice(params: dict) -> str:
-    """Where the flock's heading noise ``eta`` acts: ``state`` (Vicsek: added to the shared
-    consensus value, the default) or ``actuation`` (the agent flies its consensus value plus
-    noise, but broadcasts and keeps the noise-free value). Bad values fall back to state."""
-    v = params.get("noise", "state") if isinstance(params, dict) else "state"
-    return v if v in NOISE else "state"
-
-
-def consensus_step(own: float, heard: list[float], params: dict, eta: float,
-                   rng) -> tuple[float, float, dict]:
+def consensus_step(own: float, heard: list[float], p, rng) -> tuple[float, float, dict]:
     """One flock heading update: (new consensus state, heading to fly, robustness report).
 
     Why two noise placements: W-MSR keeps each honest value inside the hull of the honest
     values it hears, but noise on the state widens that hull every tick and trimming F
     values on the honest side biases the kept mean toward the liars, so with state noise a
     stubborn liar still drags the swarm (measured: bench/chaos_milestones.py). With noise on
-    the actuation only, the shared state is exactly W-MSR's and the guarantee holds."""
-    method, F = consensus_choice(params)
-    noise = noise_choice(params)
+    the actuation only, the shared state is exactly W-MSR's and the guarantee holds.
+
+    ``p`` is the flock's parameters (``mesh.params.FlockParams``: consensus, F, noise, eta)."""
+    method, F, noise, eta = p.consensus, p.F, p.noise, p.eta
     trimmed = wmsr_trim(own, heard, F)[1] if method == "wmsr" else 0
     report = {"consensus": method, "noise": noise,
               **local_robustness(len(heard), F, trimmed).as_ext()}
@@ -133,24 +115,12 @@ def consensus_step(own: float, heard: list[float], params: dict, eta: float,
     return wrap(state), wrap(state + jitter), report
 
 
-def consensus_choice(params: dict) -> tuple[str, int]:
-    """(method, F) from mission params ``consensus`` / ``F``; bad values fall back to the
-    plain mean and F = 0 (params come off the network: never trust their types)."""
-    method = params.get("consensus", "mean") if isinstance(params, dict) else "mean"
-    if method not in METHODS:
-        method = "mean"
-    F = params.get("F", 0) if isinstance(params, dict) else 0
-    if isinstance(F, bool) or not isinstance(F, (int, float)) or not 0 <= F <= 64:
-        F = 0
-    return method, int(F)
-
-
 def rejoin_heading(heard: list[float]) -> float | None:
     """Where a restarted agent starts: the circular median of what it hears (a liar among
     them cannot drag it far), or None if it hears nobody."""
     if not heard:
         return None
-    ref = circular_mean(heard)
+    ref = circular_mean(heard, 0.0)
     d = sorted(wrap(h - ref) for h in heard)
     m = len(d)
     mid = d[m // 2] if m % 2 else 0.5 * (d[m // 2 - 1] + d[m // 2])

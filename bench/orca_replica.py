@@ -13,7 +13,7 @@ yardstick of the 1.5x milestone.
     python bench/orca_replica.py --seeds 0-15                      # dense, ~30 s
     python bench/orca_replica.py --scenario antipodal -n 24 --seeds 0-7
     python bench/orca_replica.py --seeds 0-7 -p orca_margin=0.1 -p orca_margin_speed=0 \\
-        -p orca_margin_rel=0 -p orca_filter=0 -p orca_guard=0  # the first version's ORCA
+        -p orca_margin_rel=0 -p orca_filter=false -p orca_guard=0  # the first version's ORCA
 
 Per seed: completion (every agent within 0.3 m of its goal at once), the planner's makespan
 and the ratio, mean first arrival, minimum edge gap (physics samples) and contacts.
@@ -33,7 +33,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agent.modes import MODES, View  # noqa: E402
+from agent.behaviour import View  # noqa: E402
+from agent.registry import MODES  # noqa: E402
+from mesh import params as P  # noqa: E402
 from agent.neighbours import NeighbourTable  # noqa: E402
 from mesh.messages import Mission  # noqa: E402
 from mesh.rng import stream  # noqa: E402
@@ -141,7 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("-p", action="append", default=[], metavar="KEY=VALUE",
                     help="mission param override, e.g. -p orca_margin=0.05")
     a = ap.parse_args(argv)
-    params = {kv.split("=", 1)[0]: float(kv.split("=", 1)[1]) for kv in a.p}
+    params = {k: P.value_from_text(P.OrcaParams, k, v)
+              for k, v in (kv.split("=", 1) for kv in a.p)}
     rows = []
     for s in seeds_arg(a.seeds):
         r = run(a.scenario, a.n, s, loss=a.loss, delay=a.delay, mode=a.mode,

@@ -31,9 +31,10 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from agent.modes import View  # noqa: E402
+from agent.behaviour import View  # noqa: E402
 from agent.neighbours import NeighbourTable  # noqa: E402
-from agent.orca import OrcaMode, orca_velocity, preferred_velocity  # noqa: E402
+from agent.avoidance import OrcaMode  # noqa: E402
+from agent.orca import orca_velocity, preferred_velocity  # noqa: E402
 from mesh.messages import Heartbeat, Mission  # noqa: E402
 from mesh.rng import stream  # noqa: E402
 

@@ -1,10 +1,36 @@
-"""Polygon geometry on arrays of points, shared by the world (truth scoring) and the agents
-(planning on a granted map): one implementation, so a cell the world calls blocked is the
-cell an agent's planner calls blocked. Pure numpy, no I/O."""
+"""Geometry shared by every package, once: angles (wrap, circular mean), extrapolating a
+report by its age, and polygon tests on arrays of points (the world's truth scoring and the
+agents' planning on a granted map use the same ones, so a cell the world calls blocked is
+the cell an agent's planner calls blocked). Pure, no I/O."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+
+def wrap(a: float) -> float:
+    """Angle into (-pi, pi]."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def circular_mean(angles, default: float | None = None) -> float | None:
+    """The mean direction of angles, as unit vectors (never raw angles); ``default`` when
+    there is none (no angles, or they cancel out)."""
+    sx = sy = 0.0
+    for a in angles:
+        sx += math.cos(a)
+        sy += math.sin(a)
+    return math.atan2(sy, sx) if (sx or sy) else default
+
+
+def extrapolate(x: float, y: float, vx: float, vy: float, age: float,
+                max_age: float) -> tuple[float, float]:
+    """Where a body reported at (x, y) moving at (vx, vy) is ``age`` s later, trusting the
+    reported velocity for at most ``max_age`` s."""
+    a = min(max_age, max(0.0, age))
+    return x + vx * a, y + vy * a
 
 
 def inside_polygon(px: np.ndarray, py: np.ndarray, poly) -> np.ndarray:

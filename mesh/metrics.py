@@ -12,6 +12,8 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mesh.geometry import circular_mean
+
 
 def order_parameter(vel: np.ndarray, min_speed: float = 0.05) -> float:
     """Vicsek order phi = |sum of unit heading vectors| / N over agents that move.
@@ -83,24 +85,13 @@ def consensus_summary(series: list[tuple[float, float]], flock_s: float, eta: fl
             "eta": eta}
 
 
-def circ_mean(angles) -> float | None:
-    angles = list(angles)
-    if not angles:
-        return None
-    return math.atan2(sum(math.sin(a) for a in angles), sum(math.cos(a) for a in angles))
-
-
-def wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
-
-
 def heading_of(vel: np.ndarray, min_speed: float = 0.05) -> float | None:
     """The circular mean direction of the velocities faster than ``min_speed`` (None if
     nobody moves)."""
     if not len(vel):
         return None
     sp = np.hypot(vel[:, 0], vel[:, 1])
-    return circ_mean(math.atan2(v[1], v[0]) for v in vel[sp > min_speed])
+    return circular_mean(math.atan2(v[1], v[0]) for v in vel[sp > min_speed])
 
 
 class Arrivals:

@@ -38,9 +38,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mesh.coverage import TruthCoverage
+from mesh.geometry import wrap
 from mesh.mapping import mapping_summary, truth_labels
 from mesh.metrics import (Arrivals, components, consensus_summary, heading_of, mean_degree,
-                          order_parameter, steady_mean, wrap)
+                          order_parameter, steady_mean)
 from mesh.tasks import BroadcastTally, TaskBoard, allocation_summary, hop_diameter
 from recorder.census import Census, needs_fields
 from recorder.logfile import Log

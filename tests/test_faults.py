@@ -10,12 +10,14 @@ import numpy as np
 import pytest
 
 from agent.byzantine import Byzantine, collude_value
-from agent.resilient import (aggregate, consensus_choice, consensus_step, local_robustness,
-                             median_heading, rejoin_heading, wmsr_heading, wmsr_trim, wrap)
+from agent.resilient import (aggregate, consensus_step, local_robustness,
+                             median_heading, rejoin_heading, wmsr_heading, wmsr_trim)
 from faults.__main__ import parse_fault
 from faults.fuzz import CATEGORIES, breaks, corpus
 from faults.plan import Plan, PlanError, parse, pick_victims, schedule
+from mesh import params as P
 from mesh.codec import CodecError, decode
+from mesh.geometry import wrap
 from mesh.messages import Cmd, Control, Heartbeat, Mission, Obs, RadioBatch, Status
 from tests.conftest import ROOT
 from world.control import detection, radio_effect
@@ -115,11 +117,13 @@ def test_wmsr_trims_f_extremes_each_side_as_angles():
         aggregate(own, heard, "vote")
 
 
-def test_bad_consensus_params_fall_back_to_the_plain_mean():
-    assert consensus_choice({"consensus": "wmsr", "F": 2}) == ("wmsr", 2)
-    for bad in ({"consensus": "x"}, {"F": "2"}, {"F": True}, {"F": -1}, {"F": 1e9}, None):
-        method, F = consensus_choice(bad)
-        assert method in ("mean", "wmsr", "median") and F == 0
+def test_consensus_params_are_typed_and_bad_ones_refused():
+    assert P.parse(P.FlockParams, {"consensus": "wmsr", "F": 2}) == P.FlockParams(
+        consensus="wmsr", F=2)
+    for bad in ({"consensus": "x"}, {"F": "2"}, {"F": True}, {"F": -1}, {"F": 1e9},
+                {"F": 1.5}, {"noise": "loud"}):
+        with pytest.raises(P.ParamError):
+            P.parse(P.FlockParams, bad)
     r = local_robustness(4, 2)
     assert not r.ok and r.f_max == 1 and local_robustness(5, 2).ok
 
@@ -132,13 +136,13 @@ def graph_run(method: str, F: int, noise: str, eta: float, liars: dict, ticks: i
     d = np.hypot(*(pos[:, None, :] - pos[None, :, :]).transpose(2, 0, 1))
     adj = (d < 6) & (d > 0)
     h = rng.normal(0, 0.02, 12)
-    params = {"consensus": method, "F": F, "noise": noise}
+    params = P.FlockParams(consensus=method, F=F, noise=noise, eta=eta)
     for _ in range(ticks):
         new = h.copy()
         for i in range(12):
             if i not in liars:
                 heard = [liars.get(j, h[j]) for j in np.nonzero(adj[i])[0]]
-                new[i] = consensus_step(h[i], heard, params, eta, rng)[0]
+                new[i] = consensus_step(h[i], heard, params, rng)[0]
         h = new
     honest = [h[i] for i in range(12) if i not in liars]
     return math.atan2(np.mean(np.sin(honest)), np.mean(np.cos(honest)))

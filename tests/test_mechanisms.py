@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from agent.consensus import vicsek_heading, wrap
+from agent.consensus import vicsek_heading
+from mesh.geometry import wrap
 from agent.neighbours import NeighbourTable
 from agent.planner import GridMap, astar, path_length, plan
 from agent.steering import scan_repulsion

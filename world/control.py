@@ -31,7 +31,8 @@ import numpy as np
 from mesh.codec import CodecError, decode, to_dict
 from mesh.keys import Keys
 from mesh.messages import Control, FaultEvent
-from mesh.metrics import circ_mean, heading_of, order_parameter, steady_mean, wrap
+from mesh.geometry import circular_mean, wrap
+from mesh.metrics import heading_of, order_parameter, steady_mean
 from world.radio import RadioEffect
 
 log = logging.getLogger("world.control")
@@ -254,7 +255,7 @@ class ChaosControl:
                 reported = [s.heading for i, s in world.status.items() if i not in self.malicious]
                 self.liar_reported = {i: round(s.heading, 4) for i, s in world.status.items()
                                       if i in self.malicious}
-            self.reported_heading = circ_mean(reported)
+            self.reported_heading = circular_mean(reported)
 
     def _execute(self, world, c: Control) -> None:
         sup = world.supervisor
