@@ -46,12 +46,9 @@ def main(argv=None) -> int:
                       neighbour_timeout=args.neighbour_timeout, lockstep=args.lockstep)
     params = {k: v for k, v in (("consensus", args.consensus), ("F", args.F),
                                             ("noise", args.noise)) if v is not None}
-    if params:
-        cfg.extra["params"] = params
-    if args.rejoin:
-        cfg.extra["rejoin"] = True
-    if args.byzantine:
-        cfg.extra["byzantine"] = {"strategy": args.byzantine, "value": args.byzantine_value}
+    cfg.params = params
+    cfg.rejoin = args.rejoin
+    cfg.byzantine, cfg.byzantine_value = args.byzantine, args.byzantine_value
     node = AgentNode(cfg, transport_from_args(args, role="client"))
 
     def on_signal(signum, frame):

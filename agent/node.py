@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import zenoh
 
-from mesh.codec import MAX_ID, CodecError, Rejections, decode, encode
+from mesh.codec import MAX_ID, CodecError, Rejections, decode, encode, take
 from mesh.keys import Keys
 from mesh.messages import Cmd, Heartbeat, Mission, Obs, RadioBatch, Status
 from mesh.rng import stream
@@ -51,7 +51,11 @@ class AgentConfig:
                                     # starved) makes the agent re-listen before it acts
     mode: str | None = None         # override the mission's mode
     lockstep: bool = False          # replay mode: tick on ReplayStep queries (agent/lockstep.py)
-    extra: dict = field(default_factory=dict)
+    params: dict = field(default_factory=dict)   # mission parameters the command line sets
+                                                 # over the mission's (e.g. --consensus wmsr)
+    rejoin: bool = False            # restarted: listen before moving, start from the neighbours
+    byzantine: str | None = None    # chaos: broadcast lies with this strategy (agent/byzantine.py)
+    byzantine_value: float | None = None   # chaos: the heading colluders push (rad)
 
 
 class AgentNode:
@@ -84,11 +88,12 @@ class AgentNode:
         self.byzantine = None           # agent.byzantine.Byzantine when told to lie (chaos)
         self.rejoin_until = None        # restarted: listen before speaking (agent/resilient.py)
         self.stalls = 0                 # loop stalls that triggered a re-listen
-        if cfg.extra.get("rejoin"):
+        if cfg.rejoin:
             self.rejoin_until = -1.0
-        if cfg.extra.get("byzantine"):
+        if cfg.byzantine:
             from agent.byzantine import Byzantine
-            self.byzantine = Byzantine(seed=cfg.seed, agent_id=cfg.id, **cfg.extra["byzantine"])
+            self.byzantine = Byzantine(seed=cfg.seed, agent_id=cfg.id, strategy=cfg.byzantine,
+                                       value=cfg.byzantine_value)
 
     # -- zenoh callbacks: keep them trivial, decode in the loop
     def _on_rx(self, sample: zenoh.Sample) -> None:
@@ -135,14 +140,8 @@ class AgentNode:
         """Validate every queued reading (so each bad one is counted); keep the newest good."""
         newest = None
         while self.obs_in:
-            raw = self.obs_in.popleft()
-            try:
-                o = decode(raw, expect=Obs)
-            except CodecError as e:
-                self.rejections.reject(e, "obs")
-                continue
-            if o.id != self.cfg.id:
-                self.rejections.add("spoofed", f"obs for {o.id}", "obs")
+            o = take(self.obs_in.popleft(), Obs, self.rejections, "obs", sender=self.cfg.id)
+            if o is None:
                 continue
             if newest is None or o.seq >= newest.seq:
                 newest = o
@@ -153,20 +152,14 @@ class AgentNode:
     def _take_mission(self) -> None:
         m = None
         while self.mission_in:
-            raw = self.mission_in.popleft()
-            try:
-                cand = decode(raw, expect=Mission)
-            except CodecError as e:
-                self.rejections.reject(e, "mission")
-                continue
-            if cand.id != self.cfg.id:
-                self.rejections.add("spoofed", f"mission for {cand.id}", "mission")
-                continue
-            m = cand
+            cand = take(self.mission_in.popleft(), Mission, self.rejections, "mission",
+                        sender=self.cfg.id)
+            if cand is not None:
+                m = cand
         if m is None:
             return
-        if self.cfg.extra.get("params"):     # CLI overrides (e.g. --consensus wmsr --F 2)
-            m.params = {**m.params, **self.cfg.extra["params"]}
+        if self.cfg.params:                  # command-line overrides (e.g. --consensus wmsr --F 2)
+            m.params = {**m.params, **self.cfg.params}
         self.mission = m
         mode = self.cfg.mode or m.mode
         if mode != self.behaviour_mode:
@@ -186,14 +179,13 @@ class AgentNode:
         delay: dict[int, float] = {}
         while self.rx:
             t_recv, raw = self.rx.popleft()
-            try:
-                b = decode(raw, expect=RadioBatch, max_id=self.max_id)
-            except CodecError as e:
-                self.rejections.reject(e, "rx")
+            b = take(raw, RadioBatch, self.rejections, "rx", max_id=self.max_id,
+                     sender=self.cfg.id, field="to")
+            if b is None:
                 continue
-            if b.to != self.cfg.id or len(b.delay) != len(b.pk):
-                self.rejections.add("spoofed" if b.to != self.cfg.id else "schema",
-                                    f"batch for {b.to} with {len(b.pk)} packets", "rx")
+            if len(b.delay) != len(b.pk):
+                self.rejections.add("schema", f"batch of {len(b.pk)} packets, "
+                                              f"{len(b.delay)} delays", "rx")
                 continue
             acc["batches"] += 1
             if self._batch_seq and b.seq > self._batch_seq + 1:

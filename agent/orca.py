@@ -24,7 +24,6 @@ symmetric set-ups (antipodal swaps) do not deadlock.
 from __future__ import annotations
 
 import math
-import time
 
 EPS = 1e-5
 

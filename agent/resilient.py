@@ -10,7 +10,6 @@ heading and the kept ones are averaged as unit vectors, never as raw angles.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from mesh.geometry import circular_mean, wrap

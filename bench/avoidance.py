@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -36,6 +35,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from mesh.procs import free_port  # noqa: E402
+
 CASES = {   # name: (scenario, agents)
     "antipodal12": ("antipodal", 12),
     "antipodal24": ("antipodal", 24),
@@ -44,12 +45,6 @@ CASES = {   # name: (scenario, agents)
 }
 MODES = ("orca", "central", "direct")
 RATIO_TARGET = 1.5
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class TruthTap:

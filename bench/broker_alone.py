@@ -24,7 +24,6 @@ import argparse
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -34,18 +33,13 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from mesh.procs import free_port  # noqa: E402
 import msgpack  # noqa: E402
 import numpy as np  # noqa: E402
 
 RANGE = 6.0
 SAMPLE = 4          # receivers time one message in SAMPLE (counting stays exact), so their
                     # own decoding does not queue what they measure
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def grid(n: int, degree: float) -> np.ndarray:

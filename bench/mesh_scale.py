@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,17 +34,13 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from mesh.procs import free_port  # noqa: E402
 from procstat import cmdline, cpu_seconds, descendants, memory_kb  # noqa: E402
 
 DEFAULT = ["12@20", "24@20", "48@20", "96@20", "192@10", "30@20:flock"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def role(pid: int, world: int) -> str:

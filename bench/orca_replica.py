@@ -13,7 +13,7 @@ yardstick of the 1.5x milestone.
     python bench/orca_replica.py --seeds 0-15                      # dense, ~30 s
     python bench/orca_replica.py --scenario antipodal -n 24 --seeds 0-7
     python bench/orca_replica.py --seeds 0-7 -p orca_margin=0.1 -p orca_margin_speed=0 \\
-        -p orca_margin_rel=0 -p orca_filter=false -p orca_guard=0  # the first version's ORCA
+        -p orca_margin_rel=0 -p orca_filter=false -p orca_guard=0  # a flat 0.1 m margin, raw fixes, no guard
 
 Per seed: completion (every agent within 0.3 m of its goal at once), the planner's makespan
 and the ratio, mean first arrival, minimum edge gap (physics samples) and contacts.

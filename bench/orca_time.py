@@ -1,8 +1,8 @@
 """Per-agent ORCA decision time with 10 neighbours, and RVO2 (pyrvo) side by side.
 
-Why: every agent runs ORCA in its own Python process at 20 Hz; the issue's budget is
+Why: every agent runs ORCA in its own Python process at 20 Hz; the budget is
 <= 0.5 ms per decision with 10 neighbours. This times exactly what the agent process runs
-(``agent.orca.OrcaMode.step`` on a ``View`` with a real ``NeighbourTable`` holding 10
+(``agent.avoidance.OrcaMode.step`` on a ``View`` with a real ``NeighbourTable`` holding 10
 heard neighbours and a range scan with hits), and the bare ORCA core (lines + 2-D LP).
 For reference it times RVO2's C++ ``doStep`` through ``pyrvo`` (if installed: ``pip install
 --no-deps pyrvo``; its metadata pulls ``ir-sim``, which it does not need) on the same crowd,

@@ -14,7 +14,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -23,8 +22,8 @@ import uuid
 from pathlib import Path
 
 from compose import netns, tlsgen
-from compose.launcher import die_with_parent
 from compose.plan import Plan
+from mesh.procs import die_with_parent, free_port, pid_alive
 from compose.specs import (Runtime, Spec, copy_argv, host_argv, kill_argv, process_specs,
                            ssh_cat_argv, ssh_rm_argv)
 
@@ -36,24 +35,6 @@ class UpError(RuntimeError):
     pass
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[-1].split()[0] != "Z"
-    except OSError:
-        return False
 
 
 def state_path(name: str) -> Path:

@@ -107,6 +107,39 @@ def _l(item: Callable[[str, Any], Any], maxlen: int = MAX_LIST, minlen: int = 0)
     return check
 
 
+def _bool(name: str, v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise CodecError("type", f"{name} must be true or false, got {type(v).__name__}")
+    return v
+
+
+def _tup(*items: Callable[[str, Any], Any]):
+    """A fixed-length list whose k-th element has the k-th validator."""
+    def check(name: str, v: Any) -> list:
+        if not isinstance(v, (list, tuple)) or len(v) != len(items):
+            raise CodecError("type", f"{name} must be a list of {len(items)}")
+        return [c(name, x) for c, x in zip(items, v)]
+    check.shape = ("call",)
+    return check
+
+
+def _keys(schema: dict[str, Callable[[str, Any], Any]]):
+    """A map whose keys are declared, each with its validator: an undeclared key or a
+    value of the wrong type is a rejection (a typed ``ext``)."""
+    def check(name: str, v: Any) -> dict:
+        if not isinstance(v, dict):
+            raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
+        out = {}
+        for k, x in v.items():
+            c = schema.get(k) if isinstance(k, str) else None
+            if c is None:
+                raise CodecError("schema", f"{name} has an undeclared key {k!r}")
+            out[k] = c(f"{name}.{k}", x)
+        return out
+    check.shape = ("call",)
+    return check
+
+
 def _opt(inner: Callable[[str, Any], Any]):
     def check(name: str, v: Any):
         return None if v is None else inner(name, v)
@@ -309,6 +342,22 @@ def decode(data: Any, expect: type | tuple[type, ...] | None = None,
         raise
     except Exception as e:  # last line of defence: never let odd input escape as a crash
         raise CodecError("malformed", f"{type(e).__name__}: {e}") from None
+
+
+def take(data: Any, cls, rejections: "Rejections", source: str, *, max_id: int | None = None,
+         sender: int | None = None, field: str = "id"):
+    """One message off the bus, checked: the message, or None after counting why in
+    ``rejections`` (malformed, wrong kind, unknown id, ...; with ``sender``, a message whose
+    ``field`` names anyone else is ``spoofed``: the key it came on belongs to ``sender``)."""
+    try:
+        m = decode(data, expect=cls, max_id=max_id)
+    except CodecError as e:
+        rejections.reject(e, source)
+        return None
+    if sender is not None and getattr(m, field) != sender:
+        rejections.add("spoofed", f"{cls.KIND} says {field} {getattr(m, field)}", source)
+        return None
+    return m
 
 
 class Rejections:

@@ -8,18 +8,49 @@ from __future__ import annotations
 
 from dataclasses import field
 
-from mesh.codec import (AGENT_ID, ANGLE, F, MAX_LIST, MAX_MESSAGE_BYTES, SEQ, TIME, _b, _ext,
-                        _f, _i, _l, _opt, _s, message)
+from mesh.codec import (REASONS, AGENT_ID, ANGLE, F, MAX_LIST, MAX_MESSAGE_BYTES, SEQ, TIME, _b, _bool,
+                        _ext, _f, _i, _keys, _l, _opt, _s, _tup, message)
 
 POINT = _l(F, maxlen=2, minlen=2)
 POLYGON = _l(POINT, maxlen=64, minlen=3)
+COUNT = _i(0, 2**53)
+
+# -- typed ext sub-schemas: what mechanisms put into Heartbeat.ext, Obs.ext, Status.ext
+HEARTBEAT_EXT = _keys({
+    "cbba": _ext,                       # CBBA bids, winners, timestamps (agent/cbba.py checks)
+    "cov": _b(),                        # coverage bitmap (agent/coverage.py)
+    "map": _b(),                        # map tiles (agent/fusion.py)
+})
+OBS_EXT = _keys({
+    "tasks": _l(_tup(_i(0, 2**31), F, F, _f(0.0, 1e6))),   # sensed [id, x m, y m, service s]
+    "mission_t": TIME,                  # s, the mission clock
+    "central": _l(F, maxlen=4, minlen=4),   # the centralized plan's reference x, y, vx, vy
+})
+STATUS_EXT = _keys({
+    "gaps": COUNT, "sent": COUNT, "stalls": COUNT,          # the shell's own account
+    "byzantine": _s(32),                # the lie it was told to tell (chaos)
+    "dropped": _l(_tup(AGENT_ID, TIME), maxlen=64),         # neighbours dropped: (id, t)
+    "robust": _keys({"consensus": _s(16), "noise": _s(16), "degree": COUNT, "F": COUNT,
+                     "trimmed": COUNT, "ok": _bool, "f_max": COUNT}),
+    "orca": _keys({k: COUNT for k in ("decisions", "infeasible", "guarded", "max_neighbours",
+                                      "n_ms", "n_k")}
+                  | {k: _f(0.0, 1e7) for k in ("ms_p50", "ms_p99", "ms_max", "cpu_p50",
+                                               "cpu_p99", "k_ms_p50", "k_ms_p99")}),
+    "map": _keys({"nx": COUNT, "ny": COUNT, "cell": _f(0.0, 1e3), "q": F, "fused": _b(),
+                  "self": _b(), "bytes_sent": COUNT, "received": COUNT, "duplicates": COUNT,
+                  "rejected": COUNT, "sources": COUNT}),
+    "central": _keys({"missing_reference": COUNT}),
+    "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
+    "phase": _s(32),                    # the mission's phase: flock, sweep, service
+})
 
 
-@message("hb", id=AGENT_ID, seq=SEQ, t=TIME, x=F, y=F, vx=F, vy=F, heading=ANGLE, ext=_ext)
+@message("hb", id=AGENT_ID, seq=SEQ, t=TIME, x=F, y=F, vx=F, vy=F, heading=ANGLE,
+         ext=HEARTBEAT_EXT)
 class Heartbeat:
     """One radio packet per agent per tick: liveness + the estimates neighbours need.
 
-    ``ext`` carries mechanism payloads (bids, map deltas, ...) keyed by mechanism name.
+    ``ext`` carries mechanism payloads keyed by mechanism name (``HEARTBEAT_EXT``).
     """
     id: int
     seq: int
@@ -90,12 +121,13 @@ class RadioLog:
 
 @message("obs", id=AGENT_ID, seq=SEQ, t=TIME, sim_t=TIME, x=F, y=F, vx=F, vy=F,
          scan=_l(_f(0.0, 1e6), maxlen=360), scan_range=_f(0.0, 1e6), n=_i(0, 4096),
-         ext=_ext)
+         ext=OBS_EXT)
 class Obs:
     """Sensor reading for one agent (noisy GPS-like pose and velocity, range scan).
 
     ``scan[k]`` is the free distance along world-frame angle ``2*pi*k/len(scan)``, capped at
     ``scan_range``. ``n`` is the number of agent slots in the run (ids are ``0..n-1``).
+    ``ext``: extra sensors (``OBS_EXT``).
     """
     id: int
     seq: int
@@ -150,14 +182,17 @@ class Mission:
 
 
 @message("status", id=AGENT_ID, seq=SEQ, t=TIME, neighbours=_l(AGENT_ID, maxlen=4096),
-         rejected=_ext, lat_ms=_l(_f(0.0, 1e7), maxlen=4096), heading=ANGLE, ext=_ext,
-         rx=_ext)
+         rejected=_keys({r: COUNT for r in REASONS + ("overflow",)}),
+         lat_ms=_l(_f(0.0, 1e7), maxlen=4096), heading=ANGLE, ext=STATUS_EXT,
+         rx=_keys({k: COUNT for k in ("batches", "packets", "late", "superseded",
+                                      "batch_gaps")}))
 class Status:
     """An agent's periodic self-report (about 1 Hz): neighbour table, rejected-input counts,
     radio latencies it measured since the last report (sender stamp -> taken, of the packets
     it used), its consensus heading, and its radio inbox account ``rx`` (totals since start:
     ``packets`` taken, ``late`` dropped as too old, ``superseded`` by a newer packet of the
-    same sender in the same tick, ``batch_gaps`` batches that never arrived)."""
+    same sender in the same tick, ``batch_gaps`` batches that never arrived); ``ext``: what the
+    shell and the behaviour report (``STATUS_EXT``)."""
     id: int
     seq: int
     t: float

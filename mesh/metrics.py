@@ -134,3 +134,11 @@ class Arrivals:
                 "arrived": len(arrivals),
                 "mean_arrival_s": round(float(np.mean(arrivals)), 3) if arrivals else None,
                 "straight_line_bound_s": round(bound, 3) if bound is not None else None}
+
+
+def percentiles(samples, qs=(50, 99)) -> dict[str, float | None]:
+    """{"p50": .., "p99": ..} of samples (q = 100 is "max"); None each when there are none."""
+    if len(samples) == 0:
+        return {("max" if q == 100 else f"p{q}"): None for q in qs}
+    a = np.asarray(samples, dtype=float)
+    return {("max" if q == 100 else f"p{q}"): round(float(np.percentile(a, q)), 4) for q in qs}

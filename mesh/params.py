@@ -1,8 +1,8 @@
 """Typed parameters: one dataclass per behaviour (and, in world/params.py, per world plugin),
 each field with its unit and a one-line doc.
 
-Why: a scenario's ``[params]`` used to be a free dict read through ``.get(key, default)``
-all over the code, so a typo was silently ignored. Here every key has one declaration; a
+Why: read as a free dict through ``.get(key, default)`` all over the code, a typo in a
+scenario's ``[params]`` would be silently ignored. Here every key has one declaration; a
 scenario is checked when it loads (``check``: an unknown or mistyped key is an error that
 names the key and the known ones), and a behaviour reads its parameters once, typed
 (``parse``). The agent-side groups live in ``mesh`` because they are part of the contract

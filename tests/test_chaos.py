@@ -1,4 +1,4 @@
-"""Chaos suite (issue 4): real world, real agent processes, the real chaos process, Zenoh over
+"""Chaos suite: real world, real agent processes, the real chaos process, Zenoh over
 TCP, on the secure bus. Each run combines several faults and asserts the mission figure."""
 
 from __future__ import annotations
@@ -49,16 +49,15 @@ def test_partition_impostor_crash_hang_restart_fuzz(procs):
     assert [c for t, c in links if 3.0 <= t <= 3.8] and \
         all(c == 0 for t, c in links if 3.0 <= t <= 3.8), links
     assert max(c for t, c in links if t >= 6.0) > 0, links
-    # One again from 8 s on, but for the swerves round the hung drone: the world holds it still
-    # in the flock's path for 3 s, and a flockmate that comes up behind it sees it late (8 rays)
-    # and swerves up to ~90 degrees for ~1 s: with 8 drones moving (2 dead, 2 holding still)
-    # one such swerve is phi ~0.89, two at once ~0.79. So: phi >= 0.75 and at most 4 samples
-    # (2 s) under 0.9. Measured over 16 local runs: min 0.89 (at most 2 samples under 0.95 in
-    # the 10 whose series were kept).
-    # After the rejoin (11 s on, the flood included) no dip at all.
-    window = series_between(hop["series"], 8.0, 16.0)
-    assert min(window) >= 0.75 and sorted(window)[4] >= 0.9, hop["series"]
-    assert min(series_between(hop["series"], 11.0, 16.0)) >= 0.9, hop["series"]
+    # One again from 8 s on, except while an honest drone passes close to the hung one: the
+    # world holds it still in the flock's path for 3 s, and a flockmate that comes up behind
+    # it sees it late (8 rays) and swerves for about a second. Judged from truth: a sample is
+    # excused when an honest drone was within 1 m of the frozen one then or in the second
+    # before it.
+    near = [t for t, d in hop["near_frozen_m"] if d is not None and d <= 1.0]
+    clear = [v for t, v in hop["series"] if 8.0 <= t <= 16.0
+             and not any(0.0 <= t - tn <= 1.0 for tn in near)]
+    assert len(clear) >= 12 and min(clear) >= 0.9, (hop["series"], hop["near_frozen_m"])
     assert hop["final"] >= 0.95 and hop["steady_mean"] >= 0.95
     # the door: 3 refused joins; a real agent's credentials cannot speak as another or see truth
     imp = next(e["args"] for e in f["events"] if e["kind"] == "impostor" and e["phase"] == "end")

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from compose import netns
-from compose.launcher import control_actions, parse_ids
+from compose.launcher import parse_ids
+from mesh.procs import respawn_flags, supervisor_requests
 from compose.plan import Link, PlanError, load, resolve
 from compose.runner import make_runtime
 from compose.shaper import release_time
@@ -444,13 +445,19 @@ def test_shaper_relay_really_delays_both_directions(procs):
 
 # ------------------------------------------------------------------ launcher
 
-def test_launcher_control_filter():
+def test_supervisor_protocol_is_the_same_for_every_owner():
+    """The world and the host launchers validate and execute requests with one function:
+    only the protocol's ops, only owned agents, each once; respawns always rejoin."""
     msg = Control(origin="faults", seq=1, t=0.0, op="kill", agents=[1, 2, 9, 2], args={})
-    assert control_actions(msg, {1, 2, 3}) == [("kill", 1, []), ("kill", 2, [])]
-    assert control_actions(Control(origin="x", seq=2, t=0.0, op="reboot", agents=[1], args={}), {1}) == []
-    ok = Control(origin="x", seq=3, t=0.0, op="respawn", agents=[3], args={"agent_args": ["--eta", "1"]})
-    assert control_actions(ok, {3}) == [("respawn", 3, ["--eta", "1"])]
+    assert supervisor_requests(msg, {1, 2, 3}) == [("kill", 1, []), ("kill", 2, [])]
     with pytest.raises(CodecError):
-        control_actions(Control(origin="x", seq=4, t=0.0, op="respawn", agents=[3],
-                                args={"agent_args": "--eta 1"}), {3})
+        supervisor_requests(Control(origin="x", seq=2, t=0.0, op="reboot", agents=[1], args={}), {1})
+    ok = Control(origin="x", seq=3, t=0.0, op="respawn", agents=[3], args={"agent_args": ["--eta", "1"]})
+    assert supervisor_requests(ok, {3}) == [("respawn", 3, ["--eta", "1"])]
+    assert respawn_flags(["--eta", "1"]) == ["--eta", "1", "--rejoin"]
+    assert respawn_flags(["--rejoin"]) == ["--rejoin"]
+    for bad in ("--eta 1", ["x" * 65], ["--a"] * 33):
+        with pytest.raises(CodecError):
+            supervisor_requests(Control(origin="x", seq=4, t=0.0, op="respawn", agents=[3],
+                                        args={"agent_args": bad}), {3})
     assert parse_ids("0-2,7") == [0, 1, 2, 7] and parse_ids("") == []

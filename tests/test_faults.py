@@ -1,5 +1,5 @@
-"""Pure parts of issue 4: fault plans, the fuzz corpus, W-MSR / median, Byzantine lies, radio
-fault requests and detection latencies. No Zenoh, no processes: fast and exact."""
+"""The pure parts of fault tolerance: fault plans, the fuzz corpus, W-MSR / median, Byzantine
+lies, radio fault requests and detection latencies. No Zenoh, no processes: fast and exact."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ from agent.planner import GridMap, astar, path_length, plan
 from agent.steering import scan_repulsion
 from mesh.messages import Heartbeat
 from mesh.rng import stream
-from world.metrics import order_parameter, steady_mean
+from mesh.metrics import order_parameter, steady_mean
 from world.shortest import shortest_path
 
 

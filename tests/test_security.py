@@ -1,4 +1,4 @@
-"""Access control for real (issue 4): the world's router, its per-run credentials and its
+"""Access control for real: the world's router, its per-run credentials and its
 default-deny ACL, probed by real Zenoh sessions. Each refusal has a positive control beside
 it (the same session or role is shown to work where it is allowed), so a dead bus cannot pass.
 """
@@ -9,7 +9,6 @@ import os
 import stat
 import threading
 import time
-import types
 
 import pytest
 import zenoh
@@ -20,7 +19,8 @@ from mesh.messages import Heartbeat, Status, Truth
 from mesh.security import INSECURE_WARNING, ROLES, acl, agent_user, generate
 from mesh.transport import Credentials, Transport
 from tests.conftest import assert_no_orphans, load_summary
-from world.access import secure
+from world.access import Security
+from world.plugin import Setup
 
 MARK = 2**45          # sequence numbers of the probes' messages
 
@@ -45,9 +45,20 @@ def test_credentials_are_private_and_distinct_and_the_acl_denies_by_default(tmp_
 
 
 def test_insecure_says_so_loudly(capsys):
-    w = types.SimpleNamespace(creds="x")
-    assert secure(w, insecure=True) is None and w.creds is None
+    setup = Setup({})
+    Security(Keys("r"), 3, insecure=True).configure(setup)
+    assert setup.credentials_dir is None and not setup.transport_extra and not setup.agent_flags
     assert INSECURE_WARNING.strip() in capsys.readouterr().err
+
+
+def test_secure_bus_gives_the_router_an_acl_and_every_agent_its_credentials(tmp_path):
+    setup = Setup({})
+    Security(Keys("r"), 3, directory=str(tmp_path / "c")).configure(setup)
+    assert setup.credentials_dir == tmp_path / "c"
+    assert "access_control" in setup.transport_extra
+    flags = setup.agent_flags[0](2)
+    assert flags == ["--credentials", str(tmp_path / "c" / "agent-2.cred")]
+    assert (tmp_path / "c" / "agent-2.cred").stat().st_mode & 0o777 == 0o600
 
 
 class Listener:

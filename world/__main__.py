@@ -90,14 +90,14 @@ def main(argv=None) -> int:
                     agent_nice=args.agent_nice,
                     start_timeout=args.start_timeout if args.start_timeout is not None
                     else 30.0 + 0.5 * args.agents)
-    world = World(run, sc, PhysicsConfig(), radio, transport_from_args(args, role="router"))
-    from world.access import secure               # issue 4: credentials + ACL, chaos control
-    from world.control import install as install_chaos
-    secure(world, insecure=args.insecure, directory=args.credentials_dir)
-    install_chaos(world, plan=args.chaos)
-    if not args.no_record:                        # issue 3: the recorder, before any agent
-        from world.recording import Recording, default_path
-        Recording(args.record or default_path(args.run)).attach(world)
+    from mesh.keys import Keys
+    from world.assemble import plugins_for
+    phys = PhysicsConfig()
+    plugins = plugins_for(run, sc, phys, Keys(run.run), insecure=args.insecure,
+                          credentials_dir=args.credentials_dir,
+                          record=None if args.no_record else (args.record or ""),
+                          chaos=args.chaos)
+    world = World(run, sc, phys, radio, transport_from_args(args, role="router"), plugins)
 
     def on_signal(signum, frame):
         world.stop_event.set()

@@ -17,7 +17,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+from mesh.keys import Keys
 from mesh.security import INSECURE_WARNING, agent_user, generate, router_overrides
+from world.plugin import Plugin, Setup
 
 log = logging.getLogger("world.access")
 
@@ -27,24 +29,32 @@ def insecure_requested(flag: bool) -> bool:
     return flag or os.environ.get("SWARM_INSECURE", "") not in ("", "0")
 
 
-def secure(world, insecure: bool = False, directory: str | None = None):
-    """Make ``world`` (not yet running) require credentials; returns the CredentialSet, or
-    None (after a loud warning) for an open bus."""
-    if insecure_requested(insecure):
-        sys.stderr.write(INSECURE_WARNING)
-        sys.stderr.flush()
-        log.warning("insecure bus: no authentication, no access control")
-        world.creds = None
-        return None
-    if directory:
-        d = Path(directory)
-    else:
-        d = Path(tempfile.mkdtemp(prefix=f"swarm-creds-{world.keys.run}-"))
-        atexit.register(shutil.rmtree, d, True)
-    creds = generate(d, world.n)
-    world.transport.extra.update(router_overrides(creds, world.keys, world.n))
-    world.creds = creds
-    world.agent_argv_extra.append(
-        lambda i: ["--credentials", str(creds.file_for(agent_user(i)))])
-    log.info("secure bus: credentials in %s", d)
-    return creds
+class Security(Plugin):
+    """Make the run's router require credentials (``--insecure``: an open bus, after a loud
+    warning)."""
+
+    name = "security"
+
+    def __init__(self, keys: Keys, n_agents: int, insecure: bool = False,
+                 directory: str | None = None):
+        self.keys, self.n = keys, n_agents
+        self.insecure = insecure_requested(insecure)
+        self.directory = directory
+        self.creds = None
+
+    def configure(self, setup: Setup) -> None:
+        if self.insecure:
+            sys.stderr.write(INSECURE_WARNING)
+            sys.stderr.flush()
+            log.warning("insecure bus: no authentication, no access control")
+            return
+        if self.directory:
+            d = Path(self.directory)
+        else:
+            d = Path(tempfile.mkdtemp(prefix=f"swarm-creds-{self.keys.run}-"))
+            atexit.register(shutil.rmtree, d, True)
+        creds = self.creds = generate(d, self.n)
+        setup.transport_extra.update(router_overrides(creds, self.keys, self.n))
+        setup.credentials_dir = d
+        setup.agent_flags.append(lambda i: ["--credentials", str(creds.file_for(agent_user(i)))])
+        log.info("secure bus: credentials in %s", d)

@@ -32,12 +32,14 @@ import time
 import numpy as np
 import zenoh
 
-from mesh.codec import MAX_LIST, MAX_MESSAGE_BYTES, CodecError, Rejections, decode, encode
+from mesh.codec import MAX_LIST, MAX_MESSAGE_BYTES, CodecError, Rejections, encode, take
 from mesh.keys import Keys
 from mesh.messages import Control, Heartbeat, RadioBatch, RadioLog, RadioStats, Truth
 from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
 from world.config import RadioConfig
 from world.radio import RadioEffect, RadioModel, make_model
+from mesh.metrics import percentiles
+from world.plugin import EndView, Plugin, TickView
 from world.spatial import Snapshot
 
 log = logging.getLogger("world.broker")
@@ -104,13 +106,9 @@ class BrokerCore:
     # -- in
     def accept(self, key_id: int | None, data: bytes, now: float) -> bool:
         """One broadcast off ``radio/tx/<key_id>``; False if rejected, late or not routable."""
-        try:
-            hb = decode(data, expect=Heartbeat, max_id=self.n)
-        except CodecError as e:
-            self.rejections.reject(e, f"radio/tx/{key_id}")
-            return False
-        if hb.id != key_id:
-            self.rejections.add("spoofed", f"packet says id {hb.id}", f"radio/tx/{key_id}")
+        hb = take(data, Heartbeat, self.rejections, f"radio/tx/{key_id}", max_id=self.n,
+                  sender=key_id if key_id is not None else -1)
+        if hb is None:
             return False
         if self.snapshot is None or not self.enabled:
             self.unrouted += 1
@@ -407,20 +405,16 @@ class BrokerProcess:
             log.warning("radio stats not published: %s", e)
 
     def _take_truth(self, sample) -> None:
-        try:
-            t = decode(sample.payload.to_bytes(), expect=Truth, max_id=self.core.n)
-        except CodecError as e:
-            self.core.rejections.reject(e, "world/truth")
+        t = take(sample.payload.to_bytes(), Truth, self.core.rejections, "world/truth",
+                 max_id=self.core.n)
+        if t is None:
             return
         self.core.snapshot = snapshot_from_truth(t)
         self.core.sim_now = t.sim_t
 
     def _control(self, sample) -> Control | None:
-        try:
-            return decode(sample.payload.to_bytes(), expect=Control, max_id=self.core.n)
-        except CodecError as e:
-            self.core.rejections.reject(e, str(sample.key_expr))
-            return None
+        return take(sample.payload.to_bytes(), Control, self.core.rejections,
+                    str(sample.key_expr), max_id=self.core.n)
 
     def _take_radio_control(self, sample) -> None:
         from world.control import radio_effect      # the one parser of radio requests
@@ -480,91 +474,96 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-class BrokerLink:
-    """The world's side of the broker process: start it before any agent and wait until it
-    is up, keep its latest account, restart it if it dies (its account so far is kept),
-    freeze it at the end and hand back its final account, stop it."""
+class RadioLink(Plugin):
+    """The world's side of the broker process (a plugin): start it before any agent and wait
+    until it is up, keep its latest account, restart it if it dies (its account so far is
+    kept), watch the radio's lag (the agents' reports), freeze the broker at the end and
+    write the summary's ``radio`` section from its final account."""
 
-    def __init__(self, world, ready_timeout: float = 30.0):
-        self.world = world
+    name = "radio"
+    LAG_WARN_PERIODS = 3          # radio lag (p99) beyond this many control periods: warn
+
+    def __init__(self, ready_timeout: float = 30.0):
         self.ready_timeout = ready_timeout
         self.proc = None
+        self.ctx = None
         self.stats: RadioStats | None = None        # latest account of the live broker
         self.final: RadioStats | None = None
         self.earlier: list[RadioStats] = []         # last accounts of brokers that died
         self.restarts = 0
-        self._up = threading.Event()
-        self._final = threading.Event()
-        self._sub = None
-        self._ctl = None
+        self.lag_warned = False
+        self.latency_ms: list[float] = []           # the agents' reports over the run
+        self._recent: list[float] = []              # ... since the last live line
+        self._seen: dict[int, int] = {}             # agent -> last Status seq taken
         self._ctl_seq = 0
+        self._frozen = False
+        self._statuses: dict = {}
 
-    def _on_stats(self, sample) -> None:
-        try:
-            s = decode(sample.payload.to_bytes(), expect=RadioStats)
-        except CodecError as e:
-            self.world.rejections.reject(e, str(sample.key_expr))
-            return
+    def _on_stats(self, s: RadioStats, key: str) -> None:
         self.stats = s
-        self._up.set()
         if s.final:
             self.final = s
-            self._final.set()
 
     def argv(self) -> list[str]:
-        w = self.world
-        return [w.cfg.python or sys.executable, "-m", "world.broker", "--run", w.keys.run,
-                "--agents", str(w.n), "--seed", str(w.cfg.seed), "--rate", str(w.cfg.rate),
-                "--radio", json.dumps(dataclasses.asdict(w.radio_cfg)),
-                *w.child_link("broker")]
+        info = self.ctx.info
+        return [info.cfg.python or sys.executable, "-m", "world.broker", "--run", info.keys.run,
+                "--agents", str(info.n), "--seed", str(info.cfg.seed),
+                "--rate", str(info.cfg.rate),
+                "--radio", json.dumps(dataclasses.asdict(info.radio)),
+                *self.ctx.child_link("broker")]
 
-    def start(self) -> None:
-        from world.supervisor import _die_with_parent
-        w = self.world
-        if self._sub is None:
-            self._sub = w.session.declare_subscriber(w.keys.radio_stats, self._on_stats)
-            self._ctl = w.session.declare_publisher(w.keys.control("broker"))
-        self._up.clear()
-        log_dir = getattr(w.supervisor, "log_dir", None)
-        out = open(log_dir / "broker.log", "ab") if log_dir else subprocess.DEVNULL
-        self.proc = subprocess.Popen(self.argv(), stdout=out, stderr=subprocess.STDOUT,
-                                     stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
-        if out is not subprocess.DEVNULL:
-            out.close()
+    def start(self, ctx) -> None:
+        self.ctx = ctx
+        ctx.bus.subscribe(ctx.info.keys.radio_stats, RadioStats, self._on_stats)
+        self._launch()
+
+    def _launch(self) -> None:
+        self.stats = None
+        self.proc = self.ctx.spawn("broker", self.argv())
         deadline = time.monotonic() + self.ready_timeout
-        while not self._up.wait(0.05):
+        while self.stats is None:              # its first account: it is up
+            self.ctx.bus.pump()
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 raise SystemExit(f"the radio broker did not come up (exit code "
-                                 f"{self.proc.poll()}); see {log_dir or 'its log'}")
+                                 f"{self.proc.poll()}); see {self.ctx.info.log_dir or 'its log'}")
+            time.sleep(0.02)
         log.info("radio broker pid %d up", self.proc.pid)
 
-    def poll(self) -> None:
-        """Call from the main thread: restart a broker that died."""
-        if self.proc is not None and self.proc.poll() is not None and self.final is None:
-            rc = self.proc.returncode
-            sys.stderr.write(f"\n*** the radio broker (pid {self.proc.pid}) exited with {rc}; "
-                             f"restarting it: no packets are routed meanwhile ***\n")
+    def on_tick(self, tick: TickView) -> None:
+        if self.proc.poll() is not None and not self._frozen:
+            sys.stderr.write(f"\n*** the radio broker (pid {self.proc.pid}) exited with "
+                             f"{self.proc.returncode}; restarting it: no packets are routed "
+                             f"meanwhile ***\n")
             if self.stats is not None:
                 self.earlier.append(self.stats)
-                self.stats = None
             self.restarts += 1
-            self.start()
+            self._launch()
+        self._statuses = tick.statuses
+        for i, st in tick.statuses.items():
+            if self._seen.get(i) != st.seq:
+                self._seen[i] = st.seq
+                self.latency_ms.extend(st.lat_ms[:1000])
+                self._recent.extend(st.lat_ms[:1000])
 
     def _control(self, op: str) -> None:
         self._ctl_seq += 1
-        self._ctl.put(encode(Control(seq=self._ctl_seq, t=time.time(), op=op, agents=[],
-                                     args={}, origin="world")))
+        self.ctx.bus.publish(self.ctx.info.keys.control("broker"), Control(
+            seq=self._ctl_seq, t=time.time(), op=op, agents=[], args={}, origin="world"))
 
     def freeze(self, timeout: float = 5.0) -> RadioStats | None:
         """Stop routing and wait for the final account (None if it never came)."""
-        if self.proc is None:
-            return None
+        self._frozen = True
         deadline = time.monotonic() + timeout
-        while not self._final.wait(0.2):
+        while self.final is None:
             if time.monotonic() > deadline or self.proc.poll() is not None:
                 log.warning("no final account from the radio broker")
                 return None
             self._control("freeze")
+            for _ in range(10):
+                self.ctx.bus.pump()
+                if self.final is not None:
+                    break
+                time.sleep(0.02)
         return self.final
 
     def counters(self) -> dict:
@@ -583,6 +582,89 @@ class BrokerLink:
                             out["rejected"][reason] = out["rejected"].get(reason, 0) + x
         return out
 
+    @staticmethod
+    def agents_rx(statuses) -> dict[str, int]:
+        """The agents' radio inbox accounts (Status.rx totals), summed over agents."""
+        out: dict[str, int] = {}
+        for st in statuses.values():
+            for k, v in st.rx.items():
+                if isinstance(v, int) and not isinstance(v, bool):
+                    out[k] = out.get(k, 0) + v
+        return out
+
+    def live(self) -> dict:
+        """Radio lag over the last second (sender stamp -> arrival, from the agents' reports;
+        sender stamp -> broker publish where no agent reported), late drops so far; warns
+        once, loudly, when p99 passes a few control periods."""
+        recent, self._recent = self._recent, []
+        st = self.stats
+        if recent:
+            p50, p99 = (float(x) for x in np.percentile(np.asarray(recent, dtype=float), (50, 99)))
+        elif st is not None and st.recent_ms.get("n"):
+            p50, p99 = st.recent_ms["p50"], st.recent_ms["p99"]
+        else:
+            p50 = p99 = None
+        c = self.counters()
+        late = (c.get("late_in", 0) + c.get("late_out", 0)
+                + self.agents_rx(self._statuses).get("late", 0))
+        rate = self.ctx.info.cfg.rate
+        bound_ms = self.LAG_WARN_PERIODS * 1000.0 / rate
+        if p99 is not None and p99 > bound_ms and not self.lag_warned:
+            self.lag_warned = True
+            sys.stderr.write(
+                "\n" + "!" * 78 + f"\n!!  RADIO LAG: p99 {p99:.0f} ms over the last second, more "
+                f"than {self.LAG_WARN_PERIODS} control periods\n!!  ({bound_ms:.0f} ms). Stale "
+                "packets are dropped as late; the machine is overloaded for this swarm.\n"
+                + "!" * 78 + "\n")
+            sys.stderr.flush()
+            log.warning("radio lag p99 %.1f ms > %.1f ms", p99, bound_ms)
+        fmt = (lambda v: "-" if v is None else f"{v:.1f}")
+        return {"delivered": c.get("delivered", 0),
+                "radio_lag_ms": {"p50": p50, "p99": p99, "late": late},
+                "line": f"radio lag p50/p99={fmt(p50)}/{fmt(p99)} ms late={late} "
+                        f"delivered={c.get('delivered', 0)} "}
+
+    def rejected(self) -> dict:
+        return {"broker": self.counters()["rejected"]}
+
+    def summary(self, end: EndView) -> dict:
+        info = self.ctx.info
+        radio_cfg, n = info.radio, info.n
+        final = self.freeze()             # counters final; routed_upto marks where they end
+        c = self.counters()
+        sent, delivered = c.get("sent", 0), c.get("delivered", 0)
+        rounds = sent / max(1, n) if sent else 0
+        rx = self.agents_rx(end.statuses)
+        deg = float(np.mean(end.degree_samples)) if end.degree_samples else 0.0
+        bstats = final or self.stats
+        late = {"at_broker_in": c.get("late_in", 0), "at_broker_out": c.get("late_out", 0),
+                "at_agents": rx.get("late", 0)}
+        late["total"] = sum(late.values())
+        comps = end.components_samples
+        return {"radio": {
+            "model": radio_cfg.model,
+            **{k: c.get(k, 0) for k in ("sent", "delivered", "dropped_range", "dropped_loss",
+                                        "dropped_fault")},
+            "late": late,
+            "late_bound_ms": {"delay_plus_period": round(
+                radio_cfg.delay_ms + radio_cfg.jitter_ms + 1000.0 / info.cfg.rate, 3)},
+            "routed_upto": dict(final.routed_upto) if final is not None else {},
+            "range": radio_cfg.range,
+            "mean_degree": round(deg, 3),
+            "deliveries_per_round": round(delivered / rounds, 2) if rounds else 0.0,
+            "n_times_degree": round(n * deg, 2),
+            "all_to_all_per_round": n * (n - 1),
+            "connected_fraction": round(float(np.mean([x == 1 for x in comps])), 4)
+            if comps else None,
+            "latency_ms": percentiles(self.latency_ms, (50, 99, 100)),
+            "broker_latency_ms": dict(bstats.latency_ms) if bstats is not None else {},
+            "lag_warned": self.lag_warned,
+            "agents_rx": rx,
+            "broker": {"batches": c.get("batches", 0), "bytes_out": c.get("bytes_out", 0),
+                       "unrouted": c.get("unrouted", 0), "restarts": self.restarts,
+                       "final_account": final is not None},
+        }}
+
     def stop(self) -> None:
         if self.proc is None:
             return
@@ -596,4 +678,3 @@ class BrokerLink:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
-        undeclare_quietly([h for h in (self._sub, self._ctl) if h is not None])

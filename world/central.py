@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from world.plugin import EndView, Plugin, TickView
+
 log = logging.getLogger("world.central")
 
 WALL = 0.05          # m: the arena walls are pymunk segments of this radius on the border
@@ -251,30 +253,35 @@ def prioritized_plan(starts, goals, *, radius: float, speed: float, arena, obsta
 LOOKAHEAD = 0.05      # s: the reference is for when the agent's command takes effect
 
 
-def install(world) -> None:
-    """``World.on_start`` hook: only when the run's mode is ``central``."""
-    sc = world.sc
-    if sc.mode != "central":
-        return
-    if not world.goals:
-        raise SystemExit("--mode central needs a scenario whose layout gives goals")
-    plan = prioritized_plan(world.spawn, world.goals, radius=world.phys.radius,
-                            speed=sc.speed, arena=tuple(sc.arena), obstacles=sc.obstacles,
-                            seed=world.cfg.seed)
-    log.info("centralized plan: %d agents, makespan %.2f s, %d expansions, %.2f s",
-             len(plan.paths), plan.makespan, plan.expansions, plan.planning_s)
-    world.central_plan = plan
+class Central(Plugin):
+    """The centralized baseline (``--mode central``): plan once at the start from truth,
+    then uplink each agent its own reference as a sensor reading."""
 
-    def on_obs(w, i, idx, snap):
-        if i >= len(plan.paths):
+    name = "central"
+
+    def __init__(self):
+        self.plan = None
+
+    def start(self, ctx) -> None:
+        info, sc = ctx.info, ctx.info.sc
+        if not info.goals:
+            raise SystemExit("--mode central needs a scenario whose layout gives goals")
+        self.plan = prioritized_plan(info.spawn, info.goals, radius=info.phys.radius,
+                                     speed=sc.speed, arena=tuple(sc.arena),
+                                     obstacles=sc.obstacles, seed=info.cfg.seed)
+        p = self.plan
+        log.info("centralized plan: %d agents, makespan %.2f s, %d expansions, %.2f s",
+                 len(p.paths), p.makespan, p.expansions, p.planning_s)
+
+    def sense(self, i: int, k: int, tick: TickView) -> dict:
+        if i >= len(self.plan.paths):
             return {}
-        return {"central": [round(v, 4) for v in plan.reference(i, w.sim_t + LOOKAHEAD)]}
+        return {"central": [round(v, 4) for v in self.plan.reference(i, tick.sim_t + LOOKAHEAD)]}
 
-    def on_end(w, summary):
-        summary["central_plan"] = {
+    def summary(self, end: EndView) -> dict:
+        p = self.plan
+        return {"central_plan": {
             "what": "centralized baseline: prioritized space-time A*, sees every agent",
-            "planned_makespan_s": round(plan.makespan, 3), "planning_s": round(plan.planning_s, 3),
-            "expansions": plan.expansions, "restarts": plan.restarts, "failed": plan.failed,
-            "dt": plan.dt}
-    world.hooks_obs.append(on_obs)
-    world.hooks_end.append(on_end)
+            "planned_makespan_s": round(p.makespan, 3), "planning_s": round(p.planning_s, 3),
+            "expansions": p.expansions, "restarts": p.restarts, "failed": p.failed,
+            "dt": p.dt}}

@@ -55,7 +55,19 @@ class Scenario:
         for poly in sc.obstacles:
             if len(poly) < 3:
                 raise SystemExit(f"{p}: obstacle polygon needs >= 3 points")
+        sc.check_params(f"{p}: [params] ")
         return sc
+
+    def check_params(self, where: str = "") -> None:
+        """Every ``[params]`` key must be one this scenario's mode, layout and world plugins
+        read (world/params.py, mesh/params.py), of the right type: else SystemExit naming
+        the key and the known ones."""
+        from mesh.params import ParamError, check
+        from world.params import groups_for
+        try:
+            check(self.params, groups_for(self.mode, self.layout), where)
+        except ParamError as e:
+            raise SystemExit(str(e)) from None
 
 
 @dataclass

@@ -8,8 +8,9 @@ optionally with extra agent flags such as ``--byzantine fixed``) for agents it o
 time-windowed RadioEffects, with the same parser (``radio_effect``), and recorded here for
 the summary. It never trusts a request: each is decoded and checked.
 
-Signals and spawns run on the main thread (PR_SET_PDEATHSIG is per thread): requests are
-queued by the Zenoh callback and executed in the next control tick. The world then measures
+Signals and spawns run on the main thread (PR_SET_PDEATHSIG is per thread): requests arrive
+through the world's bus facade and are executed in the next control tick, by the same
+supervisor protocol the compose host launchers use (mesh/procs.py). The world then measures
 what the swarm noticed: liveliness DELETE after a kill/stop (``latency_s``) and the last
 neighbour that dropped the agent from its table (``neighbour_latency_s``, from the agents'
 Status reports), and computes the mission figures over honest agents only.
@@ -20,26 +21,22 @@ from __future__ import annotations
 import collections
 import logging
 import math
-import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 
-from mesh.codec import CodecError, decode, to_dict
-from mesh.keys import Keys
+from mesh.codec import CodecError, to_dict
 from mesh.messages import Control, FaultEvent
+from mesh.procs import supervisor_requests
 from mesh.geometry import circular_mean, wrap
 from mesh.metrics import heading_of, order_parameter, steady_mean
+from world.plugin import EndView, Plugin, TickView
 from world.radio import RadioEffect
 
 log = logging.getLogger("world.control")
-SUPERVISOR_OPS = ("kill", "stop", "cont", "respawn")
 SERIES_EVERY = 0.5          # s, honest order series sampling
-DECODE_FAILS = ("oversize", "malformed", "version", "kind", "schema", "type", "nonfinite",
-                "range", "unknown_id")
 
 
 def radio_effect(ctrl: Control, now: float) -> RadioEffect:
@@ -119,14 +116,15 @@ def detection(executed: list[dict], liveliness: list[dict], drops: dict) -> list
     return out
 
 
-class ChaosControl:
-    """Installed into a World: subscribes to control requests, executes them each tick,
-    starts the faults process for ``--chaos PLAN``, and adds its figures to the summary."""
+class ChaosControl(Plugin):
+    """Subscribes to control requests, executes them each tick, starts the faults process for
+    ``--chaos PLAN``, and writes its figures to the summary."""
 
-    def __init__(self, world, plan: str | None = None):
-        self.world = world
+    name = "chaos"
+
+    def __init__(self, plan: str | None = None):
         self.plan = plan
-        self.keys: Keys = world.keys
+        self.ctx = None
         self.queue: collections.deque = collections.deque(maxlen=10_000)
         self.events: list[dict] = []             # FaultEvents heard on faults/event
         self.executed: list[dict] = []           # what this supervisor did: {agent, op, t}
@@ -134,13 +132,14 @@ class ChaosControl:
         self.radio_effects: list[dict] = []
         self.malicious: dict[int, str] = {}      # id -> strategy (from respawn requests)
         self.malicious_since: float | None = None
-        self.extra_args: dict[int, list[str]] = {}
         self.drops: dict[tuple[int, int], list[float]] = {}
         self.cross_links: list[tuple[float, int]] = []   # (t, links across partition cuts)
         self.unauthorized = 0                    # joins refused (reported by the prober)
         self.spoofed_at_router = 0               # spoofs the router dropped (by the prober)
         self.fuzz_sent = 0                       # malformed messages the floods sent
         self.honest_series: list[tuple[float, float]] = []
+        # per series sample: how close the nearest honest drone came to a frozen (hung) one
+        self.near_frozen: list[tuple[float, float | None]] = []
         self.heading_series: list[tuple[float, float]] = []   # honest circular-mean heading
         self.heading_at_onset: float | None = None
         self.honest_heading: float | None = None
@@ -148,186 +147,130 @@ class ChaosControl:
         self.liar_reported: dict[int, float] = {}
         self._last_series = -1e9
         self._last_scan = 0.0
-        self._lock = threading.Lock()
         self.faults_proc: subprocess.Popen | None = None
-        self.subs = []
-        world.on_start.append(self.start)
-        world.hooks_tick.append(self.tick)
-        world.hooks_end.append(self.end)
-        world.agent_argv_extra.append(lambda i: list(self.extra_args.get(i, [])))
 
-    # ---------------------------------------------------------------- start (main thread)
-    def start(self, world) -> None:
-        s = world.session
-        self.subs = [s.declare_subscriber(self.keys.control("supervisor"), self._on_supervisor),
-                     s.declare_subscriber(self.keys.control("radio"), self._on_radio),
-                     s.declare_subscriber(self.keys.fault_event, self._on_fault_event)]
+    def start(self, ctx) -> None:
+        self.ctx = ctx
+        keys = ctx.info.keys
+        ctx.bus.subscribe(keys.control("supervisor"), Control, self._on_supervisor)
+        ctx.bus.subscribe(keys.control("radio"), Control, self._on_radio)
+        ctx.bus.subscribe(keys.fault_event, FaultEvent, self._on_fault_event)
         if self.plan:
-            self.faults_proc = self._start_faults(world)
+            self.faults_proc = ctx.spawn("faults", [
+                ctx.info.cfg.python or sys.executable, "-m", "faults", "--plan", self.plan,
+                "--run", keys.run, *ctx.child_link("faults")])
 
-    def _start_faults(self, world) -> subprocess.Popen:
-        from world.supervisor import _die_with_parent
-        argv = [world.cfg.python or sys.executable, "-m", "faults", "--plan", self.plan,
-                "--run", self.keys.run, *world.child_link("faults")]
-        out = subprocess.DEVNULL
-        log_dir = getattr(world.supervisor, "log_dir", None)
-        if log_dir is not None:
-            out = open(log_dir / "faults.log", "ab")
-        p = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
-        if out is not subprocess.DEVNULL:
-            out.close()
-        log.info("faults process pid %d with plan %s", p.pid, self.plan)
-        return p
-
-    # ---------------------------------------------------------------- zenoh callbacks
-    def _decode(self, sample, cls):
+    # ---------------------------------------------------------------- bus (main thread)
+    def _on_supervisor(self, c: Control, key: str) -> None:
         try:
-            return decode(sample.payload.to_bytes(), expect=cls, max_id=self.world.n)
-        except CodecError as e:
-            self.world.rejections.reject(e, str(sample.key_expr))
-            return None
-
-    def _on_supervisor(self, sample) -> None:
-        c = self._decode(sample, Control)
-        if c is None:
-            return
-        if c.op not in SUPERVISOR_OPS:
-            self.world.rejections.add("range", f"control op {c.op!r}", str(sample.key_expr))
-            return
-        self.queue.append(c)
-
-    def _on_radio(self, sample) -> None:
-        c = self._decode(sample, Control)
-        if c is None:
-            return
-        if c.op != "radio":
-            self.world.rejections.add("range", f"radio op {c.op!r}", str(sample.key_expr))
-            return
-        try:
-            e = radio_effect(c, self.world.run_time())
+            acts = supervisor_requests(c, range(self.ctx.info.n))
         except CodecError as err:
-            self.world.rejections.reject(err, str(sample.key_expr))
+            self.ctx.rejections.reject(err, key)
+            return
+        self.requests += 1
+        self.queue.extend(acts)
+
+    def _on_radio(self, c: Control, key: str) -> None:
+        if c.op != "radio":
+            self.ctx.rejections.add("range", f"radio op {c.op!r}", key)
+            return
+        try:
+            e = radio_effect(c, self._sim_t)
+        except CodecError as err:
+            self.ctx.rejections.reject(err, key)
             return
         # the broker process applies the same request itself (it hears control/radio too);
         # here it is kept for the summary and the partition checks
-        with self._lock:
-            self.radio_effects.append({"start": e.start, "end": e.end,
-                                       "agents": sorted(e.agents) if e.agents else None,
-                                       "region": list(e.region) if e.region else None,
-                                       "partition": e.partition, "loss": e.loss,
-                                       "delay_ms": e.delay_ms, "range": e.range})
+        self.radio_effects.append(e.as_dict())
         log.info("radio effect %s", e)
 
-    def _on_fault_event(self, sample) -> None:
-        ev = self._decode(sample, FaultEvent)
-        if ev is None:
-            return
-        with self._lock:
-            if len(self.events) < 10_000:
-                self.events.append(to_dict(ev))
-            if ev.kind == "impostor" and ev.phase == "end":
-                self.unauthorized += _count(ev.args.get("refused"))
-                self.spoofed_at_router += _count(ev.args.get("spoof_dropped"))
-            if ev.kind == "fuzz" and ev.phase == "end":
-                self.fuzz_sent += _count(ev.args.get("sent"))
+    def _on_fault_event(self, ev: FaultEvent, key: str) -> None:
+        if len(self.events) < 10_000:
+            self.events.append(to_dict(ev))
+        if ev.kind == "impostor" and ev.phase == "end":
+            self.unauthorized += _count(ev.args.get("refused"))
+            self.spoofed_at_router += _count(ev.args.get("spoof_dropped"))
+        if ev.kind == "fuzz" and ev.phase == "end":
+            self.fuzz_sent += _count(ev.args.get("sent"))
 
-    # ---------------------------------------------------------------- each tick (main thread)
-    def tick(self, world, snap) -> None:
+    _sim_t = 0.0
+
+    # ---------------------------------------------------------------- each tick
+    def on_tick(self, tick: TickView) -> None:
+        self._sim_t = tick.sim_t
         while self.queue:
-            self._execute(world, self.queue.popleft())
+            self._execute(tick, *self.queue.popleft())
         now = time.time()
         if now - self._last_scan >= 0.5:
-            self._scan_status(world)
+            self._scan_status(tick)
             self._last_scan = now
-        if world.sim_t - self._last_series >= SERIES_EVERY - 1e-9:
-            self._last_series = world.sim_t
+        if tick.sim_t - self._last_series >= SERIES_EVERY - 1e-9:
+            self._last_series = tick.sim_t
+            snap = tick.snap
             honest = [k for k, i in enumerate(snap.ids) if i not in self.malicious]
             vel = snap.vel[honest] if honest else np.zeros((0, 2))
-            self.honest_series.append((round(world.sim_t, 3), round(order_parameter(vel), 4)))
+            self.honest_series.append((round(tick.sim_t, 3), round(order_parameter(vel), 4)))
+            self.near_frozen.append((round(tick.sim_t, 3), self._near_frozen(snap, honest)))
             h = heading_of(vel)
             self.honest_heading = h
             if h is not None:
-                self.heading_series.append((round(world.sim_t, 3), round(h, 4)))
+                self.heading_series.append((round(tick.sim_t, 3), round(h, 4)))
             if self.malicious and self.heading_at_onset is None and h is not None:
                 self.heading_at_onset = h
-            with world._lock:
-                reported = [s.heading for i, s in world.status.items() if i not in self.malicious]
-                self.liar_reported = {i: round(s.heading, 4) for i, s in world.status.items()
-                                      if i in self.malicious}
+            reported = [s.heading for i, s in tick.statuses.items() if i not in self.malicious]
+            self.liar_reported = {i: round(s.heading, 4) for i, s in tick.statuses.items()
+                                  if i in self.malicious}
             self.reported_heading = circular_mean(reported)
 
-    def _execute(self, world, c: Control) -> None:
-        sup = world.supervisor
-        self.requests += 1
-        for i in c.agents:
-            owned = i in sup.procs or i in sup.exits      # agents this world spawned
-            if not owned:
-                continue        # another supervisor's agent (compose host launchers)
-            t = time.time()
-            if c.op == "kill":
-                ok = sup.signal(i, signal.SIGKILL)
-            elif c.op == "stop":
-                ok = sup.signal(i, signal.SIGSTOP)
-            elif c.op == "cont":
-                ok = sup.signal(i, signal.SIGCONT)
+    def _near_frozen(self, snap, honest: list[int]) -> float | None:
+        """Distance (m, centres) from the nearest honest moving drone to a frozen one."""
+        frozen = [k for k, i in enumerate(snap.ids) if i in self.ctx.agents.stopped]
+        movers = [k for k in honest if snap.ids[k] not in self.ctx.agents.stopped]
+        if not frozen or not movers:
+            return None
+        d = snap.pos[movers][:, None, :] - snap.pos[frozen][None, :, :]
+        return round(float(np.hypot(d[..., 0], d[..., 1]).min()), 3)
+
+    def _execute(self, tick: TickView, op: str, i: int, extra: list[str]) -> None:
+        agents = self.ctx.agents
+        if i not in agents.procs and i not in agents.exits:
+            return          # another supervisor's agent (compose host launchers)
+        t = time.time()
+        if not agents.execute(op, i, extra):
+            return
+        if op == "respawn":
+            if "--byzantine" in extra:
+                k = extra.index("--byzantine")
+                self.malicious[i] = extra[k + 1] if k + 1 < len(extra) else "?"
+                if self.malicious_since is None:
+                    self.malicious_since = tick.sim_t
             else:
-                ok = self._respawn(world, i, c.args)
-            if ok:
-                self.executed.append({"agent": i, "op": c.op, "t": t,
-                                      "sim_t": round(world.sim_t, 3),
-                                      **({"byzantine": self.malicious[i]}
-                                         if c.op == "respawn" and i in self.malicious else {})})
-                log.info("executed %s on agent %d", c.op, i)
+                self.malicious.pop(i, None)
+        self.executed.append({"agent": i, "op": op, "t": t, "sim_t": round(tick.sim_t, 3),
+                              **({"byzantine": self.malicious[i]}
+                                 if op == "respawn" and i in self.malicious else {})})
+        log.info("executed %s on agent %d", op, i)
 
-    def _respawn(self, world, i: int, args: dict) -> bool:
-        sup = world.supervisor
-        p = sup.procs.get(i)
-        if p is not None and p.poll() is None:
-            sup.signal(i, signal.SIGCONT)
-            sup.signal(i, signal.SIGKILL)
-            try:
-                p.wait(timeout=3)
-            except subprocess.TimeoutExpired:
-                return False
-        sup.poll()
-        extra = args.get("agent_args", [])
-        if not (isinstance(extra, list) and all(isinstance(a, str) and len(a) < 64
-                                                for a in extra) and len(extra) < 32):
-            world.rejections.add("schema", "respawn agent_args must be a list of strings")
-            extra = []
-        self.extra_args[i] = list(extra) + ["--rejoin"]     # listen before it speaks
-        if "--byzantine" in extra:
-            k = extra.index("--byzantine")
-            self.malicious[i] = extra[k + 1] if k + 1 < len(extra) else "?"
-            if self.malicious_since is None:
-                self.malicious_since = world.sim_t
-        else:
-            self.malicious.pop(i, None)
-        sup.spawn(i)
-        return True
-
-    def _scan_status(self, world) -> None:
-        with world._lock:
-            statuses = list(world.status.items())
-        for rep, s in statuses:
+    def _scan_status(self, tick) -> None:
+        for rep, s in tick.statuses.items():
             for item in s.ext.get("dropped", []) if isinstance(s.ext, dict) else []:
                 if isinstance(item, list) and len(item) == 2 and isinstance(item[0], int) \
                         and isinstance(item[1], (int, float)):
                     ts = self.drops.setdefault((rep, item[0]), [])
                     if item[1] not in ts:
                         ts.append(float(item[1]))
-        with self._lock:
-            cuts = [set(e["agents"]) for e in self.radio_effects if e["partition"] and e["agents"]]
+        cuts = [set(e["agents"]) for e in self.radio_effects if e["partition"] and e["agents"]]
         if cuts:     # neighbour-table links across each partition's boundary, as agents see them
-            live = set(world.alive)
-            cross = sum(1 for rep, st in statuses if rep in live for j in st.neighbours
-                        if any((rep in c) != (j in c) for c in cuts))
-            self.cross_links.append((round(world.sim_t, 2), cross))
+            cross = sum(1 for rep, st in tick.statuses.items() if rep in tick.alive
+                        for j in st.neighbours if any((rep in c) != (j in c) for c in cuts))
+            self.cross_links.append((round(tick.sim_t, 2), cross))
 
     # ---------------------------------------------------------------- end
-    def end(self, world, summary: dict) -> None:
-        self._scan_status(world)
+    def rejected(self) -> dict:
+        return {"router": {"unauthorized": self.unauthorized, "spoofed": self.spoofed_at_router}}
+
+    def summary(self, end: EndView) -> dict:
+        self._scan_status(end)
         if self.faults_proc is not None and self.faults_proc.poll() is None:
             self.faults_proc.terminate()
             try:
@@ -335,44 +278,29 @@ class ChaosControl:
             except subprocess.TimeoutExpired:
                 self.faults_proc.kill()
                 self.faults_proc.wait(timeout=3)
-        with world._lock:
-            live = list(world.liveliness_events)
-            statuses = dict(world.status)
-        with self._lock:
-            events = list(self.events)
-            unauthorized = self.unauthorized
-            spoofed_router = self.spoofed_at_router
-            fuzz_sent = self.fuzz_sent
-        detected = detection(self.executed, live, self.drops)
+        statuses = end.statuses
+        detected = detection(self.executed, list(end.liveliness), self.drops)
         for d in detected:          # a rejoin is clean when the others hear it again
             if d["kind"] == "restart":
                 d["heard_by_at_end"] = sum(1 for j, st in statuses.items()
-                                           if j != d["agent"] and j in world.alive
+                                           if j != d["agent"] and j in end.alive
                                            and d["agent"] in st.neighbours)
-        summary["faults"] = {
-            "events": events,
-            "executed": self.executed,
-            "radio_effects": self.radio_effects,
-            "detected": detected,
-            "requests": self.requests,
-            "fuzz_sent": fuzz_sent,
-            "partition_cross_links": self.cross_links,
-        }
-        n_ids = range(world.n)
-        honest = [i for i in n_ids if i not in self.malicious and i in world.alive]
-        summary["honest_agents"] = honest
+        out = {"faults": {"events": self.events, "executed": self.executed,
+                          "radio_effects": self.radio_effects, "detected": detected,
+                          "requests": self.requests, "fuzz_sent": self.fuzz_sent,
+                          "partition_cross_links": self.cross_links}}
+        out["honest_agents"] = [i for i in range(self.ctx.info.n)
+                                if i not in self.malicious and i in end.alive]
         series = self.honest_series
-        summary["honest_order_parameter"] = {
-            "final": series[-1][1] if series else None,
-            "steady_mean": steady_mean(series),
-            "series": series,
-            "heading_series": self.heading_series,
-        }
+        out["honest_order_parameter"] = {"final": series[-1][1] if series else None,
+                                         "steady_mean": steady_mean(series), "series": series,
+                                         "heading_series": self.heading_series,
+                                         "near_frozen_m": self.near_frozen}
         if self.malicious:
             shift = None
             if self.heading_at_onset is not None and self.honest_heading is not None:
                 shift = round(abs(wrap(self.honest_heading - self.heading_at_onset)), 4)
-            summary["byzantine"] = {
+            out["byzantine"] = {
                 "agents": {str(i): s for i, s in sorted(self.malicious.items())},
                 "onset_s": self.malicious_since,
                 "honest_heading_at_onset": _r(self.heading_at_onset),
@@ -386,35 +314,19 @@ class ChaosControl:
                   and isinstance(s.ext.get("robust"), dict)]
         if robust:
             degs = [r.get("degree", 0) for r in robust if isinstance(r.get("degree"), int)]
-            summary["robustness"] = {
+            out["robustness"] = {
                 "consensus": robust[0].get("consensus"), "F": robust[0].get("F"),
                 "degree_min": min(degs) if degs else None,
                 "degree_mean": round(float(np.mean(degs)), 2) if degs else None,
                 "agents_locally_ok": sum(1 for r in robust if r.get("ok")),
                 "agents_reporting": len(robust),
             }
-        self._rejections(summary, unauthorized, spoofed_router)
-        for sub in self.subs:
-            try:
-                sub.undeclare()
-            except Exception:
-                pass
+        return out
 
-    def _rejections(self, summary: dict, unauthorized: int, spoofed_router: int = 0) -> None:
-        """Add totals by reason to ``summary['rejected']``: ``malformed`` (every decode
-        failure), ``spoofed`` (sender id not the key's, caught by a receiver, plus spoofs the
-        router dropped), ``unauthorized`` (refused joins), ``overflow`` (inbox full)."""
-        rej = summary.setdefault("rejected", {})
-        parts = [rej.get(who, {}) or {} for who in ("world", "agents", "broker")]
-
-        def total(*names):
-            return sum(int(d.get(k, 0)) for d in parts for k in names)
-        rej["malformed"] = total(*DECODE_FAILS)
-        rej["spoofed"] = total("spoofed") + spoofed_router
-        rej["spoofed_at_router"] = spoofed_router
-        rej["unauthorized"] = total("unauthorized") + unauthorized
-        rej["overflow"] = total("overflow")
-        rej["total"] = rej["malformed"] + rej["spoofed"] + rej["unauthorized"] + rej["overflow"]
+    def stop(self) -> None:
+        if self.faults_proc is not None and self.faults_proc.poll() is None:
+            self.faults_proc.kill()
+            self.faults_proc.wait(timeout=3)
 
 
 def _count(x) -> int:
@@ -424,7 +336,3 @@ def _count(x) -> int:
 
 def _r(x):
     return None if x is None else round(x, 4)
-
-
-def install(world, plan: str | None = None) -> ChaosControl:
-    return ChaosControl(world, plan)

@@ -19,7 +19,7 @@ gives near misses. ``step_per_pair`` visits every candidate in Python instead: t
 results, the reference of the tests and bench/world_tick.py.
 
 The pure part, ``Judge.step(ids, p0, p1)``, takes positions and needs no world, so its tests
-feed it known trajectories; ``attach(world)`` wires it to a running world.
+feed it known trajectories; ``Watch`` is the plugin that judges a running world with it.
 """
 
 from __future__ import annotations
@@ -34,6 +34,9 @@ from scipy.spatial import cKDTree
 
 from mesh.geometry import dist_to_edges, dist_to_polygon
 from mesh.metrics import Arrivals
+from mesh.params import parse
+from world.params import JudgeParams
+from world.plugin import EndView, Plugin, StepView, TickView
 
 log = logging.getLogger("world.judge")
 
@@ -257,6 +260,15 @@ class Judge:
         A step with fewer than ``_FEW`` candidates visits each one: cheaper, the same result."""
         self._step(ids, p0, p1, t, dt, per_pair=False)
 
+    def instant(self, pos: np.ndarray) -> None:
+        """The minimum separation at one instant whose bodies do not all go on to the next
+        step (some left the arena): their last poses are compared here, since no step from
+        them will be."""
+        pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+        if len(pos) > 1:
+            nn, _ = cKDTree(pos).query(pos, k=2)
+            self.min_separation = min(self.min_separation, float(nn[:, 1].min()) - 2 * self.r)
+
     def step_per_pair(self, ids: list[int], p0: np.ndarray, p1: np.ndarray, t: float = 0.0,
                       dt: float = 0.0) -> None:
         """``step`` with every candidate pair visited in Python (and checked with fcl): the
@@ -442,26 +454,32 @@ class Judge:
 GOAL_TOLERANCE = 0.3     # m (the world's goal tolerance)
 
 
-class Watch:
-    """The judge plus goal completion for one world run (hooks: step, tick, end)."""
+class Watch(Plugin):
+    """The judge plus goal completion for one world run (a plugin: step, tick, summary)."""
 
-    def __init__(self, world):
-        self.world = world
-        sc, phys = world.sc, world.phys
+    name = "judge"
+
+    def __init__(self, sc, phys):
+        self.sc, self.phys = sc, phys
         self.judge = Judge(phys.radius, sc.obstacles, tuple(sc.arena))
-        self.prev = (np.zeros(0, dtype=np.int64), np.zeros((0, 2)))   # ids, positions
-        self.arrivals = Arrivals(world.goals, world.n, GOAL_TOLERANCE)
-        self.stop_on_complete = bool(sc.params.get("stop_on_complete", True))
+        self.prev = None                       # (ids, positions) after the last step
+        self.arrivals = None
+        self.stop_on_complete = parse(JudgeParams, sc.params).stop_on_complete
         self._status_seq: dict[int, int] = {}
         self.decision_reports: list[dict] = []   # agents' Status ext "orca" (1 Hz each)
         self.orca_last: dict[int, dict] = {}
+        self.ctx = None
 
-    def _collect_status(self, world) -> None:
+    def start(self, ctx) -> None:
+        self.ctx = ctx
+        self.arrivals = Arrivals(ctx.info.goals, ctx.info.n, GOAL_TOLERANCE)
+        self.prev = (np.arange(ctx.info.n, dtype=np.int64),
+                     np.asarray(ctx.info.spawn, dtype=float).reshape(-1, 2))
+
+    def _collect_status(self, statuses) -> None:
         """Take each agent's newest ``orca`` self-report once (decision times measured in
         the agent process)."""
-        with world._lock:
-            statuses = list(world.status.items())
-        for i, s in statuses:
+        for i, s in statuses.items():
             if self._status_seq.get(i) == s.seq:
                 continue
             self._status_seq[i] = s.seq
@@ -503,57 +521,49 @@ class Watch:
                 "decisions": dec, "infeasible": inf, "guarded": grd,
                 "reports": len(reps)}
 
-    def on_step(self, world, dt: float) -> None:
-        ids, pos = world.arena.positions()          # read pymunk once, ids sorted
-        ids = np.asarray(ids, dtype=np.int64)
-        both, k1, k0 = np.intersect1d(ids, self.prev[0], assume_unique=True,
-                                      return_indices=True)
-        self.judge.step(both.tolist(), self.prev[1][k0], pos[k1], world.sim_t, dt)
-        self.prev = (ids, pos)
+    def on_step(self, step: StepView) -> None:
+        if self.prev is not None:
+            both, k1, k0 = np.intersect1d(step.ids, self.prev[0], assume_unique=True,
+                                          return_indices=True)
+            if len(both) < len(self.prev[0]):       # some left: their last instant counts
+                self.judge.instant(self.prev[1])
+            self.judge.step(both.tolist(), self.prev[1][k0], step.pos[k1], step.sim_t, step.dt)
+        self.prev = (step.ids, step.pos)
 
-    def on_tick(self, world, snap) -> None:
-        self._collect_status(world)
-        if self.arrivals.tick(snap.ids, snap.pos, world.sim_t):
-            log.info("every agent at its goal at %.2f s", world.sim_t)
+    def on_tick(self, tick: TickView) -> None:
+        self._collect_status(tick.statuses)
+        if self.arrivals.tick(tick.snap.ids, tick.snap.pos, tick.sim_t):
+            log.info("every agent at its goal at %.2f s", tick.sim_t)
             if self.stop_on_complete:
-                world.stop_event.set()
+                self.ctx.request_stop("every agent at its goal")
 
-    def on_end(self, world, summary: dict) -> None:
+    def summary(self, end: EndView) -> dict:
         j = self.judge
-        summary.setdefault("collisions", {}).update(
-            {k: v for k, v in j.report().items() if k != "judge_events"})
-        summary["collisions"]["counted_by"] = "judge (fcl continuous); agent_agent/agent_obstacle are pymunk contact begins"
-        collisions = j.agent_agent + j.agent_obstacle
-        self._collect_status(world)
-        sc = world.sc
-        arr = self.arrivals.summary(world.spawn, sc.speed)
-        summary["avoidance"] = {
+        collisions = {**end.pymunk_collisions,
+                      **{k: v for k, v in j.report().items() if k != "judge_events"},
+                      "counted_by": "judge (fcl continuous); agent_agent/agent_obstacle are "
+                                    "pymunk contact begins"}
+        n_coll = j.agent_agent + j.agent_obstacle
+        self._collect_status(end.statuses)
+        sc, phys = self.sc, self.phys
+        arr = self.arrivals.summary(end.spawn, sc.speed)
+        area = sc.arena[0] * sc.arena[1]
+        n = self.ctx.info.n
+        return {"collisions": collisions, "avoidance": {
             "mode": sc.mode,
             "completed": arr["completed"],
             "completion_time_s": arr["completion_time_s"],
             "min_separation": None if not math.isfinite(j.min_separation)
             else round(j.min_separation, 4),
-            "collision_rate": collisions / j.agent_steps if j.agent_steps else 0.0,
-            "collisions": collisions,
+            "collision_rate": n_coll / j.agent_steps if j.agent_steps else 0.0,
+            "collisions": n_coll,
             "agent_steps": j.agent_steps,
             "agent_steps_are": "bodies x physics steps",
             "arrived": arr["arrived"],
             "mean_arrival_s": arr["mean_arrival_s"],
-            "density_per_m2": round(world.n / (world.sc.arena[0] * world.sc.arena[1]), 5),
-            "area_fraction": round(world.n * math.pi * world.phys.radius ** 2
-                                   / (world.sc.arena[0] * world.sc.arena[1]), 5),
+            "density_per_m2": round(n / area, 5),
+            "area_fraction": round(n * math.pi * phys.radius ** 2 / area, 5),
             "straight_line_bound_s": arr["straight_line_bound_s"],
             "decision_ms": self.decision_summary(),
             "events": j.events[:200],
-        }
-
-
-def attach(world) -> None:
-    """``World.on_start`` hook: judge every run; goal completion when the layout has goals."""
-    w = Watch(world)
-    ids, pos = world.arena.positions()
-    w.prev = (np.asarray(ids, dtype=np.int64), pos)
-    world.judge = w
-    world.hooks_step.append(w.on_step)
-    world.hooks_tick.append(w.on_tick)
-    world.hooks_end.append(w.on_end)
+        }}

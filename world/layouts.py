@@ -18,6 +18,10 @@ from typing import Callable
 
 import numpy as np
 
+from mesh.params import parse
+from world.params import (AntipodalLayout, CrossingLayout, DenseLayout, DensityLayout,
+                          LatticeLayout)
+
 LAYOUTS: dict[str, Callable] = {}
 FULL = 1 << 30          # sub-seed index of the placement over the whole allowed region
 
@@ -237,7 +241,7 @@ def density_spawn(scenario, n, rng, arena):
     """Random spawn in a square centred on the spawn region whose area grows with n
     (``params.m2_per_agent``), so the radio degree stays about the same as the swarm grows:
     scale benchmarks compare like with like."""
-    a = float(scenario.params.get("m2_per_agent", 11.0))
+    a = parse(DensityLayout, scenario.params).m2_per_agent
     x0, y0, x1, y1 = scenario.spawn
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
     half = math.sqrt(n * a) / 2
@@ -300,7 +304,7 @@ def antipodal(scenario, n, rng, arena):
     More than ``reference_agents`` keep the reference spacing on concentric rings inside it
     (each ring swaps to its own opposite points)."""
     w, h = scenario.arena
-    R = float(scenario.params.get("circle_radius", 0.5 * min(w, h) - 1.5))
+    R = parse(AntipodalLayout, scenario.params).circle_radius or 0.5 * min(w, h) - 1.5
     cx, cy = w / 2, h / 2
     ref = max(1, scenario.reference_agents)
     if n <= ref:
@@ -384,8 +388,8 @@ def crossing(scenario, n, rng, arena):
     and goes east, the second in a row on the south side and goes north (``params.gap``
     spacing in m, ``params.columns`` columns; more columns where that many would not fit)."""
     w, h = scenario.arena
-    gap = float(scenario.params.get("gap", 1.0))
-    cols = max(1, int(scenario.params.get("columns", 2)))
+    lp = parse(CrossingLayout, scenario.params)
+    gap, cols = lp.gap, lp.columns
     free = lambda x, y: arena.free_at(x, y, 2 * arena.cfg.radius)     # noqa: E731
     got = _crossing(w, h, n, gap, cols, free)
     if got is None:
@@ -409,7 +413,7 @@ def dense(scenario, n, rng, arena):
     holds at that spacing."""
     w, h = scenario.arena
     r = arena.cfg.radius
-    d = float(scenario.params.get("min_spacing", 4 * r))
+    d = parse(DenseLayout, scenario.params).min_spacing
     box = (1.0, 1.0, w - 1.0, h - 1.0)
     if n <= max(1, scenario.reference_agents):
         starts = _spaced(rng, n, box, d)
@@ -434,7 +438,7 @@ def lattice(scenario, n, rng, arena):
     the spawn region, jittered by up to 10 % of the spacing: a connected multi-hop radio graph
     whose hop diameter grows with n (stage 2 measures CBBA rounds against it). A grid point
     on an obstacle moves to a free spot in the spawn region, 4 radii from the others."""
-    s = float(scenario.params.get("lattice_spacing", 4.0))
+    s = parse(LatticeLayout, scenario.params).lattice_spacing
     x0, y0, x1, y1 = scenario.spawn
     cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
     w, h = scenario.arena

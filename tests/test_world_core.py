@@ -1,0 +1,129 @@
+"""The world's simulation core in-process, with no network: the tick order, membership,
+stale commands, determinism, and a plugin (the collision judge) driven by it."""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
+from world.core import STALE_CMD_S, WorldCore
+from world.judge import Watch
+from world.plugin import Plugin, RunInfo
+
+
+def core_with(plugins, n=6, seed=1, scenario="flock"):
+    sc, phys = Scenario.load(scenario), PhysicsConfig()
+    cfg = RunConfig(agents=n, seed=seed, rate=20.0)
+    core = WorldCore(cfg, sc, phys, RadioConfig(), plugins)
+    info = RunInfo(cfg, sc, phys, RadioConfig(), None, core.spawn, core.goals, None,
+                   core.arena.free_at)
+    ctx = types.SimpleNamespace(info=info, request_stop=lambda reason: None)
+    for p in plugins:
+        p.start(ctx)
+    return core
+
+
+def run(core, steps, commands=lambda k: {}, alive=lambda k: None):
+    """Drive the core as the shell does; returns the tick outputs."""
+    outs = []
+    members = set(range(core.n))
+    for k in range(steps):
+        now = k * core.dt
+        if core.tick_due():
+            a = alive(k)
+            core.membership(members if a is None else a)
+        for i, v in commands(k).items():
+            core.command(i, *v, now)
+        core.step(now)
+        if core.tick_due():
+            outs.append(core.tick(now))
+    return outs
+
+
+class Order(Plugin):
+    """Records the order the core calls its hooks in."""
+
+    def __init__(self):
+        self.calls = []
+
+    def on_step(self, step):
+        self.calls.append("step")
+
+    def sense(self, i, k, tick):
+        self.calls.append("sense")
+        return {"mission_t": tick.sim_t}
+
+    def on_tick(self, tick):
+        self.calls.append("tick")
+
+
+def test_the_tick_runs_in_its_fixed_order():
+    p = Order()
+    core = core_with([p], n=3)
+    outs = run(core, 10)
+    # 5 physics steps a period (100 Hz / 20 Hz), then sensing for each agent, then metrics
+    assert p.calls == (["step"] * 5 + ["sense"] * 3 + ["tick"]) * 2
+    assert [o.truth.seq for o in outs] == [1, 2]
+    assert all(o.ext["mission_t"] == outs[0].truth.sim_t for o in outs[0].obs)
+    assert outs[0].truth.sim_t == pytest.approx(0.05)
+
+
+def test_readings_only_for_live_agents_and_bodies_follow_membership():
+    core = core_with([], n=4)
+    outs = run(core, 20, alive=lambda k: {0, 1, 3} if k >= 5 else None)
+    assert sorted(o.id for o in outs[0].obs) == [0, 1, 2, 3]
+    assert sorted(o.id for o in outs[-1].obs) == [0, 1, 3]
+    assert outs[-1].truth.ids == [0, 1, 3]              # the dead agent's drone left
+    back = run(core, 10)                                  # it rejoins where it was
+    assert back[-1].truth.ids == [0, 1, 2, 3]
+
+
+def test_a_stale_command_holds_the_drone_still():
+    core = core_with([], n=1, scenario="baseline")
+    core.membership({0})
+    core.command(0, 1.0, 0.0, 0.0)
+    for k in range(20):
+        core.step(0.0)                      # fresh: it accelerates
+    assert core.arena.state()[2][0, 0] > 0.3
+    for k in range(200):
+        core.step(STALE_CMD_S + 1.0)        # the command is older than the bound now
+    assert abs(core.arena.state()[2][0, 0]) < 1e-3
+
+
+def test_same_seed_same_commands_same_truth():
+    def drive(k):
+        rng = np.random.default_rng(k)
+        return {i: tuple(rng.uniform(-1, 1, 2)) for i in range(5)}
+    a = run(core_with([], n=5, seed=3), 200, drive)
+    b = run(core_with([], n=5, seed=3), 200, drive)
+    assert [o.truth.x for o in a] == [o.truth.x for o in b]
+    assert [o.obs[0].x for o in a] == [o.obs[0].x for o in b]      # sensor noise too
+
+
+def test_the_judge_sees_every_instant_truth_shows_even_as_bodies_leave():
+    """The judge's minimum separation is never above the closest pair any tick's truth
+    showed, also when a drone leaves the arena right after a tick (its last instant is
+    judged though no step starts from it)."""
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        w = Watch(Scenario.load("flock"), PhysicsConfig())
+        core = core_with([w], n=6, seed=seed)
+        members = set(range(6))
+        closest = np.inf
+
+        def alive(k):
+            if rng.random() < 0.05:
+                members.symmetric_difference_update({int(rng.integers(6))})
+            return members
+
+        def drive(k):
+            return {i: tuple(rng.uniform(-1, 1, 2)) for i in members if rng.random() < 0.2}
+        for out in run(core, 1400, drive, alive):
+            pos = np.column_stack([out.truth.x, out.truth.y])
+            if len(pos) > 1:
+                closest = min(closest, cKDTree(pos).query(pos, k=2)[0][:, 1].min() - 0.5)
+        assert w.judge.min_separation <= closest + 1e-9, seed
