@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 
+from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
 
 
@@ -51,10 +51,7 @@ def main(argv=None) -> int:
     cfg.byzantine, cfg.byzantine_value = args.byzantine, args.byzantine_value
     node = AgentNode(cfg, transport_from_args(args, role="client"))
 
-    def on_signal(signum, frame):
-        node.stop_event.set()
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(node.stop_event)
     return node.run()
 
 

@@ -18,7 +18,6 @@ import json
 import logging
 import os
 import queue
-import signal
 import sys
 import threading
 import time
@@ -29,7 +28,7 @@ import zenoh
 from mesh.codec import CodecError, Rejections, take
 from mesh.keys import Keys
 from mesh.messages import Control
-from mesh.procs import AgentProcesses, supervisor_requests
+from mesh.procs import AgentProcesses, stop_on_signals, supervisor_requests
 from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
 
 log = logging.getLogger("compose.launcher")
@@ -160,10 +159,7 @@ def main(argv=None) -> int:
                         format=f"%(asctime)s launcher-{args.host} %(levelname)s %(message)s")
     launcher = Launcher(args)
 
-    def on_signal(signum, frame):
-        launcher.stop_event.set()
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(launcher.stop_event)
     return launcher.run()
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
 import time
@@ -21,6 +20,7 @@ import zenoh
 from mesh.codec import CodecError, decode
 from mesh.keys import Keys
 from mesh.messages import Telemetry
+from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
 
 _out_lock = threading.Lock()
@@ -40,8 +40,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     keys = Keys(args.run)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    stop_on_signals(stop)
     try:
         session = transport_from_args(args, role="client").open(retry_s=args.timeout,
                                                                  should_stop=stop.is_set)

@@ -349,24 +349,16 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
         raise PlanError(f"{source} [network]: a world on an ssh host generates the run's "
                         f"credentials remotely, which compose cannot fetch yet; set "
                         f"[network] insecure = true for ssh worlds")
-    rec = _table(raw, "recorder", source)
+    rec = _beside_world(plan, raw, "recorder", "recorder", {"host", "enabled"}, source,
+                        "the world starts it before any agent")
     if rec:
-        _unknown(rec, {"host", "enabled"}, f"{source} [recorder]")
-        plan.recorder_host = _known_host(plan, rec.get("host", plan.world_host),
-                                         f"{source} [recorder].host")
-        if plan.recorder_host != plan.world_host:
-            raise PlanError(f"{source} [recorder].host: the recorder runs beside the world "
-                            f"(the world starts it before any agent): use host = {plan.world_host!r}")
+        plan.recorder_host = plan.world_host
         if rec.get("enabled", True) is False:
             plan.recorder_host = ""
-    flt = _table(raw, "faults", source)
+    flt = _beside_world(plan, raw, "faults", "faults process", {"host", "plan"}, source,
+                        "the world's --chaos PLAN starts it")
     if flt:
-        _unknown(flt, {"host", "plan"}, f"{source} [faults]")
-        plan.faults_host = _known_host(plan, flt.get("host", plan.world_host),
-                                       f"{source} [faults].host")
-        if plan.faults_host != plan.world_host:
-            raise PlanError(f"{source} [faults].host: the faults process runs beside the world "
-                            f"(the world's --chaos PLAN starts it): use host = {plan.world_host!r}")
+        plan.faults_host = plan.world_host
         fp = flt.get("plan", "")
         if not isinstance(fp, str) or not fp:
             raise PlanError(f"{source} [faults].plan: expected the path of a faults plan")
@@ -374,6 +366,20 @@ def resolve(raw: dict, source: str = "<plan>", name: str = "swarm") -> Plan:
             fp = str((Path(source).parent / fp).resolve())
         plan.faults_plan = fp
     return plan
+
+
+def _beside_world(plan: Plan, raw: dict, name: str, what: str, allowed: set, source: str,
+                  why: str) -> dict:
+    """A ``[recorder]`` / ``[faults]`` table: its keys checked, its host the world's (the
+    process runs beside the world because ``why``)."""
+    t = _table(raw, name, source)
+    if t:
+        _unknown(t, allowed, f"{source} [{name}]")
+        host = _known_host(plan, t.get("host", plan.world_host), f"{source} [{name}].host")
+        if host != plan.world_host:
+            raise PlanError(f"{source} [{name}].host: the {what} runs beside the world "
+                            f"({why}): use host = {plan.world_host!r}")
+    return t
 
 
 def _known_host(plan: Plan, name, where: str) -> str:

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from compose import netns, tlsgen
 from compose.plan import Plan
-from mesh.procs import die_with_parent, free_port, pid_alive
+from mesh.procs import die_with_parent, free_port, pid_alive, stop_on_signals
 from compose.specs import (Runtime, Spec, copy_argv, host_argv, kill_argv, process_specs,
                            ssh_cat_argv, ssh_rm_argv)
 
@@ -283,8 +283,7 @@ class Up:
     def foreground(self) -> int:
         world = self.procs["world"]
         stop = threading.Event()
-        signal.signal(signal.SIGINT, lambda *_: stop.set())
-        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        stop_on_signals(stop)
         last = 0.0
         while world.poll() is None and not stop.is_set():
             time.sleep(0.2)

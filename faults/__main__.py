@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
 import tomllib
 
+from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
 
 
@@ -62,10 +62,7 @@ def main(argv=None) -> int:
     cred_dir = os.path.dirname(os.path.abspath(args.credentials)) if args.credentials else None
     runner = FaultsRunner(plan, transport_from_args(args, role="client"), args.run, cred_dir)
 
-    def on_signal(signum, frame):
-        runner.stop_event.set()
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(runner.stop_event)
     rc = runner.run(wait_s=args.wait)
     for item in runner.log:
         print(item)

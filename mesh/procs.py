@@ -50,6 +50,16 @@ def term_with_parent() -> None:
     _parent_death_signal(signal.SIGTERM)
 
 
+def stop_on_signals(stop_event) -> None:
+    """SIGTERM and SIGINT (Ctrl-C) set ``stop_event``: every process of the swarm ends its
+    loop and cleans up (undeclares, closes its session, stops its children) instead of
+    dying mid-write with a traceback."""
+    def on_signal(signum, frame):
+        stop_event.set()
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+
 def free_port() -> int:
     """A TCP port free on loopback now (for tests, benches, private routers)."""
     with socket.socket() as s:

@@ -15,9 +15,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
 
+from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
 
 
@@ -112,10 +112,7 @@ def _run(args) -> int:
         rec = Recorder(args.run, path, transport_from_args(args, role="client"),
                        flush_every=args.flush_every, validate=args.validate)
 
-        def on_signal(signum, frame):
-            rec.stop_event.set()
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        stop_on_signals(rec.stop_event)
         print(f"recording swarm/{args.run}/** to {path}", flush=True)
         acc = rec.run(duration=args.duration)
         print(f"recorded {acc.get('messages')} messages to {path} (gaps {acc.get('gaps')}, "

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
 
+from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
 
@@ -99,10 +99,7 @@ def main(argv=None) -> int:
                           chaos=args.chaos)
     world = World(run, sc, phys, radio, transport_from_args(args, role="router"), plugins)
 
-    def on_signal(signum, frame):
-        world.stop_event.set()
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop_on_signals(world.stop_event)
     summary = world.run()
     print_table(summary)
     if args.summary:

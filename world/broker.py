@@ -23,7 +23,6 @@ import collections
 import dataclasses
 import json
 import logging
-import signal
 import subprocess
 import sys
 import threading
@@ -35,6 +34,7 @@ import zenoh
 from mesh.codec import MAX_LIST, MAX_MESSAGE_BYTES, CodecError, Rejections, encode, take
 from mesh.keys import Keys
 from mesh.messages import Control, Heartbeat, RadioBatch, RadioLog, RadioStats, Truth
+from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
 from world.config import RadioConfig
 from world.radio import RadioEffect, RadioModel, make_model
@@ -463,10 +463,7 @@ def main(argv=None) -> int:
                       hold_s=args.hold_ms / 1000.0)
     proc = BrokerProcess(core, Keys(args.run), transport_from_args(args, role="client"))
 
-    def on_signal(signum, frame):
-        proc.stop_event.set()
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(proc.stop_event)
     return proc.run()
 
 
