@@ -1,0 +1,85 @@
+"""``python -m learn train|eval|bench``: train the MAPPO policy in the twin, evaluate it
+against the scripted swarm (twin and real mesh), measure the twin.
+
+    nice -n 19 python -m learn train                      # the committed policy (see README)
+    nice -n 19 python -m learn eval --policy learn/policies/service.npz
+    nice -n 19 python -m learn bench
+"""
+
+from __future__ import annotations
+
+import os
+
+# torch's OpenMP pool must not spin while the learner waits for its rollout workers (set
+# before torch loads)
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse  # noqa: E402
+import ast  # noqa: E402
+import dataclasses  # noqa: E402
+import inspect  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+
+
+def field_docs(cls) -> dict[str, str]:
+    """The docstring under each field of a dataclass (CleanRL-style ``Args``)."""
+    tree = ast.parse(inspect.getsource(cls))
+    body = tree.body[0].body
+    docs = {}
+    for a, b in zip(body, body[1:]):
+        if (isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr)
+                and isinstance(getattr(b, "value", None), ast.Constant)):
+            docs[a.target.id] = str(b.value.value)
+    return docs
+
+
+def add_dataclass_args(p: argparse.ArgumentParser, cls) -> None:
+    docs = field_docs(cls)
+    for f in dataclasses.fields(cls):
+        flag = "--" + f.name.replace("_", "-")
+        if f.type in (bool, "bool"):
+            p.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction,
+                           default=f.default, help=docs.get(f.name, ""))
+        else:
+            typ = {"int": int, "float": float, "str": str}.get(str(f.type), str)
+            p.add_argument(flag, dest=f.name, type=typ, default=f.default,
+                           help=f"{docs.get(f.name, '')} (default {f.default})")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m learn", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    from learn.mappo import Args
+    pt = sub.add_parser("train", help="train MAPPO in the twin and export the actor")
+    add_dataclass_args(pt, Args)
+    from learn.evaluate import EvalArgs
+    pe = sub.add_parser("eval", help="scripted vs learned (no DR) vs learned (DR), twin and mesh")
+    add_dataclass_args(pe, EvalArgs)
+    pb = sub.add_parser("bench", help="twin throughput (and VMAS beside it)")
+    pb.add_argument("--envs", type=int, nargs="*", default=[1024, 4096])
+    pb.add_argument("--seconds", type=float, default=3.0)
+    pb.add_argument("--vmas", action=argparse.BooleanOptionalAction, default=True)
+    pb.add_argument("--out", default=None, help="write the figures as JSON here")
+    args = p.parse_args(argv)
+    if args.cmd == "train":
+        from learn.mappo import main_train
+        a = Args(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Args)})
+        print(json.dumps(main_train(a), indent=1))
+    elif args.cmd == "eval":
+        from learn.evaluate import run_eval
+        a = EvalArgs(**{f.name: getattr(args, f.name) for f in dataclasses.fields(EvalArgs)})
+        run_eval(a)
+    else:
+        from learn.bench import run_bench
+        out = run_bench(args.envs, args.seconds, args.vmas)
+        print(json.dumps(out, indent=1))
+        if args.out:
+            with open(args.out, "w") as f:
+                json.dump(out, f, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""Export the trained actor to plain arrays: an ``.npz`` with a small JSON header.
+
+The file holds the actor's layers as ``<layer>.w`` (in x out, applied as ``x @ w + b``) and
+``<layer>.b``, the log std, and ``header``: a UTF-8 JSON object (format, observation size,
+the scenario and training settings, the command that reproduces it). ``agent.policy.Actor``
+loads it with numpy alone.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from agent.policy import FORMAT, Actor
+from agent.policy_obs import K_NBR, K_TASK, NBR_DIM, OBS_DIM, SELF_DIM
+
+
+def export_actor(actor, path: str, header: dict | None = None) -> dict:
+    """Write ``actor`` (``learn.mappo.ActorNet``) to ``path``; returns the header."""
+    arrays = actor.arrays()
+    h = {"format": FORMAT, "obs_dim": OBS_DIM, "self_dim": SELF_DIM, "k_nbr": K_NBR,
+         "nbr_dim": NBR_DIM, "k_task": K_TASK, **(header or {})}
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(p, header=np.frombuffer(json.dumps(h).encode(), dtype=np.uint8), **arrays)
+    Actor.load(str(p))                 # the agent side must accept what we wrote
+    return h
