@@ -36,6 +36,9 @@ def main(argv=None) -> int:
                    help="chaos: broadcast lies with this strategy (agent/byzantine.py)")
     p.add_argument("--byzantine-value", type=float, default=None,
                    help="chaos: the heading colluders push (rad)")
+    p.add_argument("--policy", default=None, metavar="FILE",
+                   help="fly the learned actor in FILE (.npz from python -m learn train): "
+                        "mode policy, numpy inference")
     p.add_argument("-v", "--verbose", action="store_true")
     add_transport_args(p, role="client")
     args = p.parse_args(argv)
@@ -46,6 +49,10 @@ def main(argv=None) -> int:
                       neighbour_timeout=args.neighbour_timeout, lockstep=args.lockstep)
     params = {k: v for k, v in (("consensus", args.consensus), ("F", args.F),
                                             ("noise", args.noise)) if v is not None}
+    if args.policy:
+        import os
+        cfg.mode = "policy"
+        params["policy"] = os.path.abspath(args.policy)
     if params:
         cfg.extra["params"] = params
     if args.rejoin:

@@ -125,3 +125,7 @@ MODES.update(COORDINATION_MODES)
 from agent.orca import Direct, OrcaMode  # noqa: E402
 from agent.central import CentralTrack  # noqa: E402
 MODES.update({"orca": OrcaMode, "direct": Direct, "central": CentralTrack})
+
+# learned control (issue 13): the exported MAPPO actor, numpy inference (agent/policy.py)
+from agent.policy import PolicyMode  # noqa: E402
+MODES["policy"] = PolicyMode

@@ -28,6 +28,7 @@ import numpy as np
 from agent.policy_obs import GRID, K_NBR, MAX_TASKS, NBR_DIM, OBS_DIM, SELF_DIM, build_obs, cell_of
 
 DONE_MARGIN = 0.3      # s beyond the service time (the twin's DONE_MARGIN)
+OBS_CLIP = 5.0         # normalized own features are clipped (learn/mappo.py OBS_CLIP)
 FORMAT = "swarm-mesh-actor/1"
 
 
@@ -70,6 +71,8 @@ class Actor:
         w = self.w
         obs = np.asarray(obs, dtype=np.float64).reshape(-1, OBS_DIM)
         own = obs[:, :SELF_DIM]
+        if "obs_mean" in w:
+            own = np.clip((own - w["obs_mean"]) / w["obs_std"], -OBS_CLIP, OBS_CLIP)
         nbr = obs[:, SELF_DIM:SELF_DIM + K_NBR * NBR_DIM].reshape(-1, K_NBR, NBR_DIM)
         mask = obs[:, SELF_DIM + K_NBR * NBR_DIM:]
         h = _tanh_layer(own, w["self0.w"], w["self0.b"])

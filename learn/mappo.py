@@ -32,6 +32,8 @@ import torch.nn as nn
 
 from agent.policy_obs import K_NBR, NBR_DIM, OBS_DIM, SELF_DIM
 
+OBS_CLIP = 5.0     # normalized own features are clipped to +-OBS_CLIP (agent/policy.py too)
+
 
 @dataclass
 class Args:
@@ -44,8 +46,9 @@ class Args:
     """s, episode length in the twin"""
     n_envs: int = 64
     """twin envs sampled in parallel (split over the workers)"""
-    n_steps: int = 100
-    """control ticks per env per rollout (batch = n_envs * n_steps * n_agents samples)"""
+    n_steps: int = 64
+    """decisions per env per rollout (batch = n_envs * n_steps * n_agents samples); one
+    decision holds the command for learn.env.DECIDE_EVERY control ticks"""
     total_agent_steps: int = 20_000_000
     """stop after this many agent-steps (frames) were collected"""
     time_limit: float = 840.0
@@ -54,8 +57,8 @@ class Args:
     """rollout worker processes beside the learner (0 = sample in the learner's process)"""
     lr: float = 5e-4
     """Adam learning rate (actor and critic)"""
-    gamma: float = 0.99
-    """discount per control tick (0.05 s)"""
+    gamma: float = 0.97
+    """discount per decision (DECIDE_EVERY = 4 control ticks = 0.2 s)"""
     gae_lambda: float = 0.95
     """GAE lambda"""
     clip: float = 0.2
@@ -198,9 +201,13 @@ class ActorNet(nn.Module):
         self.head1 = _init(nn.Linear(h, h))
         self.mu = _init(nn.Linear(h, 2), 0.01)
         self.log_std = nn.Parameter(torch.full((2,), float(log_std_init)))
+        # running normalization of the own features (updated by the learner between
+        # rollouts, exported with the weights)
+        self.register_buffer("obs_mean", torch.zeros(SELF_DIM))
+        self.register_buffer("obs_std", torch.ones(SELF_DIM))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        own = obs[..., :SELF_DIM]
+        own = torch.clamp((obs[..., :SELF_DIM] - self.obs_mean) / self.obs_std, -OBS_CLIP, OBS_CLIP)
         nbr = obs[..., SELF_DIM:SELF_DIM + K_NBR * NBR_DIM].reshape(*obs.shape[:-1], K_NBR, NBR_DIM)
         mask = obs[..., SELF_DIM + K_NBR * NBR_DIM:]
         hs = torch.tanh(self.self0(own))
@@ -221,7 +228,33 @@ class ActorNet(nn.Module):
             out[f"{name}.w"] = layer.weight.detach().cpu().numpy().T.copy()
             out[f"{name}.b"] = layer.bias.detach().cpu().numpy().copy()
         out["log_std"] = self.log_std.detach().cpu().numpy().copy()
+        out["obs_mean"] = self.obs_mean.cpu().numpy().copy()
+        out["obs_std"] = self.obs_std.cpu().numpy().copy()
         return out
+
+
+class RunningMeanStd:
+    """Mean and variance over every sample seen (parallel-merge formula); the actor's
+    observation normalizer."""
+
+    def __init__(self, shape, eps: float = 1e-4):
+        self.mean = np.zeros(shape)
+        self.var = np.ones(shape)
+        self.count = eps
+
+    def update(self, x: np.ndarray) -> None:
+        x = np.asarray(x, dtype=np.float64).reshape(-1, *self.mean.shape)
+        if not len(x):
+            return
+        bm, bv, bn = x.mean(0), x.var(0), len(x)
+        d = bm - self.mean
+        tot = self.count + bn
+        self.mean = self.mean + d * bn / tot
+        self.var = (self.var * self.count + bv * bn + d * d * self.count * bn / tot) / tot
+        self.count = tot
+
+    def std(self, floor: float = 1e-2) -> np.ndarray:
+        return np.maximum(np.sqrt(self.var), floor)
 
 
 class CriticNet(nn.Module):
@@ -244,6 +277,7 @@ def run_name(args: Args) -> str:
 
 def train(args: Args) -> dict:
     """Train, checkpoint, export; returns the run's summary (also written as summary.json)."""
+    from learn.env import DECIDE_EVERY
     from learn.export import export_actor
     from learn.workers import Samplers
     torch.manual_seed(args.seed)
@@ -257,7 +291,8 @@ def train(args: Args) -> dict:
     opt = torch.optim.Adam(list(actor.parameters()) + list(critic.parameters()), lr=args.lr,
                            eps=1e-5)
     vnorm = ValueNorm()
-    per_iter = args.n_envs * args.n_steps * args.n_agents
+    onorm = RunningMeanStd((SELF_DIM,))
+    per_iter = args.n_envs * args.n_steps * args.n_agents          # decisions (samples)
     iters = max(1, args.total_agent_steps // per_iter)
     bar = None
     if args.progress:
@@ -274,6 +309,10 @@ def train(args: Args) -> dict:
             t_collect = time.time() - t0
             recent = (recent + ro["episodes"])[-200:]
             stats = update(actor, critic, opt, vnorm, ro, args)
+            # the normalizer moves after the update, so the update saw the rollout's stats
+            onorm.update(ro["obs"][..., :SELF_DIM][ro["alive"]])
+            actor.obs_mean.copy_(torch.as_tensor(onorm.mean, dtype=torch.float32))
+            actor.obs_std.copy_(torch.as_tensor(onorm.std(), dtype=torch.float32))
             frames += per_iter
             dt = time.time() - t0
             row = {"iter": it, "frames": frames, "wall_s": round(time.time() - t_start, 2),
@@ -288,6 +327,7 @@ def train(args: Args) -> dict:
                 bar.set_postfix(fps=f"{row['fps']:.0f}", ret=f"{row['reward_per_step']:.3f}",
                                 compl=f"{row['completion']:.2f}", pl=f"{stats['loss/policy']:.3f}",
                                 vl=f"{stats['loss/value']:.3f}")
+            write_scalars(rows, rdir, png=it % args.checkpoint_every == 0)
             if it % args.checkpoint_every == 0 or it == iters:
                 torch.save({"actor": actor.state_dict(), "critic": critic.state_dict(),
                             "vnorm": vnorm.state_dict(), "args": dataclasses.asdict(args),
@@ -305,6 +345,7 @@ def train(args: Args) -> dict:
     header = {"scenario": args.scenario, "n_agents": args.n_agents, "dr": args.dr,
               "seed": args.seed, "frames": frames, "train_wall_s": round(time.time() - t_start, 1),
               "speed": samplers.spec.speed, "radio_range": samplers.spec.radio.range,
+              "decide_every": DECIDE_EVERY,
               "command": reproduce_command(args)}
     if args.out:
         export_actor(actor, args.out, header)
@@ -330,13 +371,13 @@ def reproduce_command(args: Args) -> str:
 
 def update(actor: ActorNet, critic: CriticNet, opt, vnorm: ValueNorm, ro: dict, args: Args) -> dict:
     """PPO epochs over one rollout: values, GAE on denormalized values, normalized targets."""
-    T, E, N = ro["rewards"].shape[0], ro["rewards"].shape[1], ro["obs"].shape[2]
+    T, E, N = ro["rewards"].shape
     obs = torch.as_tensor(ro["obs"]).reshape(T * E * N, OBS_DIM)
     crit = torch.as_tensor(ro["critic"])
     with torch.no_grad():
         v_all = critic(crit.reshape(-1, crit.shape[-1])).reshape((T + 1), E, N).numpy()
     v_den = vnorm.denormalize(v_all.astype(np.float64))
-    rew = np.broadcast_to(ro["rewards"][..., None], (T, E, N)).reshape(T, E * N)
+    rew = ro["rewards"].reshape(T, E * N)
     dones = np.broadcast_to(ro["dones"][..., None], (T, E, N)).reshape(T, E * N).astype(np.float64)
     adv, ret = gae(rew, v_den[:T].reshape(T, E * N), dones, v_den[T].reshape(E * N),
                    args.gamma, args.gae_lambda)
@@ -377,11 +418,11 @@ def update(actor: ActorNet, critic: CriticNet, opt, vnorm: ValueNorm, ro: dict, 
                 stats[key] += float(val.detach())
             k += 1
     stats = {key: v / max(1, k) for key, v in stats.items()}
-    stats["std"] = float(actor.log_std.exp().mean())
+    stats["std"] = float(actor.log_std.detach().exp().mean())
     return stats
 
 
-def write_scalars(rows: list[dict], rdir: Path) -> None:
+def write_scalars(rows: list[dict], rdir: Path, png: bool = True) -> None:
     """scalars.csv (one row per iteration) and curve.png (completion and reward)."""
     if not rows:
         return
@@ -389,6 +430,8 @@ def write_scalars(rows: list[dict], rdir: Path) -> None:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+    if not png:
+        return
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -169,7 +169,7 @@ def _poly_push(px, py, r, edges, owner, k):
 @nb.njit(cache=True)
 def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel_max, speed_max,
                  radius, W, H, edges, owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao,
-                 ev_aa, ev_ao):
+                 ev_aa, ev_ao, hit_i):
     N = pos.shape[1]
     m_true = prm[e, 0]
     d_true = prm[e, 1]
@@ -214,6 +214,8 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                     if not contact_aa[e, i, j]:
                         contact_aa[e, i, j] = True
                         ev_aa[e] += 1
+                        hit_i[e, i] += 1
+                        hit_i[e, j] += 1
                     if d < 1e-9:
                         nx, ny = 1.0, 0.0
                     else:
@@ -250,6 +252,7 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                     if not contact_ao[e, i, w]:
                         contact_ao[e, i, w] = True
                         ev_ao[e] += 1
+                        hit_i[e, i] += 1
                     pos[e, i, 0] += nx * depth
                     pos[e, i, 1] += ny * depth
                     vn = vel[e, i, 0] * nx + vel[e, i, 1] * ny
@@ -264,6 +267,7 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                     if not contact_ao[e, i, 4 + k]:
                         contact_ao[e, i, 4 + k] = True
                         ev_ao[e] += 1
+                        hit_i[e, i] += 1
                     pos[e, i, 0] += nx * depth
                     pos[e, i, 1] += ny * depth
                     vn = vel[e, i, 0] * nx + vel[e, i, 1] * ny
@@ -283,13 +287,14 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
 
 @nb.njit(parallel=True, cache=True)
 def physics(pos, vel, cmd_q, lag, alive, prm, mass_nom, drag_nom, accel_max, speed_max, radius,
-            W, H, edges, owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao, ev_aa, ev_ao):
+            W, H, edges, owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao, ev_aa, ev_ao,
+            hit_i):
     """``n_sub`` physics steps of every env; ``cmd_q[lag[e]]`` is the command each env's
     motors see (actuation delay)."""
     for e in nb.prange(pos.shape[0]):
         _physics_env(e, pos, vel, cmd_q, lag[e], alive, prm, mass_nom, drag_nom, accel_max,
                      speed_max, radius, W, H, edges, owner, n_poly, dt, n_sub, kick,
-                     contact_aa, contact_ao, ev_aa, ev_ao)
+                     contact_aa, contact_ao, ev_aa, ev_ao, hit_i)
 
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
@@ -435,7 +440,7 @@ def _send_env(e, k, alive, pos, prm, period, u_loss, u_jit, lagq, hb_tick):
 
 @nb.njit(parallel=True, cache=True)
 def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, known, done,
-            visited, dw_task, dw_since, W, H, grid):
+            visited, dw_task, dw_since, W, H, grid, new_cell):
     """The agent-side rules of ``agent/policy.py`` per agent: tasks within ``sense_r`` of
     the true position become known; the own coverage cell (from the fix) is visited; the
     dwell tracker believes a task done after ``service + DONE_MARGIN`` s within
@@ -454,7 +459,9 @@ def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, kno
             fx, fy = fix[e, i, 0], fix[e, i, 1]
             cx = min(grid - 1, max(0, int(fx / W * grid)))
             cy = min(grid - 1, max(0, int(fy / H * grid)))
-            visited[e, i] |= np.int64(1) << (cy * grid + cx)
+            bit = np.int64(1) << (cy * grid + cx)
+            new_cell[e, i] = (visited[e, i] & bit) == 0
+            visited[e, i] |= bit
             open_ = known[e, i] & ~done[e, i]
             t = dw_task[e, i]
             if t >= 0:
@@ -478,13 +485,15 @@ def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, kno
 
 @nb.njit(parallel=True, cache=True)
 def judge_tasks(now_e, period, alive, pos, task_xy, n_tasks, tol, service, dwell, serviced_t,
-                new_serviced):
+                new_serviced, serv_i):
     """Truth service judge (``TaskBoard.judge``): per (task, agent) continuous time within
     ``tol``; a task is serviced when some agent's reaches ``service``."""
     E, N = alive.shape
     for e in nb.prange(E):
         now = now_e[e]
         new_serviced[e] = 0
+        for i in range(N):
+            serv_i[e, i] = 0
         for m in range(n_tasks):
             for i in range(N):
                 if alive[e, i]:
@@ -497,6 +506,7 @@ def judge_tasks(now_e, period, alive, pos, task_xy, n_tasks, tol, service, dwell
                     if dwell[e, m, i] >= service - 1e-9 and serviced_t[e, m] < 0:
                         serviced_t[e, m] = now
                         new_serviced[e] += 1
+                        serv_i[e, i] += 1
                 else:
                     dwell[e, m, i] = 0.0
 
@@ -604,6 +614,9 @@ class Twin:
         self.dwell = np.zeros((E, M, N))
         self.serviced_t = np.full((E, M), -1.0)
         self.new_serviced = np.zeros(E, dtype=np.int64)
+        self.serv_i = np.zeros((E, N), dtype=np.int64)      # services by each agent, this tick
+        self.hit_i = np.zeros((E, N), dtype=np.int64)       # contact events of each agent
+        self.new_cell = np.zeros((E, N), dtype=np.bool_)    # entered a cell it knew unvisited
         self.known = np.zeros((E, N), dtype=np.int64)
         self.done = np.zeros((E, N), dtype=np.int64)
         self.visited = np.zeros((E, N), dtype=np.int64)
@@ -626,12 +639,14 @@ class Twin:
         self.fix_v = np.zeros((E, N, 2))
         self.scan_out = np.zeros((E, N, ph.scan_rays))
         self.k = np.zeros(E, dtype=np.int64)      # tick within the episode (per env)
+        self.k0 = np.zeros(E, dtype=np.int64)     # tick the episode started at (stagger)
         self.kg = 0                               # global tick (radio ring position)
         self.episodes = 0
         self._ids = np.arange(N)[None, :] / N * np.ones((E, 1))
         self._bits_m = np.int64(1) << np.arange(M, dtype=np.int64)
         self._bits_c = np.int64(1) << np.arange(GRID * GRID, dtype=np.int64)
         self.finished: list[dict] = []            # per finished episode: its scores
+        self.ended = np.zeros(E, dtype=np.bool_)  # without auto_reset: episode over
 
     # -- episodes
     def reset(self, envs=None) -> None:
@@ -661,6 +676,7 @@ class Twin:
         self.contact_ao[envs] = False
         self.ev_aa[envs] = 0
         self.ev_ao[envs] = 0
+        self.hit_i[envs] = 0
         self.dwell[envs] = 0.0
         self.serviced_t[envs] = -1.0
         self.known[envs] = 0
@@ -672,7 +688,26 @@ class Twin:
         self.hb_tick[:, envs] = -10
         self.phase[envs] = self.rng.random((len(envs), self.N))
         self.k[envs] = 0
+        self.k0[envs] = 0
+        self.ended[envs] = False
         self._sense(envs_only=envs)
+
+    def stagger(self) -> None:
+        """Start each env's first episode at a random tick (decorrelates the envs' episode
+        ends; those first episodes are marked ``partial`` in ``finished``)."""
+        self.k[:] = self.rng.integers(0, self.spec.ticks, self.E)
+        self.k0[:] = self.k
+
+    def set_layout(self, e: int, starts, tasks) -> None:
+        """Put env e's agents at ``starts`` (N, 2) and its tasks at ``tasks`` (M, 2), e.g. the
+        world's own draws for a seed (``learn.evaluate.world_layout``); call after reset."""
+        self.pos[e] = np.asarray(starts, dtype=float).reshape(self.N, 2)
+        self.task_xy[e] = np.asarray(tasks, dtype=float).reshape(self.M, 2)
+        self.vel[e] = 0.0
+        self.known[e] = 0
+        self.visited[e] = 0
+        self.dw_task[e] = -1
+        self._sense(envs_only=np.array([e]))
 
     # -- per tick
     def _sense(self, envs_only=None) -> None:
@@ -691,7 +726,8 @@ class Twin:
              self.edges, self.owner, self.dirs, self.scan_out)
         beliefs(self.k * spec.period, self.alive, self.pos, self.fix, self.task_xy, self.M,
                 spec.task_sense_r, spec.service_tol, spec.task_service, self.known, self.done,
-                self.visited, self.dw_task, self.dw_since, spec.arena[0], spec.arena[1], GRID)
+                self.visited, self.dw_task, self.dw_since, spec.arena[0], spec.arena[1], GRID,
+                self.new_cell)
 
     def views(self) -> dict:
         """Each agent's local view as arrays (what ``build_obs`` takes), plus ``alive``."""
@@ -715,6 +751,16 @@ class Twin:
                         radio_range=spec.radio.range, scan_range=spec.phys.scan_range)
         obs[~self.alive] = 0.0
         return obs
+
+    def own_potential(self, cap: float = 5.0) -> np.ndarray:
+        """(E, N): -(distance from each agent's true position to the nearest task it
+        believes open, capped at ``cap``) / cap; -1 when it knows of none. The per-agent
+        shaping term: discovering a task raises it, servicing one drops it to the next."""
+        d = np.hypot(self.task_xy[:, None, :, 0] - self.pos[:, :, None, 0],
+                     self.task_xy[:, None, :, 1] - self.pos[:, :, None, 1])
+        open_ = ((self.known & ~self.done)[..., None] & self._bits_m) != 0
+        d = np.where(open_, np.minimum(d, cap), cap).min(-1) if self.M else np.full((self.E, self.N), cap)
+        return np.where(self.alive, -d / cap, 0.0)
 
     def potential(self) -> np.ndarray:
         """-(mean over unserviced tasks of the nearest live agent's distance, m), per env:
@@ -749,14 +795,14 @@ class Twin:
         ks = self.prm[:, P["kick"]]
         if np.any(ks > 0):
             self.kick = self.rng.standard_normal((E, N, 2)) * ks[:, None, None]
-        ev0_aa, ev0_ao = self.ev_aa.copy(), self.ev_ao.copy()
+        ev0_aa, ev0_ao, hit0 = self.ev_aa.copy(), self.ev_ao.copy(), self.hit_i.copy()
         physics(self.pos, self.vel, self.cmd_q, self.lag, self.alive, self.prm, ph.mass, ph.drag,
                 ph.accel_max, ph.speed_max, ph.radius, spec.arena[0], spec.arena[1], self.edges,
                 self.owner, self.n_poly, 1.0 / ph.hz, spec.n_sub, self.kick, self.contact_aa,
-                self.contact_ao, self.ev_aa, self.ev_ao)
+                self.contact_ao, self.ev_aa, self.ev_ao, self.hit_i)
         judge_tasks((self.k + 1) * spec.period, spec.period, self.alive, self.pos, self.task_xy,
                     self.M, spec.service_tol, spec.task_service, self.dwell, self.serviced_t,
-                    self.new_serviced)
+                    self.new_serviced, self.serv_i)
         self.k += 1
         self.kg += 1
         dead = (self.die_at == self.k[:, None])
@@ -764,12 +810,16 @@ class Twin:
             self.alive &= ~dead
         all_done = (self.serviced_t >= 0).all(-1)
         done = all_done | (self.k >= spec.ticks)
-        out = {"serviced": self.new_serviced.copy(), "hits_aa": self.ev_aa - ev0_aa,
+        out = {"serviced": self.new_serviced.copy(), "serviced_by": self.serv_i.copy(),
+               "hits_agent": self.hit_i - hit0, "hits_aa": self.ev_aa - ev0_aa,
                "hits_ao": self.ev_ao - ev0_ao, "done": done, "all_serviced": all_done}
-        envs = np.nonzero(done)[0]
+        envs = np.nonzero(done & ~self.ended)[0]
+        if not self.auto_reset:
+            self.ended |= done
         for e in envs:
             st = self.serviced_t[e]
-            self.finished.append({"completion": float((st >= 0).mean()),
+            self.finished.append({"env": int(e), "partial": bool(self.k0[e] > 0),
+                                  "completion": float((st >= 0).mean()),
                                   "mean_time": float(st[st >= 0].mean()) if (st >= 0).any() else None,
                                   "time_all": float(self.k[e] * spec.period) if all_done[e] else None,
                                   "hits_aa": int(self.ev_aa[e]), "hits_ao": int(self.ev_ao[e]),
@@ -778,6 +828,7 @@ class Twin:
         if self.auto_reset and len(envs):
             self.reset(envs)
         self._sense()
+        out["new_cell"] = self.new_cell & self.alive      # cells entered by this move
         return out
 
     def state(self) -> np.ndarray:

@@ -31,7 +31,7 @@ class Sampler:
                             gamma=cfg["gamma"])
         self.rng = np.random.default_rng(seed + 7919)
         self.n_steps = cfg["n_steps"]
-        self.obs = self.env.reset()
+        self.obs = self.env.reset(stagger=True)
 
     def collect(self, arrays: dict) -> dict:
         from agent.policy import Actor
@@ -43,7 +43,7 @@ class Sampler:
         out = {"obs": np.zeros((T, E, N, OBS_DIM), np.float32),
                "actions": np.zeros((T, E, N, 2), np.float32),
                "logp": np.zeros((T, E, N), np.float32),
-               "rewards": np.zeros((T, E), np.float32),
+               "rewards": np.zeros((T, E, N), np.float32),
                "dones": np.zeros((T, E), np.bool_),
                "alive": np.zeros((T, E, N), np.bool_),
                "critic": np.zeros((T + 1, E, N, env.state_dim), np.float32)}
@@ -64,7 +64,7 @@ class Sampler:
             out["dones"][t] = done
         out["critic"][T] = env.critic_input()
         out["episodes"] = [{k: v for k, v in e.items() if k != "params"}
-                           for e in env.twin.finished[n_fin:]]
+                           for e in env.twin.finished[n_fin:] if not e["partial"]]
         del env.twin.finished[:-1000]
         return out
 

@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the scenario's agent behaviour, e.g. on antipodal/crossing/"
                         "dense: direct (no-avoidance baseline) or central (the centralized "
                         "prioritized planner baseline: the world plans, agents only track)")
+    p.add_argument("--policy", default=None, metavar="FILE",
+                   help="spawned agents fly the learned actor in FILE (python -m learn train; "
+                        "mode policy, numpy inference in the agent processes)")
     p.add_argument("--rate", type=float, default=20.0, help="agent control / sensor rate in Hz")
     p.add_argument("--run", default="main", help="run id (namespaces every key)")
     p.add_argument("--summary", default=None, metavar="PATH", help="write the summary JSON here")
@@ -72,6 +75,12 @@ def main(argv=None) -> int:
         sc.eta = args.eta
     if args.mode is not None:
         sc.mode = args.mode
+    if args.policy is not None:
+        import os
+        if not os.path.exists(args.policy):
+            raise SystemExit(f"--policy {args.policy}: no such file")
+        sc.mode = "policy"
+        args.agent_arg = [*args.agent_arg, "--policy", os.path.abspath(args.policy)]
     radio = RadioConfig(range=args.radio_range if args.radio_range is not None else sc.radio_range)
     for flag, attr in (("radio_loss", "base_loss"), ("radio_edge_loss", "edge_loss"),
                        ("radio_delay_ms", "delay_ms"), ("radio_jitter_ms", "jitter_ms")):
