@@ -14,7 +14,8 @@ Per tick the behaviour keeps the same local beliefs the twin keeps for each agen
 - visited coverage cells (``GRID`` x ``GRID``, a bit mask): the own cell and ``ext["pol"]["v"]``;
 
 builds the observation with ``agent.policy_obs.build_obs`` (the function the twin calls),
-runs the actor's mean action and commands ``action * speed`` (clamped to the speed).
+runs the actor's mean action and commands ``action * speed`` (clamped to the speed), once
+every ``decide_every`` ticks (the header's; the twin trains that way), holding it between.
 """
 
 from __future__ import annotations
@@ -25,7 +26,8 @@ import time
 
 import numpy as np
 
-from agent.policy_obs import GRID, K_NBR, MAX_TASKS, NBR_DIM, OBS_DIM, SELF_DIM, build_obs, cell_of
+from agent.policy_obs import (GRID, K_NBR, MAX_TASKS, NBR_DIM, OBS_DIM, SELF_DIM, build_obs,
+                              visited_cell)
 
 DONE_MARGIN = 0.3      # s beyond the service time (the twin's DONE_MARGIN)
 OBS_CLIP = 5.0         # normalized own features are clipped (learn/mappo.py OBS_CLIP)
@@ -114,6 +116,10 @@ class PolicyMode:
         self.ms: list[float] = []
         self.cpu_ms: list[float] = []
         self.decisions = 0
+        self.ticks = 0
+        self.cmd = (0.0, 0.0)
+        self.cpu_total = 0.0
+        self.cpu_ticks = 0
         self.bad = 0
 
     def _load(self, m) -> Actor:
@@ -210,18 +216,28 @@ class PolicyMode:
         p = m.params
         tol = float(p.get("service_tol", 0.3))
         self._learn(v)
-        self.visited |= 1 << int(cell_of(v.x, v.y, tuple(m.arena)))
+        c = visited_cell(v.x, v.y, tuple(m.arena))
+        if c >= 0:
+            self.visited |= 1 << c
         self._dwell(v, tol, float(p.get("task_service", 1.0)))
-        obs = self.observation(v)
-        a = self.actor.act(obs)[0]
-        vx, vy = action_to_velocity(a, float(m.vmax))
+        # one decision per ``decide_every`` ticks, the command held between (as trained)
+        decided = self.ticks % int(self.actor.header.get("decide_every", 1)) == 0
+        if decided:
+            obs = self.observation(v)
+            a = self.actor.act(obs)[0]
+            vx, vy = action_to_velocity(a, float(m.vmax))
+            self.cmd = (float(vx), float(vy))
+            self.decisions += 1
+        self.ticks += 1
+        vx, vy = self.cmd
         if math.hypot(vx, vy) > 1e-3:
             self.heading = math.atan2(vy, vx)
         ext = {"pol": {"k": [[j, round(x, 3), round(y, 3), s] for j, (x, y, s) in
                              sorted(self.tasks.items())],
                        "d": sorted(self.done), "v": int(self.visited)}}
-        self.decisions += 1
-        if len(self.ms) < 4096:
+        self.cpu_total += time.thread_time() - c0        # every tick: the edge compute budget
+        self.cpu_ticks += 1
+        if decided and len(self.ms) < 4096:       # beliefs + observation + actor
             self.ms.append((time.perf_counter() - t0) * 1000.0)
             self.cpu_ms.append((time.thread_time() - c0) * 1000.0)
         return self._decision(float(vx), float(vy), self.heading, ext)
@@ -233,7 +249,8 @@ class PolicyMode:
         ms, cpu = sorted(self.ms), sorted(self.cpu_ms)
         self.ms, self.cpu_ms = [], []
         out = {"decisions": self.decisions, "n_ms": len(ms), "known": len(self.tasks),
-               "done": len(self.done), "bad": self.bad}
+               "done": len(self.done), "bad": self.bad,
+               "tick_cpu_ms": round(1000.0 * self.cpu_total / max(1, self.cpu_ticks), 4)}
         if ms:
             out.update(ms_p50=pct(ms, 0.5), ms_p99=pct(ms, 0.99), ms_max=round(ms[-1], 4),
                        cpu_p50=pct(cpu, 0.5), cpu_p99=pct(cpu, 0.99))

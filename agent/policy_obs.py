@@ -46,6 +46,18 @@ def cell_of(x, y, arena):
     return cy * GRID + cx
 
 
+VISIT_R = 1.2      # m: a cell counts as visited once an agent was this close to its centre
+
+
+def visited_cell(x: float, y: float, arena) -> int:
+    """The coverage cell an agent at (x, y) marks visited, or -1: within ``VISIT_R`` of the
+    centre of its cell (so the 2 m task sensor has swept most of it), as the twin does."""
+    w, h = arena
+    c = int(cell_of(x, y, arena))
+    cx, cy = (c % GRID + 0.5) * w / GRID, (c // GRID + 0.5) * h / GRID
+    return c if (x - cx) ** 2 + (y - cy) ** 2 <= VISIT_R ** 2 else -1
+
+
 def cell_centres(arena) -> np.ndarray:
     """(GRID*GRID, 2) centres of the coverage cells."""
     w, h = arena

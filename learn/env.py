@@ -25,7 +25,7 @@ TEAM = 0.5
 OWN = 1.0
 SHAPE = 0.5
 CELL = 0.05
-HIT = 0.3
+HIT = 0.5
 
 
 class BatchEnv:

@@ -106,10 +106,13 @@ def eval_twin(actor, scenario_path: str, seeds: list[int], row=None, n_agents: i
     for e, s in enumerate(seeds):
         st, tk = world_layout(sc, n_agents, s)
         tw.set_layout(e, st, tk)
-    for _ in range(spec.ticks):
-        obs = tw.observe()
-        a = actor.act(obs.reshape(-1, obs.shape[-1])).reshape(tw.E, tw.N, 2)
-        tw.step(action_to_velocity(a, spec.speed))
+    every = int(actor.header.get("decide_every", 1))
+    for k in range(spec.ticks):
+        if k % every == 0:
+            obs = tw.observe()
+            a = actor.act(obs.reshape(-1, obs.shape[-1])).reshape(tw.E, tw.N, 2)
+            cmd = action_to_velocity(a, spec.speed)
+        tw.step(cmd)
         if tw.ended.all():
             break
     eps = sorted(tw.finished, key=lambda e: e["env"])
@@ -125,7 +128,7 @@ def _decision_times(recording: str) -> dict | None:
         from recorder.play import messages
     except ImportError:
         return None
-    p50, p99, cpu = [], [], []
+    p50, p99, cpu, tick = [], [], [], []
     try:
         for _, key, data in messages(recording):
             if "status" not in key or not isinstance(data, bytes):
@@ -139,15 +142,18 @@ def _decision_times(recording: str) -> dict | None:
                 p50.append(rep["ms_p50"])
                 p99.append(rep["ms_p99"])
                 cpu.append(rep["cpu_p50"])
+                tick.append(rep.get("tick_cpu_ms", rep["cpu_p50"]))
     except Exception as e:            # noqa: BLE001  (a recording we cannot read: say so)
         return {"error": repr(e)}
     if not p50:
         return None
-    p50.sort(), p99.sort(), cpu.sort()
+    p50.sort(), p99.sort(), cpu.sort(), tick.sort()
     return {"what": "policy decision (beliefs + observation + numpy actor) per 1 s Status report",
             "p50_ms": p50[len(p50) // 2], "p99_ms_median": p99[len(p99) // 2],
             "p99_ms_worst": p99[-1], "cpu_p50_ms": cpu[len(cpu) // 2],
-            "cpu_share_at_20hz": round(cpu[len(cpu) // 2] * 20 / 1000.0, 5), "reports": len(p50)}
+            "tick_cpu_ms": tick[len(tick) // 2],
+            "cpu_share_at_20hz": round(tick[len(tick) // 2] * 20 / 1000.0, 5),
+            "reports": len(p50)}
 
 
 def run_mesh(scenario: str, seed: int, policy: str | None, agents: int, run_dir: str,

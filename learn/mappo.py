@@ -49,13 +49,13 @@ class Args:
     n_steps: int = 64
     """decisions per env per rollout (batch = n_envs * n_steps * n_agents samples); one
     decision holds the command for learn.env.DECIDE_EVERY control ticks"""
-    total_agent_steps: int = 20_000_000
+    total_agent_steps: int = 40_000_000
     """stop after this many agent-steps (frames) were collected"""
     time_limit: float = 840.0
     """s of wall time after which training stops at the end of an iteration (0 = none)"""
     workers: int = 1
     """rollout worker processes beside the learner (0 = sample in the learner's process)"""
-    lr: float = 5e-4
+    lr: float = 2e-4
     """Adam learning rate (actor and critic)"""
     gamma: float = 0.97
     """discount per decision (DECIDE_EVERY = 4 control ticks = 0.2 s)"""
@@ -75,12 +75,22 @@ class Args:
     """Huber delta of the value loss (on normalized returns)"""
     max_grad_norm: float = 10.0
     """gradient norm clip"""
-    log_std_init: float = -0.5
+    log_std_init: float = -1.2
     """initial log standard deviation of the Gaussian actions"""
     hidden: int = 64
     """actor hidden width"""
     critic_hidden: int = 128
     """critic hidden width"""
+    bc_samples: int = 1_000_000
+    """warm start: imitate the greedy rule of learn/teacher.py on this many samples
+    (decisions of its rollouts) before MAPPO; 0 = start from scratch"""
+    bc_epochs: int = 6
+    """passes over the imitation data"""
+    bc_noise: float = 0.3
+    """std of the noise on the teacher's actions while collecting (visits off its path)"""
+    critic_warmup: int = 3
+    """first PPO iterations that train the critic only (the warm-started actor waits for a
+    critic that knows its returns)"""
     dr: bool = True
     """sample each env's physics / sensor / radio from the training ranges (learn/dr.py)"""
     seed: int = 1
@@ -303,12 +313,17 @@ def train(args: Args) -> dict:
     frames = 0
     recent: list[dict] = []
     try:
+        if args.bc_samples > 0:
+            bc = imitate(actor, critic, onorm, vnorm, samplers, args)
+            frames += bc["frames"]
+            (rdir / "bc.json").write_text(json.dumps(bc, indent=1))
         for it in range(1, iters + 1):
             t0 = time.time()
             ro = samplers.collect(actor.arrays())          # numpy, (T, E, N, ...)
             t_collect = time.time() - t0
             recent = (recent + ro["episodes"])[-200:]
-            stats = update(actor, critic, opt, vnorm, ro, args)
+            stats = update(actor, critic, opt, vnorm, ro, args,
+                           actor_on=it > (args.critic_warmup if args.bc_samples > 0 else 0))
             # the normalizer moves after the update, so the update saw the rollout's stats
             onorm.update(ro["obs"][..., :SELF_DIM][ro["alive"]])
             actor.obs_mean.copy_(torch.as_tensor(onorm.mean, dtype=torch.float32))
@@ -369,7 +384,55 @@ def reproduce_command(args: Args) -> str:
     return "nice -n 19 python -m learn train " + " ".join(flags)
 
 
-def update(actor: ActorNet, critic: CriticNet, opt, vnorm: ValueNorm, ro: dict, args: Args) -> dict:
+def imitate(actor: ActorNet, critic: CriticNet, onorm, vnorm: ValueNorm, samplers, args: Args) -> dict:
+    """Warm start: fit the actor's mean to the teacher's actions (MSE) on its rollouts, and
+    the critic to their discounted returns."""
+    t0 = time.time()
+    per = args.n_envs * args.n_steps * args.n_agents
+    obs, act, alive, crit_in, ret_all = [], [], [], [], []
+    n = 0
+    while n < args.bc_samples:
+        ro = samplers.collect(actor.arrays(), teacher=args.bc_noise)
+        T, E, N = ro["rewards"].shape
+        dones = np.broadcast_to(ro["dones"][..., None], (T, E, N)).reshape(T, E * N).astype(float)
+        _, ret = gae(ro["rewards"].reshape(T, E * N), np.zeros((T, E * N)), dones,
+                     np.zeros(E * N), args.gamma, 1.0)
+        obs.append(ro["obs"].reshape(-1, OBS_DIM))
+        act.append(ro["actions"].reshape(-1, 2))
+        alive.append(ro["alive"].reshape(-1))
+        crit_in.append(ro["critic"][:T].reshape(T * E * N, -1))
+        ret_all.append(ret.reshape(-1))
+        n += per
+    obs, act = np.concatenate(obs), np.clip(np.concatenate(act), -1, 1)
+    alive, crit_in, ret_all = np.concatenate(alive), np.concatenate(crit_in), np.concatenate(ret_all)
+    obs, act, crit_in, ret_all = obs[alive], act[alive], crit_in[alive], ret_all[alive]
+    onorm.update(obs[:, :SELF_DIM])
+    actor.obs_mean.copy_(torch.as_tensor(onorm.mean, dtype=torch.float32))
+    actor.obs_std.copy_(torch.as_tensor(onorm.std(), dtype=torch.float32))
+    vnorm.update(ret_all)
+    t_obs, t_act = torch.as_tensor(obs), torch.as_tensor(act, dtype=torch.float32)
+    t_crit = torch.as_tensor(crit_in)
+    t_ret = torch.as_tensor(vnorm.normalize(ret_all), dtype=torch.float32)
+    opt = torch.optim.Adam(list(actor.parameters()) + list(critic.parameters()), lr=1e-3)
+    mb = 4096
+    losses = []
+    for _ in range(args.bc_epochs):
+        perm = torch.randperm(len(t_obs))
+        for s in range(0, len(perm) - mb + 1, mb):
+            idx = perm[s:s + mb]
+            la = ((actor(t_obs[idx]) - t_act[idx]) ** 2).sum(-1).mean()
+            lv = huber(critic(t_crit[idx]) - t_ret[idx], args.huber_delta).mean()
+            opt.zero_grad()
+            (la + lv).backward()
+            opt.step()
+            losses.append((float(la.detach()), float(lv.detach())))
+    tail = np.mean(losses[-20:], axis=0) if losses else (float("nan"), float("nan"))
+    return {"frames": int(n), "samples_used": int(len(t_obs)), "wall_s": round(time.time() - t0, 1),
+            "loss/imitation": float(tail[0]), "loss/value": float(tail[1])}
+
+
+def update(actor: ActorNet, critic: CriticNet, opt, vnorm: ValueNorm, ro: dict, args: Args,
+           actor_on: bool = True) -> dict:
     """PPO epochs over one rollout: values, GAE on denormalized values, normalized targets."""
     T, E, N = ro["rewards"].shape
     obs = torch.as_tensor(ro["obs"]).reshape(T * E * N, OBS_DIM)
@@ -407,7 +470,7 @@ def update(actor: ActorNet, critic: CriticNet, opt, vnorm: ValueNorm, ro: dict, 
             vl = value_loss(critic(crit_t[idx]), vold_t[idx], ret_t[idx], mask_t[idx],
                             args.clip, args.huber_delta)
             ent = d.entropy().sum(-1).mean()
-            loss = pl + args.vf_coef * vl - args.ent_coef * ent
+            loss = (pl - args.ent_coef * ent if actor_on else 0.0) + args.vf_coef * vl
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(list(actor.parameters()) + list(critic.parameters()),

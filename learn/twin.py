@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-from agent.policy_obs import GRID, build_obs, cell_of
+from agent.policy_obs import GRID, VISIT_R, build_obs
 from world.config import PhysicsConfig, RadioConfig, Scenario
 
 WALL = 0.05            # m, pymunk wall segment radius (world/physics.py)
@@ -440,9 +440,9 @@ def _send_env(e, k, alive, pos, prm, period, u_loss, u_jit, lagq, hb_tick):
 
 @nb.njit(parallel=True, cache=True)
 def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, known, done,
-            visited, dw_task, dw_since, W, H, grid, new_cell):
+            visited, dw_task, dw_since, W, H, grid, new_cell, visit_r):
     """The agent-side rules of ``agent/policy.py`` per agent: tasks within ``sense_r`` of
-    the true position become known; the own coverage cell (from the fix) is visited; the
+    the true position become known; the own coverage cell (from the fix) is visited once within ``VISIT_R`` of its centre; the
     dwell tracker believes a task done after ``service + DONE_MARGIN`` s within
     ``0.6 * tol`` .. ``tol`` of it (by the fix)."""
     E, N = alive.shape
@@ -459,9 +459,12 @@ def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, kno
             fx, fy = fix[e, i, 0], fix[e, i, 1]
             cx = min(grid - 1, max(0, int(fx / W * grid)))
             cy = min(grid - 1, max(0, int(fy / H * grid)))
-            bit = np.int64(1) << (cy * grid + cx)
-            new_cell[e, i] = (visited[e, i] & bit) == 0
-            visited[e, i] |= bit
+            ccx, ccy = (cx + 0.5) * W / grid, (cy + 0.5) * H / grid
+            new_cell[e, i] = False
+            if (fx - ccx) ** 2 + (fy - ccy) ** 2 <= visit_r * visit_r:
+                bit = np.int64(1) << (cy * grid + cx)
+                new_cell[e, i] = (visited[e, i] & bit) == 0
+                visited[e, i] |= bit
             open_ = known[e, i] & ~done[e, i]
             t = dw_task[e, i]
             if t >= 0:
@@ -727,7 +730,7 @@ class Twin:
         beliefs(self.k * spec.period, self.alive, self.pos, self.fix, self.task_xy, self.M,
                 spec.task_sense_r, spec.service_tol, spec.task_service, self.known, self.done,
                 self.visited, self.dw_task, self.dw_since, spec.arena[0], spec.arena[1], GRID,
-                self.new_cell)
+                self.new_cell, VISIT_R)
 
     def views(self) -> dict:
         """Each agent's local view as arrays (what ``build_obs`` takes), plus ``alive``."""

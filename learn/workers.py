@@ -33,9 +33,13 @@ class Sampler:
         self.n_steps = cfg["n_steps"]
         self.obs = self.env.reset(stagger=True)
 
-    def collect(self, arrays: dict) -> dict:
+    def collect(self, arrays: dict, teacher: float = 0.0) -> dict:
+        """One rollout with the actor in ``arrays`` (Gaussian around its mean); with
+        ``teacher`` > 0 the greedy rule of ``learn.teacher`` acts instead (noise std
+        ``teacher``) and ``actions`` holds its noise-free choice (imitation targets)."""
         from agent.policy import Actor
         from agent.policy_obs import OBS_DIM
+        from learn.teacher import teacher_action
         actor = Actor(arrays, {"obs_dim": OBS_DIM})
         std = np.exp(arrays["log_std"])
         env, T = self.env, self.n_steps
@@ -50,12 +54,17 @@ class Sampler:
         n_fin = len(env.twin.finished)
         for t in range(T):
             o = self.obs
-            mu = actor.mean(o.reshape(-1, OBS_DIM)).reshape(E, N, 2)
             eps = self.rng.standard_normal((E, N, 2))
-            a = mu + std * eps
-            logp = (-0.5 * eps ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
+            if teacher > 0:
+                mu = teacher_action(o, self.spec.arena, self.spec.radio.range)
+                a, logp = mu + teacher * eps, np.zeros((E, N))
+                out["actions"][t] = mu
+            else:
+                mu = actor.mean(o.reshape(-1, OBS_DIM)).reshape(E, N, 2)
+                a = mu + std * eps
+                logp = (-0.5 * eps ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
+                out["actions"][t] = a
             out["obs"][t] = o
-            out["actions"][t] = a
             out["logp"][t] = logp
             out["alive"][t] = env.twin.alive
             out["critic"][t] = env.critic_input()
@@ -86,7 +95,7 @@ def _worker(conn, cfg: dict, n_envs: int, seed: int, threads: int) -> None:
         msg = conn.recv()
         if msg is None:
             break
-        conn.send(s.collect(msg))
+        conn.send(s.collect(*msg))
     conn.close()
 
 
@@ -124,11 +133,11 @@ class Samplers:
         dims = [c.recv()[1] for c in self.conns]
         self.state_dim = dims[0]
 
-    def collect(self, arrays: dict) -> dict:
+    def collect(self, arrays: dict, teacher: float = 0.0) -> dict:
         if self.local is not None:
-            return self.local.collect(arrays)
+            return self.local.collect(arrays, teacher)
         for c in self.conns:
-            c.send(arrays)
+            c.send((arrays, teacher))
         parts = [c.recv() for c in self.conns]
         out = {}
         for k in parts[0]:

@@ -1,0 +1,63 @@
+"""The committed learned policy flown by 12 real agent processes (world + Zenoh + radio):
+agents fly it, none of them has torch loaded, and it services tasks."""
+
+import os
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import assert_no_orphans, load_summary
+
+POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "service.npz"
+FLOOR = 0.25        # task completion the committed policy must reach in one real run
+
+
+def _children(pid):
+    out = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                out += [int(x) for x in f.read().split()]
+        except OSError:
+            pass
+    return out
+
+
+def _cmdline(pid):
+    with open(f"/proc/{pid}/cmdline", "rb") as f:
+        return f.read().replace(b"\0", b" ").decode()
+
+
+def _maps(pid):
+    try:
+        with open(f"/proc/{pid}/maps") as f:
+            return f.read()
+    except OSError:
+        return ""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not POLICY.exists(), reason="no committed policy")
+def test_twelve_agents_fly_the_committed_policy_without_torch(procs):
+    world, summary_path, _, _ = procs.world("--agents", "12", "--scenario",
+                                            "learn/scenarios/service.toml", "--seed", "9001",
+                                            "--policy", str(POLICY), "--no-record")
+    deadline = time.time() + 60
+    kids = []
+    while time.time() < deadline:
+        kids = [p for p in _children(world.pid) if "-m agent" in _cmdline(p)]
+        if len(kids) == 12:
+            break
+        time.sleep(0.2)
+    assert len(kids) == 12
+    assert all("--policy" in _cmdline(p) for p in kids)
+    time.sleep(8.0)                   # the agents have loaded the policy and are flying it
+    loaded = [p for p in kids if "torch" in _maps(p) or "numba" in _maps(p)]
+    assert not loaded, "agent processes with torch/numba mapped"
+    assert procs.wait(world, 200) == 0, procs.log(world)
+    s = load_summary(summary_path)
+    al = s["allocation"]
+    assert al["serviced"] / al["tasks"] >= FLOOR, al
+    assert s["rejected_messages"] == 0
+    assert_no_orphans(s["agent_pids"])
