@@ -163,7 +163,12 @@ def run_mesh(scenario: str, seed: int, policy: str | None, agents: int, run_dir:
     tag = f"{'policy-' + Path(policy).stem if policy else 'scripted'}-s{seed}"
     summ = os.path.join(run_dir, f"{tag}.json")
     rec = os.path.join(run_dir, f"{tag}.mcap")
+    import socket
+    with socket.socket() as so:                   # a free port: other worlds may hold 7447
+        so.bind(("127.0.0.1", 0))
+        port = so.getsockname()[1]
     cmd = [sys.executable, "-m", "world", "--agents", str(agents), "--scenario", scenario,
+           "--listen", f"tcp/127.0.0.1:{port}",
            "--seed", str(seed), "--summary", summ, "--no-progress", "--record", rec,
            "--run", f"ev{seed}{'p' if policy else 's'}{int(time.time()) % 100000}"]
     if policy:
@@ -220,6 +225,16 @@ def run_eval(a: EvalArgs) -> dict:
             # the same problem as the mesh runs: nominal setting on the mesh seeds
         res["twin"][name]["nominal_mesh_seeds"] = eval_twin(actor, a.scenario, mseeds, None,
                                                             a.agents)
+    if a.scripted:
+        # the scripted swarm in the twin (Python speed: the mesh seeds, nominal setting)
+        from learn.scripted import run_scripted
+        from world.config import Scenario
+        sc = Scenario.load(a.scenario)
+        eps = []
+        for s_ in mseeds:
+            st, tk = world_layout(sc, a.agents, s_)
+            eps.append(run_scripted(a.scenario, s_, st, tk, a.agents))
+        res["twin"]["scripted"] = {"nominal_mesh_seeds": _summarize(eps, spec.horizon)}
     res["twin_wall_s"] = round(time.time() - t0, 1)
     if a.mesh:
         ctrls = ([("scripted", None)] if a.scripted else []) + \
@@ -256,11 +271,19 @@ def derive(res: dict, slices: dict) -> dict:
             d["sim_to_real_drop"][name] = round((jt - m["completion"]) / jt, 4)
     sc = res["mesh"].get("scripted", {}).get("completion")
     for name in res["twin"]:
+        if name == "scripted":
+            continue
         m = res["mesh"].get(name, {}).get("completion")
         if sc and m is not None:
             d["vs_scripted"][name] = {"relative": round((m - sc) / sc, 4),
                                       "collisions": res["mesh"][name].get("collisions"),
                                       "scripted_collisions": res["mesh"]["scripted"].get("collisions")}
+    # does the ranking of controllers survive the crossing? (nominal twin vs mesh, same seeds)
+    rank_t = sorted(res["twin"], key=lambda k: -res["twin"][k]["nominal_mesh_seeds"]["completion"])
+    rank_m = sorted([k for k in res["mesh"] if "completion" in res["mesh"][k]],
+                    key=lambda k: -res["mesh"][k]["completion"])
+    d["ranking"] = {"twin": rank_t, "mesh": rank_m,
+                    "survives": [k for k in rank_t if k in rank_m] == rank_m}
     tw = res["twin"]
     if "learned_dr" in tw and "learned_nodr" in tw:
         slice_of = {"heavy_laggy": "dynamics+actuation", "noisy": "sensing+kicks",
@@ -290,6 +313,8 @@ def markdown(res: dict) -> str:
             lines.append(f"| {name} | mesh | real | failed | | |")
     for name, tw in res["twin"].items():
         for s, m in tw.items():
+            if s == "nominal_mesh_seeds":
+                s = "nominal, mesh seeds"
             lines.append(f"| {name} | twin | {s} | {f(m['completion'])} ({f(m['completion_std'])}) | "
                          f"{f(m['mean_service_time_s'], 1)} | {f(m['collisions_aa'], 1)} / "
                          f"{f(m['collisions_ao'], 1)} |")
@@ -300,6 +325,10 @@ def markdown(res: dict) -> str:
     if d.get("vs_scripted"):
         lines += ["", "Learned vs scripted in the mesh (relative completion): " +
                   ", ".join(f"{k} {v['relative']:+.3f}" for k, v in d["vs_scripted"].items())]
+    if d.get("ranking"):
+        r = d["ranking"]
+        lines += ["", f"Ranking in the twin (mesh seeds): {' > '.join(r['twin'])}; in the mesh: "
+                  f"{' > '.join(r['mesh'])}; survives the crossing: {r['survives']}"]
     if d.get("ablation"):
         lines += ["", "| pseudo-reality | slices perturbed | no-DR drop | DR drop | DR gain |",
                   "|---|---|---|---|---|"]

@@ -693,7 +693,7 @@ class Twin:
         self.k[envs] = 0
         self.k0[envs] = 0
         self.ended[envs] = False
-        self._sense(envs_only=envs)
+        self._sense(deliver=False)
 
     def stagger(self) -> None:
         """Start each env's first episode at a random tick (decorrelates the envs' episode
@@ -710,14 +710,19 @@ class Twin:
         self.known[e] = 0
         self.visited[e] = 0
         self.dw_task[e] = -1
-        self._sense(envs_only=np.array([e]))
+        self._sense(deliver=False)
 
     # -- per tick
-    def _sense(self, envs_only=None) -> None:
-        """Radio arrivals, sensors and beliefs at the current tick (before deciding)."""
+    def refresh(self) -> None:
+        """Re-read sensors and beliefs after positions were set by hand (tests, layouts)."""
+        self._sense(deliver=False)
+
+    def _sense(self, deliver: bool = True) -> None:
+        """Radio arrivals (``deliver``), sensors and beliefs at the current tick, before the
+        agents decide. Re-running it within a tick (after a reset) only redraws the noise."""
         spec, ph = self.spec, self.spec.phys
         E, N = self.E, self.N
-        if envs_only is None:
+        if deliver:
             radio_deliver(self.kg, self.alive, self.lagq, self.hb_tick, self.nb_tick,
                           self.nb_heard, self.hb_pos, self.hb_vel, self.hb_known, self.hb_done,
                           self.hb_vis, self.nb_pos, self.nb_vel, self.known, self.done,

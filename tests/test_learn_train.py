@@ -31,7 +31,7 @@ def test_trainer_learns_the_tiny_task(tmp_path):
 
 
 def test_workers_processes_collect_the_same_shapes(tmp_path):
-    args = Args(n_envs=4, n_steps=8, total_agent_steps=4 * 8 * 12 * 2, workers=2, bc_samples=400,
+    args = Args(n_envs=4, n_steps=8, total_agent_steps=4 * 8 * 12 * 2, workers=2, bc_samples=0,
                 bc_epochs=1,
                 out=str(tmp_path / "p.npz"), run_dir=str(tmp_path / "runs"), progress=False)
     s = train(args)

@@ -77,7 +77,7 @@ def test_scan_matches_world_rays():
     for i, p in enumerate(starts):
         ar.add_agent(i, p)
     tw.pos[0] = np.array(starts)
-    tw._sense()
+    tw.refresh()
     world = np.array([ar.scan(i) for i in range(12)])
     assert np.abs(world - tw.scan_out[0]).max() < 1e-6
     assert (world < spec.phys.scan_range).any()        # something was hit
@@ -93,7 +93,7 @@ def test_radio_loss_and_range_follow_the_config():
     d = np.where(np.arange(E) % 2 == 0, 3.0, 6.5)        # in range / beyond it
     tw.pos[:, 0] = [5.0, 10.0]
     tw.pos[:, 1] = np.stack([5.0 + d, np.full(E, 10.0)], axis=1)
-    tw._sense()
+    tw.refresh()
     tw.step(np.zeros((E, 2, 2)))
     tw.pos[:, 1] = np.stack([5.0 + d, np.full(E, 10.0)], axis=1)   # undo any drift
     heard = tw.nb_tick[:, 1, 0] >= 0
@@ -109,7 +109,7 @@ def test_delay_in_ticks_and_message_age():
     tw = Twin(spec, 1, seed=4)
     tw.reset()
     tw.pos[0] = [(5.0, 10.0), (7.0, 10.0)]
-    tw._sense()
+    tw.refresh()
     ticks = 0
     while tw.nb_tick[0, 1, 0] < 0:
         tw.step(np.zeros((1, 2, 2)))
