@@ -503,7 +503,7 @@ def write_scalars(rows: list[dict], rdir: Path, png: bool = True) -> None:
     ax[0].plot(fr, [r["completion"] for r in rows])
     ax[0].set_ylabel("task completion (last 200 episodes)")
     ax[1].plot(fr, [r["reward_per_step"] for r in rows])
-    ax[1].set_ylabel("team reward per tick")
+    ax[1].set_ylabel("reward per agent-decision")
     ax[2].plot(fr, [r["hits"] for r in rows])
     ax[2].set_ylabel("contact events per episode")
     for a in ax:
