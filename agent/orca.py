@@ -383,6 +383,14 @@ class OrcaMode:
     ACCEL = 3.0         # m/s^2 for the stopping profile (the world's accel_max)
     TAU = 0.25          # s: the motor's velocity time constant (the drone's spec)
     MAX_AGE = 0.5       # s: older heartbeats are not extrapolated further than this
+    # a neighbour heard late is a bigger disc: its radius grows by its report's staleness
+    # (age beyond the channel delay and one own period) times its top speed, capped. Late or
+    # lost packets then cost speed (wider berths), never a collision with where it really is
+    STALE_CAP = 1.0     # m
+    # our own lateness counts the same way: when our ticks come late (a starved CPU), our
+    # last command ran longer than planned and the neighbours extrapolate us from older
+    # news, so our own disc grows by how late our recent ticks were times our speed
+    LATE_WINDOW = 20    # ticks over which the worst lateness is remembered
     MEMORY_S = 0.0      # s: scan hits remembered (SurfaceMemory; 0 = this tick's only)
     MEMORY_REACH = 2.0  # m: remembered hits farther than this are not considered
     OBSTACLE_PAD = 0.0  # m: radius given to each sensed surface point
@@ -405,6 +413,8 @@ class OrcaMode:
         self.cpu_ms: list[float] = []   # the same decisions' thread CPU time (no preemption)
         self.ms_k: list[float] = []     # wall times of decisions with >= K neighbours
         self._k = 0
+        self._last_now: float | None = None
+        self._late: list[float] = []    # recent tick lateness beyond one period (s)
 
     def report(self) -> dict:
         def pct(xs, f):
@@ -460,21 +470,25 @@ class OrcaMode:
         keep = float(p.get("orca_memory_s", self.MEMORY_S))
         if keep > 0 and self.memory is None:
             self.memory = SurfaceMemory(keep)
+        speed = math.hypot(vx, vy)
         margin = (float(p.get("orca_margin", self.MARGIN))
-                  + float(p.get("orca_margin_speed", self.MARGIN_SPEED)) * math.hypot(vx, vy))
+                  + float(p.get("orca_margin_speed", self.MARGIN_SPEED)) * speed
+                  + min(self.STALE_CAP, self.lateness(v.now, v.period) * speed))
         r = m.radius + margin
         nbrs = []
         rel = []
+        vmax_other = m.vmax
         for n in v.neighbours.values():
             age = min(self.MAX_AGE, max(0.0, v.now - n.sent_t))
             nx, ny = n.x + n.vx * age, n.y + n.vy * age
-            rel.append((nx - x, ny - y, n.vx, n.vy))
+            stale = min(self.STALE_CAP, n.staleness(v.now, v.period) * vmax_other)
+            rel.append((nx - x, ny - y, n.vx, n.vy, stale))
         near = nearest(rel, int(p.get("orca_neighbours", self.K)))
         self.max_neighbours = max(self.max_neighbours, len(near))
         self._k = len(near)
         k_rel = float(p.get("orca_margin_rel", self.MARGIN_REL))
-        for dx, dy, nvx, nvy in near:
-            nr = r + 2.0 * k_rel * math.hypot(vx - nvx, vy - nvy)
+        for dx, dy, nvx, nvy, stale in near:
+            nr = r + 2.0 * k_rel * math.hypot(vx - nvx, vy - nvy) + stale
             nbrs.append((x + dx, y + dy, nvx, nvy, nr, 0.5))
         ignore_r = m.radius + margin + 0.15
         obst = scan_obstacles(v.scan, v.scan_range, m.radius, [(q[0], q[1]) for q in rel],
@@ -503,6 +517,14 @@ class OrcaMode:
             self.infeasible += 1
         self.command = (ovx, ovy)
         return ovx, ovy
+
+    def lateness(self, now: float, period: float) -> float:
+        """The worst delay of our recent ticks beyond one control period (s)."""
+        if self._last_now is not None:
+            self._late.append(max(0.0, now - self._last_now - period))
+            del self._late[:-self.LATE_WINDOW]
+        self._last_now = now
+        return max(self._late) if self._late else 0.0
 
     def guard_velocity(self, v, pref_x: float, pref_y: float):
         """For other behaviours (the mission): fly ``pref`` through ``avoid``, timed like

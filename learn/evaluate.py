@@ -66,7 +66,7 @@ def world_layout(scenario, n: int, seed: int):
     from world.config import PhysicsConfig
     from world.layouts import LAYOUTS
     from world.physics import Arena
-    from world.tasks import place_tasks
+    from mesh.tasks import place_tasks
     sc = scenario
     arena = Arena(sc, PhysicsConfig())
     starts, _ = LAYOUTS[sc.layout](sc, n, stream(seed, "world", "spawn"), arena)

@@ -1,11 +1,11 @@
 """``python -m recorder VERB ...``: record a run to MCAP; inspect, play, replay, re-score and
 render a recording.
 
-  record        subscribe to swarm/<run>/** and write everything to an MCAP file
-  info          duration, messages and rates per topic, agents, faults, losses
+  record        subscribe to every key family of swarm/<run>/ and write it to an MCAP file
+  info          duration, messages and rates per topic, agents, faults, losses (files...)
   play          republish a recording onto Zenoh with its original timing (scaled)
   replay-agent  feed a fresh agent process one agent's recorded inputs; compare its commands
-  metrics       recompute the run's metrics from the log; compare with the live summary
+  metrics       re-score every stage of the run from the log; compare with the live summary
   render        trajectories over the arena + order parameter and degree over time (PNG/GIF)
   recover       rewrite the readable part of a broken (killed) recording as a valid file
 """
@@ -28,7 +28,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="verb", required=True)
 
     r = sub.add_parser("record", help="record a run")
-    r.add_argument("--run", default="main", help="run id to record (swarm/<run>/**)")
+    r.add_argument("--run", default="main", help="run id to record (every key family of swarm/<run>/ but radio/rx)")
     r.add_argument("-o", "--output", default=None,
                    help="MCAP file (default runs/<run>-<time>.mcap)")
     r.add_argument("--duration", type=float, default=None, help="stop after S seconds")
@@ -39,15 +39,20 @@ def _parser() -> argparse.ArgumentParser:
                         "about half the throughput)")
     add_transport_args(r, role="client")
 
-    i = sub.add_parser("info", help="what is in a recording")
-    i.add_argument("file")
-    i.add_argument("--json", action="store_true", help="print the report as JSON")
+    i = sub.add_parser("info", help="what is in a recording (one or more files)")
+    i.add_argument("file", nargs="+")
+    i.add_argument("--json", action="store_true",
+                   help="print the report as JSON (a list when several files are given)")
+    i.add_argument("--scan", action="store_true",
+                   help="read every message (and check every chunk's CRC) even when the file "
+                        "has a summary section")
 
     pl = sub.add_parser("play", help="republish a recording onto Zenoh")
     pl.add_argument("file")
     pl.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
     pl.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
-                    help="only these channels (e.g. /world/truth /radio/tx)")
+                    help="only these channels (e.g. /world/truth /radio/tx; /radio/rx: "
+                         "the receivers' batches, rebuilt from /radio/tx and /radio/log)")
     pl.add_argument("--loop", action="store_true", help="start again at the end")
     pl.add_argument("--run", dest="new_run", default=None, metavar="NEW_ID",
                     help="publish under swarm/NEW_ID/ (default: the recorded run id)")
@@ -117,15 +122,24 @@ def _run(args) -> int:
               f"lost {acc.get('lost')}, rejected {acc.get('rejected')})", flush=True)
         return 0
     if args.verb == "info":
-        from recorder.info import info, print_info
-        rep = info(args.file)
-        if args.json:
-            print(json.dumps(rep, indent=1))
+        from recorder.info import info_many, print_info
+        reps, errors = info_many(args.file, scan=args.scan)
+        if args.json and len(args.file) == 1:
+            if reps:
+                print(json.dumps(reps[0], indent=1))
+        elif args.json:
+            print(json.dumps(reps, indent=1))
         else:
-            print_info(rep)
-        if not rep["complete"]:
-            print(f"warning: {rep['status']}", file=sys.stderr)
-        return 0
+            for k, rep in enumerate(reps):
+                if k:
+                    print()
+                print_info(rep)
+        for rep in reps:
+            if not rep["complete"]:
+                print(f"warning: {rep['path']}: {rep['status']}", file=sys.stderr)
+        for e in errors:
+            print(f"error: {e}", file=sys.stderr)
+        return 2 if errors else 0
     if args.verb == "recover":
         from recorder.recover import recover
         rep = recover(args.file, args.output)
@@ -135,10 +149,15 @@ def _run(args) -> int:
     if args.verb == "metrics":
         from recorder.metrics import compare, metrics_from_log, print_metrics
         res = metrics_from_log(args.file)
-        cmp = compare(res["metrics"], res["summary"]) if res["summary"] else None
+        cmp = compare(res["metrics"], res["summary"], res["rules"], res["deps"],
+                      res["missing"]) if res["summary"] else None
         if args.json:
             print(json.dumps({"metrics": res["metrics"], "comparison": cmp,
-                              "notes": res["notes"]}, indent=1))
+                              "notes": res["notes"], "missing": res["missing"],
+                              "missing_total": res["missing_total"],
+                              "recorder_missing": res["recorder_missing"],
+                              "recorder_lost": res["recorder_lost"],
+                              "not_derived": res["not_derived"]}, indent=1))
         else:
             print_metrics(res, cmp)
         return 0 if not cmp or all(c["match"] for c in cmp) else 1
@@ -160,7 +179,9 @@ def _run(args) -> int:
             transport = transport_from_args(args, role="client")
         rep = play(args.file, transport, rate=args.rate, topics=args.topics, loop=args.loop,
                    new_run=args.new_run, start_delay=args.start_delay)
-        print(f"played {rep['published']} messages in {rep['wall_s']:.2f} s")
+        print(f"played {rep['published']} messages in {rep['wall_s']:.2f} s"
+              + (f" ({rep['rx_not_rebuilt']} radio batches not rebuilt: packets missing)"
+                 if rep["rx_not_rebuilt"] else ""))
         return 0
     if args.verb == "render":
         from recorder.render import render

@@ -29,6 +29,8 @@ class Scenario:
     duration: float | None = None                        # s, the scenario's own end
     params: dict = field(default_factory=dict)           # extra mission parameters
     layout: str = "random"                               # start/goal layout (world/layouts.py)
+    reference_agents: int = 12                           # the swarm size the spawn region /
+    # layout is drawn for: up to this many get exactly it, more grow it at its density
 
     @classmethod
     def load(cls, name_or_path: str) -> "Scenario":
@@ -78,6 +80,7 @@ class RadioConfig:
     edge_loss: float = 0.10      # added loss probability at distance == range (grows as d^2)
     delay_ms: float = 0.0        # fixed delivery delay
     jitter_ms: float = 0.0       # uniform extra delay in [0, jitter]
+    model: str = "physical"      # "physical" (the above) or "perfect" (no loss, delay, range)
 
     def loss_at(self, d: float) -> float:
         return min(1.0, self.base_loss + self.edge_loss * (d / self.range) ** 2)

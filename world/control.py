@@ -1,11 +1,12 @@
 """The world's side of chaos: control requests in, faults executed, detection measured.
 
 Why: a fault must be injected by the one who owns the thing that fails. The world is the
-supervisor of the agents it spawned and the owner of the radio model, so it executes
-``control/supervisor`` requests (kill = SIGKILL, stop = SIGSTOP, cont = SIGCONT, respawn =
-kill and start again with the same id, optionally with extra agent flags such as
-``--byzantine fixed``) for agents it owns, and adds ``control/radio`` requests to its radio
-model as time-windowed RadioEffects. It never trusts a request: each is decoded and checked.
+supervisor of the agents it spawned, so it executes ``control/supervisor`` requests (kill =
+SIGKILL, stop = SIGSTOP, cont = SIGCONT, respawn = kill and start again with the same id,
+optionally with extra agent flags such as ``--byzantine fixed``) for agents it owns;
+``control/radio`` requests are applied by the radio broker process (world/broker.py) as
+time-windowed RadioEffects, with the same parser (``radio_effect``), and recorded here for
+the summary. It never trusts a request: each is decoded and checked.
 
 Signals and spawns run on the main thread (PR_SET_PDEATHSIG is per thread): requests are
 queued by the Zenoh callback and executed in the next control tick. The world then measures
@@ -30,7 +31,7 @@ import numpy as np
 from mesh.codec import CodecError, decode, to_dict
 from mesh.keys import Keys
 from mesh.messages import Control, FaultEvent
-from world.metrics import order_parameter, steady_mean
+from mesh.metrics import circ_mean, heading_of, order_parameter, steady_mean, wrap
 from world.radio import RadioEffect
 
 log = logging.getLogger("world.control")
@@ -117,17 +118,6 @@ def detection(executed: list[dict], liveliness: list[dict], drops: dict) -> list
     return out
 
 
-def circ_mean(angles) -> float | None:
-    angles = list(angles)
-    if not angles:
-        return None
-    return math.atan2(sum(math.sin(a) for a in angles), sum(math.cos(a) for a in angles))
-
-
-def wrap(a: float) -> float:
-    return math.atan2(math.sin(a), math.cos(a))
-
-
 class ChaosControl:
     """Installed into a World: subscribes to control requests, executes them each tick,
     starts the faults process for ``--chaos PLAN``, and adds its figures to the summary."""
@@ -176,11 +166,8 @@ class ChaosControl:
 
     def _start_faults(self, world) -> subprocess.Popen:
         from world.supervisor import _die_with_parent
-        ep = world.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
         argv = [world.cfg.python or sys.executable, "-m", "faults", "--plan", self.plan,
-                "--connect", ep, "--run", self.keys.run]
-        if world.creds is not None:
-            argv += ["--credentials", str(world.creds.file_for("faults"))]
+                "--run", self.keys.run, *world.child_link("faults")]
         out = subprocess.DEVNULL
         log_dir = getattr(world.supervisor, "log_dir", None)
         if log_dir is not None:
@@ -221,11 +208,8 @@ class ChaosControl:
         except CodecError as err:
             self.world.rejections.reject(err, str(sample.key_expr))
             return
-        broker = getattr(self.world, "broker", None)
-        if broker is None:
-            return
-        with broker._lock:        # RadioBroker holds this lock around model.route
-            broker.model.effects.append(e)
+        # the broker process applies the same request itself (it hears control/radio too);
+        # here it is kept for the summary and the partition checks
         with self._lock:
             self.radio_effects.append({"start": e.start, "end": e.end,
                                        "agents": sorted(e.agents) if e.agents else None,
@@ -260,9 +244,7 @@ class ChaosControl:
             honest = [k for k, i in enumerate(snap.ids) if i not in self.malicious]
             vel = snap.vel[honest] if honest else np.zeros((0, 2))
             self.honest_series.append((round(world.sim_t, 3), round(order_parameter(vel), 4)))
-            sp = np.hypot(vel[:, 0], vel[:, 1]) if len(vel) else np.zeros(0)
-            moving = vel[sp > 0.05] if len(vel) else vel
-            h = circ_mean(math.atan2(v[1], v[0]) for v in moving)
+            h = heading_of(vel)
             self.honest_heading = h
             if h is not None:
                 self.heading_series.append((round(world.sim_t, 3), round(h, 4)))
@@ -422,11 +404,10 @@ class ChaosControl:
         failure), ``spoofed`` (sender id not the key's, caught by a receiver, plus spoofs the
         router dropped), ``unauthorized`` (refused joins), ``overflow`` (inbox full)."""
         rej = summary.setdefault("rejected", {})
-        world_r = rej.get("world", {}) or {}
-        agents_r = rej.get("agents", {}) or {}
+        parts = [rej.get(who, {}) or {} for who in ("world", "agents", "broker")]
 
         def total(*names):
-            return sum(int(d.get(k, 0)) for d in (world_r, agents_r) for k in names)
+            return sum(int(d.get(k, 0)) for d in parts for k in names)
         rej["malformed"] = total(*DECODE_FAILS)
         rej["spoofed"] = total("spoofed") + spoofed_router
         rej["spoofed_at_router"] = spoofed_router

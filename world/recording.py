@@ -6,10 +6,11 @@ up in the summary.
 still finishes its file), waits for the recorder's first account on ``recorder/stats`` with
 this file's path -- it sends it once subscribed; the ``recorder/alive`` token could be another
 recorder's -- and only then lets the world spawn agents, so the recording holds every message
-of the run. Each second it publishes the arena and the resolved config (``ArenaInfo``) for
-the recording's scene and metadata. At the end, after the world has published its summary,
-it stops the recorder with SIGTERM, waits for the file to be complete, and puts the
-recorder's final account (messages, sequence gaps, losses) into the summary as ``recording``.
+of the run. Each second it publishes the arena, the resolved config and the layout (starts,
+goals, tasks: ``ArenaInfo``) for the recording's scene, metadata and re-scoring. At the end,
+after the world has published its summary, it stops the recorder with SIGTERM, waits for the
+file to be complete, and puts the recorder's final account (messages, missing messages,
+losses) into the summary as ``recording``.
 No recorder code is imported: the two talk over Zenoh like every other process.
 
 Zero loss needs room on the router's side too: every message reaches the recorder through
@@ -101,7 +102,11 @@ class Recording:
                         obstacles=[[[float(a), float(b)] for a, b in poly]
                                    for poly in sc.obstacles],
                         radio_range=float(world.radio_cfg.range), radius=float(world.phys.radius),
-                        config=cfg)
+                        config=cfg,
+                        starts=[[float(x), float(y)] for x, y in world.spawn],
+                        goals=[[float(g[0]), float(g[1])] if g is not None else None
+                               for g in world.goals] if world.goals else [],
+                        tasks=[[float(v) for v in t[:3]] for t in world.tasks])
         try:
             world.session.put(world.keys.arena, encode(msg))
         except zenoh.ZError as e:
@@ -111,14 +116,10 @@ class Recording:
     def start(self, world) -> None:
         keys, session = world.keys, world.session
         self._subs = [session.declare_subscriber(keys.recorder_stats, self._on_stats)]
-        ep = world.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
         log_dir = getattr(world.supervisor, "log_dir", None)
         out = open(Path(log_dir) / "recorder.log", "ab") if log_dir else subprocess.DEVNULL
         argv = [world.cfg.python or sys.executable, "-m", "recorder", "record", "--run", keys.run,
-                "-o", str(self.path), "--connect", ep]
-        creds = getattr(world, "creds", None)      # secure bus (world/access.py): our role file
-        if creds is not None:
-            argv += ["--credentials", str(creds.file_for("recorder"))]
+                "-o", str(self.path), *world.child_link("recorder")]
         self.proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
                                      stdin=subprocess.DEVNULL, preexec_fn=_term_with_parent,
                                      env=dict(os.environ, PYTHONUNBUFFERED="1"))
