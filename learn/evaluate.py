@@ -20,11 +20,9 @@ the real mesh, on held-out seeds and pseudo-realities. Writes a JSON and a markd
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
