@@ -9,6 +9,7 @@ from agent.central import CentralTrack
 from agent.flocking import Flock
 from agent.missions import Allocate, Cover, MapBuild, MissionMode
 from agent.navigation import GoTo, Idle
+from agent.policy import PolicyMode
 
 MODES = {
     "flock": Flock,             # Vicsek alignment (stage 1)
@@ -21,4 +22,5 @@ MODES = {
     "orca": OrcaMode,           # ORCA to the goal (stage 5)
     "direct": Direct,           # the no-avoidance baseline
     "central": CentralTrack,    # the centralized planner's drone (baseline)
+    "policy": PolicyMode,       # a learned actor, numpy inference (stage 6)
 }

@@ -20,6 +20,11 @@ HEARTBEAT_EXT = _keys({
     "cbba": _ext,                       # CBBA bids, winners, timestamps (agent/cbba.py checks)
     "cov": _b(),                        # coverage bitmap (agent/coverage.py)
     "map": _b(),                        # map tiles (agent/fusion.py)
+    "pol": _keys({                      # a learned policy's gossip (agent/policy.py)
+        "k": _l(_tup(_i(0, 2**31), F, F, _f(0.0, 1e6))),    # known tasks [id, x, y, service]
+        "d": _l(_i(0, 2**31)),                              # tasks believed done
+        "v": _i(0, 2**62),                                  # visited cells, a bit mask
+    }),
 })
 OBS_EXT = _keys({
     "tasks": _l(_tup(_i(0, 2**31), F, F, _f(0.0, 1e6))),   # sensed [id, x m, y m, service s]
@@ -42,6 +47,9 @@ STATUS_EXT = _keys({
     "central": _keys({"missing_reference": COUNT}),
     "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
     "phase": _s(32),                    # the mission's phase: flock, sweep, service
+    "policy": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "bad")}
+                    | {k: _f(0.0, 1e7) for k in ("tick_cpu_ms", "ms_p50", "ms_p99", "ms_max",
+                                                 "cpu_p50", "cpu_p99")}),
 })
 
 

@@ -180,6 +180,14 @@ class OrcaParams:
     orca_bias: float = param(0.1, "m/s", "keep-right symmetry breaker", lo=0.0, hi=2.0)
 
 
+@dataclass(frozen=True)
+class PolicyParams:
+    """A learned actor (``policy``): the exported file and the task rules it was trained on."""
+    policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
+    service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
+    task_service: float = param(1.0, "s", "time to stay on a task", lo=0.0)
+
+
 # which groups each agent behaviour (Mission.mode) reads
 MODE_PARAMS: dict[str, tuple] = {
     "flock": (FlockParams,),
@@ -193,4 +201,5 @@ MODE_PARAMS: dict[str, tuple] = {
     "orca": (OrcaParams,),
     "direct": (),
     "central": (),
+    "policy": (PolicyParams,),
 }

@@ -81,7 +81,7 @@ class LatticeLayout:
 LAYOUT_PARAMS = {"random": (), "density": (DensityLayout,), "antipodal": (AntipodalLayout,),
                  "crossing": (CrossingLayout,), "dense": (DenseLayout,),
                  "lattice": (LatticeLayout,)}
-TASK_MODES = {"allocate", "mission"}
+TASK_MODES = {"allocate", "mission", "policy"}
 COVER_MODES = {"cover", "map", "mission"}
 MAP_MODES = {"map", "mission"}
 
