@@ -7,6 +7,12 @@ information timestamps (phase 2). Ties are broken by the lower agent id. With a
 diminishing-marginal-gain score (here: time-discounted reward, bids warped so that a later bid
 never exceeds an earlier one in the bundle) the assignment is conflict-free at convergence.
 
+Heterogeneous teams: a task may require a capability and carry a weight; an agent bids only on
+tasks its class can do (``can_do``: the capability is one of its own and the weight within its
+payload), and it turns distance into time with its own speed, so a fast agent outbids a slow
+one on far tasks and only a capable one bids at all on special tasks. A task with no
+requirement and an agent with no capability list (the defaults) are today's plain CBBA.
+
 Everything here is a pure function of the agent's local state and what it heard: no clocks,
 no sockets. The caller passes ``now`` (a timestamp) and the decoded neighbour messages.
 """
@@ -19,6 +25,7 @@ from dataclasses import dataclass, field
 NONE = -1           # "no winner"
 EPS = 1e-9
 LOCKED = 1e6        # the bid of a task its winner has serviced: nobody outbids it
+MAX_CAP_LEN = 32    # characters of a capability name on the wire
 
 
 @dataclass
@@ -27,14 +34,46 @@ class Task:
     x: float
     y: float
     service: float = 0.0      # s spent at the task
+    cap: str = ""             # capability an agent needs to service it ("": any agent)
+    weight: float = 0.0       # payload it takes (an agent's payload capacity must cover it)
+
+    def wire(self) -> list:
+        """``[id, x, y, service]``, plus ``cap, weight`` only where the task has either."""
+        base = [self.id, self.x, self.y, self.service]
+        return base + [self.cap, self.weight] if (self.cap or self.weight) else base
+
+
+@dataclass(frozen=True)
+class AgentClass:
+    """What an agent's body can do, as allocation needs it: top speed (m/s), the capabilities
+    it has (None: every capability, the single generalist class) and its payload capacity."""
+    name: str = "generalist"
+    speed: float = 1.0
+    capabilities: frozenset[str] | None = None
+    payload: float = math.inf
 
 
 @dataclass
 class CbbaParams:
     capacity: int = 1         # bundle length L_t
-    speed: float = 1.0        # m/s used to turn distance into time
+    speed: float = 1.0        # m/s used to turn distance into time (the agent's own speed)
     reward: float = 100.0     # R of a task
     discount: float = 0.95    # lambda per second of arrival time
+    capabilities: frozenset[str] | None = None    # None: can do every task
+    payload: float = math.inf                      # heaviest task weight it can take
+    settle_on_bundle: bool = False    # step's "changed" = own bundle or path only (see step)
+
+
+def params_for(cls: AgentClass, **kw) -> CbbaParams:
+    """CBBA parameters of an agent of class ``cls`` (its speed, capabilities, payload)."""
+    return CbbaParams(speed=cls.speed, capabilities=cls.capabilities, payload=cls.payload, **kw)
+
+
+def can_do(capabilities: frozenset[str] | None, payload: float, task: Task) -> bool:
+    """May an agent with these capabilities and payload capacity service ``task``?"""
+    if task.weight > payload:
+        return False
+    return not task.cap or capabilities is None or task.cap in capabilities
 
 
 @dataclass
@@ -55,11 +94,13 @@ class CbbaState:
 
     # -- tasks ---------------------------------------------------------------------------
     def learn(self, tasks) -> bool:
-        """Add tasks (``Task`` or ``[id, x, y, service]``); True if any is new."""
+        """Add tasks (``Task``, ``[id, x, y, service]`` or ``[id, x, y, service, cap,
+        weight]``); True if any is new."""
         new = False
         for t in tasks:
             if not isinstance(t, Task):
-                t = Task(int(t[0]), float(t[1]), float(t[2]), float(t[3]))
+                t = Task(int(t[0]), float(t[1]), float(t[2]), float(t[3]),
+                         *((str(t[4]), float(t[5])) if len(t) >= 6 else ()))
             if t.id not in self.tasks:
                 self.tasks[t.id] = t
                 new = True
@@ -68,6 +109,9 @@ class CbbaState:
 
     def winners(self) -> dict[int, int]:
         return {j: self.z.get(j, NONE) for j in sorted(self.tasks)}
+
+    def can_do(self, j: int) -> bool:
+        return can_do(self.params.capabilities, self.params.payload, self.tasks[j])
 
 
 def path_score(p: CbbaParams, pos: tuple[float, float], path: list[Task]) -> float:
@@ -118,7 +162,7 @@ def build_bundle(st: CbbaState, pos: tuple[float, float]) -> bool:
         best_j, best_c, best_at = None, -math.inf, 0
         cap = min((st.y[k] for k in st.bundle), default=math.inf)
         for j in sorted(st.tasks):
-            if j in st.bundle:
+            if j in st.bundle or not st.can_do(j):
                 continue
             c, at = best_insertion(st, pos, j)
             c = min(c, cap)
@@ -140,17 +184,19 @@ def build_bundle(st: CbbaState, pos: tuple[float, float]) -> bool:
 
 @dataclass
 class CbbaMsg:
-    """What an agent broadcasts: full winner/bid state plus its timestamps and tasks."""
+    """What an agent broadcasts: full winner/bid state plus its timestamps and tasks, and
+    (on the wire) the path it says it will fly, which claim checks watch."""
     sender: int
     y: dict[int, float]
     z: dict[int, int]
     s: dict[int, float]
     tasks: list = field(default_factory=list)
+    path: list[int] = field(default_factory=list)
 
 
 def make_msg(st: CbbaState) -> CbbaMsg:
     return CbbaMsg(st.me, dict(st.y), dict(st.z), dict(st.s),
-                   [[t.id, t.x, t.y, t.service] for t in st.tasks.values()])
+                   [t.wire() for t in st.tasks.values()], list(st.path))
 
 
 def _update(st: CbbaState, j: int, m: CbbaMsg) -> None:
@@ -279,15 +325,23 @@ def release_all(st: CbbaState) -> None:
 
 def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: float) -> bool:
     """One CBBA iteration: consensus over the messages heard, then rebuild the bundle.
-    Returns True if our winners or bundle changed."""
-    before = (tuple(st.bundle), tuple(sorted(st.z.items())))
+    Returns True if our winners or bundle changed (the shell flies once nothing changed for
+    a while). With ``params.settle_on_bundle`` only a change of the own bundle or path
+    counts: a liar whose claims lose can keep the others' winner entries changing for ever
+    (CBBA lets a claimant with newer information about the winner unseat it), so under
+    attack "nothing changed" never comes."""
+    def state():
+        if st.params.settle_on_bundle:
+            return tuple(st.bundle), tuple(st.path)
+        return tuple(st.bundle), tuple(sorted(st.z.items()))
+    before = state()
     for m in msgs:
         receive(st, m, now)
     if st.replan:
         release_all(st)
     build_bundle(st, pos)
     st.s[st.me] = now
-    return before != (tuple(st.bundle), tuple(sorted(st.z.items())))
+    return before != state()
 
 
 # -- wire form (inside Heartbeat.ext["cbba"]) ------------------------------------------------
@@ -305,8 +359,10 @@ def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> Cbb
     """Validate the wire form from a neighbour; None if anything is wrong (caller counts it)."""
     try:
         ids, y, z, sa, stt = d["ids"], d["y"], d["z"], d["sa"], d["st"]
-        tasks = d.get("tasks", [])
-        if not (len(ids) == len(y) == len(z) <= max_tasks and len(sa) == len(stt) <= max_id):
+        tasks, path = d.get("tasks", []), d.get("b", [])
+        if not (len(ids) == len(y) == len(z) <= max_tasks and len(sa) == len(stt) <= max_id
+                and isinstance(path, list) and len(path) <= max_tasks
+                and all(isinstance(j, int) and 0 <= j for j in path)):
             return None
         out_y, out_z, out_s = {}, {}, {}
         for j, yy, zz in zip(ids, y, z):
@@ -322,11 +378,17 @@ def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> Cbb
             out_s[a] = float(t)
         clean = []
         for t in tasks[:max_tasks]:
-            if (len(t) == 4 and isinstance(t[0], int) and
-                    all(isinstance(v, (int, float)) and math.isfinite(v) for v in t[1:])):
-                clean.append([int(t[0]), float(t[1]), float(t[2]), max(0.0, float(t[3]))])
-            else:
+            if not (len(t) in (4, 6) and isinstance(t[0], int) and
+                    all(isinstance(v, (int, float)) and math.isfinite(v) for v in t[1:4])):
                 return None
-        return CbbaMsg(sender, out_y, out_z, out_s, clean)
+            task = [int(t[0]), float(t[1]), float(t[2]), max(0.0, float(t[3]))]
+            if len(t) == 6:
+                cap, w = t[4], t[5]
+                if not (isinstance(cap, str) and len(cap) <= MAX_CAP_LEN
+                        and isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
+                    return None
+                task += [cap, float(w)]
+            clean.append(task)
+        return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path))
     except (KeyError, TypeError, ValueError):
         return None
