@@ -104,8 +104,9 @@ class MapFusion:
     """Own layer + the newest version of every (source, tile) heard; fused = clamped sum."""
 
     def __init__(self, me: int, arena, cell: float = 0.5, budget_bytes: int = 200,
-                 max_sources: int = 4096):
+                 max_sources: int = 4096, robust=None):
         self.me = me
+        self.robust = robust       # agent.robust_fusion.RobustParams, or None: the plain sum
         self.own = OccupancyLayer(arena, cell)
         self.ny, self.nx = self.own.L.shape
         self.tx = (self.nx + TILE - 1) // TILE
@@ -177,29 +178,36 @@ class MapFusion:
         self.received += 1
         return True
 
-    def receive(self, payload) -> bool:
-        """A neighbour's ``ext["map"]``: concatenated header+tile records. False if malformed
-        (records before the fault are kept: each record is self-contained)."""
+    def records(self, payload) -> tuple[list[tuple[int, int, int, bytes]], bool]:
+        """Split an ``ext["map"]`` payload into (source, tile, version, bytes) records; the
+        flag is False if it is malformed (the records before the fault are returned: each
+        record is self-contained)."""
         if not isinstance(payload, (bytes, bytearray)):
-            self.rejected += 1
-            return False
-        data, k = bytes(payload), 0
+            return [], False
+        data, k, out = bytes(payload), 0, []
         while k < len(data):
             if k + HEADER.size > len(data):
-                self.rejected += 1
-                return False
+                return out, False
             src, t, ver = HEADER.unpack_from(data, k)
             k += HEADER.size
             if not 0 <= t < self.tx * self.ty:
-                self.rejected += 1
-                return False
+                return out, False
             size = int(np.prod(self.tile_shape(t)))
             if k + size > len(data):
-                self.rejected += 1
-                return False
-            self.apply(src, t, ver, data[k:k + size])
+                return out, False
+            out.append((src, t, ver, data[k:k + size]))
             k += size
-        return True
+        return out, True
+
+    def receive(self, payload) -> bool:
+        """A neighbour's ``ext["map"]``: concatenated header+tile records. False if malformed
+        (records before the fault are kept: each record is self-contained)."""
+        records, ok = self.records(payload)
+        for rec in records:
+            self.apply(*rec)
+        if not ok:
+            self.rejected += 1
+        return ok
 
     # -- sending ----------------------------------------------------------------------------
     def _snapshot_own(self, now: float) -> None:
@@ -251,14 +259,40 @@ class MapFusion:
 
     # -- the fused map ----------------------------------------------------------------------
     def fused(self) -> np.ndarray:
+        if self.robust is not None:
+            return self.robust_fused()[0]
         return np.clip(self.own.L + self.others_sum, -L_CLAMP, L_CLAMP)
 
+    def layers(self) -> dict[int, np.ndarray]:
+        """Every other source's layer as heard: the newest version of each of its tiles."""
+        out: dict[int, np.ndarray] = {}
+        for (src, t), (_, data) in self.tiles.items():
+            if src == self.me:
+                continue
+            layer = out.get(src)
+            if layer is None:
+                layer = out[src] = np.zeros((self.ny, self.nx), dtype=np.float32)
+            layer[self.tile_slice(t)] = np.clip(dequantize(data, self.tile_shape(t)),
+                                                -L_CLAMP, L_CLAMP)
+        return out
+
+    def robust_fused(self) -> tuple[np.ndarray, dict[int, float]]:
+        """The fused map by ``agent/robust_fusion.py`` and the weight each source got."""
+        from agent.robust_fusion import RobustParams, robust_fuse
+        return robust_fuse(self.own.L, self.layers(), self.robust or RobustParams())
+
     def report(self) -> dict:
-        """For scoring by the world: fused map (int8 log-odds / Q), cells seen by own scans."""
-        f = self.fused()
+        """For scoring by the world: fused map (int8 log-odds / Q), cells seen by own scans;
+        with robust fusion also the weight it gave each source."""
+        extra = {}
+        if self.robust is not None:
+            f, weights = self.robust_fused()
+            extra = {"source_weights": {int(k): round(w, 3) for k, w in weights.items()}}
+        else:
+            f = self.fused()
         return {"map": {"nx": self.nx, "ny": self.ny, "cell": self.own.cell,
                         "q": Q, "fused": quantize(f),
                         "self": np.packbits(self.self_seen.ravel()).tobytes(),
                         "bytes_sent": self.bytes_sent, "received": self.received,
                         "duplicates": self.duplicates, "rejected": self.rejected,
-                        "sources": len({s for s, _ in self.tiles})}}
+                        "sources": len({s for s, _ in self.tiles}), **extra}}
