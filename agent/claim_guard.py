@@ -1,0 +1,340 @@
+"""Checks a CBBA claim must pass before a receiver believes it: claims earned by motion, and
+bids within physics.
+
+Why: CBBA's receive table (Choi, Brunet & How 2009) trusts every bid, winner and timestamp it
+hears, so one liar that outbids everything, flips its bids or claims it already serviced
+every task owns or stalls the whole allocation (``agent/adversary.py``). Two switchable
+mechanisms sit between the radio and ``cbba.step``, each a filter on what the agent heard
+(three switches):
+
+- ``progress`` (a watchdog in the sense of Marti et al., MobiCom 2000, "Mitigating routing
+  misbehavior in mobile ad hoc networks": neighbours watch that a node does what it claims
+  and stop trusting one that does not): once a claimant heard first-hand has held the same
+  claims for ``settle_s`` (when an honest agent starts to fly), it must get
+  ``min_progress_m`` closer to the task it claims (the first of its stated path it still
+  claims) within ``bound_s`` plus that task's service time. Otherwise the receiver releases
+  its claims and ignores them for ``ban_s``; it still takes the time of the direct contact,
+  so the release spreads through the swarm as newer news about the claimant. The honest
+  shell must then settle on its own bundle (``CbbaParams.settle_on_bundle``), or a liar that
+  keeps the winner table changing keeps every honest agent from ever flying.
+- ``damping`` (route flap damping, RFC 2439): a claim withdrawn to nobody without the
+  claimant losing any claim to another agent adds 1 to a penalty that halves every
+  ``half_life_s``; at ``suppress`` the claimant is released and ignored as above. Honest
+  agents withdraw so only when they learn a task and rebuild; a bidder that flips its claims
+  to stall convergence never holds them still long enough for the watchdog and is caught here.
+- ``plausible`` (physical plausibility checks, as vehicular networks check beacons, e.g.
+  Leinmueller et al. 2006, "Position verification approaches for vehicular ad hoc networks"):
+  no bid better than the claimant could make flying its class's top speed from where it was
+  last heard, ``y <= R * lambda ** (max(0, d - slack) / v_top)`` (any bid, relayed ones too,
+  at most ``R``); a "serviced" lock only where the claimant's heard track leaves room for it
+  to have stayed at the task for its service time since the mission start; no claim on a task its class cannot
+  do; no information time from the future (Lamport's clock condition: nothing is received
+  before it was sent), clamped to ``now + skew_s``.
+
+An entry that fails is replaced by the receiver's own view of that task, which the receive
+table leaves as it is; a banned sender's message keeps only its direct-contact time. With
+every switch off ``check`` returns the messages as they are (today's CBBA).
+
+Positions come from ``observe`` (what the claimant reports in its heartbeats, or what the
+receiver senses of it): a liar that also lies about its position can fake motion; checking
+reports against the own scan is the shell's part.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+from agent.cbba import (EPS, LOCKED, NONE, AgentClass, CbbaMsg, CbbaParams, CbbaState, can_do,
+                        outbids)
+
+
+@dataclass(frozen=True)
+class GuardParams:
+    progress: bool = False
+    damping: bool = False
+    plausible: bool = False
+    settle_s: float = 1.0         # s an honest agent holds still claims before it flies
+    bound_s: float = 8.0          # s of flying time without progress before a release
+    min_progress_m: float = 0.5   # m closer to the claimed task that counts as progress
+    gap_s: float = 1.0            # s at most counted between two heard messages
+    ban_s: float = 30.0           # s a released claimant's claims are ignored (doubling)
+    lease_s: float = 10.0         # s without newer information after which claims lapse
+    active_from: float = -math.inf   # claims need motion only from this time (service phase)
+    half_life_s: float = 4.0      # damping: the withdrawal penalty halves in this time
+    suppress: float = 6.0         # damping: penalty at which a claimant is released
+    slack_m: float = 0.5          # m of position noise and lag a bid bound allows
+    reach_m: float = 0.5          # m: how near a task a claimant must have been to lock it
+    skew_s: float = 0.25          # s an information time may lie ahead of the receiver's
+    t_start: float = 0.0          # mission start: no task was serviced before it
+    track_every_s: float = 0.5    # s between kept track points of a claimant
+    track_len: int = 600          # track points kept per claimant
+
+    @property
+    def on(self) -> bool:
+        return self.progress or self.damping or self.plausible
+
+    @property
+    def bans(self) -> bool:
+        return self.on
+
+
+@dataclass
+class Watch:
+    """A claimant's record as one receiver sees it from its own messages."""
+    claims: dict = field(default_factory=dict)   # its undone claims (task: bid), last message
+    held: dict = field(default_factory=dict)     # task: time since it claims it unbroken
+    table: dict = field(default_factory=dict)    # its (winner, bid) per task, last message
+    since: float = 0.0                    # ... held unchanged since
+    last_t: float | None = None           # time of its last message
+    target: int | None = None
+    ref_d: float = math.inf
+    clock: float = 0.0                    # flying time without progress
+    penalty: float = 0.0                  # damping, as of penalty_t
+    penalty_t: float = 0.0
+
+
+@dataclass
+class ClaimGuard:
+    """One receiver's checks. ``classes`` maps agent ids to their class (the team roster,
+    public); ids it lacks have ``default_class``."""
+    me: int
+    params: GuardParams = field(default_factory=GuardParams)
+    cbba: CbbaParams = field(default_factory=CbbaParams)
+    classes: dict[int, AgentClass] = field(default_factory=dict)
+    default_class: AgentClass = field(default_factory=AgentClass)
+    last: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    track: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
+    watch: dict[int, Watch] = field(default_factory=dict)
+    ban_until: dict[int, float] = field(default_factory=dict)
+    strikes: dict[int, int] = field(default_factory=dict)
+    own_held: dict[int, float] = field(default_factory=dict)   # own claims: held since
+    reached: set[tuple[int, int]] = field(default_factory=set)
+    counts: dict[str, int] = field(default_factory=lambda: {
+        "bans": 0, "damped": 0, "caught": 0, "released": 0, "lapsed": 0, "implausible_bid": 0, "implausible_lock": 0,
+        "capability": 0, "future_stamp": 0})
+
+    def cls(self, k: int) -> AgentClass:
+        return self.classes.get(k, self.default_class)
+
+    # -- what the receiver knows of the claimant's motion ------------------------------------
+    def observe(self, k: int, x: float, y: float, t: float) -> None:
+        """A position of agent ``k`` at time ``t`` (its heartbeat, or what we sense of it)."""
+        if k == self.me or not (math.isfinite(x) and math.isfinite(y)):
+            return
+        self.last[k] = (t, x, y)
+        tr = self.track.setdefault(k, [])
+        if not tr or t - tr[-1][0] >= self.params.track_every_s:
+            tr.append((t, x, y))
+            if len(tr) > self.params.track_len:
+                del tr[0]
+
+    def banned(self, k: int, now: float) -> bool:
+        return self.ban_until.get(k, -math.inf) > now
+
+    def _could_have_serviced(self, k: int, task, now: float, strict: bool) -> bool:
+        """Could ``k`` have stayed within ``reach_m`` of ``task`` for its service time, given
+        its heard track and top speed? A kept track point near the task, or a stretch
+        without one long enough to fly there, service it and come back. Before the track
+        starts only a relay can vouch: a lock ``k`` itself tells us needs the evidence in our
+        track (else a liar first met late could lock anything); unknown track: yes."""
+        key = (k, task.id)
+        if key in self.reached:
+            return True
+        tr = self.track.get(k)
+        if not tr:
+            return True
+        v, r = self.cls(k).speed, self.params.reach_m
+        tr = tr + [self.last[k]]
+        dist = [math.hypot(task.x - x, task.y - y) for _, x, y in tr]
+
+        def away(dt):           # metres it can fly in dt besides the service
+            return v * max(0.0, dt - task.service)
+
+        before = 0.0 if strict else away(tr[0][0] - self.params.t_start)
+        ok = (min(dist) <= r or dist[0] <= before + r
+              or dist[-1] <= away(now - tr[-1][0]) + r
+              or any(dist[n] + dist[n + 1] <= away(tr[n + 1][0] - tr[n][0]) + 2 * r
+                     for n in range(len(tr) - 1)))
+        if ok:
+            self.reached.add(key)
+        return ok
+
+    # -- plausibility ------------------------------------------------------------------------
+    def plausible(self, st: CbbaState, j: int, winner: int, bid: float, now: float,
+                  strict: bool = False) -> bool:
+        """Is "``winner`` bids ``bid`` on task ``j``" physically possible? (Counts why not.)
+        ``strict``: the winner itself says so, so a lock needs evidence in our own track;
+        else what happened before our track starts gets the benefit of the doubt."""
+        if winner == NONE or winner == self.me or j not in st.tasks:
+            return True
+        task, c = st.tasks[j], self.cls(winner)
+        if not can_do(c.capabilities, c.payload, task):
+            self.counts["capability"] += 1
+            return False
+        if bid >= LOCKED - EPS:
+            held = st.z.get(j) == winner and st.y.get(j, 0.0) >= LOCKED - EPS
+            if held or self._could_have_serviced(winner, task, now, strict):
+                return True
+            self.counts["implausible_lock"] += 1
+            return False
+        bound = self.cbba.reward
+        last = self.last.get(winner)
+        if last is not None:
+            t, x, y = last
+            d = math.hypot(task.x - x, task.y - y) - self.params.slack_m - c.speed * max(0.0, now - t)
+            bound *= self.cbba.discount ** (max(0.0, d) / max(c.speed, EPS))
+        if bid <= bound + EPS:
+            return True
+        self.counts["implausible_bid"] += 1
+        return False
+
+    # -- progress and damping --------------------------------------------------------------
+    def _ban(self, k: int, now: float, claims, why: str) -> None:
+        """Release ``k``'s claims and ignore them for ``ban_s``, doubled at every repeat
+        (a liar let back in would take the tasks again)."""
+        n = self.strikes[k] = self.strikes.get(k, 0) + 1
+        self.ban_until[k] = now + self.params.ban_s * 2 ** (n - 1)
+        self.counts[why] += 1
+        self.counts["released"] += len(claims)
+        self.watch[k] = Watch()
+
+    def _watch(self, st: CbbaState, m: CbbaMsg, now: float) -> None:
+        """Update the sender's record from its own message: damping first, then the
+        watchdog's flying-time count; ban on either."""
+        p, k = self.params, m.sender
+        if now < p.active_from:
+            return
+        claims = {j: m.y.get(j, 0.0) for j, w in m.z.items() if w == k and j in st.tasks
+                  and m.y.get(j, 0.0) < LOCKED - EPS and st.y.get(j, 0.0) < LOCKED - EPS}
+        w = self.watch.setdefault(k, Watch(since=now))
+        prev_t, w.last_t = w.last_t, now
+        dt = 0.0 if prev_t is None else min(now - prev_t, p.gap_s)
+        lost = {j: y for j, y in w.claims.items() if j not in claims}
+        if claims.keys() != w.claims.keys():
+            w.since = now
+        w.claims = claims
+        prev_held, w.held = w.held, {j: w.held.get(j, now) for j in claims}
+        if p.damping and prev_t is not None and self._flapped(m, k, w, claims, lost, prev_t,
+                                                              prev_held):
+            w.penalty = w.penalty * 0.5 ** ((now - w.penalty_t) / p.half_life_s) + 1.0
+            w.penalty_t = now
+            if w.penalty >= p.suppress:
+                self._ban(k, now, lost or claims, "damped")
+                return
+        w.table = {j: (m.z.get(j, NONE), m.y.get(j, 0.0)) for j in m.z}
+        if not (p.progress and claims and k in self.last):
+            w.clock, w.target = 0.0, None
+            return
+        _, x, y = self.last[k]
+        target = next((j for j in m.path if j in claims), None)
+        if target is None:
+            target = min(claims, key=lambda j: (math.hypot(st.tasks[j].x - x,
+                                                           st.tasks[j].y - y), j))
+        d = math.hypot(st.tasks[target].x - x, st.tasks[target].y - y)
+        if target != w.target:
+            w.target, w.ref_d = target, d
+        elif d <= w.ref_d - p.min_progress_m:
+            w.ref_d, w.clock = d, 0.0
+            return
+        if now - w.since >= p.settle_s:       # it has held its claims: it should be flying
+            w.clock += dt
+        if w.clock > p.bound_s + st.tasks[target].service:
+            self._ban(k, now, claims, "bans")
+
+    def _held_since(self, a: int, j: int) -> float:
+        """Since when ``a`` (heard first-hand, or we ourselves) has claimed ``j`` unbroken;
+        inf if it does not or we cannot tell."""
+        if a == self.me:
+            return self.own_held.get(j, math.inf)
+        w = self.watch.get(a)
+        return w.held.get(j, math.inf) if w is not None else math.inf
+
+    def _flapped(self, m: CbbaMsg, k: int, w: Watch, claims: dict, lost: dict,
+                 prev_t: float, prev_held: dict) -> bool:
+        """Did this message of ``k`` flap its claims? An honest agent loses a claim only to a
+        better bid that was not there when it claimed (dropping the claims it added after
+        it), and takes a task from a better bid only once that bidder has let it go. A flap:
+        a claim given up with none lost to a better bid; a claim "lost" to a holder we know
+        (first-hand, or ourselves) held it unbroken since before the claim was made; a task
+        claimed under the better bid its own last message showed while that bidder has held
+        it unbroken since before that message."""
+        if lost and not all(m.y.get(j, 0.0) >= LOCKED - EPS for j in lost):
+            better = [j for j, y in lost.items() if m.z.get(j, NONE) not in (NONE, k)
+                      and outbids(m.y.get(j, 0.0), m.z.get(j, NONE), y, k)]
+            if not better:
+                return True
+            if any(self._held_since(m.z[j], j) < prev_held.get(j, -math.inf) for j in better):
+                return True
+        for j, y in claims.items():
+            z0, y0 = w.table.get(j, (NONE, 0.0))
+            if z0 not in (NONE, k) and outbids(y0, z0, y, k) and self._held_since(z0, j) < prev_t:
+                return True
+        return False
+
+    # -- the filter ----------------------------------------------------------------------------
+    def check(self, st: CbbaState, msgs: list[CbbaMsg], now: float) -> list[CbbaMsg]:
+        """The messages ``cbba.step`` should see this round, and the own table cleaned of
+        claims that no longer pass (a banned winner, or one that became implausible)."""
+        p = self.params
+        if not p.on:
+            return msgs
+        for m in msgs:
+            st.learn(m.tasks)
+        self.own_held = {j: self.own_held.get(j, now) for j in st.bundle if j not in st.done}
+        for m in msgs:
+            k = m.sender
+            if self.banned(k, now):
+                continue
+            # caught lying about itself: only what our track disproves (a lock met late may
+            # be true: it is voided below until a relay vouches for it, not punished)
+            if p.plausible and not all(self.plausible(st, j, w, m.y.get(j, 0.0), now)
+                                       for j, w in m.z.items() if w == k):
+                self._ban(k, now, [j for j, w in m.z.items() if w == k], "caught")
+            elif p.progress or p.damping:
+                self._watch(st, m, now)
+        for j, w in list(st.z.items()):
+            if w in (NONE, self.me):
+                continue
+            if p.progress and self._lapsed(st, m=None, w=w, j=j, now=now):
+                self.counts["lapsed"] += 1
+                st.y[j], st.z[j] = 0.0, NONE
+            elif (self.banned(w, now) or
+                  p.plausible and not self.plausible(st, j, w, st.y.get(j, 0.0), now)):
+                st.y[j], st.z[j] = 0.0, NONE
+        return [self._sanitize(st, m, now) for m in msgs]
+
+    def _lapsed(self, st: CbbaState, m: CbbaMsg | None, w: int, j: int, now: float) -> bool:
+        """A claim by ``w`` (not yet serviced) that nobody has newer information about than
+        ``lease_s``: a claimant nobody hears can show no progress (and a crashed one never
+        gives its claims back)."""
+        bid = st.y.get(j, 0.0) if m is None else m.y.get(j, 0.0)
+        newest = max(st.s.get(w, -math.inf), -math.inf if m is None else m.s.get(w, -math.inf))
+        return bid < LOCKED - EPS and now - newest > self.params.lease_s
+
+    def _sanitize(self, st: CbbaState, m: CbbaMsg, now: float) -> CbbaMsg:
+        p = self.params
+        if self.banned(m.sender, now):
+            ids = set(m.z) | set(st.z)
+            return CbbaMsg(m.sender, {j: st.y.get(j, 0.0) for j in ids},
+                           {j: st.z.get(j, NONE) for j in ids}, {}, m.tasks, [])
+        y, z, s = dict(m.y), dict(m.z), dict(m.s)
+        for j, w in m.z.items():
+            if w in (NONE, self.me):
+                continue
+            bad = self.banned(w, now) or (p.progress and self._lapsed(st, m, w, j, now)) or (
+                p.plausible and not self.plausible(st, j, w, m.y.get(j, 0.0), now,
+                                                   strict=w == m.sender))
+            if bad:
+                y[j], z[j] = st.y.get(j, 0.0), st.z.get(j, NONE)
+        if p.plausible:
+            for a, t in m.s.items():
+                if t > now + p.skew_s:
+                    s[a] = now
+                    self.counts["future_stamp"] += 1
+        return replace(m, y=y, z=z, s=s)
+
+    def report(self) -> dict:
+        p = self.params
+        return {"guard": {"progress": p.progress, "damping": p.damping,
+                          "plausible": p.plausible, **self.counts}}
