@@ -3,9 +3,8 @@ bids within physics.
 
 Why: CBBA's receive table (Choi, Brunet & How 2009) trusts every bid, winner and timestamp it
 hears, so one liar that outbids everything, flips its bids or claims it already serviced
-every task owns or stalls the whole allocation (``agent/adversary.py``). Two switchable
-mechanisms sit between the radio and ``cbba.step``, each a filter on what the agent heard
-(three switches):
+every task owns or stalls the whole allocation (``agent/adversary.py``). Three switchable
+mechanisms sit between the radio and ``cbba.step``, each a filter on what the agent heard:
 
 - ``progress`` (a watchdog in the sense of Marti et al., MobiCom 2000, "Mitigating routing
   misbehavior in mobile ad hoc networks": neighbours watch that a node does what it claims
@@ -13,27 +12,36 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
   claims for ``settle_s`` (when an honest agent starts to fly), it must get
   ``min_progress_m`` closer to the task it claims (the first of its stated path it still
   claims) within ``bound_s`` plus that task's service time. Otherwise the receiver releases
-  its claims and ignores them for ``ban_s``; it still takes the time of the direct contact,
-  so the release spreads through the swarm as newer news about the claimant. The honest
-  shell must then settle on its own bundle (``CbbaParams.settle_on_bundle``), or a liar that
-  keeps the winner table changing keeps every honest agent from ever flying.
-- ``damping`` (route flap damping, RFC 2439): a claim withdrawn to nobody without the
-  claimant losing any claim to another agent adds 1 to a penalty that halves every
-  ``half_life_s``; at ``suppress`` the claimant is released and ignored as above. Honest
-  agents withdraw so only when they learn a task and rebuild; a bidder that flips its claims
-  to stall convergence never holds them still long enough for the watchdog and is caught here.
+  its claims and ignores it for ``ban_s`` (doubled at every repeat). Claims of an agent that
+  nobody has newer information about than ``lease_s`` lapse (a claimant nobody hears can show
+  no progress; a crashed one never gives its claims back). The honest shell must settle on
+  its own bundle (``CbbaParams.settle_on_bundle``): a liar whose claims lose can keep the
+  winner table changing for ever, and an honest agent that waits for a still table never
+  flies.
+- ``damping`` (route flap damping, RFC 2439): a message in which a claimant flaps its claims
+  adds 1 to a penalty that halves every ``half_life_s``; at ``suppress`` it is released and
+  ignored as above. An honest agent loses a claim only to a better bid that was not there
+  when it claimed, and takes a task from a better bid only once that bidder let it go; a
+  claim given up otherwise, or taken under a bid that its holder (heard first-hand, or the
+  receiver itself) has held unbroken, is a flap. A bidder that flips its claims to stall
+  convergence never holds them still long enough for the watchdog and is caught here.
 - ``plausible`` (physical plausibility checks, as vehicular networks check beacons, e.g.
   Leinmueller et al. 2006, "Position verification approaches for vehicular ad hoc networks"):
-  no bid better than the claimant could make flying its class's top speed from where it was
-  last heard, ``y <= R * lambda ** (max(0, d - slack) / v_top)`` (any bid, relayed ones too,
-  at most ``R``); a "serviced" lock only where the claimant's heard track leaves room for it
-  to have stayed at the task for its service time since the mission start; no claim on a task its class cannot
-  do; no information time from the future (Lamport's clock condition: nothing is received
-  before it was sent), clamped to ``now + skew_s``.
+  no bid better than the claimant could make flying its class's top speed from the nearest
+  it has been to the task, ``y <= R * lambda ** (max(0, d - slack) / v_top)`` with ``d``
+  over its heard track (any bid, relayed ones too, at most ``R``); a "serviced" lock only
+  where its heard track leaves room for it to have stayed at the task for the service time;
+  no claim on a task its class cannot do; no information time from the future (Lamport's
+  clock condition: nothing is received before it was sent), clamped to ``now + skew_s``. A
+  sender whose own claims fail is caught lying about itself and ignored as above.
 
 An entry that fails is replaced by the receiver's own view of that task, which the receive
-table leaves as it is; a banned sender's message keeps only its direct-contact time. With
-every switch off ``check`` returns the messages as they are (today's CBBA).
+table leaves as it is; an ignored sender's message keeps only its direct-contact time, so a
+release spreads through the swarm as newer news about the claimant. With any mechanism on, a
+neighbour whose information about a winner is exactly as new as ours and says it does not
+win releases the task (CBBA would keep it: a second liar relaying the first one's claims to
+agents that cannot watch it would hold them against every release). With every switch off
+``check`` returns the messages as they are (today's CBBA).
 
 Positions come from ``observe`` (what the claimant reports in its heartbeats, or what the
 receiver senses of it): a liar that also lies about its position can fake motion; checking
@@ -61,8 +69,9 @@ class GuardParams:
     ban_s: float = 30.0           # s a released claimant's claims are ignored (doubling)
     lease_s: float = 10.0         # s without newer information after which claims lapse
     active_from: float = -math.inf   # claims need motion only from this time (service phase)
-    half_life_s: float = 4.0      # damping: the withdrawal penalty halves in this time
+    half_life_s: float = 4.0      # damping: the flap penalty halves in this time
     suppress: float = 6.0         # damping: penalty at which a claimant is released
+    excuse_s: float = 1.0         # damping: no flap against a holder this long without progress
     slack_m: float = 0.5          # m of position noise and lag a bid bound allows
     reach_m: float = 0.5          # m: how near a task a claimant must have been to lock it
     skew_s: float = 0.25          # s an information time may lie ahead of the receiver's
@@ -74,10 +83,6 @@ class GuardParams:
     def on(self) -> bool:
         return self.progress or self.damping or self.plausible
 
-    @property
-    def bans(self) -> bool:
-        return self.on
-
 
 @dataclass
 class Watch:
@@ -85,7 +90,7 @@ class Watch:
     claims: dict = field(default_factory=dict)   # its undone claims (task: bid), last message
     held: dict = field(default_factory=dict)     # task: time since it claims it unbroken
     table: dict = field(default_factory=dict)    # its (winner, bid) per task, last message
-    since: float = 0.0                    # ... held unchanged since
+    since: float = 0.0                    # its claim set unchanged since
     last_t: float | None = None           # time of its last message
     target: int | None = None
     ref_d: float = math.inf
@@ -105,14 +110,16 @@ class ClaimGuard:
     default_class: AgentClass = field(default_factory=AgentClass)
     last: dict[int, tuple[float, float, float]] = field(default_factory=dict)
     track: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
+    track_n: dict[int, int] = field(default_factory=dict)      # points ever added per agent
+    near: dict[tuple[int, int], tuple[int, float]] = field(default_factory=dict)
     watch: dict[int, Watch] = field(default_factory=dict)
     ban_until: dict[int, float] = field(default_factory=dict)
     strikes: dict[int, int] = field(default_factory=dict)
     own_held: dict[int, float] = field(default_factory=dict)   # own claims: held since
     reached: set[tuple[int, int]] = field(default_factory=set)
     counts: dict[str, int] = field(default_factory=lambda: {
-        "bans": 0, "damped": 0, "caught": 0, "released": 0, "lapsed": 0, "implausible_bid": 0, "implausible_lock": 0,
-        "capability": 0, "future_stamp": 0})
+        "bans": 0, "damped": 0, "caught": 0, "released": 0, "lapsed": 0, "implausible_bid": 0,
+        "implausible_lock": 0, "capability": 0, "future_stamp": 0})
 
     def cls(self, k: int) -> AgentClass:
         return self.classes.get(k, self.default_class)
@@ -126,6 +133,7 @@ class ClaimGuard:
         tr = self.track.setdefault(k, [])
         if not tr or t - tr[-1][0] >= self.params.track_every_s:
             tr.append((t, x, y))
+            self.track_n[k] = self.track_n.get(k, 0) + 1
             if len(tr) > self.params.track_len:
                 del tr[0]
 
@@ -160,6 +168,23 @@ class ClaimGuard:
             self.reached.add(key)
         return ok
 
+    def _closest(self, k: int, task, now: float) -> float:
+        """The nearest ``k`` can have been to ``task`` when it made its bid: over its heard
+        track (a bid is kept while the path changes, so an honest agent may fly away from a
+        task it bid on), before the track began (at top speed since the mission start) and
+        since it was last heard."""
+        v = self.cls(k).speed
+        tr, n = self.track[k], self.track_n[k]
+        done, dmin = self.near.get((k, task.id), (0, math.inf))
+        for _, x, y in tr[max(0, len(tr) - (n - done)):]:
+            dmin = min(dmin, math.hypot(task.x - x, task.y - y))
+        self.near[(k, task.id)] = (n, dmin)
+        t0, x0, y0 = tr[0]
+        t1, x1, y1 = self.last[k]
+        return min(dmin,
+                   math.hypot(task.x - x0, task.y - y0) - v * max(0.0, t0 - self.params.t_start),
+                   math.hypot(task.x - x1, task.y - y1) - v * max(0.0, now - t1))
+
     # -- plausibility ------------------------------------------------------------------------
     def plausible(self, st: CbbaState, j: int, winner: int, bid: float, now: float,
                   strict: bool = False) -> bool:
@@ -179,10 +204,8 @@ class ClaimGuard:
             self.counts["implausible_lock"] += 1
             return False
         bound = self.cbba.reward
-        last = self.last.get(winner)
-        if last is not None:
-            t, x, y = last
-            d = math.hypot(task.x - x, task.y - y) - self.params.slack_m - c.speed * max(0.0, now - t)
+        if winner in self.last:
+            d = self._closest(winner, task, now) - self.params.slack_m
             bound *= self.cbba.discount ** (max(0.0, d) / max(c.speed, EPS))
         if bid <= bound + EPS:
             return True
@@ -201,7 +224,7 @@ class ClaimGuard:
 
     def _watch(self, st: CbbaState, m: CbbaMsg, now: float) -> None:
         """Update the sender's record from its own message: damping first, then the
-        watchdog's flying-time count; ban on either."""
+        watchdog's flying-time count (kept for damping too); ban on either."""
         p, k = self.params, m.sender
         if now < p.active_from:
             return
@@ -223,7 +246,7 @@ class ClaimGuard:
                 self._ban(k, now, lost or claims, "damped")
                 return
         w.table = {j: (m.z.get(j, NONE), m.y.get(j, 0.0)) for j in m.z}
-        if not (p.progress and claims and k in self.last):
+        if not (claims and k in self.last):
             w.clock, w.target = 0.0, None
             return
         _, x, y = self.last[k]
@@ -239,16 +262,19 @@ class ClaimGuard:
             return
         if now - w.since >= p.settle_s:       # it has held its claims: it should be flying
             w.clock += dt
-        if w.clock > p.bound_s + st.tasks[target].service:
+        if p.progress and w.clock > p.bound_s + st.tasks[target].service:
             self._ban(k, now, claims, "bans")
 
     def _held_since(self, a: int, j: int) -> float:
         """Since when ``a`` (heard first-hand, or we ourselves) has claimed ``j`` unbroken;
-        inf if it does not or we cannot tell."""
+        inf if it does not, we cannot tell, or it has been flying ``excuse_s`` without
+        progress (the churn a sitting grabber causes makes honest agents retake its tasks)."""
         if a == self.me:
             return self.own_held.get(j, math.inf)
         w = self.watch.get(a)
-        return w.held.get(j, math.inf) if w is not None else math.inf
+        if w is None or w.clock >= self.params.excuse_s:
+            return math.inf
+        return w.held.get(j, math.inf)
 
     def _flapped(self, m: CbbaMsg, k: int, w: Watch, claims: dict, lost: dict,
                  prev_t: float, prev_held: dict) -> bool:
@@ -274,8 +300,9 @@ class ClaimGuard:
 
     # -- the filter ----------------------------------------------------------------------------
     def check(self, st: CbbaState, msgs: list[CbbaMsg], now: float) -> list[CbbaMsg]:
-        """The messages ``cbba.step`` should see this round, and the own table cleaned of
-        claims that no longer pass (a banned winner, or one that became implausible)."""
+        """The messages ``cbba.step`` should see this round (call ``observe`` for the
+        senders' positions first), and the own table cleaned of claims that no longer pass
+        (an ignored winner, a lapsed or implausible claim, a tie that releases)."""
         p = self.params
         if not p.on:
             return msgs
@@ -302,7 +329,21 @@ class ClaimGuard:
             elif (self.banned(w, now) or
                   p.plausible and not self.plausible(st, j, w, st.y.get(j, 0.0), now)):
                 st.y[j], st.z[j] = 0.0, NONE
-        return [self._sanitize(st, m, now) for m in msgs]
+        out = [self._sanitize(st, m, now) for m in msgs]
+        for m in out:
+            self._tie_release(st, m)
+        return out
+
+    def _tie_release(self, st: CbbaState, m: CbbaMsg) -> None:
+        """A neighbour with information about winner ``w`` exactly as new as ours says ``w``
+        does not win a task we think it wins: release it to be auctioned again (CBBA would
+        leave it, so a liar's claim relayed by a second liar would hold against the release
+        by every agent that watches the first)."""
+        for j, w in list(st.z.items()):
+            if w in (NONE, self.me, m.sender):
+                continue
+            if m.z.get(j, NONE) != w and m.s.get(w, -math.inf) == st.s.get(w, -math.inf):
+                st.y[j], st.z[j] = 0.0, NONE
 
     def _lapsed(self, st: CbbaState, m: CbbaMsg | None, w: int, j: int, now: float) -> bool:
         """A claim by ``w`` (not yet serviced) that nobody has newer information about than

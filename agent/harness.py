@@ -53,15 +53,16 @@ def pick(n: int, k: int, seed: int) -> list[int]:
 
 def place_tasks(starts: np.ndarray, m: int, near: float, rng, kinds=(("", 0.0, 1.0),),
                 spread: float = 0.0) -> list[Task]:
-    """m tasks, each within ``near`` of a random start (or ``spread`` m from the team's
+    """m tasks, each within ``near`` of a random start (or up to ``spread`` m from the team's
     centre, for far tasks), at least 1 m apart and 0.6 m from any start. ``kinds`` cycles
-    (capability, weight, service) over them."""
+    (capability, weight, service[, spread]) over them; a kind's own spread overrides."""
     out: list[Task] = []
     centre = starts.mean(axis=0)
     while len(out) < m:
-        cap, weight, service = kinds[len(out) % len(kinds)]
-        base = centre if spread else starts[int(rng.integers(len(starts)))]
-        r = (spread or near) * math.sqrt(rng.uniform(0.05, 1.0))
+        cap, weight, service, *own = kinds[len(out) % len(kinds)]
+        far = own[0] if own else spread
+        base = centre if far else starts[int(rng.integers(len(starts)))]
+        r = (far or near) * math.sqrt(rng.uniform(0.05, 1.0))
         a = rng.uniform(-math.pi, math.pi)
         x, y = base[0] + r * math.cos(a), base[1] + r * math.sin(a)
         if any(math.dist((x, y), (t.x, t.y)) < 1.0 for t in out):
@@ -81,7 +82,7 @@ class AllocConfig:
     team: list[AgentClass] | None = None     # None: n generalists at 1 m/s
     tasks: list[Task] | None = None          # None: n_tasks placed by place_tasks
     n_tasks: int | None = None               # None: one per agent
-    task_kinds: tuple = (("", 0.0, 1.0),)    # (capability, weight, service), cycled
+    task_kinds: tuple = (("", 0.0, 1.0),)    # (capability, weight, service[, spread]), cycled
     task_spread: float = 0.0                 # m from the team's centre; 0: near the starts
     spacing: float = 4.0
     jitter: float = 0.5
@@ -115,6 +116,7 @@ class AllocResult:
     completion_s: float | None    # every honest task serviced at this time
     last_change_s: float          # the honest agents' CBBA states last changed here
     agreement: float              # share of honest agents holding the most common winner list
+    false_bans: int               # times an honest agent released an honest claimant
     adversaries: list[int]
     by_class: dict
     guard: dict
@@ -236,6 +238,8 @@ def run_allocation(cfg: AllocConfig) -> AllocResult:
         capability_violations=sum(1 for j, ks in serviced.items() for i in ks
                                   if not can_do(team[i].capabilities, team[i].payload, tasks[j])),
         completion_s=completion, last_change_s=last_change, agreement=agreement,
+        false_bans=sum(n for g in guards.values() for k, n in g.strikes.items()
+                       if k not in liars),
         adversaries=sorted(liars),
         by_class=by_class, guard=guard_total,
         final={"unserviced": sorted(j for j in serviceable if j not in first or first[j] in liars),

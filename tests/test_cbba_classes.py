@@ -114,3 +114,15 @@ def test_mixed_team_services_everything_with_no_violation_or_double_service():
         assert r.double_assigned == 0
         assert r.by_class["lifter"]["serviced"] >= n // 2          # every lift task
         assert sum(c["serviced"] for c in r.by_class.values()) == n
+
+
+def test_settle_on_bundle_ignores_changes_to_other_agents_entries():
+    from agent.cbba import CbbaMsg, step
+    for flag, expect in ((False, True), (True, False)):
+        st = CbbaState(0, CbbaParams(settle_on_bundle=flag))
+        st.learn([Task(0, 1.0, 0.0), Task(1, 9.0, 0.0)])
+        step(st, (0.0, 0.0), [], 1.0)
+        assert st.bundle == [0]
+        news = CbbaMsg(2, {1: 90.0}, {1: 2}, {2: 1.5})      # agent 2 takes task 1
+        assert step(st, (0.0, 0.0), [news], 2.0) is expect
+        assert st.z[1] == 2 and st.bundle == [0]
