@@ -102,7 +102,8 @@ def hetero(seeds: int) -> None:
     6 lift tasks (weight 3, 2 s) near the starts, every task known from the start, bundles
     of 2."""
     print("\n### heterogeneous team: completion time, mixed vs uniform\n")
-    print("| seed | mixed s | uniform s | mixed: violations / double | by class (claimed, serviced) |")
+    print("| seed | mixed s | uniform s | mixed: violations / double"
+          " | by class (claimed, serviced) |")
     print("|---|---|---|---|---|")
     times = {"mixed": [], "uniform": []}
     kinds = (("survey", 0.0, 1.0, 14.0), ("lift", 3.0, 2.0))
