@@ -5,14 +5,13 @@ hardened one survives)."""
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 
 from agent.adversary import FULL, UNBEATABLE, Adversary, invert_tile, top_bid
 from agent.cbba import (LOCKED, NONE, AgentClass, CbbaMsg, CbbaParams, CbbaState, Task,
-                        build_bundle, decode_msg, make_msg)
+                        build_bundle, decode_msg)
 from agent.claim_guard import ClaimGuard, GuardParams
 from agent.fusion import HEADER, MapFusion
 from agent.harness import AllocConfig, MapConfig, run_allocation, run_mapping

@@ -26,7 +26,6 @@ def simulate(n, m, capacity=1, graph="line", loss=0.0, seed=0, rounds=400, shuff
     else:
         nbrs = [[k for k in range(n) if k != i] for i in range(n)]
     last_change = 0
-    msgs = [None] * n
     for r in range(1, rounds + 1):
         out = [make_msg(st) for st in sts]
         changed = False

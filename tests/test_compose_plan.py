@@ -20,7 +20,7 @@ from mesh.procs import respawn_flags, supervisor_requests
 from compose.plan import Link, PlanError, load, resolve
 from compose.runner import make_runtime
 from compose.shaper import release_time
-from compose.specs import (SHAPER_PORT, Runtime, copy_argv, host_argv, process_specs, ssh_rm_argv)
+from compose.specs import (SHAPER_PORT, copy_argv, host_argv, process_specs, ssh_rm_argv)
 from mesh.codec import CodecError
 from mesh.messages import Control
 from tests.conftest import free_port

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 import threading
 import time
 
@@ -16,7 +15,7 @@ from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Heartbeat, Status
 from mesh.transport import Credentials, client
-from tests.conftest import ROOT, assert_no_orphans, free_port, load_summary, pid_alive
+from tests.conftest import assert_no_orphans, free_port, load_summary
 
 
 def children(pid: int) -> list[int]:

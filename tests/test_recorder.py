@@ -20,8 +20,8 @@ import zenoh
 
 from mesh.codec import decode, encode
 from mesh.keys import Keys
-from mesh.messages import (Cmd, Heartbeat, Mission, Obs, RadioBatch, RadioLog, RadioStats,
-                           ReplayStep, Summary, Truth)
+from mesh.messages import (Cmd, Heartbeat, Mission, Obs, RadioBatch, RadioLog,
+                           ReplayStep, Truth)
 from mesh.transport import Transport
 from recorder.census import Census
 from recorder.gaps import GapTracker
@@ -657,7 +657,7 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
     pos = np.random.default_rng(5).uniform(0, 8, (n, 2))
     core.snapshot = Snapshot(0.0, list(range(n)), pos, np.zeros_like(pos))
     rec, real = [], []
-    t0, late = 1000.0, set()
+    t0 = 1000.0
     for tick in range(40):
         now = t0 + tick * 0.05
         for i in range(n):

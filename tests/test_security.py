@@ -11,7 +11,6 @@ import threading
 import time
 
 import pytest
-import zenoh
 
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
