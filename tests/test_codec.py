@@ -26,7 +26,7 @@ def good_dict():
 
 
 def test_round_trip_every_kind():
-    msgs = [hb(ext={"cbba": {"bids": [1.5, 2.0], "w": [1, 2]}, "blob": b"\x00\x01"}),
+    msgs = [hb(ext={"cbba": {"bids": [1.5, 2.0], "w": [1, 2]}, "map": b"\x00\x01"}),
             Obs(id=1, seq=2, t=3.0, sim_t=0.5, x=1, y=2, vx=0, vy=0, scan=[1.0] * 8,
                 scan_range=4.0, n=12),
             Cmd(id=1, seq=2, t=3.0, vx=0.5, vy=0.0),
@@ -59,8 +59,10 @@ def test_round_trip_every_kind():
     (raw({**good_dict(), "x": 1e300}), "range"),
     (raw({**good_dict(), "id": -1}), "range"),
     (raw({**good_dict(), "seq": 2**63}), "range"),
-    (raw({**good_dict(), "ext": {"a": float("nan")}}), "nonfinite"),
-    (raw({**good_dict(), "ext": {"a": [[[[[[[1]]]]]]]}}), "range"),
+    (raw({**good_dict(), "ext": {"cbba": {"a": float("nan")}}}), "nonfinite"),
+    (raw({**good_dict(), "ext": {"cbba": {"a": [[[[[[[1]]]]]]]}}}), "range"),
+    (raw({**good_dict(), "ext": {"blob": b"\x00"}}), "schema"),     # ext keys are declared
+    (raw({**good_dict(), "ext": {"map": 3}}), "type"),
     (raw({**good_dict(), "ext": {1: 2}}), "malformed"),   # non-string map key
     (b"\x00" * (MAX_MESSAGE_BYTES + 1), "oversize"),
     ("not bytes", "type"),
@@ -85,7 +87,7 @@ def test_unknown_sender_id_and_kind_restriction():
 def test_random_bytes_never_escape_as_other_errors():
     import random
     rnd = random.Random(1)
-    good = encode(hb(ext={"k": [1, 2, 3]}))
+    good = encode(hb(ext={"cbba": {"k": [1, 2, 3]}}))
     for _ in range(5000):
         b = bytearray(good)
         for _ in range(rnd.randint(1, 6)):

@@ -662,7 +662,7 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
         now = t0 + tick * 0.05
         for i in range(n):
             hb = Heartbeat(id=i, seq=tick + 1, t=now, x=float(i), y=0.0, vx=0.1, vy=0.2,
-                           heading=0.3, ext={"b": bytes([i, tick])})
+                           heading=0.3, ext={"map": bytes([i, tick])})
             core.accept(i, encode(hb), now + 0.001)
             delay = 0.2 if (i, tick) in ((3, 7), (5, 20)) else 0.001   # written late
             if (i, tick) != (6, 30):                                     # never written
