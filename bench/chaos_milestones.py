@@ -1,4 +1,4 @@
-"""Issue 4 milestones, measured: crash k of 12, hang/restart detection, Byzantine liars against
+"""Fault milestones, measured: crash k of 12, hang/restart detection, Byzantine liars against
 the plain mean and W-MSR, and the 100,000-message fuzz flood. Prints a table (and --json).
 
 Every row is a real run: ``python -m world`` with its agents and ``--chaos PLAN`` (the faults
