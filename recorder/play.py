@@ -36,7 +36,7 @@ from recorder.radio import RadioRebuild
 from recorder.wire import ALIVE_TOPIC, RAW_TOPIC, SCENE_TOPIC, from_json, to_wire
 
 log = logging.getLogger("recorder.play")
-SKIP = {SCENE_TOPIC, "/recorder/stats"}
+SKIP = {SCENE_TOPIC, "/recorder/stats"}     # and every /scene/... channel (SCENE_TOPIC + "/")
 RX_TOPIC = "/radio/rx"          # not recorded: rebuilt from /radio/tx and /radio/log
 LOOKAHEAD_NS = 1_000_000_000    # rebuilt batches are due up to ~0.1 s before their log entry
 
@@ -89,7 +89,8 @@ def messages(path: str, topics: list[str] | None = None, stats: dict | None = No
             push_batches(radio.tx(e.log_time, e.data))
         elif radio is not None and e.topic == "/radio/log":
             push_batches(radio.log(e.log_time, json.loads(e.data)))
-        item = _item(e) if e.topic not in SKIP and _match(e.topic, topics) else None
+        item = _item(e) if (e.topic not in SKIP and not e.topic.startswith(SCENE_TOPIC + "/")
+                            and _match(e.topic, topics)) else None
         if item is not None:
             heapq.heappush(heap, (e.log_time, next(order), *item))
         while heap and heap[0][0] <= e.log_time - LOOKAHEAD_NS:

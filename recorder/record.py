@@ -40,20 +40,19 @@ from mcap.writer import CompressionType
 from mesh import PROTOCOL_VERSION
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
-from mesh.messages import ArenaInfo, RadioLog, RecorderStats, Summary, Truth
+from mesh.messages import ArenaInfo, RecorderStats, Summary
 from mesh.transport import Transport, undeclare_quietly
 from recorder import VERSION
 from recorder import scene as scene_mod
 from recorder.fastwrite import FastWriter
 from recorder.census import Census
-from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC, SCENE_TOPIC,
+from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC,
                            family, fields_json, json_schema, structural_decode)
 
 log = logging.getLogger("recorder")
+SCENE_INPUTS = scene_mod.SceneBuilder.TOPICS
 MAX_QUEUE = 4_000_000        # messages waiting for the writer before we must drop (and count)
 FIFO = 1 << 20               # samples Zenoh may hold for the receiver thread (GIL-free)
-SCENE_EVERY = 0.1            # s of truth time between scene updates
-LINKS_S = 0.3                # s of radio log the scene's links are drawn from
 RECEIVE_BATCH = 64           # samples taken from one channel before looking at the next
 
 
@@ -78,9 +77,8 @@ class McapLog:
         self._families: dict[str, tuple[str, int | None, str]] = {}
         self.census = Census()
         self.bytes_in = 0
-        self._links: collections.deque = collections.deque()   # (receive ns, src, dst)
+        self.scene = scene_mod.SceneBuilder()       # the Foxglove scene, from what passes
         self.arena: dict | None = None
-        self._last_scene_t = -1e18
         self.summary_seen = False
         self.w.add_metadata("recorder", {"run": run, "version": VERSION,
                                          "protocol": str(PROTOCOL_VERSION),
@@ -153,19 +151,17 @@ class McapLog:
         except (TypeError, ValueError, OverflowError):
             pub_ns, seq = t_ns, 0
         self._add(ch, t_ns, payload, pub_ns, seq, {**f, **extra} if extra else f)
-        if cls is RadioLog:
-            self._take_links(t_ns, f)
-        elif cls is Truth or cls is ArenaInfo or cls is Summary:
+        if topic in SCENE_INPUTS:
+            self._scene(topic, t_ns, f)
+        if cls is ArenaInfo or cls is Summary:
             try:
                 self._special(t_ns, cls(**f))
             except Exception as e:       # odd values in a well-formed message: keep going
-                log.warning("no scene/metadata from %s: %s", cls.__name__, e)
+                log.warning("no metadata from %s: %s", cls.__name__, e)
 
     def _special(self, t_ns: int, msg) -> None:
         cls = type(msg)
-        if cls is Truth:
-            self._scene(t_ns, msg)
-        elif cls is ArenaInfo and self.arena is None:
+        if cls is ArenaInfo and self.arena is None:
             self.arena = {"size": msg.size, "obstacles": msg.obstacles,
                           "radio_range": msg.radio_range, "radius": msg.radius}
             cfg = msg.config or {}
@@ -176,32 +172,27 @@ class McapLog:
             self.summary_seen = True
             self.w.add_metadata("summary", {"json": json.dumps(msg.data)})
 
-    def _take_links(self, t_ns: int, f: dict) -> None:
-        """Keep who-heard-whom of the broker's recent log for the scene's radio links."""
-        src, dst = f.get("src"), f.get("dst")
-        if isinstance(src, list) and isinstance(dst, list) and len(src) == len(dst):
-            self._links.append((t_ns, src, dst))
-        while self._links and self._links[0][0] < t_ns - int(LINKS_S * 1e9):
-            self._links.popleft()
-
-    def _scene(self, t_ns: int, truth: Truth) -> None:
-        if truth.sim_t - self._last_scene_t < SCENE_EVERY - 1e-9:
+    def _scene(self, topic: str, t_ns: int, f: dict) -> None:
+        """The scene updates this message brings about (recorder/scene.py), on their
+        channels; a truth tick's timestamps are its own."""
+        try:
+            out = self.scene.feed(topic, t_ns, f)
+        except Exception as e:          # odd values in a well-formed message: keep going
+            log.warning("no scene from %s: %s", topic, e)
             return
-        self._last_scene_t = truth.sim_t
-        links = scene_mod.heard_pairs([s for _, s, _ in self._links],
-                                      [d for _, _, d in self._links])
-        upd = scene_mod.scene_update(truth.t, {"ids": truth.ids, "x": truth.x, "y": truth.y,
-                                               "vx": truth.vx, "vy": truth.vy}, self.arena,
-                                     links=links)
-        ch = self._channel(SCENE_TOPIC, "scene", scene_mod.SCHEMA_NAME, scene_mod.SCHEMA)
-        self._add(ch, t_ns, json.dumps(upd, separators=(",", ":")).encode(),
-                  int(truth.t * 1e9), truth.seq)
+        for tp, upd in out:
+            ch = self._channel(tp, "scene", scene_mod.SCHEMA_NAME, scene_mod.SCHEMA)
+            ts = f.get("t") if topic == "/world/truth" else None
+            pub = int(ts * 1e9) if isinstance(ts, (int, float)) else t_ns
+            self._add(ch, t_ns, json.dumps(upd, separators=(",", ":")).encode(), pub,
+                      int(f.get("seq") or 0) if topic == "/world/truth" else 0)
 
     def liveliness(self, t_ns: int, key: str, up: bool) -> None:
         topic, ident, rest = family(key, self.prefix)
         ch = self._channel(ALIVE_TOPIC, "alive", "swarm.Alive", ALIVE_SCHEMA)
         d = {"key": rest, "agent": ident, "event": "up" if up else "down"}
         self._add(ch, t_ns, json.dumps(d).encode(), t_ns, 0, d)
+        self._scene(ALIVE_TOPIC, t_ns, d)
 
     def maybe_flush(self, force: bool = False) -> bool:
         now = time.monotonic()

@@ -25,7 +25,7 @@ _KINDS = kinds()
 
 RAW_TOPIC = "/raw"          # undecodable messages, kept byte for byte
 ALIVE_TOPIC = "/alive"      # liveliness changes (agent up / down)
-SCENE_TOPIC = "/scene"      # foxglove.SceneUpdate built from truth + arena
+SCENE_TOPIC = "/scene"      # foxglove.SceneUpdate built from truth (+ /scene/arena, ...)
 
 # channels whose ``seq`` counts one sender's messages (gap accounting): topic -> the field
 # that names the sender (None: the one process that publishes it). A gap in /radio/log is a

@@ -29,7 +29,7 @@ from recorder.logfile import Log, LogError
 from recorder.metrics import compare
 from recorder.play import key_for
 from recorder.radio import RadioRebuild
-from recorder.scene import heard_pairs, scene_update
+from recorder.scene import arena_update, heard_pairs, scene_update
 from recorder.wire import family, from_json, message_json, to_wire
 from tests.conftest import ROOT, Procs, free_port, load_summary
 
@@ -747,7 +747,7 @@ def test_family_and_key_for_invert_each_other():
         assert key_for(topic, d) == rest.strip("/")
 
 
-def test_scene_update_has_arena_agents_and_heard_links():
+def test_scene_update_has_agents_and_heard_links_and_the_arena_apart():
     arena = {"size": [10.0, 8.0], "obstacles": [[[1, 1], [2, 1], [2, 2]]], "radio_range": 3.0,
              "radius": 0.25}
     # the log says 0 -> 1, 1 -> 0 and 2 -> 5 (5 is not in this truth): one link to draw
@@ -756,13 +756,15 @@ def test_scene_update_has_arena_agents_and_heard_links():
     upd = scene_update(5.25, {"ids": [0, 1, 2], "x": [1.0, 2.0, 9.0], "y": [1.0, 1.0, 7.0],
                               "vx": [1.0, 0.0, 0.0], "vy": [0.0, 1.0, 0.0]}, arena, links=links)
     ents = {e["id"]: e for e in upd["entities"]}
-    assert len(ents["arena"]["lines"]) == 2
+    assert set(ents) == {"agents"}              # the static arena is its own topic, sent once
+    assert len(arena_update(5.0, arena)["entities"][0]["lines"]) == 2
     ag = ents["agents"]
     assert len(ag["spheres"]) == 3 and len(ag["arrows"]) == 3
+    assert ag["spheres"][0]["color"] != ag["spheres"][1]["color"]      # one colour per agent
     assert len(ag["lines"][0]["points"]) == 2
     assert ag["timestamp"] == {"sec": 5, "nsec": 250_000_000}
     assert scene_update(5.25, {"ids": [0], "x": [1.0], "y": [1.0], "vx": [0.0], "vy": [0.0]},
-                        arena)["entities"][1]["lines"] == []
+                        arena)["entities"][0]["lines"] == []
 
 
 def test_compare_flags_mismatches_by_rule_and_names_missing_messages():
