@@ -6,8 +6,10 @@ render a recording.
   play          republish a recording onto Zenoh with its original timing (scaled)
   replay-agent  feed a fresh agent process one agent's recorded inputs; compare its commands
   metrics       re-score every stage of the run from the log; compare with the live summary
-  render        trajectories over the arena + order parameter and degree over time (PNG/GIF)
+  render        the map (trajectories, links, tasks, coverage) + the run's panels (PNG/GIF)
   recover       rewrite the readable part of a broken (killed) recording as a valid file
+  live          serve the running swarm's scene to Foxglove over WebSocket (foxglove-sdk)
+  layout        write the Foxglove layout for recordings and the live view (docs/foxglove-layout.json)
 """
 
 from __future__ import annotations
@@ -83,6 +85,16 @@ def _parser() -> argparse.ArgumentParser:
     rc = sub.add_parser("recover", help="rewrite a broken recording's readable part")
     rc.add_argument("file")
     rc.add_argument("-o", "--output", required=True)
+
+    lv = sub.add_parser("live", help="serve a running swarm to Foxglove (WebSocket)")
+    lv.add_argument("--run", default="main", help="run id to show")
+    lv.add_argument("--port", type=int, default=8765, help="WebSocket port (0: any free one)")
+    lv.add_argument("--host", default="127.0.0.1", help="address to serve on")
+    lv.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    add_transport_args(lv, role="client")
+
+    ly = sub.add_parser("layout", help="write the Foxglove layout (3-D arena + telemetry plots)")
+    ly.add_argument("-o", "--output", default="docs/foxglove-layout.json")
     return p
 
 
@@ -184,6 +196,30 @@ def _run(args) -> int:
         from recorder.render import render
         rep = render(args.file, args.output, gif=args.gif, fps=args.fps)
         print(f"wrote {', '.join(rep['files'])}")
+        return 0
+    if args.verb == "live":
+        import importlib.util
+        if importlib.util.find_spec("foxglove") is None:
+            print("error: live needs the foxglove-sdk package: pip install -e '.[live]'",
+                  file=sys.stderr)
+            return 2
+        from recorder.live import LiveServer
+        srv = LiveServer(args.run, transport_from_args(args, role="client"), host=args.host,
+                         port=args.port)
+        stop_on_signals(srv.stop_event)
+        sent = srv.run(duration=args.duration)
+        print(f"live: served {sum(sent.values())} messages "
+              f"({', '.join(f'{k} {v}' for k, v in sorted(sent.items()))})", flush=True)
+        return 0
+    if args.verb == "layout":
+        import importlib.util
+        if importlib.util.find_spec("foxglove") is None:
+            print("error: layout needs the foxglove-sdk package: pip install -e '.[live]'",
+                  file=sys.stderr)
+            return 2
+        from recorder.layout import write
+        write(args.output)
+        print(f"wrote {args.output} (Foxglove: Layouts > Import from file)")
         return 0
     raise SystemExit(f"unknown verb {args.verb}")
 

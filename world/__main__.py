@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="record every message of the run to this MCAP file (default "
                         "runs/<run>-<YYYYmmdd-HHMMSS>.mcap)")
     p.add_argument("--no-record", action="store_true", help="do not record the run")
+    p.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                   help="serve the run live to Foxglove over WebSocket on PORT (default 8765; "
+                        "python -m recorder live, needs pip install -e '.[live]')")
     p.add_argument("--chaos", default=None, metavar="PLAN.toml",
                    help="start the faults process with this plan for the run (python -m faults)")
     p.add_argument("--insecure", action="store_true",
@@ -105,7 +108,7 @@ def main(argv=None) -> int:
     plugins = plugins_for(run, sc, phys, Keys(run.run), insecure=args.insecure,
                           credentials_dir=args.credentials_dir,
                           record=None if args.no_record else (args.record or ""),
-                          chaos=args.chaos)
+                          chaos=args.chaos, live=args.live)
     world = World(run, sc, phys, radio, transport_from_args(args, role="router"), plugins)
 
     stop_on_signals(world.stop_event)

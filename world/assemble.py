@@ -2,7 +2,7 @@
 
 The order is the order every hook runs in: security first (it shapes the router's config),
 the recorder next (it is up before anything else speaks, so the file holds the whole run),
-then the radio broker (up before any agent), chaos control, coordination scoring, the
+the live Foxglove view when asked for, then the radio broker (up before any agent), chaos control, coordination scoring, the
 collision judge, the centralized planner baseline, the single-agent baseline's goal.
 """
 
@@ -15,17 +15,22 @@ from world.central import Central
 from world.control import ChaosControl
 from world.coordination import Coordination
 from world.judge import Watch
+from world.live import Live
 from world.plugin import Plugin
 from world.recording import Recording, default_path
 
 
 def plugins_for(run, sc, phys, keys, *, insecure: bool = False, credentials_dir=None,
-                record: str | None = None, chaos: str | None = None) -> list[Plugin]:
+                record: str | None = None, chaos: str | None = None,
+                live: int | None = None) -> list[Plugin]:
     """The plugins of one run. ``record``: the MCAP path ("" = the default path, None = no
-    recording); ``chaos``: a fault plan for the faults process."""
+    recording); ``chaos``: a fault plan for the faults process; ``live``: the port of a
+    live Foxglove view (None = none)."""
     out: list[Plugin] = [Security(keys, run.agents, insecure, credentials_dir)]
     if record is not None:
         out.append(Recording(record or default_path(run.run)))
+    if live is not None:
+        out.append(Live(live))
     out += [RadioLink(), ChaosControl(chaos)]
     coordination = Coordination(sc, run.agents)
     if coordination.active:
