@@ -166,6 +166,25 @@ def _poly_push(px, py, r, edges, owner, k):
     return r - d, (px - bx) / d, (py - by) / d
 
 
+@nb.njit(cache=True, inline="always")
+def _static_contact(e, i, k, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao, hit_i):
+    """Agent i against static body k (wall or obstacle) at penetration ``depth`` along the
+    outward normal (nx, ny): push out, reflect the inbound velocity, count a new contact."""
+    if depth > 0.0:
+        if not contact_ao[e, i, k]:
+            contact_ao[e, i, k] = True
+            ev_ao[e] += 1
+            hit_i[e, i] += 1
+        pos[e, i, 0] += nx * depth
+        pos[e, i, 1] += ny * depth
+        vn = vel[e, i, 0] * nx + vel[e, i, 1] * ny
+        if vn < 0.0:
+            vel[e, i, 0] -= (1.0 + e_ao) * vn * nx
+            vel[e, i, 1] -= (1.0 + e_ao) * vn * ny
+    elif depth < -RELEASE:
+        contact_ao[e, i, k] = False
+
+
 @nb.njit(cache=True)
 def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel_max, speed_max,
                  radius, W, H, edges, owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao,
@@ -248,34 +267,11 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                     depth, nx, ny = lo - pos[e, i, 0], 1.0, 0.0
                 else:
                     depth, nx, ny = pos[e, i, 0] - (W - lo), -1.0, 0.0
-                if depth > 0.0:
-                    if not contact_ao[e, i, w]:
-                        contact_ao[e, i, w] = True
-                        ev_ao[e] += 1
-                        hit_i[e, i] += 1
-                    pos[e, i, 0] += nx * depth
-                    pos[e, i, 1] += ny * depth
-                    vn = vel[e, i, 0] * nx + vel[e, i, 1] * ny
-                    if vn < 0.0:
-                        vel[e, i, 0] -= (1.0 + e_ao) * vn * nx
-                        vel[e, i, 1] -= (1.0 + e_ao) * vn * ny
-                elif depth < -RELEASE:
-                    contact_ao[e, i, w] = False
+                _static_contact(e, i, w, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao, hit_i)
             for k in range(n_poly):
                 depth, nx, ny = _poly_push(pos[e, i, 0], pos[e, i, 1], radius, edges, owner, k)
-                if depth > 0.0:
-                    if not contact_ao[e, i, 4 + k]:
-                        contact_ao[e, i, 4 + k] = True
-                        ev_ao[e] += 1
-                        hit_i[e, i] += 1
-                    pos[e, i, 0] += nx * depth
-                    pos[e, i, 1] += ny * depth
-                    vn = vel[e, i, 0] * nx + vel[e, i, 1] * ny
-                    if vn < 0.0:
-                        vel[e, i, 0] -= (1.0 + e_ao) * vn * nx
-                        vel[e, i, 1] -= (1.0 + e_ao) * vn * ny
-                elif depth < -RELEASE:
-                    contact_ao[e, i, 4 + k] = False
+                _static_contact(e, i, 4 + k, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao,
+                                hit_i)
         # the world's speed cap after each step
         for i in range(N):
             vx, vy = vel[e, i, 0], vel[e, i, 1]

@@ -15,6 +15,7 @@ render a recording.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
 import sys
@@ -197,12 +198,11 @@ def _run(args) -> int:
         rep = render(args.file, args.output, gif=args.gif, fps=args.fps)
         print(f"wrote {', '.join(rep['files'])}")
         return 0
+    if args.verb in ("live", "layout") and importlib.util.find_spec("foxglove") is None:
+        print(f"error: {args.verb} needs the foxglove-sdk package: pip install -e '.[live]'",
+              file=sys.stderr)
+        return 2
     if args.verb == "live":
-        import importlib.util
-        if importlib.util.find_spec("foxglove") is None:
-            print("error: live needs the foxglove-sdk package: pip install -e '.[live]'",
-                  file=sys.stderr)
-            return 2
         from recorder.live import LiveServer
         srv = LiveServer(args.run, transport_from_args(args, role="client"), host=args.host,
                          port=args.port)
@@ -212,11 +212,6 @@ def _run(args) -> int:
               f"({', '.join(f'{k} {v}' for k, v in sorted(sent.items()))})", flush=True)
         return 0
     if args.verb == "layout":
-        import importlib.util
-        if importlib.util.find_spec("foxglove") is None:
-            print("error: layout needs the foxglove-sdk package: pip install -e '.[live]'",
-                  file=sys.stderr)
-            return 2
         from recorder.layout import write
         write(args.output)
         print(f"wrote {args.output} (Foxglove: Layouts > Import from file)")

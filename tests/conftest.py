@@ -113,3 +113,20 @@ def assert_no_orphans(pids, timeout: float = 5.0) -> None:
         time.sleep(0.1)
         alive = [p for p in pids if pid_alive(p)]
     assert not alive, f"processes left behind: {alive}"
+
+
+def children(pid: int) -> list[int]:
+    """The direct children of ``pid`` (every thread's), from /proc."""
+    out = []
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                out += [int(x) for x in f.read().split()]
+        except OSError:
+            pass
+    return out
+
+
+def cmdline(pid: int) -> str:
+    with open(f"/proc/{pid}/cmdline", "rb") as f:
+        return f.read().replace(b"\0", b" ").decode()

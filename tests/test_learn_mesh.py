@@ -1,32 +1,15 @@
 """The committed learned policy flown by 12 real agent processes (world + Zenoh + radio):
 agents fly it, none of them has torch loaded, and it services tasks."""
 
-import os
 import time
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import assert_no_orphans, load_summary
+from tests.conftest import assert_no_orphans, children, cmdline, load_summary
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "service.npz"
 FLOOR = 0.25        # task completion the committed policy must reach in one real run
-
-
-def _children(pid):
-    out = []
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/children") as f:
-                out += [int(x) for x in f.read().split()]
-        except OSError:
-            pass
-    return out
-
-
-def _cmdline(pid):
-    with open(f"/proc/{pid}/cmdline", "rb") as f:
-        return f.read().replace(b"\0", b" ").decode()
 
 
 def _maps(pid):
@@ -46,12 +29,12 @@ def test_twelve_agents_fly_the_committed_policy_without_torch(procs):
     deadline = time.time() + 60
     kids = []
     while time.time() < deadline:
-        kids = [p for p in _children(world.pid) if "-m agent" in _cmdline(p)]
+        kids = [p for p in children(world.pid) if "-m agent" in cmdline(p)]
         if len(kids) == 12:
             break
         time.sleep(0.2)
     assert len(kids) == 12
-    assert all("--policy" in _cmdline(p) for p in kids)
+    assert all("--policy" in cmdline(p) for p in kids)
     time.sleep(8.0)                   # the agents have loaded the policy and are flying it
     loaded = [p for p in kids if "torch" in _maps(p) or "numba" in _maps(p)]
     assert not loaded, "agent processes with torch/numba mapped"

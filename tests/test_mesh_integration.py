@@ -15,23 +15,7 @@ from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Heartbeat, Status
 from mesh.transport import Credentials, client
-from tests.conftest import assert_no_orphans, free_port, load_summary
-
-
-def children(pid: int) -> list[int]:
-    out = []
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/children") as f:
-                out += [int(x) for x in f.read().split()]
-        except OSError:
-            pass
-    return out
-
-
-def cmdline(pid: int) -> str:
-    with open(f"/proc/{pid}/cmdline", "rb") as f:
-        return f.read().replace(b"\0", b" ").decode()
+from tests.conftest import assert_no_orphans, children, cmdline, free_port, load_summary
 
 
 class Watcher:
