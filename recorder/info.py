@@ -43,7 +43,8 @@ def _from_summary(log: Log) -> dict | None:
         return None
     rec = meta.get("recording") or {}
     acc = {k: _maybe_json(v) for k, v in rec.items()}
-    if not isinstance(acc.get("topics"), dict) or not isinstance(acc.get("streams"), dict):
+    if (not isinstance(acc.get("topics"), dict) or not isinstance(acc.get("streams"), dict)
+            or not all(isinstance(p, dict) for p in acc["topics"].values())):
         return None                 # not our recorder's account (or an older one)
     st = summ.statistics
     counts: dict[str, int] = {}

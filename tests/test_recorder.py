@@ -311,6 +311,26 @@ def test_info_reads_the_summary_section_only(run, tmp_path, monkeypatch):
     assert not scan["complete"] and "DAMAGED" in scan["status"]
 
 
+def test_info_counts_a_file_whose_account_is_another_format(tmp_path):
+    """An account in the metadata that is not this recorder's shape (an older release wrote
+    per-topic counts as plain numbers) is not trusted: the file is counted message by
+    message instead, and the report says so."""
+    from mcap.writer import Writer
+    from recorder import info as info_mod
+    path = tmp_path / "older.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        ch = w.register_channel("/world/telemetry", "json", w.register_schema("t", "jsonschema", b"{}"))
+        for k in range(3):
+            w.add_message(ch, log_time=k * 10**9, data=b"{}", publish_time=k * 10**9)
+        w.add_metadata("recording", {"messages": "3", "topics": json.dumps({"/world/telemetry": 3}),
+                                     "streams": "{}"})
+        w.finish()
+    rep = info_mod.info(str(path))
+    assert rep["source"] == "scan" and rep["messages"] == 3
+
+
 def _agree_or_named(res: dict) -> dict:
     """Every metric matches, or it names the missing messages it depends on and the
     recorder's own account counts missing messages too."""
