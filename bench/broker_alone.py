@@ -191,6 +191,7 @@ def run_case(kind: str, n: int, degree: float, rate: float, seconds: float, send
             "broker_cores": round((cpu1 - cpu0) / (c_t1 - c_t0), 3) if cpu0 is not None else None,
             "sent": sent,
             "batches": (stats[-1].counters.get("batches") if stats else None),
+            "broker_counters": dict(stats[-1].counters) if stats else None,
             "broker_publish_latency_ms": stats[-1].latency_ms if stats else None}
 
 

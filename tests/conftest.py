@@ -46,6 +46,8 @@ class Procs:
         summary = summary or self.tmp / f"summary-{run}.json"
         creds = self.tmp / f"creds-{run}"
         secure = [] if "--insecure" in extra else ["--credentials-dir", str(creds)]
+        if "--record" not in extra and "--no-record" not in extra:
+            extra = (*extra, "--record", str(self.tmp / f"{run}.mcap"))   # not in the repo's runs/
         p = self.start(["-m", "world", "--listen", f"tcp/127.0.0.1:{port}", "--run", run,
                         "--summary", str(summary), "--no-progress", *secure, *extra],
                        name="world")
