@@ -15,6 +15,7 @@ from agent import cbba
 from agent.avoidance import OrcaMode
 from agent.behaviour import Behaviour, Decision, View
 from agent.coverage import CoverageGrid, choose_target
+from agent.detour import Detour
 from agent.flocking import Flock
 from agent.fusion import MapFusion
 from agent.steering import clamp_speed, scan_repulsion
@@ -113,8 +114,9 @@ class Allocate(Behaviour):
             d["tasks"] = []
         return d
 
-    def drive(self, v: View, speed: float):
-        """Visit the path in order; service each task by staying on it for its service time."""
+    def drive(self, v: View, speed: float, via=None):
+        """Visit the path in order; service each task by staying on it for its service time.
+        ``via(v, task) -> (x, y)``: where to steer on the way (default: the task itself)."""
         st = self.st
         p = self.params(v.mission, AllocateParams)
         settle, tol = p.settle_s, p.service_tol
@@ -132,7 +134,8 @@ class Allocate(Behaviour):
                 self.at_task_since = None
         elif d > tol:
             self.at_task_since = None
-        return drive_to(v, t.x, t.y, speed, slow_within=1.0)
+        tx, ty = (t.x, t.y) if via is None else via(v, t)
+        return drive_to(v, tx, ty, speed, slow_within=1.0 if (tx, ty) == (t.x, t.y) else 0.0)
 
     def step(self, v: View) -> Decision:
         self.cbba_tick(v)
@@ -264,6 +267,7 @@ class MissionMode(MapBuild):
         self.alloc = Allocate(agent_id, rng)
         self.phase = "flock"
         self.guard = OrcaMode(agent_id)       # ORCA under the sweep and service phases
+        self.detour = Detour()                # round obstacles when an approach stalls
 
     def step(self, v: View) -> Decision:
         import dataclasses
@@ -286,7 +290,8 @@ class MissionMode(MapBuild):
         ext.update(cext)
         known = self.grid.fraction()
         if (self.target is None or t >= p.service_after or known >= p.service_at_known):
-            cmd = self.alloc.drive(v, self.params(v.mission, AllocateParams).speed)
+            cmd = self.alloc.drive(v, self.params(v.mission, AllocateParams).speed,
+                                   via=self._via if p.detour else None)
             self.phase = "service" if cmd is not None else "sweep"
             if cmd is not None:            # nothing to service (yet): keep sweeping
                 vx, vy, h = cmd
@@ -299,9 +304,14 @@ class MissionMode(MapBuild):
             return Decision(vx, vy, h, ext, est=est)
         return Decision(vx, vy, h, ext)
 
+    def _via(self, v: View, task) -> tuple[float, float]:
+        f = self.fusion
+        return self.detour.target(v.now, v.x, v.y, (task.x, task.y), f.fused, f.own.cell,
+                                  v.mission.radius)
+
     def report(self) -> dict:
         return {**super().report(), **self.alloc.report(), "phase": self.phase,
-                **self.guard.report()}
+                **self.guard.report(), **self.detour.report()}
 
 
 COORDINATION_MODES = {"allocate": Allocate, "cover": Cover, "map": MapBuild,

@@ -1,4 +1,5 @@
-"""Path planning for an agent that is given the map (the single-agent baseline).
+"""Path planning on an occupancy grid: for an agent given the map (the single-agent baseline),
+and round obstacles on an agent's own fused map (``agent/detour.py``).
 
 A* on an occupancy grid (8-connected, obstacles grown by the agent's radius plus a margin),
 then line-of-sight shortcutting of the grid path (string pulling), so the path is close to
@@ -33,6 +34,16 @@ class GridMap:
         for poly in obstacles:
             blocked |= dist_to_polygon(X, Y, [tuple(p) for p in poly]) < clearance
         self.blocked = blocked
+
+    @classmethod
+    def from_blocked(cls, blocked: np.ndarray, resolution: float) -> "GridMap":
+        """A grid from a ready boolean array indexed [ix, iy] (e.g. a grown occupancy map)."""
+        g = cls.__new__(cls)
+        g.res = resolution
+        g.nx, g.ny = blocked.shape
+        g.w, g.h = g.nx * resolution, g.ny * resolution
+        g.blocked = blocked
+        return g
 
     def cell(self, p: Point) -> tuple[int, int]:
         return (min(self.nx - 1, max(0, int(p[0] / self.res))),

@@ -47,6 +47,7 @@ STATUS_EXT = _keys({
     "central": _keys({"missing_reference": COUNT}),
     "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
     "phase": _s(32),                    # the mission's phase: flock, sweep, service
+    "detour": _keys({"plans": COUNT, "failed": COUNT}),     # paths planned round obstacles
     "policy": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "bad")}
                     | {k: _f(0.0, 1e7) for k in ("tick_cpu_ms", "ms_p50", "ms_p99", "ms_max",
                                                  "cpu_p50", "cpu_p99")}),

@@ -155,6 +155,8 @@ class MissionParams:
                                     "arena is known swept", lo=0.0, hi=1.0)
     service_after: float = param(1e9, "s", "service own tasks by then in any case", lo=0.0)
     avoid: bool = param(True, "", "fly the sweep and service velocities through ORCA")
+    detour: bool = param(True, "", "a stalled approach to a task plans round obstacles on the "
+                         "own fused map (agent/detour.py)")
 
 
 @dataclass(frozen=True)

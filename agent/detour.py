@@ -1,0 +1,92 @@
+"""Getting round what the straight line cannot.
+
+A drone that drives to its task in a straight line (with the scan's reactive push) stalls
+in the pocket of an obstacle that stands between it and the task: the push and the pull
+cancel and it sits there until the mission ends. When the distance to its target stops
+shrinking, it plans a path on its own fused occupancy map (A* on the map's cells, what the
+swarm has seen occupied grown by the drone's radius; unknown cells count as free, so the
+plan routes only round what is known) and follows the waypoints; stalled again, it plans
+again with what it has learnt since. Pure: a function of the agent's own map and pose.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.ndimage import binary_dilation
+
+from agent.planner import GridMap, astar, shortcut
+
+STALL_S = 3.0         # s without getting STALL_M closer to the target: stalled
+STALL_M = 0.3         # m
+OCCUPIED_L = 0.85     # log-odds above which a map cell is an obstacle (p ~ 0.7)
+CLEARANCE = 0.1       # m beyond the drone's radius
+REACHED = 0.35        # m, waypoint switch distance
+UPSAMPLE = 2          # planning cells per map cell a side
+
+
+def plan_on_map(L: np.ndarray, cell: float, start, goal, radius: float) -> list | None:
+    """Waypoints from start to goal on the log-odds map ``L`` (rows = y, columns = x, cell
+    size ``cell``), obstacles grown by ``radius + CLEARANCE``; None if no path."""
+    occ = np.repeat(np.repeat(L > OCCUPIED_L, UPSAMPLE, 0), UPSAMPLE, 1).T   # [ix, iy]
+    res = cell / UPSAMPLE
+    k = int(math.ceil((radius + CLEARANCE) / res))
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    blocked = binary_dilation(occ, structure=(xx * xx + yy * yy) <= k * k) if occ.any() else occ
+    grid = GridMap.from_blocked(blocked, res)
+    for p in (start, goal):           # the drone is where it is; the task is where it is
+        blocked[grid.cell(p)] = False
+    raw = astar(grid, start, goal)
+    if raw is None:
+        return None
+    raw[0], raw[-1] = tuple(start), tuple(goal)
+    return shortcut(grid, raw)
+
+
+class Detour:
+    """Where to drive on the way to ``goal``: the goal itself, or the next waypoint of a
+    path planned round an obstacle once the straight approach stalled."""
+
+    def __init__(self):
+        self.goal = None
+        self.path: list | None = None
+        self.k = 0
+        self.best = math.inf
+        self.since = 0.0
+        self.plans = 0
+        self.failed = 0
+
+    def _progress(self, now: float, d: float) -> bool:
+        """True while the distance ``d`` to the current target keeps shrinking."""
+        if d < self.best - STALL_M:
+            self.best, self.since = d, now
+        return now - self.since < STALL_S
+
+    def target(self, now: float, x: float, y: float, goal, fused, cell: float,
+               radius: float) -> tuple[float, float]:
+        """``fused()``: the agent's fused log-odds map, read only when a plan is needed."""
+        goal = (float(goal[0]), float(goal[1]))
+        if goal != self.goal:
+            self.goal, self.path, self.best, self.since = goal, None, math.inf, now
+        if self.path is not None:
+            while self.k < len(self.path) - 1 and math.dist((x, y), self.path[self.k]) < REACHED:
+                self.k += 1
+                self.best, self.since = math.inf, now
+            tgt = self.path[self.k]
+        else:
+            tgt = goal
+        if not self._progress(now, math.dist((x, y), tgt)) and math.dist((x, y), goal) > REACHED:
+            path = plan_on_map(fused(), cell, (x, y), goal, radius)
+            self.plans += 1
+            self.best, self.since = math.inf, now
+            if path is None or len(path) < 2:
+                self.failed += 1
+                self.path = None
+                return goal
+            self.path, self.k = path, 1
+            tgt = self.path[1]
+        return tgt
+
+    def report(self) -> dict:
+        return {"detour": {"plans": self.plans, "failed": self.failed}}
