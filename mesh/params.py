@@ -203,3 +203,7 @@ MODE_PARAMS: dict[str, tuple] = {
     "central": (),
     "policy": (PolicyParams,),
 }
+
+# the behaviour names an agent flies (agent/registry.py maps each to its class): what the
+# world may put in ``Mission.mode`` and the command lines accept for --mode
+MODES: tuple[str, ...] = tuple(MODE_PARAMS)
