@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import re
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -31,10 +33,16 @@ class Credentials:
 
     @classmethod
     def load(cls, path: str) -> "Credentials":
-        """A credentials file holds one line ``user:password``."""
-        with open(path) as f:
-            line = f.read().strip().splitlines()[0]
-        user, _, password = line.partition(":")
+        """A credentials file holds one line ``user:password``; ValueError (one line) for a
+        missing, unreadable or malformed file."""
+        try:
+            with open(path) as f:
+                lines = f.read().strip().splitlines()
+        except FileNotFoundError:
+            raise ValueError(f"{path}: no such credentials file") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise ValueError(f"{path}: cannot read credentials: {e}") from None
+        user, _, password = (lines[0] if lines else "").partition(":")
         if not user or not password:
             raise ValueError(f"{path}: expected one line 'user:password'")
         return cls(user, password)
@@ -70,22 +78,48 @@ class Transport:
             conf.insert_json5(key, value)
         return conf
 
-    def open(self, retry_s: float = 0.0, should_stop=lambda: False) -> zenoh.Session:
+    def open(self, retry_s: float = 0.0, should_stop=lambda: False,
+             warn_after_s: float | None = None) -> zenoh.Session:
         """Open a session; for clients, keep retrying for ``retry_s`` seconds (0 = once,
-        negative = until ``should_stop()``) so an agent may start before its router."""
-        deadline = time.monotonic() + retry_s
+        negative = until ``should_stop()``) so an agent may start before its router, and
+        say so once on stderr after ``warn_after_s`` (a user's typo must not look like a
+        hang). A router that cannot listen raises ConnectionError in one line."""
+        start = time.monotonic()
+        deadline = start + retry_s
         delay = 0.05
+        warned = warn_after_s is None
         while True:
             try:
                 return zenoh.open(self.zenoh_config())
             except zenoh.ZError as e:
                 if self.mode != "client":
-                    raise
+                    raise ConnectionError(listen_failure(self.listen, e)) from None
                 if should_stop() or (retry_s >= 0 and time.monotonic() >= deadline):
-                    raise ConnectionError(f"cannot reach {self.connect}: {e}") from None
+                    raise ConnectionError(f"cannot reach router at {', '.join(self.connect)}: "
+                                          f"{_brief(e)}") from None
+                if not warned and time.monotonic() - start >= warn_after_s:
+                    print(f"cannot reach router at {', '.join(self.connect)}; still trying",
+                          file=sys.stderr, flush=True)
+                    warned = True
                 log.info("router not reachable at %s yet, retrying", self.connect)
                 time.sleep(delay)
                 delay = min(1.0, delay * 2)
+
+
+def _brief(e: Exception) -> str:
+    return " ".join(re.sub(r" at /\S+:\d+\.?", "", str(e)).split())
+
+
+def listen_failure(endpoints: list[str], e: Exception) -> str:
+    """A router's failed open in one line, naming the endpoint."""
+    text = _brief(e)
+    where = ", ".join(endpoints) or "?"
+    m = re.search(r"bound to (\S+?):? \[", text)
+    if m:
+        where = m.group(1)
+    if "in use" in text.lower():
+        return f"cannot listen on {where}: address in use"
+    return f"cannot open the router on {where}: {text}"
 
 
 def undeclare_quietly(handles) -> None:
@@ -129,8 +163,17 @@ def transport_from_args(args: argparse.Namespace, *, role: str) -> Transport:
         key, sep, value = item.partition(":")
         if not sep:
             raise SystemExit(f"--cfg expects KEY:VALUE, got {item!r}")
+        try:
+            zenoh.Config().insert_json5(key, value)
+        except zenoh.ZError as e:
+            why = ("VALUE is not valid json5" if "Json5Err" in str(e)
+                   else "no such zenoh config key" if "unknown key" in str(e) else _brief(e))
+            raise SystemExit(f"--cfg {item!r}: {why}") from None
         extra[key] = value
-    creds = Credentials.load(args.credentials) if args.credentials else None
+    try:
+        creds = Credentials.load(args.credentials) if args.credentials else None
+    except ValueError as e:
+        raise SystemExit(f"--credentials {e}") from None
     if role == "router":
         return Transport(mode="router", listen=args.listen or [DEFAULT_ENDPOINT],
                          connect=list(args.connect), credentials=creds, extra=extra)
