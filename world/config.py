@@ -36,25 +36,38 @@ class Scenario:
     def load(cls, name_or_path: str) -> "Scenario":
         """A scenario name (file in world/scenarios/) or a path to a TOML file."""
         p = Path(name_or_path)
-        if not p.suffix:
+        if not p.suffix and "/" not in name_or_path:
             p = SCENARIO_DIR / f"{name_or_path}.toml"
-        if not p.exists():
-            known = sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))
-            raise SystemExit(f"unknown scenario {name_or_path!r}; known: {', '.join(known)}")
-        with open(p, "rb") as f:
-            raw = tomllib.load(f)
-        obstacles = [o["polygon"] for o in raw.pop("obstacle", [])]
+            if not p.exists():
+                raise SystemExit(f"unknown scenario {name_or_path!r}; known: "
+                                 f"{', '.join(known_scenarios())}")
+        if not p.is_file():
+            raise SystemExit(f"scenario file {name_or_path}: no such file")
+        try:
+            with open(p, "rb") as f:
+                raw = tomllib.load(f)
+        except tomllib.TOMLDecodeError as e:
+            raise SystemExit(f"{p}: not valid TOML: {e}") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise SystemExit(f"{p}: cannot read: {e}") from None
+        obs = raw.pop("obstacle", [])
+        if not isinstance(obs, list) or not all(isinstance(o, dict) and "polygon" in o
+                                                for o in obs):
+            raise SystemExit(f"{p}: each [[obstacle]] needs polygon = [[x, y], ...]")
+        obstacles = [o["polygon"] for o in obs]
         known_fields = {f.name for f in dataclasses.fields(cls)}
         unknown = set(raw) - known_fields
         if unknown:
             raise SystemExit(f"{p}: unknown scenario keys {sorted(unknown)}")
+        _check_types(raw, p)
         for key in ("arena", "spawn", "goal"):
             if raw.get(key) is not None:
                 raw[key] = tuple(float(v) for v in raw[key])
         sc = cls(obstacles=obstacles, **raw)
         for poly in sc.obstacles:
-            if len(poly) < 3:
-                raise SystemExit(f"{p}: obstacle polygon needs >= 3 points")
+            if (not isinstance(poly, list) or len(poly) < 3
+                    or not all(_numbers(pt, 2) for pt in poly)):
+                raise SystemExit(f"{p}: obstacle polygon needs >= 3 points [x, y] in m")
         sc.check_params(f"{p}: [params] ")
         return sc
 
@@ -68,6 +81,46 @@ class Scenario:
             check(self.params, groups_for(self.mode, self.layout), where)
         except ParamError as e:
             raise SystemExit(str(e)) from None
+
+
+def known_scenarios() -> list[str]:
+    return sorted(x.stem for x in SCENARIO_DIR.glob("*.toml"))
+
+
+def _numbers(v, n: int) -> bool:
+    return (isinstance(v, list) and len(v) == n
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v))
+
+
+_SHAPES = {"arena": (2, "[width, height] in m"), "spawn": (4, "[x0, y0, x1, y1] in m"),
+           "goal": (2, "[x, y] in m")}
+_SCALARS = {"name": str, "description": str, "mode": str, "layout": str, "speed": float,
+            "radio_range": float, "eta": float, "duration": float, "grant_map": bool,
+            "reference_agents": int, "params": dict}
+
+
+def _check_types(raw: dict, where) -> None:
+    """Each scenario key of the type its field holds (SystemExit naming key and type):
+    the dataclass itself would take a string arena and fail deep in the run."""
+    from mesh.params import MODES
+    for key, (n, what) in _SHAPES.items():
+        if key in raw and not _numbers(raw[key], n):
+            raise SystemExit(f"{where}: {key} must be {what}, got {raw[key]!r}")
+    for key, typ in _SCALARS.items():
+        if key not in raw:
+            continue
+        v = raw[key]
+        ok = (isinstance(v, typ) if typ in (str, bool, dict)
+              else isinstance(v, (int, float) if typ is float else int)
+              and not isinstance(v, bool))
+        if not ok:
+            raise SystemExit(f"{where}: {key} must be {typ.__name__}, got {v!r}")
+        if typ is float and v < 0:
+            raise SystemExit(f"{where}: {key} must be >= 0, got {v!r}")
+    if raw.get("arena") is not None and min(raw["arena"]) <= 0:
+        raise SystemExit(f"{where}: arena must be positive, got {raw['arena']!r}")
+    if "mode" in raw and raw["mode"] not in MODES:
+        raise SystemExit(f"{where}: unknown mode {raw['mode']!r}; known: {', '.join(MODES)}")
 
 
 @dataclass
