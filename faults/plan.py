@@ -75,7 +75,11 @@ def parse(raw: dict) -> Plan:
         raise PlanError("seed must be an integer")
     names = {f.name for f in dataclasses.fields(Fault)}
     faults = []
+    if not isinstance(raw.get("fault", []), list):
+        raise PlanError("fault must be a list of [[fault]] tables")
     for k, d in enumerate(raw.get("fault", [])):
+        if not isinstance(d, dict):
+            raise PlanError(f"fault {k}: expected a table, got {d!r}")
         if set(d) - names:
             raise PlanError(f"fault {k}: unknown keys {sorted(set(d) - names)}")
         try:
