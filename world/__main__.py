@@ -2,49 +2,62 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import sys
 
+from mesh import cli
+from mesh.params import MODES
 from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
-from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
+from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario, known_scenarios
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m world", description=__doc__)
-    p.add_argument("--agents", type=int, default=12, help="number of agents (default 12)")
-    p.add_argument("--duration", type=float, default=None,
+def build_parser() -> cli.ArgumentParser:
+    p = cli.ArgumentParser(prog="python -m world", description=__doc__,
+                           epilog=f"scenarios: {', '.join(known_scenarios())}; "
+                                  f"modes: {', '.join(MODES)}")
+    cli.version_action(p)
+    p.add_argument("--agents", type=cli.positive_int, default=12,
+                   help="number of agents (default 12)")
+    p.add_argument("--duration", type=cli.positive_float, default=None,
                    help="seconds of simulated time (default: until Ctrl-C or the scenario's end)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of the run")
     p.add_argument("--scenario", default="mission",
                    help="scenario name or TOML path (default mission: consensus, coverage, "
                         "map fusion and CBBA allocation in one run; flock for consensus alone)")
-    p.add_argument("--radio-range", type=float, default=None, help="radio range in m")
-    p.add_argument("--radio-loss", type=float, default=None, help="base loss probability")
-    p.add_argument("--radio-edge-loss", type=float, default=None,
-                   help="extra loss probability at the edge of the range")
-    p.add_argument("--radio-delay-ms", type=float, default=None)
-    p.add_argument("--radio-jitter-ms", type=float, default=None)
+    p.add_argument("--radio-range", type=cli.positive_float, default=None,
+                   help="radio range in m (default: the scenario's)")
+    p.add_argument("--radio-loss", type=cli.probability, default=None,
+                   help="base loss probability in [0, 1] (default 0.01)")
+    p.add_argument("--radio-edge-loss", type=cli.probability, default=None,
+                   help="extra loss probability at the edge of the range, in [0, 1] "
+                        "(default 0.10)")
+    p.add_argument("--radio-delay-ms", type=cli.nonneg_float, default=None,
+                   help="fixed delivery delay in ms (default 0)")
+    p.add_argument("--radio-jitter-ms", type=cli.nonneg_float, default=None,
+                   help="uniform extra delay in [0, jitter] ms (default 0)")
     p.add_argument("--radio", choices=("physical", "perfect"), default="physical",
                    help="the channel: physical (range, loss, delay as configured) or perfect "
                         "(no loss, no delay, every agent hears every other: the all-to-all "
                         "reference) (default %(default)s)")
-    p.add_argument("--eta", type=float, default=None, help="heading noise width, rad")
-    p.add_argument("--mode", default=None,
+    p.add_argument("--eta", type=cli.nonneg_float, default=None,
+                   help="heading noise width, rad (default: the scenario's)")
+    p.add_argument("--mode", default=None, choices=MODES, metavar="MODE",
                    help="override the scenario's agent behaviour, e.g. on antipodal/crossing/"
                         "dense: direct (no-avoidance baseline) or central (the centralized "
-                        "prioritized planner baseline: the world plans, agents only track)")
+                        "prioritized planner baseline: the world plans, agents only track); one of "
+                        + ", ".join(MODES))
     p.add_argument("--policy", default=None, metavar="FILE",
                    help="spawned agents fly the learned actor in FILE (python -m learn train; "
                         "mode policy, numpy inference in the agent processes)")
-    p.add_argument("--rate", type=float, default=20.0, help="agent control / sensor rate in Hz")
+    p.add_argument("--rate", type=cli.positive_float, default=20.0,
+                   help="agent control / sensor rate in Hz")
     p.add_argument("--run", default="main", help="run id (namespaces every key)")
     p.add_argument("--summary", default=None, metavar="PATH", help="write the summary JSON here")
     p.add_argument("--no-spawn", action="store_true",
                    help="do not start agents; wait for agents started elsewhere")
-    p.add_argument("--start-timeout", type=float, default=None,
+    p.add_argument("--start-timeout", type=cli.positive_float, default=None,
                    help="seconds to wait for every agent's liveliness (default 30 + 0.5 per agent)")
     p.add_argument("--no-progress", action="store_true", help="no live progress line")
     p.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
@@ -68,6 +81,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_chaos_plan(path: str) -> None:
+    """Have the faults process read the plan now (it is its format, not the world's), so a
+    bad plan stops the run before anything starts."""
+    import os
+    import subprocess
+    if not os.path.isfile(path):
+        raise SystemExit(f"--chaos {path}: no such file")
+    r = subprocess.run([sys.executable, "-m", "faults", "--plan", path, "--check"],
+                       capture_output=True, text=True, stdin=subprocess.DEVNULL, timeout=60)
+    if r.returncode != 0:
+        lines = r.stderr.strip().splitlines() or [f"exit status {r.returncode}"]
+        raise SystemExit(f"--chaos {path}: {lines[-1].split('error: ', 1)[-1]}")
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
@@ -79,10 +106,11 @@ def main(argv=None) -> int:
         sc.eta = args.eta
     if args.mode is not None:
         sc.mode = args.mode
+    if args.chaos is not None:
+        check_chaos_plan(args.chaos)
     if args.policy is not None:
         import os
-        if not os.path.exists(args.policy):
-            raise SystemExit(f"--policy {args.policy}: no such file")
+        cli.npz_file(args.policy)
         sc.mode = "policy"
         args.agent_arg = [*args.agent_arg, "--policy", os.path.abspath(args.policy)]
     radio = RadioConfig(range=args.radio_range if args.radio_range is not None else sc.radio_range,
@@ -91,8 +119,6 @@ def main(argv=None) -> int:
                        ("radio_delay_ms", "delay_ms"), ("radio_jitter_ms", "jitter_ms")):
         if getattr(args, flag) is not None:
             setattr(radio, attr, getattr(args, flag))
-    if args.agents < 1:
-        raise SystemExit("--agents must be >= 1")
     run = RunConfig(agents=args.agents, duration=args.duration, seed=args.seed, run=args.run,
                     rate=args.rate, spawn=not args.no_spawn, summary=args.summary,
                     progress=not args.no_progress, agent_args=args.agent_arg,
@@ -119,4 +145,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main))
