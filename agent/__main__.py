@@ -2,29 +2,32 @@
 
 from __future__ import annotations
 
-import argparse
 import logging
 import sys
 
+from mesh import cli
+from mesh.params import MODES
 from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m agent", description=__doc__)
-    p.add_argument("--id", type=int, required=True, help="this agent's id (0..n-1)")
+    p = cli.ArgumentParser(prog="python -m agent", description=__doc__)
+    cli.version_action(p)
+    p.add_argument("--id", type=cli.nonneg_int, required=True, help="this agent's id (0..n-1)")
     p.add_argument("--run", default="main", help="run id of the swarm to join")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rate", type=float, default=20.0, help="control rate in Hz")
-    p.add_argument("--mode", default=None, help="override the mission's behaviour")
-    p.add_argument("--neighbour-timeout", type=float, default=0.6,
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--rate", type=cli.positive_float, default=20.0, help="control rate in Hz")
+    p.add_argument("--mode", default=None, choices=MODES, metavar="MODE",
+                   help=f"override the mission's behaviour: one of {', '.join(MODES)}")
+    p.add_argument("--neighbour-timeout", type=cli.positive_float, default=0.6,
                    help="seconds of radio silence before a neighbour is dropped")
     p.add_argument("--lockstep", action="store_true",
                    help="replay mode: tick only on ReplayStep queries (python -m recorder "
                         "replay-agent starts agents this way)")
     p.add_argument("--consensus", choices=("mean", "wmsr", "median"), default=None,
                    help="heading aggregator of the flock (default: the mission's, else mean)")
-    p.add_argument("--F", type=int, default=None,
+    p.add_argument("--F", type=cli.nonneg_int, default=None,
                    help="W-MSR: extreme neighbour headings dropped on each side")
     p.add_argument("--noise", choices=("state", "actuation"), default=None,
                    help="flock heading noise on the consensus state (Vicsek, default) or on "
@@ -34,7 +37,7 @@ def main(argv=None) -> int:
     p.add_argument("--byzantine", default=None,
                    choices=("fixed", "random", "drift", "collude", "position"),
                    help="chaos: broadcast lies with this strategy (agent/byzantine.py)")
-    p.add_argument("--byzantine-value", type=float, default=None,
+    p.add_argument("--byzantine-value", type=cli.finite_float, default=None,
                    help="chaos: the heading colluders push (rad)")
     p.add_argument("--policy", default=None, metavar="FILE",
                    help="fly the learned actor in FILE (.npz from python -m learn train): "
@@ -51,6 +54,7 @@ def main(argv=None) -> int:
                                             ("noise", args.noise)) if v is not None}
     if args.policy:
         import os
+        cli.npz_file(args.policy)
         cfg.mode = "policy"
         params["policy"] = os.path.abspath(args.policy)
     cfg.params = params
@@ -59,8 +63,13 @@ def main(argv=None) -> int:
     node = AgentNode(cfg, transport_from_args(args, role="client"))
 
     stop_on_signals(node.stop_event)
-    return node.run()
+    try:
+        return node.run()
+    except ConnectionError:
+        if node.stop_event.is_set():        # Ctrl-C / SIGTERM before the router answered
+            return 0
+        raise
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main))

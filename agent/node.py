@@ -36,6 +36,7 @@ from agent.neighbours import NeighbourTable
 
 log = logging.getLogger("agent")
 INBOX = 1024                # radio batches held between ticks (newest kept)
+CONNECT_WARN_S = 3.0        # s without a router before the agent says so (keeps trying)
 
 
 @dataclass
@@ -114,7 +115,8 @@ class AgentNode:
 
     def run(self) -> int:
         cfg, keys = self.cfg, self.keys
-        session = self.transport.open(retry_s=-1, should_stop=self.stop_event.is_set)
+        session = self.transport.open(retry_s=-1, should_stop=self.stop_event.is_set,
+                                      warn_after_s=CONNECT_WARN_S)
         token = session.liveliness().declare_token(keys.alive(cfg.id))
         subs = [session.declare_subscriber(keys.radio_rx(cfg.id), self._on_rx),
                 session.declare_subscriber(keys.obs(cfg.id), self._on_obs),
