@@ -11,7 +11,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import shlex
 import os
@@ -19,6 +18,8 @@ import subprocess
 import sys
 import uuid
 from pathlib import Path
+
+from mesh import cli
 
 from compose import netns
 from compose.plan import PlanError, load
@@ -101,8 +102,8 @@ def cmd_link(args) -> int:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m compose", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cli.ArgumentParser(prog="python -m compose", description=__doc__)
+    cli.version_action(p)
     sub = p.add_subparsers(dest="verb", required=True)
     up = sub.add_parser("up", help="start the swarm")
     up.add_argument("file")
@@ -114,7 +115,7 @@ def main(argv=None) -> int:
     lg = sub.add_parser("logs", help="per-process logs")
     lg.add_argument("file", nargs="?")
     lg.add_argument("proc", nargs="?", help="world, monitor, launcher-HOST, agent-I, ...")
-    lg.add_argument("-n", "--lines", type=int, default=40, help="last N lines (0 = all)")
+    lg.add_argument("-n", "--lines", type=cli.nonneg_int, default=40, help="last N lines (0 = all)")
     cf = sub.add_parser("config", help="print the resolved plan")
     cf.add_argument("file")
     cf.add_argument("--json", action="store_true")
@@ -145,4 +146,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main))

@@ -21,6 +21,8 @@ import inspect  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 
+from mesh import cli  # noqa: E402
+
 
 def field_docs(cls) -> dict[str, str]:
     """The docstring under each field of a dataclass (CleanRL-style ``Args``)."""
@@ -48,8 +50,8 @@ def add_dataclass_args(p: argparse.ArgumentParser, cls) -> None:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m learn", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cli.ArgumentParser(prog="python -m learn", description=__doc__)
+    cli.version_action(p)
     sub = p.add_subparsers(dest="cmd", required=True)
     from learn.mappo import Args
     pt = sub.add_parser("train", help="train MAPPO in the twin and export the actor")
@@ -70,6 +72,9 @@ def main(argv=None) -> int:
     elif args.cmd == "eval":
         from learn.evaluate import run_eval
         a = EvalArgs(**{f.name: getattr(args, f.name) for f in dataclasses.fields(EvalArgs)})
+        for flag, path in (("--policy", a.policy), ("--policy-nodr", a.policy_nodr)):
+            if path:
+                cli.npz_file(path, flag)
         run_eval(a)
     else:
         from learn.bench import run_bench
@@ -82,4 +87,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main))

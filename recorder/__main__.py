@@ -17,13 +17,14 @@ import json
 import logging
 import sys
 
+from mesh import cli
 from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m recorder", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = cli.ArgumentParser(prog="python -m recorder", description=__doc__)
+    cli.version_action(p)
     p.add_argument("-v", "--verbose", action="store_true")
     sub = p.add_subparsers(dest="verb", required=True)
 
@@ -31,8 +32,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--run", default="main", help="run id to record (every key family of swarm/<run>/ but radio/rx)")
     r.add_argument("-o", "--output", default=None,
                    help="MCAP file (default runs/<run>-<time>.mcap)")
-    r.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    r.add_argument("--flush-every", type=float, default=0.5,
+    r.add_argument("--duration", type=cli.positive_float, default=None, help="stop after S seconds")
+    r.add_argument("--flush-every", type=cli.positive_float, default=0.5,
                    help="close a chunk at least this often, in s (bounds what a crash loses)")
     r.add_argument("--validate", action="store_true",
                    help="check every value with the mesh codec (default: structure only; "
@@ -49,7 +50,7 @@ def _parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("play", help="republish a recording onto Zenoh")
     pl.add_argument("file")
-    pl.add_argument("--rate", type=float, default=1.0, help="speed factor (2 = twice as fast)")
+    pl.add_argument("--rate", type=cli.positive_float, default=1.0, help="speed factor (2 = twice as fast)")
     pl.add_argument("--topics", nargs="+", default=None, metavar="TOPIC",
                     help="only these channels (e.g. /world/truth /radio/tx; /radio/rx: "
                          "the receivers' batches, rebuilt from /radio/tx and /radio/log)")
@@ -58,14 +59,14 @@ def _parser() -> argparse.ArgumentParser:
                     help="publish under swarm/NEW_ID/ (default: the recorded run id)")
     pl.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                     help="be a router listening here instead of connecting to one")
-    pl.add_argument("--start-delay", type=float, default=0.5,
+    pl.add_argument("--start-delay", type=cli.nonneg_float, default=0.5,
                     help="seconds to wait after connecting before the first message")
     add_transport_args(pl, role="client")
 
     ra = sub.add_parser("replay-agent", help="replay one agent's inputs into a fresh agent")
     ra.add_argument("file")
-    ra.add_argument("--id", type=int, required=True, help="the agent to replay")
-    ra.add_argument("--max-steps", type=int, default=None, help="stop after this many ticks")
+    ra.add_argument("--id", type=cli.nonneg_int, required=True, help="the agent to replay")
+    ra.add_argument("--max-steps", type=cli.positive_int, default=None, help="stop after this many ticks")
     ra.add_argument("--json", action="store_true")
     ra.add_argument("--agent-arg", action="append", default=[], metavar="ARG",
                     help="extra flag for the replayed agent (e.g. --agent-arg=--seed=1)")
@@ -78,7 +79,7 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("file")
     rd.add_argument("-o", "--output", required=True, help="PNG path")
     rd.add_argument("--gif", default=None, metavar="PATH", help="also an animated GIF")
-    rd.add_argument("--fps", type=float, default=10.0)
+    rd.add_argument("--fps", type=cli.positive_float, default=10.0, help="GIF frames per second")
 
     rc = sub.add_parser("recover", help="rewrite a broken recording's readable part")
     rc.add_argument("file")
@@ -189,4 +190,4 @@ def _run(args) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(cli.run_main(main))
