@@ -14,6 +14,7 @@ from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario, known_
 
 
 def build_parser() -> cli.ArgumentParser:
+    r = RadioConfig()
     p = cli.ArgumentParser(prog="python -m world", description=__doc__,
                            epilog=f"scenarios: {', '.join(known_scenarios())}; "
                                   f"modes: {', '.join(MODES)}")
@@ -29,14 +30,14 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--radio-range", type=cli.positive_float, default=None,
                    help="radio range in m (default: the scenario's)")
     p.add_argument("--radio-loss", type=cli.probability, default=None,
-                   help="base loss probability in [0, 1] (default 0.01)")
+                   help=f"base loss probability in [0, 1] (default {r.base_loss:g})")
     p.add_argument("--radio-edge-loss", type=cli.probability, default=None,
                    help="extra loss probability at the edge of the range, in [0, 1] "
-                        "(default 0.10)")
+                        f"(default {r.edge_loss:g})")
     p.add_argument("--radio-delay-ms", type=cli.nonneg_float, default=None,
-                   help="fixed delivery delay in ms (default 0)")
+                   help=f"fixed delivery delay in ms (default {r.delay_ms:g})")
     p.add_argument("--radio-jitter-ms", type=cli.nonneg_float, default=None,
-                   help="uniform extra delay in [0, jitter] ms (default 0)")
+                   help=f"uniform extra delay in [0, jitter] ms (default {r.jitter_ms:g})")
     p.add_argument("--radio", choices=("physical", "perfect"), default="physical",
                    help="the channel: physical (range, loss, delay as configured) or perfect "
                         "(no loss, no delay, every agent hears every other: the all-to-all "
