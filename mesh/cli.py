@@ -112,6 +112,13 @@ def positive_int(text: str) -> int:
     return v
 
 
+def port(text: str) -> int:
+    v = _number(text, int)
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a TCP port in [1, 65535]")
+    return v
+
+
 def existing_file(text: str) -> str:
     if not os.path.isfile(text):
         raise argparse.ArgumentTypeError(f"{text}: no such file")

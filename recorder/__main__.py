@@ -90,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
 
     lv = sub.add_parser("live", help="serve a running swarm to Foxglove (WebSocket)")
     lv.add_argument("--run", default="main", help="run id to show")
-    lv.add_argument("--port", type=int, default=8765, help="WebSocket port (0: any free one)")
+    lv.add_argument("--port", type=cli.port, default=8765, help="WebSocket port")
     lv.add_argument("--host", default="127.0.0.1", help="address to serve on")
     lv.add_argument("--duration", type=float, default=None, help="stop after S seconds")
     add_transport_args(lv, role="client")

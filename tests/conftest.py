@@ -48,6 +48,8 @@ class Procs:
         secure = [] if "--insecure" in extra else ["--credentials-dir", str(creds)]
         if "--record" not in extra and "--no-record" not in extra:
             extra = (*extra, "--record", str(self.tmp / f"{run}.mcap"))   # not in the repo's runs/
+        if "--log-dir" not in extra:
+            extra = (*extra, "--log-dir", str(self.tmp / "logs"))
         p = self.start(["-m", "world", "--listen", f"tcp/127.0.0.1:{port}", "--run", run,
                         "--summary", str(summary), "--no-progress", *secure, *extra],
                        name="world")

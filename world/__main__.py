@@ -71,7 +71,10 @@ def build_parser() -> cli.ArgumentParser:
                    help="record every message of the run to this MCAP file (default "
                         "runs/<run>-<YYYYmmdd-HHMMSS>.mcap)")
     p.add_argument("--no-record", action="store_true", help="do not record the run")
-    p.add_argument("--live", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+    p.add_argument("--log-dir", default="runs/logs", metavar="DIR",
+                   help="the run's process logs (agents, broker, recorder) go to "
+                        "DIR/<run>-<unix time>/")
+    p.add_argument("--live", nargs="?", type=cli.port, const=8765, default=None, metavar="PORT",
                    help="serve the run live to Foxglove over WebSocket on PORT (default 8765; "
                         "python -m recorder live, needs pip install -e '.[live]')")
     p.add_argument("--chaos", default=None, metavar="PLAN.toml",
@@ -126,7 +129,7 @@ def main(argv=None) -> int:
     run = RunConfig(agents=args.agents, duration=args.duration, seed=args.seed, run=args.run,
                     rate=args.rate, spawn=not args.no_spawn, summary=args.summary,
                     progress=not args.no_progress, agent_args=args.agent_arg,
-                    agent_nice=args.agent_nice,
+                    agent_nice=args.agent_nice, log_dir=args.log_dir,
                     start_timeout=args.start_timeout if args.start_timeout is not None
                     else 30.0 + 0.5 * args.agents)
     from mesh.keys import Keys

@@ -165,3 +165,4 @@ class RunConfig:
     python: str = ""                  # interpreter for agent processes ("" = this one)
     agent_args: list[str] = field(default_factory=list)
     agent_nice: int = 0               # CPU niceness added to spawned agents (0 = same as world)
+    log_dir: str = "runs/logs"        # the run's process logs go to <log_dir>/<run>-<unix s>/

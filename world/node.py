@@ -248,7 +248,7 @@ class World:
         log.info("config: %s", json.dumps(self.resolved_config(), default=str))
         session = self.session = self.transport.open()
         self.core = core = WorldCore(cfg, sc, self.phys, self.radio_cfg, self.plugins)
-        log_dir = Path("runs") / "logs" / f"{keys.run}-{int(time.time())}"
+        log_dir = Path(cfg.log_dir) / f"{keys.run}-{int(time.time())}"
         self.agents = AgentProcesses(self.agent_argv, log_dir if cfg.spawn else None,
                                      cfg.python, nice=cfg.agent_nice)
         self.info = RunInfo(cfg, sc, self.phys, self.radio_cfg, keys, core.spawn, core.goals,
