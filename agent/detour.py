@@ -3,10 +3,11 @@
 A drone that drives to its task in a straight line (with the scan's reactive push) stalls
 in the pocket of an obstacle that stands between it and the task: the push and the pull
 cancel and it sits there until the mission ends. When the distance to its target stops
-shrinking, it plans a path on its own fused occupancy map (A* on the map's cells, what the
-swarm has seen occupied grown by the drone's radius; unknown cells count as free, so the
-plan routes only round what is known) and follows the waypoints; stalled again, it plans
-again with what it has learnt since. Pure: a function of the agent's own map and pose.
+shrinking and its own fused occupancy map shows an obstacle on the straight line (a drone
+slowed by its neighbours is not stuck), it plans a path on that map (A* on the map's cells,
+what the swarm has seen occupied grown by the drone's radius; unknown cells count as free,
+so the plan routes only round what is known) and follows the waypoints; stalled again, it
+plans again with what it has learnt since. Pure: a function of the agent's own map and pose.
 """
 
 from __future__ import annotations
@@ -26,9 +27,9 @@ REACHED = 0.35        # m, waypoint switch distance
 UPSAMPLE = 2          # planning cells per map cell a side
 
 
-def plan_on_map(L: np.ndarray, cell: float, start, goal, radius: float) -> list | None:
-    """Waypoints from start to goal on the log-odds map ``L`` (rows = y, columns = x, cell
-    size ``cell``), obstacles grown by ``radius + CLEARANCE``; None if no path."""
+def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float) -> GridMap:
+    """The planning grid of the log-odds map ``L`` (rows = y, columns = x, cell size
+    ``cell``): occupied cells grown by ``radius + CLEARANCE``, start and goal kept free."""
     occ = np.repeat(np.repeat(L > OCCUPIED_L, UPSAMPLE, 0), UPSAMPLE, 1).T   # [ix, iy]
     res = cell / UPSAMPLE
     k = int(math.ceil((radius + CLEARANCE) / res))
@@ -37,6 +38,13 @@ def plan_on_map(L: np.ndarray, cell: float, start, goal, radius: float) -> list 
     grid = GridMap.from_blocked(blocked, res)
     for p in (start, goal):           # the drone is where it is; the task is where it is
         blocked[grid.cell(p)] = False
+    return grid
+
+
+def plan_on_map(L: np.ndarray, cell: float, start, goal, radius: float,
+                grid: GridMap | None = None) -> list | None:
+    """Waypoints from start to goal round what ``L`` shows occupied; None if no path."""
+    grid = grid or grown_grid(L, cell, start, goal, radius)
     raw = astar(grid, start, goal)
     if raw is None:
         return None
@@ -77,9 +85,13 @@ class Detour:
         else:
             tgt = goal
         if not self._progress(now, math.dist((x, y), tgt)) and math.dist((x, y), goal) > REACHED:
-            path = plan_on_map(fused(), cell, (x, y), goal, radius)
-            self.plans += 1
             self.best, self.since = math.inf, now
+            L = fused()
+            grid = grown_grid(L, cell, (x, y), goal, radius)
+            if grid.free_line((x, y), tgt):
+                return tgt                # nothing known in the way: slowed by others, not stuck
+            path = plan_on_map(L, cell, (x, y), goal, radius, grid)
+            self.plans += 1
             if path is None or len(path) < 2:
                 self.failed += 1
                 self.path = None

@@ -72,3 +72,10 @@ def test_a_new_goal_forgets_the_old_path():
     assert d.path is not None
     assert d.target(5.1, 4.4, 5.0, (1.0, 1.0), lambda: L, CELL, 0.25) == (1.0, 1.0)
     assert d.path is None
+
+
+def test_slowed_with_nothing_known_in_the_way_is_not_a_detour():
+    d, L = Detour(), np.zeros((20, 20), dtype=np.float32)
+    for k in range(200):                     # 10 s going nowhere on an empty map
+        assert d.target(k * 0.05, 2.0, 5.0, (8.0, 5.0), lambda: L, CELL, 0.25) == (8.0, 5.0)
+    assert d.report()["detour"]["plans"] == 0
