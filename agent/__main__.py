@@ -32,8 +32,12 @@ def main(argv=None) -> int:
     p.add_argument("--rejoin", action="store_true",
                    help="restarted: listen before moving, start from the neighbours' heading")
     p.add_argument("--byzantine", default=None,
-                   choices=("fixed", "random", "drift", "collude", "position"),
-                   help="chaos: broadcast lies with this strategy (agent/byzantine.py)")
+                   choices=("fixed", "random", "drift", "collude", "position",
+                            "grab", "flip", "forge", "invert"),
+                   help="chaos: broadcast lies with this strategy (headings and positions: "
+                        "agent/byzantine.py; allocation and maps: agent/adversary.py)")
+    p.add_argument("--byzantine-bid", default="max", choices=("max", "plausible", "lock"),
+                   help="chaos: the bid of an allocation liar (grab, flip, forge)")
     p.add_argument("--byzantine-value", type=float, default=None,
                    help="chaos: the heading colluders push (rad)")
     p.add_argument("--policy", default=None, metavar="FILE",
@@ -56,6 +60,7 @@ def main(argv=None) -> int:
     cfg.params = params
     cfg.rejoin = args.rejoin
     cfg.byzantine, cfg.byzantine_value = args.byzantine, args.byzantine_value
+    cfg.byzantine_bid = args.byzantine_bid
     node = AgentNode(cfg, transport_from_args(args, role="client"))
 
     stop_on_signals(node.stop_event)

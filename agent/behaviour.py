@@ -66,6 +66,13 @@ class Behaviour:
     def report(self) -> dict:
         return {}
 
+    adversary = None        # agent.adversary.Adversary of a compromised agent (chaos)
+
+    def compromise(self, adversary) -> None:
+        """Chaos: what this behaviour broadcasts of its claims and map goes out as
+        ``adversary`` lies it; an allocation liar also stops servicing."""
+        self.adversary = adversary
+
     def params(self, mission, group):
         """This mission's parameters of ``group`` (mesh/params.py), parsed once per mission
         message. A mistyped value (the world checks them; a forged mission might not) falls

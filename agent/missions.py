@@ -7,6 +7,7 @@ for this tick. Nothing here sees ground truth.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,9 +15,11 @@ import numpy as np
 from agent import cbba
 from agent.avoidance import OrcaMode
 from agent.behaviour import Behaviour, Decision, View
+from agent.claim_guard import ClaimGuard, GuardParams
 from agent.coverage import CoverageGrid, choose_target
 from agent.flocking import Flock
 from agent.fusion import MapFusion
+from agent.robust_fusion import RobustParams
 from agent.steering import clamp_speed, scan_repulsion
 from mesh.geometry import extrapolate
 from mesh.params import (AllocateParams, CoverParams, FlockParams, MapParams, MissionParams)
@@ -60,11 +63,18 @@ class Allocate(Behaviour):
     Tasks are learned from the own task sensor (``View.sensed["tasks"]``) and from neighbours'
     CBBA messages. The agent moves once its winners and bundle have been stable for
     ``settle_s`` (a local notion of convergence); it keeps bidding while it moves, so late
-    news still re-allocates."""
+    news still re-allocates.
+
+    Hardened (any ``guard_*`` param), a ``ClaimGuard`` filters what was heard before CBBA
+    sees it, and "stable" means the own bundle and path only (a liar can keep the winner
+    table changing for ever)."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
         self.st: cbba.CbbaState | None = None
+        self.guard: ClaimGuard | None = None
+        self.pos = (0.0, 0.0)
+        self.now = 0.0
         self.last_seq: dict[int, int] = {}
         self.stable_since: float | None = None
         self.at_task_since: float | None = None
@@ -74,12 +84,31 @@ class Allocate(Behaviour):
 
     TASKS_EVERY = 10              # ticks between task-list refreshes once nothing is new
 
+    def _start(self, v: View) -> None:
+        p = self.params(v.mission, AllocateParams)
+        gp = GuardParams(progress=p.guard_progress, damping=p.guard_damping,
+                         plausible=p.guard_plausible, settle_s=p.settle_s)
+        self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
+            capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
+            settle_on_bundle=gp.on))
+        if gp.on:
+            t = v.sensed.get("mission_t") if isinstance(v.sensed, dict) else None
+            t0 = v.now - t if isinstance(t, (int, float)) and math.isfinite(t) else v.now
+            # no class roster yet: every agent flies at most the mission's top speed
+            top = cbba.AgentClass(speed=max(p.speed, v.mission.vmax))
+            self.guard = ClaimGuard(self.id, dataclasses.replace(gp, t_start=t0),
+                                    self.st.params, default_class=top)
+
+    def guard_from(self, t: float) -> None:
+        """Claims must be earned by motion from wall time ``t`` on (the service phase)."""
+        if self.guard is not None and self.guard.params.active_from == -math.inf:
+            self.guard.params = dataclasses.replace(self.guard.params, active_from=t)
+
     def cbba_tick(self, v: View) -> bool:
         if self.st is None:
-            p = self.params(v.mission, AllocateParams)
-            self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
-                capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount))
+            self._start(v)
         st = self.st
+        self.pos, self.now = (v.x, v.y), v.now
         sensed = v.sensed.get("tasks") if isinstance(v.sensed, dict) else None
         if isinstance(sensed, list) and sensed:
             got = cbba.decode_msg(self.id, {"ids": [], "y": [], "z": [], "sa": [], "st": [],
@@ -95,6 +124,10 @@ class Allocate(Behaviour):
                 self.bad += 1
                 continue
             msgs.append(msg)
+            if self.guard is not None:
+                self.guard.observe(n.id, n.x, n.y, v.now)
+        if self.guard is not None:
+            msgs = self.guard.check(st, msgs, v.now)
         if st.replan:                 # news: gossip the task list on the next ticks
             self.tasks_until = self.ticks + 3
         changed = cbba.step(st, (v.x, v.y), msgs, v.now)
@@ -108,7 +141,10 @@ class Allocate(Behaviour):
         after something new was learned and then every ``TASKS_EVERY`` ticks, which is
         enough for late or lossy neighbours to learn every task."""
         st = self.st
-        d = cbba.encode_msg(cbba.make_msg(st), st.path, st.done)
+        if self.adversary is not None:
+            d = self.adversary.cbba_ext(st, self.pos, self.now)
+        else:
+            d = cbba.encode_msg(cbba.make_msg(st), st.path, st.done)
         if self.ticks > self.tasks_until and self.ticks % self.TASKS_EVERY != self.id % self.TASKS_EVERY:
             d["tasks"] = []
         return d
@@ -116,6 +152,8 @@ class Allocate(Behaviour):
     def drive(self, v: View, speed: float):
         """Visit the path in order; service each task by staying on it for its service time."""
         st = self.st
+        if self.adversary is not None and not self.adversary.services:
+            return None                    # an allocation liar never services
         p = self.params(v.mission, AllocateParams)
         settle, tol = p.settle_s, p.service_tol
         todo = [j for j in st.path if j not in st.done]
@@ -144,7 +182,10 @@ class Allocate(Behaviour):
         return Decision(vx, vy, self.heading, ext)
 
     def report(self) -> dict:
-        return {"cbba_bad": self.bad}
+        out = {"cbba_bad": self.bad}
+        if self.guard is not None:
+            out.update(self.guard.report())
+        return out
 
 
 class Cover(Behaviour):
@@ -222,7 +263,8 @@ class MapBuild(Cover):
         p = self.params(m, MapParams)
         if self.fusion is None:
             self.fusion = MapFusion(self.id, tuple(m.arena), p.map_cell,
-                                    budget_bytes=p.map_budget)
+                                    budget_bytes=p.map_budget,
+                                    robust=RobustParams() if p.map_robust else None)
         f = self.fusion
         movers = [extrapolate(n.x, n.y, n.vx, n.vy, v.now - n.sent_t, 0.5)   # the drones
                   for n in v.neighbours.values()]                             # heard, now
@@ -233,7 +275,8 @@ class MapBuild(Cover):
                 self.bad += 1
         every = p.map_every
         if self.ticks % every == self.id % every:
-            out = f.outgoing(v.now)
+            out = (f.outgoing(v.now) if self.adversary is None
+                   else self.adversary.map_payload(f, v.now))
             if out:
                 return {"map": out}
         return {}
@@ -246,7 +289,12 @@ class MapBuild(Cover):
     def report(self) -> dict:
         out = super().report()
         if self.fusion is not None:
-            out.update(self.fusion.report())
+            rep = self.fusion.report()
+            w = rep["map"].get("source_weights")
+            if w is not None:        # the wire allows string keys only: pairs instead
+                rep["map"]["source_weights"] = [[k, min(1.0, max(0.0, x))]
+                                                for k, x in sorted(w.items())]
+            out.update(rep)
         return out
 
 
@@ -265,12 +313,17 @@ class MissionMode(MapBuild):
         self.phase = "flock"
         self.guard = OrcaMode(agent_id)       # ORCA under the sweep and service phases
 
+    def compromise(self, adversary) -> None:
+        super().compromise(adversary)
+        self.alloc.compromise(adversary)
+
     def step(self, v: View) -> Decision:
-        import dataclasses
         p = self.params(v.mission, MissionParams)
         t = v.sensed.get("mission_t", 0.0) if isinstance(v.sensed, dict) else 0.0
         t = t if isinstance(t, (int, float)) else 0.0
         ext = self.map_tick(v)
+        if t >= p.service_after:
+            self.alloc.guard_from(v.now)       # claims must move from the service phase on
         self.alloc.cbba_tick(v)
         ext["cbba"] = self.alloc.allocation_ext()
         if t < p.flock_s:

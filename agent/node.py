@@ -56,6 +56,7 @@ class AgentConfig:
     rejoin: bool = False            # restarted: listen before moving, start from the neighbours
     byzantine: str | None = None    # chaos: broadcast lies with this strategy (agent/byzantine.py)
     byzantine_value: float | None = None   # chaos: the heading colluders push (rad)
+    byzantine_bid: str = "max"      # chaos: an allocation liar's bid (agent/adversary.py)
 
 
 class AgentNode:
@@ -86,11 +87,17 @@ class AgentNode:
         self.rx_taken = 0               # radio packets taken from the inbox (Cmd.rx_n)
         self.lockstep = None            # agent.lockstep.Lockstep when driven by a replay
         self.byzantine = None           # agent.byzantine.Byzantine when told to lie (chaos)
+        self.adversary = None           # agent.adversary.Adversary: lies about claims or maps
         self.rejoin_until = None        # restarted: listen before speaking (agent/resilient.py)
         self.stalls = 0                 # loop stalls that triggered a re-listen
         if cfg.rejoin:
             self.rejoin_until = -1.0
-        if cfg.byzantine:
+        from agent.adversary import STRATEGIES as ADVERSARIES
+        if cfg.byzantine in ADVERSARIES:
+            from agent.adversary import Adversary
+            self.adversary = Adversary(cfg.byzantine, seed=cfg.seed, agent_id=cfg.id,
+                                       bid=cfg.byzantine_bid)
+        elif cfg.byzantine:
             from agent.byzantine import Byzantine
             self.byzantine = Byzantine(seed=cfg.seed, agent_id=cfg.id, strategy=cfg.byzantine,
                                        value=cfg.byzantine_value)
@@ -169,6 +176,8 @@ class AgentNode:
                 return
             self.behaviour = cls(self.cfg.id, stream(self.cfg.seed, "agent", self.cfg.id, mode))
             self.behaviour_mode = mode
+            if self.adversary is not None:      # chaos: its claims or map tiles are lies
+                self.behaviour.compromise(self.adversary)
 
     def _drain_rx(self, now: float) -> None:
         """Every batch that arrived since the last tick: validate, drop late packets, keep
@@ -264,6 +273,8 @@ class AgentNode:
             out["stalls"] = self.stalls
         if self.byzantine is not None:
             out["byzantine"] = self.byzantine.strategy
+        if self.adversary is not None:
+            out["byzantine"] = self.adversary.strategy
         return out
 
     def _loop(self, pub_cmd, pub_tx, pub_status) -> None:

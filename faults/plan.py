@@ -1,7 +1,10 @@
 """Fault plans: a seeded schedule of what breaks when, parsed from TOML; pure.
 
 Why: a chaos run must be reproducible and reviewable. A plan says what to break
-(``crash | hang | restart | byzantine | radio | fuzz | impostor``), when (``at``: seconds of run
+(``crash | hang | restart | byzantine | radio | fuzz | impostor``; a byzantine fault's
+``strategy`` lies about headings, ``fixed | random | drift | collude | position``, about
+allocation, ``grab | flip | forge`` with ``bid = "max" | "plausible" | "lock"``, or about
+the map, ``invert``), when (``at``: seconds of run
 time, the world's simulated clock), and whom (``agents = [..]`` or ``count`` random live
 agents, picked with the plan's seed). ``spread`` spreads a fault's victims over
 ``[at, at + spread]``; ``duration`` is a hang's or a radio fault's length.
@@ -25,7 +28,11 @@ import numpy as np
 from mesh.rng import stream
 
 KINDS = ("crash", "hang", "restart", "byzantine", "radio", "fuzz", "impostor")
-STRATEGIES = ("fixed", "random", "drift", "collude", "position")
+HEADING_STRATEGIES = ("fixed", "random", "drift", "collude", "position")   # agent/byzantine.py
+ALLOCATION_STRATEGIES = ("grab", "flip", "forge")          # agent/adversary.py: CBBA liars
+MAP_STRATEGIES = ("invert",)                               # agent/adversary.py: map liar
+STRATEGIES = HEADING_STRATEGIES + ALLOCATION_STRATEGIES + MAP_STRATEGIES
+BIDS = ("max", "plausible", "lock")                        # an allocation liar's bid
 TARGETS = ("radio_rx", "obs", "mission", "radio_tx", "cmd", "status")
 
 
@@ -42,6 +49,7 @@ class Fault:
     spread: float = 0.0                 # s: victims at uniform times in [at, at + spread]
     duration: float = 0.0               # s: hang length (then SIGCONT), radio window
     strategy: str = "fixed"             # byzantine
+    bid: str | None = None              # byzantine allocation liar: max | plausible | lock
     value: float | None = None          # byzantine collude target heading (rad)
     agent_args: list[str] = field(default_factory=list)   # extra flags on restart/byzantine
     loss: float = 0.0                   # radio: extra loss probability
@@ -100,6 +108,9 @@ def check(f: Fault, k: int = 0) -> None:
         bad("needs agents = [...] or count >= 1")
     if f.kind == "byzantine" and f.strategy not in STRATEGIES:
         bad(f"strategy must be one of {STRATEGIES}")
+    if f.bid is not None and (f.kind != "byzantine" or f.strategy not in ALLOCATION_STRATEGIES
+                              or f.bid not in BIDS):
+        bad(f"bid is for allocation liars ({', '.join(ALLOCATION_STRATEGIES)}), one of {BIDS}")
     if f.kind in ("hang", "radio") and f.duration < 0:
         bad("duration must be >= 0")
     if f.kind == "radio":

@@ -195,6 +195,8 @@ class FaultsRunner:
                 args = {"agent_args": list(f.agent_args)}
             elif f.kind == "byzantine":
                 extra = ["--byzantine", f.strategy, *f.agent_args]
+                if f.bid is not None:
+                    extra += ["--byzantine-bid", f.bid]
                 value = f.value
                 if f.strategy == "collude" and value is None:
                     value = self._collude_target(victims)
@@ -202,7 +204,8 @@ class FaultsRunner:
                     extra += ["--byzantine-value", f"{value:.6f}"]
                 args = {"agent_args": extra}
             self.control(OPS[f.kind], victims, args)
-            self.event(f.kind, victims, {"strategy": f.strategy, **args}
+            self.event(f.kind, victims, {"strategy": f.strategy,
+                                         **({"bid": f.bid} if f.bid is not None else {}), **args}
                        if f.kind == "byzantine" else args)
             if f.kind == "hang" and f.duration > 0:
                 def resume(v=victims):

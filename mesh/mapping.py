@@ -70,9 +70,11 @@ def score_map(report: dict, labels: np.ndarray, seen: float = 0.3) -> dict | Non
 
 
 def mapping_summary(reports: dict, labels: np.ndarray, bytes_map: int, bytes_total: int,
-                    n: int, dur: float) -> dict:
+                    n: int, dur: float, adversaries=()) -> dict:
     """The ``mapping`` summary from each agent's last reported map (``reports[agent]`` =
-    ``Status.ext["map"]``) and the map / all bytes the broadcasts carried over ``dur`` s."""
+    ``Status.ext["map"]``) and the map / all bytes the broadcasts carried over ``dur`` s;
+    ``error_honest`` is the worst error among agents not in ``adversaries`` (a liar's own
+    map is not what the attack is judged by)."""
     per_agent = {}
     for i, rep in reports.items():
         if isinstance(rep, dict):
@@ -82,8 +84,12 @@ def mapping_summary(reports: dict, labels: np.ndarray, bytes_map: int, bytes_tot
     errs = [a["error"] for a in per_agent.values() if a["error"] is not None]
     obs = [a["observed_fraction"] for a in per_agent.values()]
     nself = [a["error_not_self"] for a in per_agent.values() if a["error_not_self"] is not None]
+    honest = [a["error"] for i, a in per_agent.items()
+              if a["error"] is not None and i not in set(adversaries)]
     return {
         "error": round(max(errs), 4) if errs else None,
+        "error_honest": round(max(honest), 4) if honest else None,
+        "error_honest_mean": round(float(np.mean(honest)), 4) if honest else None,
         "observed_fraction": round(min(obs), 4) if obs else None,
         "bytes_per_agent_s": round(bytes_map / n / dur, 1),
         "error_mean": round(float(np.mean(errs)), 4) if errs else None,

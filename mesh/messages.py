@@ -43,7 +43,14 @@ STATUS_EXT = _keys({
                                                "cpu_p99", "k_ms_p50", "k_ms_p99")}),
     "map": _keys({"nx": COUNT, "ny": COUNT, "cell": _f(0.0, 1e3), "q": F, "fused": _b(),
                   "self": _b(), "bytes_sent": COUNT, "received": COUNT, "duplicates": COUNT,
-                  "rejected": COUNT, "sources": COUNT}),
+                  "rejected": COUNT, "sources": COUNT,
+                  # robust fusion: the weight it gives each source, [[id, weight], ...]
+                  "source_weights": _l(_tup(AGENT_ID, _f(0.0, 1.0)))}),
+    # the claim checks' switches and counts (agent/claim_guard.py), when hardened
+    "guard": _keys({k: _bool for k in ("progress", "damping", "plausible")}
+                   | {k: COUNT for k in ("bans", "damped", "caught", "released", "lapsed",
+                                         "implausible_bid", "implausible_lock", "capability",
+                                         "future_stamp")}),
     "central": _keys({"missing_reference": COUNT}),
     "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
     "phase": _s(32),                    # the mission's phase: flock, sweep, service

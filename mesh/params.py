@@ -128,6 +128,14 @@ class AllocateParams:
     settle_s: float = param(1.0, "s", "unchanged local CBBA state before the agent moves",
                             lo=0.0)
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
+    # hardening against allocation liars (agent/claim_guard.py); any of them on also makes
+    # the agent settle on its own bundle instead of the whole winner table
+    guard_progress: bool = param(False, "", "ignore claimants that do not fly to their claims "
+                                 "(watchdog; in a mission from its service phase on)")
+    guard_damping: bool = param(False, "", "ignore claimants that flap their claims "
+                                "(route flap damping)")
+    guard_plausible: bool = param(False, "", "ignore bids, locks and times that physics or "
+                                  "the claimant's heard track rule out")
 
 
 @dataclass(frozen=True)
@@ -144,6 +152,8 @@ class MapParams:
     map_cell: float = param(0.5, "m", "occupancy grid cell", lo=0.05, hi=10.0)
     map_budget: int = param(200, "B", "map bytes per broadcast", lo=0, hi=60000)
     map_every: int = param(2, "ticks", "ticks between map broadcasts", lo=1, hi=1000)
+    map_robust: bool = param(False, "", "fuse sources by weighted median with learned "
+                             "reputations (agent/robust_fusion.py) instead of the plain sum")
 
 
 @dataclass(frozen=True)

@@ -266,3 +266,14 @@ def allocation_summary(board: TaskBoard, starts: list, tally: BroadcastTally, n:
         "task_xy": [[round(t[0], 3), round(t[1], 3)] for t in board.tasks],
         "starts": [[round(x, 3), round(y, 3)] for x, y in starts],
     }
+
+
+def honest_service(board: TaskBoard, adversaries) -> dict:
+    """Service as the honest agents achieved it, judged from truth: the tasks some honest
+    agent can do (every task while the team has no classes) and how many of them an honest
+    agent physically serviced (a liar that happens to hover over a task does not count)."""
+    bad = set(adversaries)
+    return {"honest_tasks": len(board.tasks),
+            "honest_serviced": sum(1 for j in range(len(board.tasks))
+                                   if board.done_by.get(j, set()) - bad),
+            "capability_violations": 0}

@@ -379,7 +379,10 @@ def mapping(c: Ctx) -> dict:
     labels = truth_labels(a["size"], a.get("obstacles", []), float(c.params.get("map_cell", 0.5)))
     reports = {i: (st.get("ext") or {}).get("map") for i, st in c.status_at_end().items()}
     t = tally(c)
-    out = mapping_summary(reports, labels, t.bytes_map, t.bytes_total, c.n, t.duration(c.end))
+    liars = {i for f in c.r.faults if f.get("kind") == "byzantine" and f.get("phase") == "start"
+             for i in f.get("agents", []) if isinstance(i, int)}
+    out = mapping_summary(reports, labels, t.bytes_map, t.bytes_total, c.n, t.duration(c.end),
+                          adversaries=liars)
     c.needs("mapping", "/agent/status")
     for key in ("bytes_per_agent_s", "radio_bytes_per_agent_s"):
         c.needs(f"mapping.{key}", "/radio/tx")

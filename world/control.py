@@ -246,9 +246,13 @@ class ChaosControl(Plugin):
                     self.malicious_since = tick.sim_t
             else:
                 self.malicious.pop(i, None)
+        liar = {}
+        if op == "respawn" and i in self.malicious:
+            liar["byzantine"] = self.malicious[i]
+            if "--byzantine-bid" in extra[:-1]:
+                liar["bid"] = extra[extra.index("--byzantine-bid") + 1]
         self.executed.append({"agent": i, "op": op, "t": t, "sim_t": round(tick.sim_t, 3),
-                              **({"byzantine": self.malicious[i]}
-                                 if op == "respawn" and i in self.malicious else {})})
+                              **liar})
         log.info("executed %s on agent %d", op, i)
 
     def _scan_status(self, tick) -> None:
@@ -266,6 +270,18 @@ class ChaosControl(Plugin):
             self.cross_links.append((round(tick.sim_t, 2), cross))
 
     # ---------------------------------------------------------------- end
+    def _adversaries(self) -> list[dict]:
+        """The agents respawned as liars, with their strategy (and an allocation liar's
+        bid), from the respawn requests this supervisor executed."""
+        out = []
+        for ex in self.executed:
+            if ex["op"] == "respawn" and "byzantine" in ex:
+                d = {"agent": ex["agent"], "strategy": ex["byzantine"], "sim_t": ex["sim_t"]}
+                if ex.get("bid"):
+                    d["bid"] = ex["bid"]
+                out.append(d)
+        return out
+
     def rejected(self) -> dict:
         return {"router": {"unauthorized": self.unauthorized, "spoofed": self.spoofed_at_router}}
 
@@ -288,7 +304,8 @@ class ChaosControl(Plugin):
         out = {"faults": {"events": self.events, "executed": self.executed,
                           "radio_effects": self.radio_effects, "detected": detected,
                           "requests": self.requests, "fuzz_sent": self.fuzz_sent,
-                          "partition_cross_links": self.cross_links}}
+                          "partition_cross_links": self.cross_links,
+                          "adversaries": self._adversaries()}}
         out["honest_agents"] = [i for i in range(self.ctx.info.n)
                                 if i not in self.malicious and i in end.alive]
         series = self.honest_series

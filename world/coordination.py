@@ -20,11 +20,12 @@ import zenoh
 from mesh.codec import CodecError, decode
 from mesh.coverage import TruthCoverage
 from mesh.mapping import mapping_summary, truth_labels
-from mesh.messages import Heartbeat
+from mesh.messages import FaultEvent, Heartbeat
 from mesh.metrics import consensus_summary
 from mesh.rng import stream
-from mesh.params import parse
-from mesh.tasks import BroadcastTally, TaskBoard, allocation_summary, hop_diameter, place_tasks
+from mesh.params import AllocateParams, MapParams, parse
+from mesh.tasks import (BroadcastTally, TaskBoard, allocation_summary, honest_service,
+                        hop_diameter, place_tasks)
 from world.params import (COVER_MODES, MAP_MODES, TASK_MODES, ConsensusScoreParams,
                           CoverageParams, MapScoreParams, TaskParams)
 from world.plugin import EndView, Plugin, TickView
@@ -57,6 +58,7 @@ class Coordination(Plugin):
         self.all_serviced: float | None = None
         self.cov_done: float | None = None
         self.ctx = None
+        self.adversaries: dict[int, str] = {}    # id -> strategy, from the faults' events
 
     @property
     def active(self) -> bool:
@@ -69,6 +71,8 @@ class Coordination(Plugin):
         self.sub = ctx.bus.session.declare_subscriber(
             info.keys.radio_tx("*"), zenoh.handlers.RingChannel(max(1024, 64 * info.n)))
         self.tally = BroadcastTally()
+        # who was made a liar: the faults process announces it (never the agents' word)
+        ctx.bus.subscribe(info.keys.fault_event, FaultEvent, self._on_fault_event)
         if self.n_tasks:
             tp = self.tp
             self.tasks = place_tasks(info.spawn, self.n_tasks, tp.task_near, tp.task_service,
@@ -80,6 +84,24 @@ class Coordination(Plugin):
             self.cov = TruthCoverage(sc.arena, sc.obstacles, self.cp.sensor_r, self.cp.cell)
         if self.mp is not None:
             self.labels = truth_labels(sc.arena, sc.obstacles, self.mp.map_cell)
+
+    def _on_fault_event(self, ev: FaultEvent, key: str) -> None:
+        strategy = ev.args.get("strategy") if isinstance(ev.args, dict) else None
+        if ev.kind == "byzantine" and ev.phase == "start" and isinstance(strategy, str):
+            for i in ev.agents:
+                self.adversaries[i] = strategy[:32]
+
+    def _guard_totals(self, statuses) -> dict:
+        """The honest agents' claim-check counts, summed (what they caught and released)."""
+        out: dict[str, int] = {}
+        for i, st in statuses.items():
+            g = st.ext.get("guard") if i not in self.adversaries and isinstance(st.ext, dict) \
+                else None
+            if isinstance(g, dict):
+                for k, v in g.items():
+                    if isinstance(v, int) and not isinstance(v, bool):
+                        out[k] = out.get(k, 0) + v
+        return out
 
     def describe(self) -> dict:
         return {"tasks": self.tasks}
@@ -137,6 +159,14 @@ class Coordination(Plugin):
             out["allocation"] = allocation_summary(
                 self.board, info.spawn, tally, info.n, self.tp.capacity, info.cfg.rate,
                 end.sim_t, self.diameter, self.all_serviced)
+            a = out["allocation"]
+            a.update(honest_service(self.board, self.adversaries))
+            ap = parse(AllocateParams, sc.params)
+            a["hardening"] = {"progress": ap.guard_progress, "damping": ap.guard_damping,
+                              "plausible": ap.guard_plausible}
+            guard = self._guard_totals(end.statuses)
+            if guard:
+                a["guard"] = guard
         if self.cov is not None:
             n_alive = len(end.snap.ids) if end.snap is not None else info.n
             out["coverage"] = self.cov.summary(n_alive, sc.speed)
@@ -144,7 +174,9 @@ class Coordination(Plugin):
             reports = {i: st.ext.get("map") for i, st in end.statuses.items()
                        if isinstance(st.ext, dict)}
             out["mapping"] = mapping_summary(reports, self.labels, tally.bytes_map,
-                                             tally.bytes_total, info.n, dur)
+                                             tally.bytes_total, info.n, dur,
+                                             adversaries=self.adversaries)
+            out["mapping"]["robust"] = parse(MapParams, sc.params).map_robust
         if self.flock_s is not None:
             # stage 1 inside the mission: alignment during the flock phase (order parameter
             # from truth velocities, over the second half of the phase)
