@@ -63,3 +63,28 @@ def test_map_labels_and_perfect_map_scores_zero_error():
     wrong = {**rep, "fused": (-fused).tobytes()}
     assert score_map(wrong, lab)["error"] == 1.0
     assert score_map({**rep, "fused": b"\x00"}, lab) is None
+
+
+def test_honest_service_leaves_out_what_only_liars_did():
+    from mesh.tasks import honest_service
+    b = TaskBoard([(1.0, 1.0, 0.2), (5.0, 5.0, 0.2), (9.0, 9.0, 0.2)], sense_r=2.0, tol=0.3)
+    snap = Snapshot(0.0, [0, 1, 2], np.array([[1.0, 1.0], [5.0, 5.0], [5.1, 5.0]]),
+                    np.zeros((3, 2)))
+    for k in range(5):
+        b.judge(snap, 0.05, 0.05 * k)
+    assert honest_service(b, ()) == {"honest_tasks": 3, "honest_serviced": 2,
+                                     "capability_violations": 0}
+    assert honest_service(b, {0})["honest_serviced"] == 1       # task 0: only the liar
+    assert honest_service(b, {1})["honest_serviced"] == 2       # task 1: agent 2 too
+
+
+def test_mapping_error_honest_leaves_out_the_liars_own_maps():
+    from mesh.mapping import mapping_summary
+    lab = truth_labels((4.0, 4.0), [[[1.0, 1.0], [2.0, 1.0], [2.0, 2.0], [1.0, 2.0]]], 0.5)
+    fused = np.where(lab == 1, 40, -40).astype(np.int8)
+    good = {"nx": 8, "ny": 8, "q": 0.05, "fused": fused.tobytes(),
+            "self": np.packbits(np.ones(64, dtype=bool)).tobytes()}
+    bad = {**good, "fused": (-fused).tobytes()}
+    s = mapping_summary({0: good, 1: bad}, lab, 0, 0, 2, 1.0, adversaries={1})
+    assert s["error"] == 1.0 and s["error_honest"] == 0.0 and s["error_honest_mean"] == 0.0
+    assert mapping_summary({0: good, 1: bad}, lab, 0, 0, 2, 1.0)["error_honest"] == 1.0

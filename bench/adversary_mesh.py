@@ -1,0 +1,103 @@
+"""Allocation and map liars against the real process mesh, hardened and not: every row is a
+``python -m world --chaos PLAN`` run with its agent and faults processes on the secure bus.
+
+- allocation: examples/chaos/scenarios/mission_liars.toml (12 agents, 12 tasks) with
+  examples/chaos/alloc_liars.toml (two ``grab`` liars), without and with the claim checks;
+- maps: world/scenarios/mapping.toml with examples/chaos/map_liars.toml (three ``invert``
+  liars), plain and robust fusion.
+
+Prints one line per run and the table rows (and --json). Run it alone on the machine:
+
+    python bench/adversary_mesh.py --seeds 1 2 3 --port 7670
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CHAOS = ROOT / "examples" / "chaos"
+GUARDS = ("guard_progress", "guard_damping", "guard_plausible")
+
+
+def variant(base: Path, params: dict, tmp: Path) -> Path:
+    """``base`` with ``params`` added under its [params] table."""
+    lines = "".join(f"{k} = {str(v).lower()}\n" for k, v in params.items())
+    out = tmp / base.name
+    out.write_text(base.read_text().replace("[params]\n", "[params]\n" + lines, 1))
+    return out
+
+
+def run(args, name: str, scenario: Path, plan: Path, seed: int, duration: float) -> dict:
+    tmp = Path(tempfile.mkdtemp(prefix=f"advbench-{name}-"))
+    summary = tmp / "summary.json"
+    cmd = [sys.executable, "-m", "world", "--agents", "12", "--scenario", str(scenario),
+           "--duration", str(duration), "--no-record", "--no-progress", "--seed", str(seed),
+           "--listen", f"tcp/127.0.0.1:{args.port}", "--run", f"advb{os.getpid() % 10000}",
+           "--chaos", str(plan), "--summary", str(summary)]
+    t0 = time.monotonic()
+    p = subprocess.run(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                       timeout=duration + 120)
+    if p.returncode != 0 or not summary.exists():
+        return {"error": f"rc {p.returncode}: {p.stderr.decode()[-500:]}"}
+    s = json.loads(summary.read_text())
+    s["_wall"] = round(time.monotonic() - t0, 1)
+    return s
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--port", type=int, default=7670)
+    ap.add_argument("--only", choices=("alloc", "map"), default=None)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="advbench-"))
+    cases = []
+    if args.only in (None, "alloc"):
+        base = CHAOS / "scenarios" / "mission_liars.toml"
+        (tmp / "h").mkdir()
+        cases += [("alloc plain", base, CHAOS / "alloc_liars.toml", 25.0),
+                  ("alloc hardened", variant(base, dict.fromkeys(GUARDS, True), tmp / "h"),
+                   CHAOS / "alloc_liars.toml", 40.0)]
+    if args.only in (None, "map"):
+        base = ROOT / "world" / "scenarios" / "mapping.toml"
+        (tmp / "r").mkdir()
+        cases += [("map plain", base, CHAOS / "map_liars.toml", 30.0),
+                  ("map robust", variant(base, {"map_robust": True}, tmp / "r"),
+                   CHAOS / "map_liars.toml", 30.0)]
+    rows = []
+    for name, sc, plan, dur in cases:
+        for seed in args.seeds:
+            s = run(args, name.replace(" ", "-"), sc, plan, seed, dur)
+            if "error" in s:
+                print(f"{name} seed {seed}: {s['error']}", flush=True)
+                continue
+            r = {"case": name, "seed": seed, "wall_s": s["_wall"], "sim_s": s["duration_s"],
+                 "adversaries": [a["agent"] for a in s["faults"]["adversaries"]]}
+            if name.startswith("alloc"):
+                a = s["allocation"]
+                r.update(honest_serviced=a["honest_serviced"], honest_tasks=a["honest_tasks"],
+                         all_serviced_s=a["all_serviced_s"], double_serviced=a["double_serviced"],
+                         guard=a.get("guard"), hardening=a["hardening"])
+            else:
+                m = s["mapping"]
+                r.update(robust=m["robust"], error_honest=m["error_honest"],
+                         error_honest_mean=m["error_honest_mean"], error_all=m["error"],
+                         observed=m["observed_fraction"])
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
