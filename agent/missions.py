@@ -66,8 +66,8 @@ class Allocate(Behaviour):
     news still re-allocates.
 
     Hardened (any ``guard_*`` param), a ``ClaimGuard`` filters what was heard before CBBA
-    sees it, and "stable" means the own bundle and path only (a liar can keep the winner
-    table changing for ever)."""
+    sees it, and "stable" means the own bundle and path only (``settle_on_bundle``, also a
+    switch of its own: a liar can keep the winner table changing for ever)."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
@@ -90,7 +90,7 @@ class Allocate(Behaviour):
                          plausible=p.guard_plausible, settle_s=p.settle_s)
         self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
             capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
-            settle_on_bundle=gp.on))
+            settle_on_bundle=gp.on or p.settle_on_bundle))
         if gp.on:
             t = v.sensed.get("mission_t") if isinstance(v.sensed, dict) else None
             t0 = v.now - t if isinstance(t, (int, float)) and math.isfinite(t) else v.now

@@ -2,13 +2,15 @@
 ``python -m world --chaos PLAN`` run with its agent and faults processes on the secure bus.
 
 - allocation: examples/chaos/scenarios/mission_liars.toml (12 agents, 12 tasks) with
-  examples/chaos/alloc_liars.toml (two ``grab`` liars), without and with the claim checks;
+  examples/chaos/alloc_liars.toml (two ``grab`` liars): today's shell, the own-bundle settle
+  rule alone (``settle_on_bundle``), and every claim check on (which implies that rule);
 - maps: world/scenarios/mapping.toml with examples/chaos/map_liars.toml (three ``invert``
   liars), plain and robust fusion.
 
 Prints one line per run and the table rows (and --json). Run it alone on the machine:
 
     python bench/adversary_mesh.py --seeds 1 2 3 --port 7670
+    python bench/adversary_mesh.py --seeds 1 2 3 --port 7670 --no-liars    # the reference
 """
 
 from __future__ import annotations
@@ -56,23 +58,30 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--port", type=int, default=7670)
-    ap.add_argument("--only", choices=("alloc", "map"), default=None)
+    ap.add_argument("--only", default=None, metavar="TEXT",
+                    help="only the cases whose name contains TEXT (alloc, map, bundle, ...)")
+    ap.add_argument("--no-liars", action="store_true",
+                    help="the same runs under an empty plan: the reference without liars")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="advbench-"))
-    cases = []
-    if args.only in (None, "alloc"):
-        base = CHAOS / "scenarios" / "mission_liars.toml"
-        (tmp / "h").mkdir()
-        cases += [("alloc plain", base, CHAOS / "alloc_liars.toml", 25.0),
-                  ("alloc hardened", variant(base, dict.fromkeys(GUARDS, True), tmp / "h"),
-                   CHAOS / "alloc_liars.toml", 40.0)]
-    if args.only in (None, "map"):
-        base = ROOT / "world" / "scenarios" / "mapping.toml"
-        (tmp / "r").mkdir()
-        cases += [("map plain", base, CHAOS / "map_liars.toml", 30.0),
-                  ("map robust", variant(base, {"map_robust": True}, tmp / "r"),
-                   CHAOS / "map_liars.toml", 30.0)]
+    empty = tmp / "empty.toml"
+    empty.write_text("seed = 0\n")
+    alloc = CHAOS / "scenarios" / "mission_liars.toml"
+    maps = ROOT / "world" / "scenarios" / "mapping.toml"
+    for d in ("h", "b", "r"):
+        (tmp / d).mkdir()
+    cases = [("alloc plain", alloc, CHAOS / "alloc_liars.toml", 25.0),
+             ("alloc bundle rule", variant(alloc, {"settle_on_bundle": True}, tmp / "b"),
+              CHAOS / "alloc_liars.toml", 25.0),
+             ("alloc hardened", variant(alloc, dict.fromkeys(GUARDS, True), tmp / "h"),
+              CHAOS / "alloc_liars.toml", 40.0),
+             ("map plain", maps, CHAOS / "map_liars.toml", 30.0),
+             ("map robust", variant(maps, {"map_robust": True}, tmp / "r"),
+              CHAOS / "map_liars.toml", 30.0)]
+    cases = [c for c in cases if args.only is None or args.only in c[0]]
+    if args.no_liars:
+        cases = [(f"{name} (no liars)", sc, empty, dur) for name, sc, _, dur in cases]
     rows = []
     for name, sc, plan, dur in cases:
         for seed in args.seeds:

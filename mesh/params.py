@@ -128,8 +128,10 @@ class AllocateParams:
     settle_s: float = param(1.0, "s", "unchanged local CBBA state before the agent moves",
                             lo=0.0)
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
-    # hardening against allocation liars (agent/claim_guard.py); any of them on also makes
-    # the agent settle on its own bundle instead of the whole winner table
+    settle_on_bundle: bool = param(False, "", "move once the own bundle and path (not the whole "
+                                   "winner table) were unchanged for settle_s")
+    # hardening against allocation liars (agent/claim_guard.py); any of them on also sets
+    # settle_on_bundle (a liar can keep the winner table changing for ever)
     guard_progress: bool = param(False, "", "ignore claimants that do not fly to their claims "
                                  "(watchdog; in a mission from its service phase on)")
     guard_damping: bool = param(False, "", "ignore claimants that flap their claims "

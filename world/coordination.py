@@ -163,7 +163,9 @@ class Coordination(Plugin):
             a.update(honest_service(self.board, self.adversaries))
             ap = parse(AllocateParams, sc.params)
             a["hardening"] = {"progress": ap.guard_progress, "damping": ap.guard_damping,
-                              "plausible": ap.guard_plausible}
+                              "plausible": ap.guard_plausible,
+                              "settle_on_bundle": ap.settle_on_bundle or ap.guard_progress
+                              or ap.guard_damping or ap.guard_plausible}
             guard = self._guard_totals(end.statuses)
             if guard:
                 a["guard"] = guard
