@@ -87,7 +87,8 @@ class Allocate(Behaviour):
     def _start(self, v: View) -> None:
         p = self.params(v.mission, AllocateParams)
         gp = GuardParams(progress=p.guard_progress, damping=p.guard_damping,
-                         plausible=p.guard_plausible, settle_s=p.settle_s)
+                         plausible=p.guard_plausible, settle_s=p.settle_s,
+                         bound_s=p.guard_bound_s, lease_s=p.guard_lease_s)
         self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
             capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
             settle_on_bundle=gp.on or p.settle_on_bundle))

@@ -138,6 +138,10 @@ class AllocateParams:
                                 "(route flap damping)")
     guard_plausible: bool = param(False, "", "ignore bids, locks and times that physics or "
                                   "the claimant's heard track rule out")
+    guard_bound_s: float = param(8.0, "s", "watchdog: flying time without progress (plus the "
+                                 "task's service) before a claimant is ignored", lo=0.5)
+    guard_lease_s: float = param(10.0, "s", "watchdog: claims nobody has newer news of lapse "
+                                 "after this (longer where the swarm splits up)", lo=0.5)
 
 
 @dataclass(frozen=True)
