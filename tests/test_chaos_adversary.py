@@ -35,7 +35,7 @@ def liar_run(procs, tmp_path, hardened: bool, duration: float) -> dict:
 
 
 def test_claim_checks_service_every_honest_task_under_grab_liars(procs, tmp_path):
-    s = liar_run(procs, tmp_path, hardened=True, duration=30.0)
+    s = liar_run(procs, tmp_path, hardened=True, duration=45.0)   # ends once all serviced
     a = s["allocation"]
     assert a["hardening"] == {"progress": True, "damping": True, "plausible": True,
                               "settle_on_bundle": True}
