@@ -128,6 +128,20 @@ class AllocateParams:
     settle_s: float = param(1.0, "s", "unchanged local CBBA state before the agent moves",
                             lo=0.0)
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
+    settle_on_bundle: bool = param(False, "", "move once the own bundle and path (not the whole "
+                                   "winner table) were unchanged for settle_s")
+    # hardening against allocation liars (agent/claim_guard.py); any of them on also sets
+    # settle_on_bundle (a liar can keep the winner table changing for ever)
+    guard_progress: bool = param(False, "", "ignore claimants that do not fly to their claims "
+                                 "(watchdog; in a mission from its service phase on)")
+    guard_damping: bool = param(False, "", "ignore claimants that flap their claims "
+                                "(route flap damping)")
+    guard_plausible: bool = param(False, "", "ignore bids, locks and times that physics or "
+                                  "the claimant's heard track rule out")
+    guard_bound_s: float = param(8.0, "s", "watchdog: flying time without progress (plus the "
+                                 "task's service) before a claimant is ignored", lo=0.5)
+    guard_lease_s: float = param(10.0, "s", "watchdog: claims nobody has newer news of lapse "
+                                 "after this (longer where the swarm splits up)", lo=0.5)
 
 
 @dataclass(frozen=True)
@@ -144,6 +158,8 @@ class MapParams:
     map_cell: float = param(0.5, "m", "occupancy grid cell", lo=0.05, hi=10.0)
     map_budget: int = param(200, "B", "map bytes per broadcast", lo=0, hi=60000)
     map_every: int = param(2, "ticks", "ticks between map broadcasts", lo=1, hi=1000)
+    map_robust: bool = param(False, "", "fuse sources by weighted median with learned "
+                             "reputations (agent/robust_fusion.py) instead of the plain sum")
 
 
 @dataclass(frozen=True)
