@@ -134,3 +134,16 @@ def children(pid: int) -> list[int]:
 def cmdline(pid: int) -> str:
     with open(f"/proc/{pid}/cmdline", "rb") as f:
         return f.read().replace(b"\0", b" ").decode()
+
+
+def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:
+    """The agent processes the world ``pid`` spawned, once there are ``n`` of them (or what
+    there is after ``timeout`` s)."""
+    deadline = time.time() + timeout
+    kids: list[int] = []
+    while time.time() < deadline:
+        kids = [p for p in children(pid) if "-m agent" in cmdline(p)]
+        if len(kids) == n:
+            break
+        time.sleep(0.2)
+    return kids

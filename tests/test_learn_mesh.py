@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import assert_no_orphans, children, cmdline, load_summary
+from tests.conftest import assert_no_orphans, cmdline, load_summary, wait_agent_children
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "service.npz"
 FLOOR = 0.25        # task completion the committed policy must reach in one real run
@@ -26,13 +26,7 @@ def test_twelve_agents_fly_the_committed_policy_without_torch(procs):
     world, summary_path, _, _ = procs.world("--agents", "12", "--scenario",
                                             "learn/scenarios/service.toml", "--seed", "9001",
                                             "--policy", str(POLICY), "--no-record")
-    deadline = time.time() + 60
-    kids = []
-    while time.time() < deadline:
-        kids = [p for p in children(world.pid) if "-m agent" in cmdline(p)]
-        if len(kids) == 12:
-            break
-        time.sleep(0.2)
+    kids = wait_agent_children(world.pid, 12)
     assert len(kids) == 12
     assert all("--policy" in cmdline(p) for p in kids)
     time.sleep(8.0)                   # the agents have loaded the policy and are flying it

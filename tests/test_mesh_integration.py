@@ -15,7 +15,8 @@ from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Heartbeat, Status
 from mesh.transport import Credentials, client
-from tests.conftest import assert_no_orphans, children, cmdline, free_port, load_summary
+from tests.conftest import (assert_no_orphans, children, cmdline, free_port, load_summary,
+                            wait_agent_children)
 
 
 class Watcher:
@@ -81,13 +82,7 @@ def test_twelve_agent_processes_align_with_no_leader(procs):
     world, summary_path, port, run = procs.world("--agents", "12", "--duration", "25",
                                                  "--seed", "1", "--scenario", "flock")
     # while it runs: twelve distinct agent processes, children of the world
-    deadline = time.time() + 60
-    kids = []
-    while time.time() < deadline:
-        kids = [p for p in children(world.pid) if "-m agent" in cmdline(p)]
-        if len(kids) == 12:
-            break
-        time.sleep(0.2)
+    kids = wait_agent_children(world.pid, 12)
     assert len(set(kids)) == 12
     assert procs.wait(world, 150) == 0, procs.log(world)
     s = load_summary(summary_path)
