@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pymunk
@@ -35,16 +36,33 @@ _READS = {f: (_ID | f, batch.get_body_layout(f).float_stride)
 ARRAY_STEP_MIN = 32     # bodies: below this the per-body loop is the cheaper way (measured)
 
 
-def over(x: np.ndarray, y: np.ndarray, limit: float) -> np.ndarray:
+def over(x: np.ndarray, y: np.ndarray, limit) -> np.ndarray:
     """``math.hypot(x, y) > limit`` elementwise, exactly: numpy's hypot can differ from
-    math.hypot in the last bit, so values within 1e-9 of the limit are decided by math.hypot."""
+    math.hypot in the last bit, so values within 1e-9 of the limit are decided by math.hypot.
+    ``limit`` is one float or an array of one per element."""
     q = x * x + y * y
     lim2 = limit * limit
     out = q > lim2 * (1 + 1e-9)
     unsure = np.nonzero(~out & (q >= lim2 * (1 - 1e-9)))[0]
+    one = np.ndim(limit) == 0
     for k in unsure:
-        out[k] = math.hypot(float(x[k]), float(y[k])) > limit
+        out[k] = math.hypot(float(x[k]), float(y[k])) > (limit if one else float(limit[k]))
     return out
+
+
+@dataclass(frozen=True)
+class Body:
+    """What one agent's body is: its disc, mass and motor limits (a team may mix kinds)."""
+    radius: float       # m
+    mass: float         # kg
+    speed_max: float    # m/s
+    accel_max: float    # m/s^2
+
+    @classmethod
+    def of(cls, phys: PhysicsConfig) -> Body:
+        """The single-class body every agent had before bodies were per agent."""
+        return cls(float(phys.radius), float(phys.mass), float(phys.speed_max),
+                   float(phys.accel_max))
 
 
 class Arena:
@@ -91,6 +109,9 @@ class Arena:
         self._order: list[int] = []              # agent ids in pymunk's body order
         self._sorted = np.zeros(0, dtype=np.intp)  # that order -> ids sorted
         self._ids: list[int] = []                # agent ids sorted
+        self.default_body = Body.of(phys)
+        self._body: dict[int, Body] = {}         # per agent id, kept across remove/re-add
+        self._per_row = None                     # per-row body arrays (``_rows_body``)
 
     # -- collision counting -------------------------------------------------------------
     def _on_agent_agent(self, arbiter, space, data):
@@ -128,11 +149,15 @@ class Arena:
                              f"the region {tuple(box or self.sc.spawn)} (placed {len(out)})")
         return out
 
-    def add_agent(self, i: int, pos: tuple[float, float]) -> None:
-        c = self.cfg
-        body = pymunk.Body(c.mass, float("inf"))
+    def add_agent(self, i: int, pos: tuple[float, float], body: Body | None = None) -> None:
+        """Agent i's disc at ``pos``. ``body`` None: the Body i had before (a respawn keeps
+        its kind), else the default of the PhysicsConfig."""
+        kind = body if body is not None else self._body.get(i, self.default_body)
+        self._body[i] = kind
+        self._per_row = None
+        body = pymunk.Body(kind.mass, float("inf"))
         body.position = pos
-        shape = pymunk.Circle(body, c.radius)
+        shape = pymunk.Circle(body, kind.radius)
         shape.collision_type = AGENT
         shape.elasticity = 0.1
         shape.friction = 0.3
@@ -146,12 +171,33 @@ class Arena:
         body = self.bodies.pop(i, None)
         shape = self.shapes.pop(i, None)
         self._commands.pop(i, None)
+        self._per_row = None                     # (its Body stays: a re-add keeps it)
         if body is not None:
             self._agent_of.pop(body.id, None)
             self.space.remove(body, shape)
 
     def command(self, i: int, vx: float, vy: float) -> None:
         self._commands[i] = (vx, vy)
+
+    def body_of(self, i: int) -> Body:
+        """Agent i's Body (the default for an id never added)."""
+        return self._body.get(i, self.default_body)
+
+    def radii(self, ids) -> np.ndarray:
+        """Disc radius of each agent in ``ids``, in that order."""
+        return np.array([self.body_of(i).radius for i in ids], dtype=float)
+
+    def _rows_body(self):
+        """(mass, speed_max, accel_max, radius) per row of ``self._order``, and the one
+        radius all share (None if they differ): cached, rebuilt after bodies were added or
+        removed (call after a read has refreshed the order)."""
+        if self._per_row is None:
+            kinds = [self.body_of(i) for i in self._order]
+            cols = [np.array([getattr(b, f) for b in kinds], dtype=float)
+                    for f in ("mass", "speed_max", "accel_max", "radius")]
+            radii = {b.radius for b in kinds}
+            self._per_row = (*cols, radii.pop() if len(radii) == 1 else None)
+        return self._per_row
 
     def _read(self, fields) -> np.ndarray:
         """Float records of ``fields``, one row per agent body in pymunk's body order (the
@@ -172,6 +218,7 @@ class Arena:
             self._order = [self._agent_of[int(bid[k])] for k in rows]
             self._sorted = np.argsort(np.array(self._order, dtype=np.int64), kind="stable")
             self._ids = sorted(self._order)
+            self._per_row = None
         if not len(bid):
             return np.zeros((0, width))
         return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(len(bid), width).copy()
@@ -189,58 +236,60 @@ class Arena:
         rec = self._read_all(_VEL_FORCE)            # rows: [vx, vy, fx, fy]
         rows = self._rows
         n = len(rows)
+        mass, vmax, amax, _, _ = self._rows_body()
         if n:
             vx, vy = rec[rows, 0], rec[rows, 1]
             cmd = np.fromiter(itertools.chain.from_iterable(
                 map(self._commands.get, self._order, itertools.repeat((0.0, 0.0)))),
                 dtype=float, count=2 * n).reshape(n, 2)
             dx, dy = cmd[:, 0].copy(), cmd[:, 1].copy()
-            for k in np.nonzero(over(dx, dy, c.speed_max))[0]:
+            for k in np.nonzero(over(dx, dy, vmax))[0]:
                 s = math.hypot(dx[k], dy[k])
-                dx[k], dy[k] = dx[k] * c.speed_max / s, dy[k] * c.speed_max / s
+                dx[k], dy[k] = dx[k] * vmax[k] / s, dy[k] * vmax[k] / s
             ax, ay = (dx - vx) / c.tau, (dy - vy) / c.tau
-            for k in np.nonzero(over(ax, ay, c.accel_max))[0]:
+            for k in np.nonzero(over(ax, ay, amax))[0]:
                 a = math.hypot(ax[k], ay[k])
-                ax[k], ay[k] = ax[k] * c.accel_max / a, ay[k] * c.accel_max / a
+                ax[k], ay[k] = ax[k] * amax[k] / a, ay[k] * amax[k] / a
             # motor: acceleration-limited tracking plus drag feed-forward at the desired
             # velocity; the linear drag itself acts on the real velocity
             force = rec[:, 2:4].copy()                 # other bodies keep theirs
-            force[rows, 0] = c.mass * ax + c.drag * (dx - vx)
-            force[rows, 1] = c.mass * ay + c.drag * (dy - vy)
+            force[rows, 0] = mass * ax + c.drag * (dx - vx)
+            force[rows, 1] = mass * ay + c.drag * (dy - vy)
             self._wbuf.set_float_buf(np.ascontiguousarray(force))
             batch.set_space_bodies(self.space, _FORCE, self._wbuf)
         self.space.step(dt)
         if n:
             vel = self._read(_VEL)
-            lim = c.speed_max * 1.05
-            for k in np.nonzero(over(vel[:, 0], vel[:, 1], lim))[0]:
+            for k in np.nonzero(over(vel[:, 0], vel[:, 1], vmax * 1.05))[0]:
                 vx, vy = float(vel[k, 0]), float(vel[k, 1])
                 s = math.hypot(vx, vy)
-                self.bodies[self._order[k]].velocity = (vx * c.speed_max * 1.05 / s,
-                                                        vy * c.speed_max * 1.05 / s)
+                v = float(vmax[k])
+                self.bodies[self._order[k]].velocity = (vx * v * 1.05 / s, vy * v * 1.05 / s)
 
     def step_per_body(self, dt: float) -> None:
         """The per-body reference of ``step`` (a Python loop over pymunk bodies)."""
         c = self.cfg
         for i, body in self.bodies.items():
+            b = self._body[i]
             vx, vy = body.velocity
             dx, dy = self._commands.get(i, (0.0, 0.0))
             s = math.hypot(dx, dy)
-            if s > c.speed_max:
-                dx, dy = dx * c.speed_max / s, dy * c.speed_max / s
+            if s > b.speed_max:
+                dx, dy = dx * b.speed_max / s, dy * b.speed_max / s
             ax, ay = (dx - vx) / c.tau, (dy - vy) / c.tau
             a = math.hypot(ax, ay)
-            if a > c.accel_max:
-                ax, ay = ax * c.accel_max / a, ay * c.accel_max / a
+            if a > b.accel_max:
+                ax, ay = ax * b.accel_max / a, ay * b.accel_max / a
             # motor: acceleration-limited tracking plus drag feed-forward at the desired
             # velocity; the linear drag itself acts on the real velocity
-            body.force = (c.mass * ax + c.drag * (dx - vx), c.mass * ay + c.drag * (dy - vy))
+            body.force = (b.mass * ax + c.drag * (dx - vx), b.mass * ay + c.drag * (dy - vy))
         self.space.step(dt)
-        for body in self.bodies.values():
+        for i, body in self.bodies.items():
+            v = self._body[i].speed_max
             vx, vy = body.velocity
             s = math.hypot(vx, vy)
-            if s > c.speed_max * 1.05:
-                body.velocity = (vx * c.speed_max * 1.05 / s, vy * c.speed_max * 1.05 / s)
+            if s > v * 1.05:
+                body.velocity = (vx * v * 1.05 / s, vy * v * 1.05 / s)
 
     # -- truth and sensors --------------------------------------------------------------
     def state(self) -> tuple[list[int], np.ndarray, np.ndarray]:
@@ -263,8 +312,9 @@ class Arena:
     def scan_all(self) -> tuple[list[int], np.ndarray]:
         """(ids sorted, free distances (n x rays)): ``scan`` of every agent at once."""
         ids, pos = self.positions()
-        return ids, scan_all(pos, self._ray_arr, self.cfg.scan_range, self.cfg.radius,
-                             self.geometry)
+        *_, radius, one = self._rows_body()
+        radius = one if one is not None else radius[self._sorted]   # the float path if one
+        return ids, scan_all(pos, self._ray_arr, self.cfg.scan_range, radius, self.geometry)
 
     def scan(self, i: int) -> list[float]:
         """Free distance along each world-frame ray from agent i (other agents included): one
@@ -273,8 +323,9 @@ class Arena:
         px, py = body.position
         rng = self.cfg.scan_range
         filt = self.shapes[i].filter
+        own = self.body_of(i).radius
         out = []
         for dx, dy in self._ray_dirs:
             hit = self.space.segment_query_first((px, py), (px + dx * rng, py + dy * rng), 0.0, filt)
-            out.append(rng if hit is None else max(0.0, hit.alpha * rng - self.cfg.radius))
+            out.append(rng if hit is None else max(0.0, hit.alpha * rng - own))
         return out

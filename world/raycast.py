@@ -108,13 +108,21 @@ class Geometry:
                           np.max(v, axis=0)) for v in polygons]
 
 
-def scan_all(pos: np.ndarray, dirs: np.ndarray, scan_range: float, radius: float,
+def scan_all(pos: np.ndarray, dirs: np.ndarray, scan_range: float, radius,
              geom: Geometry) -> np.ndarray:
     """Free distance (n x rays) along each world-frame ray from each agent's centre ``pos``
-    (n x 2): to the first wall, obstacle or other agent's disc (radius ``radius``), less the
-    agent's own radius, at least 0; ``scan_range`` where nothing is hit."""
+    (n x 2): to the first wall, obstacle or other agent's disc, less the agent's own radius,
+    at least 0; ``scan_range`` where nothing is hit. ``radius`` is every disc's (a float) or
+    one per agent (n): the hit disc's radius for the hit, the scanning agent's for the rest."""
     pos = np.asarray(pos, float).reshape(-1, 2)
     n, k = len(pos), len(dirs)
+    if np.ndim(radius):
+        rad = np.asarray(radius, float).reshape(-1)
+        if len(rad) != n:
+            raise ValueError(f"{len(rad)} radii for {n} agents")
+        r_max, own = (float(rad.max()) if n else 0.0), rad[:, None]
+    else:
+        rad, r_max, own = None, radius, radius
     ax, ay = pos[:, :1], pos[:, 1:]                       # (n, 1)
     bx = ax + dirs[None, :, 0] * scan_range               # (n, rays), px + dx * range
     by = ay + dirs[None, :, 1] * scan_range
@@ -135,15 +143,16 @@ def scan_all(pos: np.ndarray, dirs: np.ndarray, scan_range: float, radius: float
             t = _poly_t(ax[near], ay[near], bx[near], by[near], verts, normals)
             alpha[near] = np.minimum(alpha[near], t)
     if n > 1:
-        pairs = cKDTree(pos).query_pairs(scan_range + radius + 1e-9, output_type="ndarray")
+        pairs = cKDTree(pos).query_pairs(scan_range + r_max + 1e-9, output_type="ndarray")
         if len(pairs):
             src = np.concatenate([pairs[:, 0], pairs[:, 1]])
             dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
             cx, cy = pos[dst, :1], pos[dst, 1:]
             dax, day = ax[src] - cx, ay[src] - cy
-            t = _circle_t(dax, day, bx[src] - cx, by[src] - cy, radius + 0.0)
-            inside = np.sqrt(dax * dax + day * day) - radius <= 0.0
+            r_hit = radius if rad is None else rad[dst, None]    # the disc the ray meets
+            t = _circle_t(dax, day, bx[src] - cx, by[src] - cy, r_hit + 0.0)
+            inside = np.sqrt(dax * dax + day * day) - r_hit <= 0.0
             t = np.where(inside, 0.0, t)
             np.minimum.at(alpha, src, t)
     hit = alpha < 1.0
-    return np.where(hit, np.maximum(0.0, alpha * scan_range - radius), scan_range)
+    return np.where(hit, np.maximum(0.0, alpha * scan_range - own), scan_range)
