@@ -206,3 +206,126 @@ def test_random_walk_counts_are_the_per_pair_judges():
     assert (r["judge_agent_agent"], r["judge_agent_obstacle"], r["judge_near_misses"],
             r["judge_disagreements"], r["judge_min_separation"],
             r["judge_min_obstacle_separation"]) == PINNED
+
+
+# -- discs of several radii ---------------------------------------------------------------------
+RS, RL = 0.2, 0.35          # a small and a large disc: they touch at centres 0.55 m apart
+
+
+def test_mixed_radii_head_on_collide_once_when_centres_are_within_their_sum():
+    a = line((0, 0), (2.4, 0), 100) + [(2.4, 0)] * 20
+    b = line((5, 0), (2.6, 0), 100) + [(2.6, 0)] * 20
+    j = run(Judge(R, radii={0: RS, 1: RL}), np.stack([a, b], axis=1))
+    assert j.agent_agent == 1 and j.disagreements == 0
+    ev = j.events[0]
+    assert ev["kind"] == "agent_agent" and ev["who"] == [0, 1]
+    # first contact when the centres are 0.55 m apart: a at x = 2.225, step 92.7 of 100
+    assert abs(ev["at"][0] - (2.5 - (RS + RL) / 2)) < 0.03
+    assert abs(ev["t"] - 0.927) < 0.011
+    assert abs(j.min_separation - (0.2 - RS - RL)) < 1e-9      # end: 0.2 m apart
+
+
+@pytest.mark.parametrize("offset,hits", [(0.6, 0), (0.54, 1), (0.52, 1)])
+def test_mixed_radii_passing_pairs_collide_only_within_the_sum(offset, hits):
+    """Crossing within one step with centres ``offset`` apart at the closest: 0.6 m is a near
+    miss (gap 0.05), 0.52 m a collision that two default discs (0.5 m) would not have."""
+    p0 = np.array([[0.0, 0.0], [2.0, offset]])
+    p1 = np.array([[2.0, 0.0], [0.0, offset]])
+    j = Judge(R)
+    j.set_radius(0, RS)
+    j.set_radius(1, RL)
+    j.step([0, 1], p0, p1, t=0.01, dt=0.01)
+    assert j.agent_agent == hits and j.disagreements == 0
+    assert abs(j.min_separation - (offset - RS - RL)) < 1e-9
+    assert j.near_misses == 1 - hits
+    plain = Judge(R)
+    plain.step([0, 1], p0, p1, t=0.01, dt=0.01)
+    assert plain.agent_agent == 0
+
+
+@pytest.mark.parametrize("step", ["step", "step_per_pair"])
+def test_a_big_disc_hits_an_obstacle_a_small_one_on_the_same_path_clears(step):
+    """Both fly 0.3 m below a box, one after the other: the 0.35 m disc touches it, the
+    0.2 m disc clears it by 0.1 m."""
+    box = [[(2.0, 2.0), (3.0, 2.0), (3.0, 3.0), (2.0, 3.0)]]
+    small = np.array(line((0.0, 1.7), (6.0, 1.7), 300))
+    big = small - [2.5, 0.0]                                   # 2.5 m behind
+    j = Judge(R, obstacles=box, radii={0: RS, 1: RL})
+    tracks = np.stack([small, big], axis=1)
+    for k in range(1, len(tracks)):
+        getattr(j, step)([0, 1], tracks[k - 1], tracks[k], t=k * 0.01, dt=0.01)
+    assert j.agent_obstacle == 1 and j.disagreements == 0
+    assert [e["who"] for e in j.events] == [[1, 0]]
+    assert abs(j.events[0]["at"][1] - 1.7) < 1e-9
+    alone = run(Judge(R, obstacles=box, radii={0: RS}), small[:, None, :])
+    assert alone.agent_obstacle == 0
+    assert abs(alone.min_obstacle_separation - (0.3 - RS)) < 1e-6
+
+
+def test_radii_equal_to_the_default_change_nothing():
+    walk = list(random_walks(3, 20, 600))
+    plain = Judge(R, OBSTACLES, (8.0, 8.0))
+    same = Judge(R, OBSTACLES, (8.0, 8.0), radii={i: R for i in range(20)})
+    for k, (ids, p0, p1) in enumerate(walk):
+        plain.step(ids, p0, p1, t=(k + 1) * 0.01, dt=0.01)
+        same.step(ids, p0, p1, t=(k + 1) * 0.01, dt=0.01)
+    assert outcome(same) == outcome(plain) and same.checks == plain.checks
+
+
+def mixed_radii(n):
+    return {i: (0.15, 0.4, R)[i % 3] for i in range(n)}
+
+
+@pytest.mark.parametrize("seed,n,side", [(2, 40, 8.0), (5, 12, 25.0), (6, 3, 25.0)])
+@pytest.mark.parametrize("few", [1, jmod._FEW])
+def test_array_broad_phase_equals_visiting_every_pair_with_mixed_radii(seed, n, side, few,
+                                                                       monkeypatch):
+    """As the single-radius test, with discs of 0.15, 0.4 and 0.25 m: every result equal,
+    the minimum separation too (the least gap need not be between the nearest centres)."""
+    monkeypatch.setattr(jmod, "_FEW", few)
+    arena = (side, side)
+    out = {}
+    for step in ("step", "step_per_pair"):
+        j = Judge(R, OBSTACLES, arena, radii=mixed_radii(n))
+        for k, (ids, p0, p1) in enumerate(random_walks(seed, n, 1000, arena=arena)):
+            getattr(j, step)(ids, p0, p1, t=(k + 1) * 0.01, dt=0.01)
+        out[step] = outcome(j)
+    assert out["step"] == out["step_per_pair"]
+    assert out["step"]["judge_disagreements"] == 0
+    if side == 8.0:
+        assert out["step"]["judge_agent_agent"] > 0 and out["step"]["judge_agent_obstacle"] > 0
+
+
+def test_least_gap_of_mixed_radii_is_not_the_nearest_centres():
+    """Two small discs 1.0 m apart (gap 0.7) and two big ones 1.3 m apart (gap 0.5): the
+    minimum separation is the big pair's, at an instant and over a step."""
+    pos = np.array([[0.0, 0.0], [1.0, 0.0], [10.0, 0.0], [11.3, 0.0]])
+    radii = {0: 0.15, 1: 0.15, 2: 0.4, 3: 0.4}
+    for step in ("step", "step_per_pair"):
+        j = Judge(R, radii=radii)
+        getattr(j, step)([0, 1, 2, 3], pos, pos, t=0.01, dt=0.01)
+        assert abs(j.min_separation - 0.5) < 1e-9
+    j = Judge(R, radii=radii)
+    j.instant(pos, [0, 1, 2, 3])
+    assert abs(j.min_separation - 0.5) < 1e-9
+    j = Judge(R)
+    j.instant(pos)
+    assert abs(j.min_separation - 0.5) < 1e-9                # four default discs: 1.0 - 0.5
+    # every body's nearest centre is at a gap of 0.3; the two big ones are 0.2 apart
+    pos = np.array([[-0.75, 0.0], [0.0, 0.0], [1.0, 0.0], [1.75, 0.0]])
+    radii = {0: 0.05, 1: 0.4, 2: 0.4, 3: 0.05}
+    for step in ("step", "step_per_pair", "instant"):
+        j = Judge(R, radii=radii)
+        if step == "instant":
+            j.instant(pos, [0, 1, 2, 3])
+        else:
+            getattr(j, step)([0, 1, 2, 3], pos, pos, t=0.01, dt=0.01)
+        assert abs(j.min_separation - 0.2) < 1e-9
+
+
+def test_watch_passes_radii_to_its_judge():
+    from world.config import PhysicsConfig, Scenario
+    sc, phys = Scenario.load("flock"), PhysicsConfig()
+    w = jmod.Watch(sc, phys, radii={3: 0.4})
+    assert w.judge.radius_of(3) == 0.4 and w.judge.radius_of(0) == phys.radius
+    assert jmod.Watch(sc, phys).judge.radii == {}

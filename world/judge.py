@@ -155,11 +155,19 @@ def closest_approach(p0a, p1a, p0b, p1b) -> float:
 
 
 class Judge:
-    """Continuous collision judge over discs of one radius and static convex obstacles."""
+    """Continuous collision judge over discs and static convex obstacles. Every disc has
+    ``radius`` unless ``radii`` (agent id -> radius) or ``set_radius`` gives it its own."""
 
     def __init__(self, radius: float, obstacles=(), arena: tuple[float, float] | None = None,
-                 wall: float = 0.05, release: float = 0.02):
+                 wall: float = 0.05, release: float = 0.02,
+                 radii: dict[int, float] | None = None):
         self.r = float(radius)
+        self.radii: dict[int, float] = {}   # agents whose disc is not ``radius``
+        self._rad_ids: list | None = None   # the ids of the last step and their radii
+        self._rad_arr = np.zeros(0)
+        self._rad: np.ndarray | None = None  # radii of the step being judged (None: all r)
+        for i, r in (radii or {}).items():
+            self.set_radius(i, r)
         self.release = release
         self.sphere = fcl.Sphere(self.r)
         self.polys: list[list[tuple[float, float]]] = [[tuple(map(float, p)) for p in o]
@@ -180,6 +188,9 @@ class Judge:
             self.obst_hi = np.array([np.max(p, axis=0) for p in self.polys_arr])
         self._a = fcl.CollisionObject(self.sphere, fcl.Transform())
         self._b = fcl.CollisionObject(self.sphere, fcl.Transform())
+        # two reusable fcl discs per distinct radius (a pair may be of one radius)
+        self._discs: dict[float, tuple[fcl.CollisionObject, fcl.CollisionObject]] = {
+            self.r: (self._a, self._b)}
         self.in_contact: set = set()        # pairs (i, j) i<j, or (i, "o", k)
         self.agent_agent = 0
         self.agent_obstacle = 0
@@ -193,50 +204,107 @@ class Judge:
         self.checks = 0                     # fcl continuous checks run (work done)
         self.disagreements = 0              # fcl said otherwise than closest approach
 
+    # -- radii
+    def set_radius(self, i: int, r: float) -> None:
+        """Agent i's disc radius from now on (a heterogeneous team)."""
+        r = float(r)
+        if r == self.r:
+            self.radii.pop(i, None)
+        else:
+            self.radii[i] = r
+        self._rad_ids = None
+
+    def radius_of(self, i: int) -> float:
+        return self.radii.get(i, self.r)
+
+    def _radii_of(self, ids) -> np.ndarray | None:
+        """Radius of each body of a step (aligned with ``ids``); None when all are ``r`` (the
+        single-radius path). Cached while the ids stay the same."""
+        if not self.radii:
+            return None
+        ids = ids if isinstance(ids, list) else np.asarray(ids).tolist()
+        if ids != self._rad_ids:
+            self._rad_ids = list(ids)
+            self._rad_arr = np.array([self.radii.get(i, self.r) for i in ids], dtype=float)
+        return self._rad_arr
+
+    def _ra(self, a: int) -> float:
+        """Radius of body index a of the step being judged."""
+        return self.r if self._rad is None else float(self._rad[a])
+
+    def _disc(self, r: float, slot: int) -> fcl.CollisionObject:
+        """A reusable fcl sphere of radius r (slot 0 or 1: the two bodies of a pair)."""
+        objs = self._discs.get(r)
+        if objs is None:
+            sphere = fcl.Sphere(r)
+            objs = self._discs[r] = (fcl.CollisionObject(sphere, fcl.Transform()),
+                                     fcl.CollisionObject(sphere, fcl.Transform()))
+        return objs[slot]
+
+    def _nearest_gap(self, tree, p0, rad) -> float:
+        """The least gap between disc edges at the instant ``p0`` (over all pairs). With one
+        radius that is the nearest centres'; with several, the nearest centres give an upper
+        bound u, and every pair with a gap below u is within u + 2 max radius."""
+        nn, jj = tree.query(p0, k=2)
+        if rad is None:
+            return float(nn[:, 1].min()) - 2 * self.r
+        u = float((nn[:, 1] - (rad + rad[jj[:, 1]])).min())
+        pairs = tree.query_pairs(u + 2 * float(rad.max()) + 1e-9, output_type="ndarray")
+        if len(pairs):
+            a, b = pairs[:, 0], pairs[:, 1]
+            r0 = p0[b] - p0[a]
+            d0 = np.sqrt(r0[:, 0] * r0[:, 0] + r0[:, 1] * r0[:, 1])
+            u = min(u, float((d0 - (rad[a] + rad[b])).min()))
+        return u
+
     # -- fcl
-    def _ccd_pair(self, a0, a1, b0, b1) -> float | None:
-        self._a.setTranslation(np.array([a0[0], a0[1], 0.0]))
-        self._b.setTranslation(np.array([b0[0], b0[1], 0.0]))
+    def _ccd_pair(self, a0, a1, b0, b1, ra: float, rb: float) -> float | None:
+        oa, ob = self._disc(ra, 0), self._disc(rb, 1)
+        oa.setTranslation(np.array([a0[0], a0[1], 0.0]))
+        ob.setTranslation(np.array([b0[0], b0[1], 0.0]))
         res = fcl.ContinuousCollisionResult()
         self.checks += 1
-        fcl.continuousCollide(self._a, fcl.Transform(np.array([a1[0], a1[1], 0.0])), self._b,
+        fcl.continuousCollide(oa, fcl.Transform(np.array([a1[0], a1[1], 0.0])), ob,
                               fcl.Transform(np.array([b1[0], b1[1], 0.0])), _CCD, res)
         return res.time_of_contact if res.is_collide else None
 
-    def _ccd_obst(self, a0, a1, k) -> float | None:
+    def _ccd_obst(self, a0, a1, k, r: float) -> float | None:
         """Time of first contact in [0, 1] of the disc moving a0 -> a1 with obstacle k.
 
         fcl's conservative advancement never reports sphere-vs-convex contact (measured with
         python-fcl 0.7: 0 hits even for a disc that ends inside a wall), so this uses the
         exact swept volume instead: a translating sphere sweeps a capsule. Contact = the
         capsule of the whole step touches the prism; the first-contact time is found by
-        bisection on the swept prefix (monotone: a longer prefix only adds volume)."""
+        bisection on the swept prefix (monotone: a longer prefix only adds volume). The disc
+        has radius r."""
         ob = self.obj_obst[k]
-        if not self._sweep_hits(a0, a1, 1.0, ob):
+        if not self._sweep_hits(a0, a1, 1.0, ob, r):
             return None
-        if self._sweep_hits(a0, a1, 0.0, ob):
+        if self._sweep_hits(a0, a1, 0.0, ob, r):
             return 0.0
         lo, hi = 0.0, 1.0
         for _ in range(12):
             mid = 0.5 * (lo + hi)
-            if self._sweep_hits(a0, a1, mid, ob):
+            if self._sweep_hits(a0, a1, mid, ob, r):
                 hi = mid
             else:
                 lo = mid
         return hi
 
-    def _sweep_hits(self, a0, a1, f: float, ob) -> bool:
-        """Does the disc swept from a0 over the fraction f of the step touch ``ob``?"""
+    def _sweep_hits(self, a0, a1, f: float, ob, r: float) -> bool:
+        """Does the disc of radius r swept from a0 over the fraction f of the step touch
+        ``ob``?"""
         dx, dy = (a1[0] - a0[0]) * f, (a1[1] - a0[1]) * f
         L = math.hypot(dx, dy)
         self.checks += 1
         req, res = fcl.CollisionRequest(), fcl.CollisionResult()
         if L < 1e-9:
-            self._a.setTranslation(np.array([a0[0], a0[1], 0.0]))
-            return fcl.collide(self._a, ob, req, res) > 0
+            disc = self._disc(r, 0)
+            disc.setTranslation(np.array([a0[0], a0[1], 0.0]))
+            return fcl.collide(disc, ob, req, res) > 0
         ux, uy = dx / L, dy / L
         rot = np.array([[0.0, uy, ux], [0.0, -ux, uy], [1.0, 0.0, 0.0]])  # z axis -> (ux, uy)
-        cap = fcl.CollisionObject(fcl.Capsule(self.r, L),
+        cap = fcl.CollisionObject(fcl.Capsule(r, L),
                                   fcl.Transform(rot, np.array([a0[0] + dx / 2,
                                                                a0[1] + dy / 2, 0.0])))
         return fcl.collide(cap, ob, req, res) > 0
@@ -260,14 +328,16 @@ class Judge:
         A step with fewer than ``_FEW`` candidates visits each one: cheaper, the same result."""
         self._step(ids, p0, p1, t, dt, per_pair=False)
 
-    def instant(self, pos: np.ndarray) -> None:
+    def instant(self, pos: np.ndarray, ids=None) -> None:
         """The minimum separation at one instant whose bodies do not all go on to the next
         step (some left the arena): their last poses are compared here, since no step from
-        them will be."""
+        them will be. ``ids`` (aligned with ``pos``) name the bodies for their radii; None
+        takes every disc as of ``radius``."""
         pos = np.asarray(pos, dtype=float).reshape(-1, 2)
         if len(pos) > 1:
-            nn, _ = cKDTree(pos).query(pos, k=2)
-            self.min_separation = min(self.min_separation, float(nn[:, 1].min()) - 2 * self.r)
+            rad = None if ids is None else self._radii_of(ids)
+            self.min_separation = min(self.min_separation,
+                                      self._nearest_gap(cKDTree(pos), pos, rad))
 
     def step_per_pair(self, ids: list[int], p0: np.ndarray, p1: np.ndarray, t: float = 0.0,
                       dt: float = 0.0) -> None:
@@ -285,33 +355,34 @@ class Judge:
         p1 = np.asarray(p1, dtype=float).reshape(-1, 2)
         disp = np.hypot(*(p1 - p0).T)
         dmax = float(disp.max()) if n else 0.0
+        rad = self._rad = self._radii_of(ids)
+        rmax = self.r if rad is None else float(rad.max())
         still: set = set()
         if n > 1:
             tree = cKDTree(p0)
-            reach = 2 * self.r + 2 * dmax + max(NEAR_MISS, self.release) + 1e-6
+            reach = 2 * rmax + 2 * dmax + max(NEAR_MISS, self.release) + 1e-6
             pairs = tree.query_pairs(reach)      # a set: its order is the visiting order
             if per_pair:
-                # nearest other body at the step's start (same-instant poses: the tree holds
-                # p0; the step's end is the next step's start), for the minimum separation
-                nn, _ = tree.query(p0, k=2)
+                # least gap between bodies at the step's start (same-instant poses: the tree
+                # holds p0; the step's end is the next step's start), for the minimum
+                # separation
                 self.min_separation = min(self.min_separation,
-                                          float(nn[:, 1].min()) - 2 * self.r)
+                                          self._nearest_gap(tree, p0, rad))
                 for a, b in pairs:
                     self._agent_pair(a, b, ids, p0, p1, t, dt, still)
             elif pairs:
-                self._agent_pairs(pairs, ids, p0, p1, t, dt, still)
-            elif self.min_separation > reach - 2 * self.r:
+                self._agent_pairs(pairs, ids, p0, p1, t, dt, still, tree, reach - 2 * rmax)
+            elif self.min_separation > reach - 2 * rmax:
                 # no pair within reach: the nearest is farther, and only matters while no
                 # pair has come closer than that yet
-                nn, _ = tree.query(p0, k=2)
                 self.min_separation = min(self.min_separation,
-                                          float(nn[:, 1].min()) - 2 * self.r)
+                                          self._nearest_gap(tree, p0, rad))
         if self.polys:
             # distance from each end pose to each obstacle's box (<= distance to the polygon)
             d_lo = self.obst_lo[None, :, :] - p1[:, None, :]
             d_hi = p1[:, None, :] - self.obst_hi[None, :, :]
             box = np.hypot(*np.maximum(np.maximum(d_lo, d_hi), 0.0).transpose(2, 0, 1))
-            near = box - self.r <= (disp + NEAR_MISS)[:, None]
+            near = box - (self.r if rad is None else rad[:, None]) <= (disp + NEAR_MISS)[:, None]
             ai, ki = np.nonzero(near)
             if per_pair or len(ai) < _FEW:
                 for a, k in zip(ai.tolist(), ki.tolist()):
@@ -320,17 +391,27 @@ class Judge:
                 self._obstacle_pairs(ai, ki, ids, p0, p1, disp, t, dt, still)
         self.in_contact = still
 
-    def _agent_pairs(self, pairs, ids, p0, p1, t, dt, still) -> None:
+    def _agent_pairs(self, pairs, ids, p0, p1, t, dt, still, tree, beyond) -> None:
         """Vectorized broad phase over the candidate pairs (in the set's order); few of them
-        are visited one by one."""
+        are visited one by one. Pairs out of reach have gaps above ``beyond``."""
         ab = np.fromiter(itertools.chain.from_iterable(pairs), dtype=np.intp,
                          count=2 * len(pairs)).reshape(-1, 2)
         a, b = ab[:, 0], ab[:, 1]
+        rad = self._rad
+        rsum = 2 * self.r if rad is None else rad[a] + rad[b]
         r0 = p0[b] - p0[a]
-        # the nearest pair at the step's start is a candidate (it is within reach if any
-        # pair is): the same value the KD-tree's nearest-neighbour query gives
         d0 = np.sqrt(r0[:, 0] * r0[:, 0] + r0[:, 1] * r0[:, 1])
-        self.min_separation = min(self.min_separation, float(d0.min()) - 2 * self.r)
+        if rad is None:
+            # the nearest pair at the step's start is a candidate (it is within reach if any
+            # pair is): the same value the KD-tree's nearest-neighbour query gives
+            self.min_separation = min(self.min_separation, float(d0.min()) - 2 * self.r)
+        else:
+            # with several radii the least gap may be a pair of big discs out of reach; it
+            # matters only if no candidate and no earlier gap is below ``beyond``
+            g0 = float((d0 - rsum).min())
+            if g0 > beyond - 1e-6 and self.min_separation > beyond - 1e-6:
+                g0 = min(g0, self._nearest_gap(tree, p0, rad))
+            self.min_separation = min(self.min_separation, g0)
         if len(ab) < _FEW:
             for x, y in ab.tolist():
                 self._agent_pair(x, y, ids, p0, p1, t, dt, still)
@@ -340,7 +421,7 @@ class Judge:
         with np.errstate(invalid="ignore", divide="ignore"):
             s = np.where(vv < 1e-18, 0.0,
                          np.clip(-np.einsum("ij,ij->i", r0, v) / vv, 0.0, 1.0))
-        gap = np.hypot(*(r0 + s[:, None] * v).T) - 2 * self.r
+        gap = np.hypot(*(r0 + s[:, None] * v).T) - rsum
         visit = gap < NEAR_MISS + _EPS
         if self.in_contact or self._near:
             idv = np.asarray(ids)
@@ -355,16 +436,18 @@ class Judge:
             if visit[k]:
                 self._agent_pair(int(a[k]), int(b[k]), ids, p0, p1, t, dt, still)
             else:
-                g = closest_approach(p0[a[k]], p1[a[k]], p0[b[k]], p1[b[k]]) - 2 * self.r
+                g = closest_approach(p0[a[k]], p1[a[k]], p0[b[k]], p1[b[k]]) \
+                    - (self._ra(int(a[k])) + self._ra(int(b[k])))
                 self.min_separation = min(self.min_separation, g)
 
     def _agent_pair(self, a, b, ids, p0, p1, t, dt, still) -> None:
         """Exact bookkeeping and fcl for one candidate pair of bodies (indices a, b)."""
         i, j = ids[a], ids[b]
         key = (i, j) if i < j else (j, i)
+        ra, rb = self._ra(a), self._ra(b)
         dmin = closest_approach(p0[a], p1[a], p0[b], p1[b])
-        gap = dmin - 2 * self.r
-        end_gap = math.dist(p1[a], p1[b]) - 2 * self.r
+        gap = dmin - (ra + rb)
+        end_gap = math.dist(p1[a], p1[b]) - (ra + rb)
         if gap < self.min_separation:
             self.min_separation = gap
         if 0.0 < gap < NEAR_MISS and key not in self._near:
@@ -376,7 +459,7 @@ class Judge:
             if not end_gap > self.release:  # else separated: may collide again later
                 still.add(key)
             return
-        toc = self._ccd_pair(p0[a], p1[a], p0[b], p1[b])
+        toc = self._ccd_pair(p0[a], p1[a], p0[b], p1[b], ra, rb)
         if (toc is not None and gap > 1e-3) or (toc is None and gap < -1e-3):
             self.disagreements += 1         # fcl vs the analytic closest approach
         if toc is not None:
@@ -392,8 +475,9 @@ class Judge:
         for k in np.unique(ki).tolist():
             m = ki == k
             poly = self.polys_arr[k]
-            gap[m] = poly_dist(poly, p1[ai[m]]) - self.r
-            swept[m] = seg_poly_dist(poly, p0[ai[m]], p1[ai[m]]) - self.r
+            r = self.r if self._rad is None else self._rad[ai[m]]
+            gap[m] = poly_dist(poly, p1[ai[m]]) - r
+            swept[m] = seg_poly_dist(poly, p0[ai[m]], p1[ai[m]]) - r
         reach = gap <= disp[ai] + NEAR_MISS + _EPS      # else the pair is skipped outright
         visit = reach & (swept < NEAR_MISS + _EPS)
         if self.in_contact:
@@ -408,8 +492,9 @@ class Judge:
             a, k = int(ai[m]), int(ki[m])
             if visit[m]:
                 self._obstacle_pair(a, k, ids, p0, p1, disp, t, dt, still)
-            elif _poly_dist(self.polys[k], p1[a][0], p1[a][1]) - self.r <= disp[a] + NEAR_MISS:
-                sw = _seg_poly_dist(self.polys[k], p0[a], p1[a]) - self.r
+            elif _poly_dist(self.polys[k], p1[a][0], p1[a][1]) - self._ra(a) \
+                    <= disp[a] + NEAR_MISS:
+                sw = _seg_poly_dist(self.polys[k], p0[a], p1[a]) - self._ra(a)
                 self.min_obstacle_separation = min(self.min_obstacle_separation, sw)
 
     def _obstacle_pair(self, a, k, ids, p0, p1, disp, t, dt, still) -> None:
@@ -417,16 +502,17 @@ class Judge:
         i = ids[a]
         key = (i, "o", k)
         poly = self.polys[k]
-        gap = _poly_dist(poly, p1[a][0], p1[a][1]) - self.r
+        r = self._ra(a)
+        gap = _poly_dist(poly, p1[a][0], p1[a][1]) - r
         if gap > disp[a] + NEAR_MISS:
             return          # it cannot have come within reach during the step
-        swept = _seg_poly_dist(poly, p0[a], p1[a]) - self.r
+        swept = _seg_poly_dist(poly, p0[a], p1[a]) - r
         self.min_obstacle_separation = min(self.min_obstacle_separation, swept)
         if key in self.in_contact:
             if not gap > self.release:
                 still.add(key)
             return
-        toc = self._ccd_obst(p0[a], p1[a], k)
+        toc = self._ccd_obst(p0[a], p1[a], k, r)
         if (toc is not None and swept > 1e-3) or (toc is None and swept < -1e-3):
             self.disagreements += 1     # fcl vs the analytic swept distance
         if toc is not None:
@@ -459,9 +545,9 @@ class Watch(Plugin):
 
     name = "judge"
 
-    def __init__(self, sc, phys):
+    def __init__(self, sc, phys, radii: dict[int, float] | None = None):
         self.sc, self.phys = sc, phys
-        self.judge = Judge(phys.radius, sc.obstacles, tuple(sc.arena))
+        self.judge = Judge(phys.radius, sc.obstacles, tuple(sc.arena), radii=radii)
         self.prev = None                       # (ids, positions) after the last step
         self.arrivals = None
         self.stop_on_complete = parse(JudgeParams, sc.params).stop_on_complete
@@ -526,7 +612,7 @@ class Watch(Plugin):
             both, k1, k0 = np.intersect1d(step.ids, self.prev[0], assume_unique=True,
                                           return_indices=True)
             if len(both) < len(self.prev[0]):       # some left: their last instant counts
-                self.judge.instant(self.prev[1])
+                self.judge.instant(self.prev[1], np.asarray(self.prev[0]).tolist())
             self.judge.step(both.tolist(), self.prev[1][k0], step.pos[k1], step.sim_t, step.dt)
         self.prev = (step.ids, step.pos)
 
@@ -549,6 +635,9 @@ class Watch(Plugin):
         arr = self.arrivals.summary(end.spawn, sc.speed)
         area = sc.arena[0] * sc.arena[1]
         n = self.ctx.info.n
+        # discs' area: one radius, or each agent's own where the judge was given radii
+        covered = (n * math.pi * phys.radius ** 2 if not j.radii else
+                   sum(math.pi * j.radius_of(i) ** 2 for i in range(n)))
         return {"collisions": collisions, "avoidance": {
             "mode": sc.mode,
             "completed": arr["completed"],
@@ -562,7 +651,7 @@ class Watch(Plugin):
             "arrived": arr["arrived"],
             "mean_arrival_s": arr["mean_arrival_s"],
             "density_per_m2": round(n / area, 5),
-            "area_fraction": round(n * math.pi * phys.radius ** 2 / area, 5),
+            "area_fraction": round(covered / area, 5),
             "straight_line_bound_s": arr["straight_line_bound_s"],
             "decision_ms": self.decision_summary(),
             "events": j.events[:200],
