@@ -329,3 +329,23 @@ def test_watch_passes_radii_to_its_judge():
     w = jmod.Watch(sc, phys, radii={3: 0.4})
     assert w.judge.radius_of(3) == 0.4 and w.judge.radius_of(0) == phys.radius
     assert jmod.Watch(sc, phys).judge.radii == {}
+
+
+def test_watch_area_fraction_sums_each_disc():
+    """The summary's area fraction: n discs of the default radius, or each agent's own."""
+    from types import SimpleNamespace as NS
+
+    from world.config import PhysicsConfig, Scenario
+    sc, phys = Scenario.load("flock"), PhysicsConfig()
+    area = sc.arena[0] * sc.arena[1]
+    spawn = [(5.0, 5.0), (10.0, 10.0), (15.0, 15.0)]
+    got = []
+    for radii in (None, {0: 0.4, 1: 0.15}):
+        w = jmod.Watch(sc, phys, radii=radii)
+        w.start(NS(info=NS(goals=[(1.0, 1.0)] * 3, n=3, spawn=spawn),
+                   request_stop=lambda why: None))
+        end = NS(pymunk_collisions={"agent_agent": 0, "agent_obstacle": 0}, statuses={},
+                 spawn=spawn)
+        got.append(w.summary(end)["avoidance"]["area_fraction"])
+    assert got == [round(3 * math.pi * phys.radius ** 2 / area, 5),
+                   round(math.pi * (0.4 ** 2 + 0.15 ** 2 + phys.radius ** 2) / area, 5)]

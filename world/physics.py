@@ -1,8 +1,10 @@
 """The arena in pymunk: walls, static obstacles, agents as discs with mass and linear drag.
 
 Agents command a desired velocity; the world's motor model turns it into a force with an
-acceleration limit and a speed limit (agents cannot teleport or turn on a dime). Collisions
-are counted from pymunk contact begins, per pair of shapes.
+acceleration limit and a speed limit (agents cannot teleport or turn on a dime). Each agent
+has its own ``Body`` (radius, mass, limits: a team may mix small fast scouts and big slow
+lifters); the PhysicsConfig's is the default. Collisions are counted from pymunk contact
+begins, per pair of shapes.
 
 Per-body work is done on arrays: bodies are read and written with ``pymunk.batch`` and the
 motor model is evaluated in numpy, with the same floating-point operations as the per-body
