@@ -64,6 +64,53 @@ class CbbaParams:
     settle_on_bundle: bool = False    # step's "changed" = own bundle or path only (see step)
 
 
+def class_from_wire(d) -> AgentClass | None:
+    """An agent's class as its Mission carries it (world/classes.py ``ResolvedClass.wire``):
+    name, cruise ``speed`` (the speed it bids with), ``capabilities`` (None: every one) and
+    ``payload`` (-1: any weight). None where it is malformed (a forged mission)."""
+    if not isinstance(d, dict):
+        return None
+    name, speed = d.get("name"), d.get("speed")
+    caps, payload = d.get("capabilities"), d.get("payload", -1.0)
+    if not (isinstance(name, str) and len(name) <= MAX_CAP_LEN
+            and isinstance(speed, (int, float)) and not isinstance(speed, bool)
+            and math.isfinite(speed) and speed > 0
+            and isinstance(payload, (int, float)) and not isinstance(payload, bool)
+            and math.isfinite(payload)):
+        return None
+    if caps is not None and not (isinstance(caps, list) and all(
+            isinstance(c, str) and len(c) <= MAX_CAP_LEN for c in caps)):
+        return None
+    top = d.get("max_speed", speed)
+    if not (isinstance(top, (int, float)) and not isinstance(top, bool) and math.isfinite(top)
+            and top >= speed):
+        top = speed
+    return AgentClass(name=name, speed=float(top) if d.get("top") else float(speed),
+                      capabilities=None if caps is None else frozenset(caps),
+                      payload=math.inf if payload < 0 else float(payload))
+
+
+def roster_from_wire(d, top_speed: bool = True) -> dict[int, AgentClass]:
+    """The team roster of a Mission (``{"table": [class...], "of": [class index per id]}``)
+    as id -> AgentClass; with ``top_speed`` each class's speed is its motor's top speed (what
+    a plausibility bound needs). Empty where it is malformed."""
+    if not isinstance(d, dict) or not isinstance(d.get("table"), list) \
+            or not isinstance(d.get("of"), list):
+        return {}
+    table = []
+    for c in d["table"]:
+        ac = class_from_wire({**c, "top": top_speed} if isinstance(c, dict) else None)
+        if ac is None:
+            return {}
+        table.append(ac)
+    out = {}
+    for i, k in enumerate(d["of"]):
+        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(table):
+            return {}
+        out[i] = table[k]
+    return out
+
+
 def params_for(cls: AgentClass, **kw) -> CbbaParams:
     """CBBA parameters of an agent of class ``cls`` (its speed, capabilities, payload)."""
     return CbbaParams(speed=cls.speed, capabilities=cls.capabilities, payload=cls.payload, **kw)

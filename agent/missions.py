@@ -90,16 +90,23 @@ class Allocate(Behaviour):
         gp = GuardParams(progress=p.guard_progress, damping=p.guard_damping,
                          plausible=p.guard_plausible, settle_s=p.settle_s,
                          bound_s=p.guard_bound_s, lease_s=p.guard_lease_s)
+        # a team of classes: bid only on what the own class can do, with its own speed
+        mine = cbba.class_from_wire(v.mission.params.get("class"))
         self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
             capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
+            capabilities=mine.capabilities if mine else None,
+            payload=mine.payload if mine else math.inf,
             settle_on_bundle=gp.on or p.settle_on_bundle))
         if gp.on:
             t = v.sensed.get("mission_t") if isinstance(v.sensed, dict) else None
             t0 = v.now - t if isinstance(t, (int, float)) and math.isfinite(t) else v.now
-            # no class roster yet: every agent flies at most the mission's top speed
-            top = cbba.AgentClass(speed=max(p.speed, v.mission.vmax))
+            # the roster bounds each neighbour by its class's top speed; without one every
+            # agent flies at most the mission's top speed
+            roster = cbba.roster_from_wire(v.mission.params.get("classes"))
+            top = cbba.AgentClass(speed=max([p.speed, v.mission.vmax]
+                                            + [c.speed for c in roster.values()]))
             self.guard = ClaimGuard(self.id, dataclasses.replace(gp, t_start=t0),
-                                    self.st.params, default_class=top)
+                                    self.st.params, classes=roster, default_class=top)
 
     def guard_from(self, t: float) -> None:
         """Claims must be earned by motion from wall time ``t`` on (the service phase)."""

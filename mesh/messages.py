@@ -15,6 +15,16 @@ POINT = _l(F, maxlen=2, minlen=2)
 POLYGON = _l(POINT, maxlen=64, minlen=3)
 COUNT = _i(0, 2**53)
 
+_TASK4 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6))
+_TASK6 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), _s(32), _f(0.0, 1e6))
+
+
+def SENSED_TASK(name, v):
+    """A sensed task: ``[id, x m, y m, service s]``, or with what it needs, ``[id, x, y,
+    service, capability, weight]`` (a team of classes)."""
+    return _TASK6(name, v) if isinstance(v, (list, tuple)) and len(v) == 6 else _TASK4(name, v)
+
+
 # -- typed ext sub-schemas: what mechanisms put into Heartbeat.ext, Obs.ext, Status.ext
 HEARTBEAT_EXT = _keys({
     "cbba": _ext,                       # CBBA bids, winners, timestamps (agent/cbba.py checks)
@@ -27,7 +37,7 @@ HEARTBEAT_EXT = _keys({
     }),
 })
 OBS_EXT = _keys({
-    "tasks": _l(_tup(_i(0, 2**31), F, F, _f(0.0, 1e6))),   # sensed [id, x m, y m, service s]
+    "tasks": _l(SENSED_TASK),          # sensed [id, x m, y m, service s(, capability, weight)]
     "mission_t": TIME,                  # s, the mission clock
     "central": _l(F, maxlen=4, minlen=4),   # the centralized plan's reference x, y, vx, vy
 })
@@ -293,13 +303,15 @@ class Summary:
 
 @message("arena", t=TIME, size=POINT, obstacles=_l(POLYGON, maxlen=256), radio_range=_f(0.0, 1e6),
          radius=_f(0.0, 100.0), config=_ext, starts=_l(POINT), goals=_l(_opt(POINT)),
-         tasks=_l(_l(F, maxlen=3, minlen=3)))
+         tasks=_l(_l(F, maxlen=3, minlen=3)), task_kinds=_l(_tup(_s(32), _f(0.0, 1e6))))
 class ArenaInfo:
     """The arena (walled rectangle ``size``, convex obstacle polygons), the run's resolved
     config and its layout (``starts[i]``, ``goals[i]`` (None: no goal) of agent i, the tasks
     placed as ``[x, y, service s]``), published by the world about once per second on
     ``world/arena`` for recorders and viewers (agents never read it: swarm agents must sense
-    obstacles and tasks). The layout is what a recording is re-scored against."""
+    obstacles and tasks). The layout is what a recording is re-scored against.
+    ``task_kinds[j]``: ``[capability, weight]`` of task j, where some task needs one (a team
+    of classes; empty otherwise)."""
     t: float
     size: list
     obstacles: list
@@ -309,6 +321,7 @@ class ArenaInfo:
     starts: list = field(default_factory=list)
     goals: list = field(default_factory=list)
     tasks: list = field(default_factory=list)
+    task_kinds: list = field(default_factory=list)
 
 
 @message("recstats", seq=SEQ, t=TIME, path=_s(4096), messages=_i(0, 2**62), bytes=_i(0, 2**62),

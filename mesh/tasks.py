@@ -24,11 +24,14 @@ from scipy.spatial import cKDTree
 
 
 def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, arena,
-                clearance: float = 0.4, anywhere: bool = False) -> list[tuple[float, float, float]]:
+                clearance: float = 0.4, anywhere: bool = False, taken=(), kind=()
+                ) -> list[tuple]:
     """n tasks, each within ``near`` of a random agent's start (so some agent can sense it)
     or, with ``anywhere``, uniformly over the arena (found while exploring); on free ground,
-    at least 1 m from each other and 0.6 m from every start."""
-    out: list[tuple[float, float, float]] = []
+    at least 1 m from each other (and from the tasks ``taken``) and 0.6 m from every start.
+    A task is ``(x, y, service)``, or ``(x, y, service, cap, weight)`` with ``kind = (cap,
+    weight)``: the capability an agent needs for it and the payload it takes."""
+    out: list[tuple] = []
     w, h = arena
     for _ in range(100000):
         if len(out) == n_tasks:
@@ -43,39 +46,92 @@ def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, 
             continue
         if not free_at(x, y, clearance):
             continue
-        if any(math.dist((x, y), t[:2]) < 1.0 for t in out):
+        if any(math.dist((x, y), t[:2]) < 1.0 for t in (*taken, *out)):
             continue
         if any(math.dist((x, y), s) < 0.6 for s in spawn):
             continue
-        out.append((float(x), float(y), float(service)))
+        out.append((float(x), float(y), float(service), *kind))
     if len(out) < n_tasks:
         raise SystemExit(f"cannot place {n_tasks} tasks")
     return out
 
 
-class TaskBoard:
-    """The tasks and their truth state. ``sensed`` is O(log m + k) per agent (KD-tree)."""
+def task_kind(task) -> tuple[str, float]:
+    """(capability needed, weight) of a placed task ("", 0.0 for a plain one)."""
+    return (str(task[3]), float(task[4])) if len(task) >= 5 else ("", 0.0)
 
-    def __init__(self, tasks: list[tuple[float, float, float]], sense_r: float, tol: float):
+
+def can_service(caps, payload: float, task) -> bool:
+    """May an agent with ``caps`` (None: every capability) and ``payload`` service ``task``?
+    The same rule as CBBA's ``can_do``, judged here on the placed tasks."""
+    cap, weight = task_kind(task)
+    if weight > payload:
+        return False
+    return not cap or caps is None or cap in caps
+
+
+def with_kinds(tasks, kinds) -> list[tuple]:
+    """Placed tasks ``(x, y, service)`` joined with their ``[capability, weight]`` (the two
+    lists of a recording's world/arena) into the board's own shape."""
+    if not kinds or len(kinds) != len(tasks):
+        return [tuple(t[:3]) for t in tasks]
+    return [(*t[:3], str(k[0]), float(k[1])) if k[0] or k[1] else tuple(t[:3])
+            for t, k in zip(tasks, kinds)]
+
+
+def able_from(classes) -> "callable | None":
+    """``able(agent, task)`` from the world's class table as its summary and ArenaInfo
+    config carry it (``{name: {"agents": [...], "capabilities": [...] | None, "payload":
+    w | None}}``); None without classes or where the table is malformed."""
+    if not isinstance(classes, dict) or not classes:
+        return None
+    kit: dict[int, tuple] = {}
+    try:
+        for c in classes.values():
+            caps = c.get("capabilities")
+            caps = None if caps is None else frozenset(str(x) for x in caps)
+            payload = math.inf if c.get("payload") is None else float(c["payload"])
+            for a in c["agents"]:
+                kit[int(a)] = (caps, payload)
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return None
+    return lambda a, t: can_service(*kit.get(a, (None, math.inf)), t)
+
+
+class TaskBoard:
+    """The tasks and their truth state. ``sensed`` is O(log m + k) per agent (KD-tree).
+
+    In a team of classes ``able(agent, task) -> bool`` says who may service what: an agent
+    that dwells its service time on a task it may not do does not service it, and counts one
+    capability violation (the issue's rule: a failure, never a success)."""
+
+    def __init__(self, tasks: list[tuple], sense_r: float, tol: float, able=None):
         self.tasks = tasks
         self.xy = np.array([t[:2] for t in tasks], dtype=float).reshape(-1, 2)
         self.tree = cKDTree(self.xy) if tasks else None
         self.sense_r = sense_r
         self.tol = tol
+        self.able = able
         self.dwell: dict[tuple[int, int], float] = {}      # (task, agent) -> s within tol
         self.serviced: dict[int, tuple[int, float]] = {}   # task -> (agent, sim time)
         self.done_by: dict[int, set[int]] = {}             # task -> every agent that dwelt
+        self.violations: set[tuple[int, int]] = set()      # (task, agent) without capability
         self.all_serviced_s: float | None = None           # when the last one was serviced
 
-    def sensed(self, pos) -> list[list]:
+    def sensed(self, pos, r: float | None = None) -> list[list]:
+        """What a task sensor of radius ``r`` (the board's own by default) at ``pos`` sees:
+        ``[id, x, y, service]``, plus ``cap, weight`` for a task that has them."""
         if self.tree is None:
             return []
-        return [[int(j), *self.tasks[j][:2], self.tasks[j][2]]
-                for j in sorted(self.tree.query_ball_point(pos, self.sense_r))]
+        out = []
+        for j in sorted(self.tree.query_ball_point(pos, self.sense_r if r is None else r)):
+            t = self.tasks[j]
+            out.append([int(j), t[0], t[1], t[2], *t[3:5]])
+        return out
 
     def judge(self, snap, dt: float, now: float) -> None:
-        """Advance dwell times from truth; a task is serviced once an agent has stayed within
-        ``tol`` for its service time (the first agent to do so gets it)."""
+        """Advance dwell times from truth; a task is serviced once an agent that may do it
+        has stayed within ``tol`` for its service time (the first agent to do so gets it)."""
         if snap.tree is None or self.tree is None:
             return
         near = snap.tree.query_ball_point(self.xy, self.tol)
@@ -87,6 +143,9 @@ class TaskBoard:
                 d = self.dwell.get((j, a), 0.0) + dt
                 self.dwell[(j, a)] = d
                 if d >= self.tasks[j][2]:
+                    if self.able is not None and not self.able(a, self.tasks[j]):
+                        self.violations.add((j, a))
+                        continue
                     self.done_by.setdefault(j, set()).add(a)
                     if j not in self.serviced:
                         self.serviced[j] = (a, round(now, 3))
@@ -258,6 +317,7 @@ def allocation_summary(board: TaskBoard, starts: list, tally: BroadcastTally, n:
                                     if j in claims.get(a, [])),
         "all_serviced_s": all_serviced_s,
         "service_times_s": sorted(t for _, t in board.serviced.values()),
+        "serviced_by": [[j, a, t] for j, (a, t) in sorted(board.serviced.items())],
         "winner_lists_agree": len(set(tally.winners.values())) == 1 and len(tally.winners) == n,
         "converged_s": round(tally.last_change, 3) if tally.last_change else None,
         "network_diameter": diameter,
@@ -268,12 +328,40 @@ def allocation_summary(board: TaskBoard, starts: list, tally: BroadcastTally, n:
     }
 
 
-def honest_service(board: TaskBoard, adversaries) -> dict:
+def honest_service(board: TaskBoard, adversaries, agents=None) -> dict:
     """Service as the honest agents achieved it, judged from truth: the tasks some honest
-    agent can do (every task while the team has no classes) and how many of them an honest
-    agent physically serviced (a liar that happens to hover over a task does not count)."""
+    agent may do (every task in a team without classes) and how many of them an honest agent
+    physically serviced (a liar that happens to hover over a task does not count); and the
+    capability violations: (task, agent) pairs where an agent without the task's capability
+    or payload dwelt its service time on it."""
     bad = set(adversaries)
-    return {"honest_tasks": len(board.tasks),
-            "honest_serviced": sum(1 for j in range(len(board.tasks))
-                                   if board.done_by.get(j, set()) - bad),
-            "capability_violations": 0}
+    honest = [a for a in (agents or ()) if a not in bad]
+    able = board.able
+    doable = [j for j, t in enumerate(board.tasks)
+              if able is None or agents is None or any(able(a, t) for a in honest)]
+    return {"honest_tasks": len(doable),
+            "honest_serviced": sum(1 for j in doable if board.done_by.get(j, set()) - bad),
+            "capability_violations": len(board.violations)}
+
+
+def by_class(board: TaskBoard, claims: dict, class_of, names) -> dict:
+    """Per class (``class_of[agent]`` indexes ``names``): its agents, the tasks its agents
+    last claimed on the radio, those it serviced (judged from truth), and its agents'
+    claims of tasks the class may not do (CBBA must never bid on them)."""
+    out = {name: {"agents": 0, "claimed": 0, "serviced": 0, "claimed_unable": 0}
+           for name in names}
+    for a, k in enumerate(class_of):
+        out[names[k]]["agents"] += 1
+    for a, path in claims.items():
+        if not 0 <= a < len(class_of):
+            continue
+        row = out[names[class_of[a]]]
+        for j in path:
+            if 0 <= j < len(board.tasks):
+                row["claimed"] += 1
+                if board.able is not None and not board.able(a, board.tasks[j]):
+                    row["claimed_unable"] += 1
+    for j, (a, _) in board.serviced.items():
+        if 0 <= a < len(class_of):
+            out[names[class_of[a]]]["serviced"] += 1
+    return out

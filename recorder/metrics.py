@@ -42,7 +42,8 @@ from mesh.geometry import wrap
 from mesh.mapping import mapping_summary, truth_labels
 from mesh.metrics import (Arrivals, components, consensus_summary, heading_of, mean_degree,
                           order_parameter, steady_mean)
-from mesh.tasks import BroadcastTally, TaskBoard, allocation_summary, hop_diameter
+from mesh.tasks import (BroadcastTally, TaskBoard, able_from, allocation_summary, hop_diameter,
+                        with_kinds)
 from recorder.census import Census, needs_fields
 from recorder.logfile import Log
 from recorder.wire import FAULTS_STREAM, from_json, to_wire
@@ -342,18 +343,33 @@ def tally(c: Ctx) -> BroadcastTally | None:
     return t
 
 
+def radii_from(classes) -> dict[int, float]:
+    """Agent id -> body radius from the class table in ArenaInfo's config (empty: one
+    radius for every agent, the arena's ``radius``)."""
+    out: dict[int, float] = {}
+    if isinstance(classes, dict):
+        try:
+            for c in classes.values():
+                for a in c["agents"]:
+                    out[int(a)] = float(c["radius"])
+        except (KeyError, TypeError, ValueError):
+            return {}
+    return out
+
+
 def allocation(c: Ctx) -> dict:
     live = c.summary.get("allocation")
     if live is None:
         return {}
-    tasks = [tuple(x) for x in c.arena.get("tasks") or []]
+    tasks = with_kinds(c.arena.get("tasks") or [], c.arena.get("task_kinds") or [])
     starts = [tuple(x) for x in c.arena.get("starts") or []]
     if not tasks or not starts:
         c.notes.append("allocation: the recording's world/arena has no task layout: it "
                        "cannot be re-scored")
         return {}
     p = c.params
-    board = TaskBoard(tasks, float(p.get("task_sense_r", 3.0)), float(p.get("service_tol", 0.3)))
+    board = TaskBoard(tasks, float(p.get("task_sense_r", 3.0)), float(p.get("service_tol", 0.3)),
+                      able=able_from((c.arena.get("config") or {}).get("classes")))
     dt = 1.0 / c.rate
     for sn in c.snaps:
         board.judge(sn, dt, sn.sim_t)
@@ -397,11 +413,23 @@ def avoidance(c: Ctx) -> dict:
     arr = Arrivals([tuple(g) if g else None for g in goals] if goals else None, c.n)
     closest = math.inf
     radius = float(c.arena.get("radius", 0.25))
+    radii = radii_from((c.arena.get("config") or {}).get("classes"))
+    r_max = max([radius, *radii.values()])
     for sn in c.snaps:
         arr.tick(sn.ids, sn.pos, sn.sim_t)
         if sn.tree is not None and len(sn.ids) > 1:
-            d, _ = sn.tree.query(sn.pos, k=2)
-            closest = min(closest, float(d[:, 1].min()) - 2 * radius)
+            if not radii:
+                d, _ = sn.tree.query(sn.pos, k=2)
+                closest = min(closest, float(d[:, 1].min()) - 2 * radius)
+                continue
+            # a team of classes: the gap between disc edges, each disc its own radius
+            pairs = sn.tree.query_pairs(max(0.0, closest) + 2 * r_max + 1e-9,
+                                        output_type="ndarray")
+            if len(pairs):
+                ids = np.asarray(sn.ids)
+                r = np.array([radii.get(int(i), radius) for i in ids])
+                d = np.hypot(*(sn.pos[pairs[:, 0]] - sn.pos[pairs[:, 1]]).T)
+                closest = min(closest, float((d - r[pairs[:, 0]] - r[pairs[:, 1]]).min()))
     starts = [tuple(x) for x in c.arena.get("starts") or []]
     out = arr.summary(starts, float(c.sc.get("speed", 0.5))) if starts else \
         {k: v for k, v in arr.summary([], 0.0).items() if k != "straight_line_bound_s"}

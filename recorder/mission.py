@@ -21,7 +21,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mesh.coverage import TruthCoverage
-from mesh.tasks import TaskBoard
+from mesh.tasks import TaskBoard, able_from, with_kinds
 
 COVER_MODES = ("cover", "map", "mission")     # the modes the world sweeps truth coverage for
 SERVICE_PHASES = ("flock", "sweep", "service")
@@ -85,10 +85,12 @@ class MissionState:
         self.params = sc.get("params") or {}
         self.rate = float((cfg.get("run") or {}).get("rate") or 20.0)
         p = self.params
-        tasks = [tuple(t[:3]) for t in self.arena["tasks"] if isinstance(t, (list, tuple))]
+        tasks = with_kinds([t for t in self.arena["tasks"] if isinstance(t, (list, tuple))],
+                           f.get("task_kinds") or [])
         if tasks:
             self.board = TaskBoard(tasks, float(p.get("task_sense_r", 3.0)),
-                                   float(p.get("service_tol", 0.3)))
+                                   float(p.get("service_tol", 0.3)),
+                                   able=able_from(cfg.get("classes")))
         if self.mode in COVER_MODES and self.arena["size"][0] > 0:
             self.cov = TruthCoverage(self.arena["size"], self.arena["obstacles"],
                                      float(p.get("sensor_r", 1.0)), float(p.get("cell", 0.5)))

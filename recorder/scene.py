@@ -136,25 +136,47 @@ def arena_update(t: float, arena: dict) -> dict:
     return {"deletions": [], "entities": [_entity("arena", t, lines=lines, texts=texts)]}
 
 
+def class_bodies(arena: dict | None) -> dict[int, tuple[dict, float, str]]:
+    """Per agent id of a team of classes (the world's ``config["classes"]`` in ArenaInfo):
+    (its class colour, body radius, class name). Empty for a run without classes, or where
+    the table is malformed (each agent then keeps its own colour)."""
+    classes = ((arena or {}).get("config") or {}).get("classes")
+    out: dict[int, tuple[dict, float, str]] = {}
+    if not isinstance(classes, dict):
+        return out
+    for name, c in classes.items():
+        try:
+            h = str(c["colour"]).lstrip("#")
+            rgb = [int(h[k:k + 2], 16) / 255.0 for k in (0, 2, 4)]
+            col = {"r": rgb[0], "g": rgb[1], "b": rgb[2], "a": 1.0}
+            r = float(c["radius"])
+            for i in c["agents"]:
+                out[int(i)] = (col, r, str(name))
+        except (KeyError, TypeError, ValueError, IndexError):
+            return {}
+    return out
+
+
 def scene_update(t: float, truth: dict, arena: dict | None = None, radius: float = 0.25,
                  links: list[tuple[int, int]] | None = None,
                  phases: dict | None = None) -> dict:
-    """One update of the agents at this truth instant (each in its colour, with its id and,
-    where it reports one, its phase) and a line for each pair of agent ids in ``links``
-    that are both in the truth."""
+    """One update of the agents at this truth instant (each in its colour, or its class's
+    colour and body size in a team of classes, with its id and, where it reports one, its
+    phase) and a line for each pair of agent ids in ``links`` that are both in the truth."""
     if arena is not None:
         radius = arena.get("radius", radius)
+    bodies = class_bodies(arena)
     xs, ys, vxs, vys = truth["x"], truth["y"], truth["vx"], truth["vy"]
     spheres, arrows, texts = [], [], []
     for i, x, y, vx, vy in zip(truth["ids"], xs, ys, vxs, vys):
         yaw = math.atan2(vy, vx)
-        c = _color(i)
-        spheres.append({"pose": _pose(x, y), "size": {"x": 2 * radius, "y": 2 * radius,
-                                                      "z": 2 * radius}, "color": c})
+        c, r, _ = bodies.get(i, (_color(i), radius, ""))
+        spheres.append({"pose": _pose(x, y), "size": {"x": 2 * r, "y": 2 * r,
+                                                      "z": 2 * r}, "color": c})
         arrows.append({"pose": _pose(x, y, yaw), "shaft_length": 0.6, "shaft_diameter": 0.06,
                        "head_length": 0.25, "head_diameter": 0.18, "color": c})
         ph = (phases or {}).get(i)
-        texts.append(_text(x, y + 2 * radius, f"{i} {ph}" if ph else str(i), c))
+        texts.append(_text(x, y + 2 * r, f"{i} {ph}" if ph else str(i), c))
     lines = []
     at = {i: k for k, i in enumerate(truth["ids"])}
     pts = []

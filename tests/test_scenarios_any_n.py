@@ -12,7 +12,8 @@ import pytest
 from tests.conftest import assert_no_orphans, load_summary
 from world.config import SCENARIO_DIR
 
-SCENARIOS = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+# hetero_uniform is hetero's mission with one class (the same code path as hetero)
+SCENARIOS = sorted(p.stem for p in SCENARIO_DIR.glob("*.toml") if p.stem != "hetero_uniform")
 SMALL = ("antipodal", "crossing", "dense")
 CASES = [(s, 30) for s in SCENARIOS] + [(s, n) for s in SMALL for n in (1, 7)]
 

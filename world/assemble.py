@@ -11,6 +11,7 @@ from __future__ import annotations
 from world.access import Security
 from world.baseline import Goal
 from world.broker import RadioLink
+from world.classes import roster_for
 from world.central import Central
 from world.control import ChaosControl
 from world.coordination import Coordination
@@ -32,10 +33,12 @@ def plugins_for(run, sc, phys, keys, *, insecure: bool = False, credentials_dir=
     if live is not None:
         out.append(Live(live))
     out += [RadioLink(), ChaosControl(chaos)]
-    coordination = Coordination(sc, run.agents)
+    roster = roster_for(sc, phys, run.agents)     # the same one the world core builds
+    coordination = Coordination(sc, run.agents, roster)
     if coordination.active:
         out.append(coordination)
-    out.append(Watch(sc, phys))
+    out.append(Watch(sc, phys, radii={i: roster.of(i).radius for i in range(run.agents)}
+                     if roster.declared else None))
     if sc.mode == "central":
         out.append(Central())
     if sc.mode == "goto" and sc.goal is not None:

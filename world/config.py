@@ -31,6 +31,8 @@ class Scenario:
     layout: str = "random"                               # start/goal layout (world/layouts.py)
     reference_agents: int = 12                           # the swarm size the spawn region /
     # layout is drawn for: up to this many get exactly it, more grow it at its density
+    classes: list = field(default_factory=list)          # [[class]] tables (world/classes.py);
+    # none: one class from the physics and scenario defaults
 
     @classmethod
     def load(cls, name_or_path: str) -> "Scenario":
@@ -55,7 +57,12 @@ class Scenario:
                                                 for o in obs):
             raise SystemExit(f"{p}: each [[obstacle]] needs polygon = [[x, y], ...]")
         obstacles = [o["polygon"] for o in obs]
-        known_fields = {f.name for f in dataclasses.fields(cls)}
+        from world.classes import parse_classes
+        if "classes" in raw:
+            raise SystemExit(f"{p}: unknown scenario keys ['classes'] (agent classes are "
+                             f"[[class]] tables)")
+        classes = parse_classes(raw.pop("class", None), str(p))
+        known_fields = {f.name for f in dataclasses.fields(cls)} - {"classes"}
         unknown = set(raw) - known_fields
         if unknown:
             raise SystemExit(f"{p}: unknown scenario keys {sorted(unknown)}")
@@ -63,7 +70,7 @@ class Scenario:
         for key in ("arena", "spawn", "goal"):
             if raw.get(key) is not None:
                 raw[key] = tuple(float(v) for v in raw[key])
-        sc = cls(obstacles=obstacles, **raw)
+        sc = cls(obstacles=obstacles, classes=classes, **raw)
         for poly in sc.obstacles:
             if (not isinstance(poly, list) or len(poly) < 3
                     or not all(_numbers(pt, 2) for pt in poly)):
@@ -146,6 +153,8 @@ class RadioConfig:
     delay_ms: float = 0.0        # fixed delivery delay
     jitter_ms: float = 0.0       # uniform extra delay in [0, jitter]
     model: str = "physical"      # "physical" (the above) or "perfect" (no loss, delay, range)
+    ranges: list = field(default_factory=list)   # m per sender id (a team of classes: links
+    # can be asymmetric); empty: ``range`` for every sender
 
     def loss_at(self, d: float) -> float:
         return min(1.0, self.base_loss + self.edge_loss * (d / self.range) ** 2)

@@ -25,7 +25,7 @@ from mesh.metrics import consensus_summary
 from mesh.rng import stream
 from mesh.params import AllocateParams, MapParams, parse
 from mesh.tasks import (BroadcastTally, TaskBoard, allocation_summary, honest_service,
-                        hop_diameter, place_tasks)
+                        hop_diameter, place_tasks, can_service, by_class)
 from world.params import (COVER_MODES, MAP_MODES, TASK_MODES, ConsensusScoreParams,
                           CoverageParams, MapScoreParams, TaskParams)
 from world.plugin import EndView, Plugin, TickView
@@ -39,8 +39,9 @@ class Coordination(Plugin):
 
     name = "coordination"
 
-    def __init__(self, sc, n_agents: int):
+    def __init__(self, sc, n_agents: int, roster=None):
         self.sc = sc
+        self.roster = roster           # world/classes.py: who has which class (None: one)
         p = sc.params
         self.tp = parse(TaskParams, p) if sc.mode in TASK_MODES else None
         n_tasks = 0
@@ -75,15 +76,32 @@ class Coordination(Plugin):
         ctx.bus.subscribe(info.keys.fault_event, FaultEvent, self._on_fault_event)
         if self.n_tasks:
             tp = self.tp
-            self.tasks = place_tasks(info.spawn, self.n_tasks, tp.task_near, tp.task_service,
-                                     info.free_at, stream(info.cfg.seed, "world", "tasks"),
-                                     sc.arena, anywhere=tp.tasks_anywhere)
-            self.board = TaskBoard(self.tasks, tp.task_sense_r, tp.service_tol)
+            rng = stream(info.cfg.seed, "world", "tasks")
+            n_lift = min(tp.lift_tasks, self.n_tasks)
+            self.tasks = place_tasks(info.spawn, self.n_tasks - n_lift, tp.task_near,
+                                     tp.task_service, info.free_at, rng, sc.arena,
+                                     anywhere=tp.tasks_anywhere)
+            if n_lift:
+                # a depot of heavy work near the team's starts: only capable agents may do it
+                self.tasks += place_tasks(info.spawn, n_lift, tp.lift_near,
+                                          tp.lift_service or tp.task_service, info.free_at, rng,
+                                          sc.arena, taken=self.tasks,
+                                          kind=(tp.lift_cap, tp.lift_weight))
+            self.board = TaskBoard(self.tasks, tp.task_sense_r, tp.service_tol,
+                                   able=self._able if self._classes else None)
             self.diameter = hop_diameter(np.asarray(info.spawn, dtype=float), info.radio.range)
         if self.cp is not None:
             self.cov = TruthCoverage(sc.arena, sc.obstacles, self.cp.sensor_r, self.cp.cell)
         if self.mp is not None:
             self.labels = truth_labels(sc.arena, sc.obstacles, self.mp.map_cell)
+
+    @property
+    def _classes(self) -> bool:
+        return self.roster is not None and self.roster.declared
+
+    def _able(self, agent: int, task) -> bool:
+        c = self.roster.of(agent)
+        return can_service(c.capabilities, c.payload, task)
 
     def _on_fault_event(self, ev: FaultEvent, key: str) -> None:
         strategy = ev.args.get("strategy") if isinstance(ev.args, dict) else None
@@ -111,7 +129,8 @@ class Coordination(Plugin):
         # it together, as a broadcast time signal would make them on a real swarm
         out = {"mission_t": round(tick.sim_t, 3)}
         if self.board is not None:
-            out["tasks"] = self.board.sensed(tick.snap.pos[k])
+            r = self.roster.of(i).sensor_r if self._classes else None
+            out["tasks"] = self.board.sensed(tick.snap.pos[k], r)
         return out
 
     def _drain(self, sim_t: float) -> None:
@@ -160,7 +179,11 @@ class Coordination(Plugin):
                 self.board, info.spawn, tally, info.n, self.tp.capacity, info.cfg.rate,
                 end.sim_t, self.diameter, self.all_serviced)
             a = out["allocation"]
-            a.update(honest_service(self.board, self.adversaries))
+            a.update(honest_service(self.board, self.adversaries, range(info.n)))
+            if self._classes:
+                ro = self.roster
+                a["by_class"] = by_class(self.board, tally.claims, ro.class_of,
+                                         [c.name for c in ro.classes])
             ap = parse(AllocateParams, sc.params)
             a["hardening"] = {"progress": ap.guard_progress, "damping": ap.guard_damping,
                               "plausible": ap.guard_plausible,

@@ -19,7 +19,8 @@ from mesh.messages import Mission, Obs, Truth
 from mesh.metrics import order_parameter
 from mesh.rng import stream
 from world.layouts import LAYOUTS
-from world.physics import Arena
+from world.classes import roster_for
+from world.physics import Arena, Body
 from world.plugin import EndView, StepView, TickView
 from world.spatial import Snapshot
 
@@ -41,6 +42,9 @@ class WorldCore:
         self.cfg, self.sc, self.phys, self.radio = cfg, sc, phys, radio
         self.n = cfg.agents
         self.plugins = list(plugins)
+        self.roster = roster_for(sc, phys, self.n)
+        if not radio.ranges:
+            radio.ranges = self.roster.radio_ranges()     # the broker routes with these
         self.arena = Arena(sc, phys)
         if sc.layout not in LAYOUTS:
             raise SystemExit(f"unknown layout {sc.layout!r}; known: {sorted(LAYOUTS)}")
@@ -49,7 +53,7 @@ class WorldCore:
         self.spawn = tuple(tuple(p) for p in spawn)
         self.goals = tuple(tuple(g) if g is not None else None for g in goals) if goals else None
         for i, p in enumerate(self.spawn):
-            self.arena.add_agent(i, p)
+            self.arena.add_agent(i, p, None if not self.roster.declared else self.body_of(i))
         self.rng_sense = stream(cfg.seed, "world", "sensors")
         self.dt = 1.0 / phys.hz
         self.steps_per_tick = max(1, int(round(phys.hz / cfg.rate)))
@@ -119,7 +123,7 @@ class WorldCore:
                     x, y = arena.spawn_positions(1, stream(self.cfg.seed, "respawn", i,
                                                            self.respawns))[0]
                 self.respawns += 1
-                arena.add_agent(i, (x, y))
+                arena.add_agent(i, (x, y), None if not self.roster.declared else self.body_of(i))
 
     def tick(self, wall: float, statuses=None, liveliness=()) -> TickOutput:
         """The end of a control period: truth, sensing, metrics, plugins' ``on_tick``."""
@@ -160,14 +164,26 @@ class WorldCore:
             p.on_tick(view)
         return TickOutput(truth, obs, view)
 
+    def body_of(self, i: int) -> Body:
+        c = self.roster.of(i)
+        return Body(radius=c.radius, mass=c.mass, speed_max=c.max_speed, accel_max=c.accel)
+
     # ------------------------------------------------------------------ the agents' task
     def mission_for(self, i: int) -> Mission:
+        """Agent i's task. In a team of classes its own body and cruise speed, its class and
+        the team's roster (the claim checks bound each neighbour by its class)."""
         sc = self.sc
         goal = self.goals[i] if self.goals else sc.goal
+        radius, speed, extra = self.phys.radius, sc.speed, {}
+        if self.roster.declared:
+            c = self.roster.of(i)
+            radius, speed = c.radius, c.speed
+            extra = {"class": c.wire(), "classes": self.roster.wire()}
         return Mission(id=i, mode=sc.mode, arena=list(sc.arena),
                        obstacles=[[list(p) for p in o] for o in sc.obstacles] if sc.grant_map else [],
-                       goal=list(goal) if goal else None, radius=self.phys.radius,
-                       vmax=sc.speed, params={"eta": sc.eta, "speed": sc.speed, **sc.params})
+                       goal=list(goal) if goal else None, radius=radius,
+                       vmax=speed, params={"eta": sc.eta, "speed": sc.speed, **sc.params,
+                                                **({"speed": speed, **extra} if extra else {})})
 
     def end_view(self, wall_s: float, statuses=None, liveliness=()) -> EndView:
         return EndView(self.sim_t, wall_s, self.alive, MappingProxyType(dict(statuses or {})),

@@ -29,8 +29,10 @@ from mesh.codec import Rejections, encode, take
 from mesh.keys import Keys
 from mesh.messages import ArenaInfo, Cmd, Status, Summary, Telemetry
 from mesh.metrics import steady_mean
+from mesh.tasks import task_kind
 from mesh.procs import AgentProcesses, die_with_parent, term_with_parent
 from mesh.transport import Transport, undeclare_quietly
+from world.classes import roster_for
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
 from world.core import WorldCore
 from mesh.metrics import percentiles
@@ -212,9 +214,13 @@ class World:
         return argv
 
     def resolved_config(self) -> dict:
-        return {"run": dataclasses.asdict(self.cfg), "scenario": dataclasses.asdict(self.sc),
-                "physics": dataclasses.asdict(self.phys), "radio": dataclasses.asdict(self.radio_cfg),
-                "protocol": PROTOCOL_VERSION}
+        out = {"run": dataclasses.asdict(self.cfg), "scenario": dataclasses.asdict(self.sc),
+               "physics": dataclasses.asdict(self.phys), "radio": dataclasses.asdict(self.radio_cfg),
+               "protocol": PROTOCOL_VERSION}
+        roster = roster_for(self.sc, self.phys, self.n)
+        if roster.declared:           # who has which class (the recorder's scene colours them)
+            out["classes"] = roster.describe()
+        return out
 
     def _arena_info(self) -> ArenaInfo:
         sc, core = self.sc, self.core
@@ -229,7 +235,9 @@ class World:
                          starts=[[float(x), float(y)] for x, y in core.spawn],
                          goals=[[float(g[0]), float(g[1])] if g is not None else None
                                 for g in core.goals] if core.goals else [],
-                         tasks=[[float(v) for v in t[:3]] for t in extra.get("tasks", [])])
+                         tasks=[[float(v) for v in t[:3]] for t in extra.get("tasks", [])],
+                         task_kinds=[list(task_kind(t)) for t in extra.get("tasks", [])]
+                         if any(len(t) >= 5 for t in extra.get("tasks", [])) else [])
 
     def _progress(self, line: str) -> None:
         if sys.stderr.isatty():
@@ -428,6 +436,8 @@ class World:
             "params": {"eta": self.sc.eta, "speed": self.sc.speed,
                        "density_per_m2": round(core.density(), 5), "rate_hz": self.cfg.rate},
         }
+        if core.roster.declared:
+            summary["classes"] = core.roster.describe()
         for p in self.plugins:
             for section, value in p.summary(end).items():
                 if section in summary:

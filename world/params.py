@@ -22,6 +22,14 @@ class TaskParams:
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
     capacity: int = param(1, "tasks", "tasks per agent in the optimum's assignment", lo=1)
     stop_when_serviced: bool = param(False, "", "end the run once every task is serviced")
+    # a team of classes ([[class]] tables): some tasks need a capability and carry a weight
+    lift_tasks: int = param(0, "tasks", "of the tasks, how many need the lift capability "
+                            "(placed near the starts: a depot)", lo=0)
+    lift_cap: str = param("lift", "", "the capability a lift task needs")
+    lift_weight: float = param(0.0, "", "payload a lift task takes", lo=0.0)
+    lift_near: float = param(3.0, "m", "lift tasks lie within this of some agent's start",
+                             lo=0.0)
+    lift_service: float = param(0.0, "s", "time on a lift task (0: task_service)", lo=0.0)
 
 
 @dataclass(frozen=True)

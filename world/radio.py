@@ -1,7 +1,8 @@
 """The radio channel as a pure, seeded step: who hears a batch of broadcasts, and when.
 
 It is the channel, not a coordinator: it never reads or changes what agents say, it only
-decides delivery. Range-limited (nothing beyond ``range``), lossy (base loss plus a loss that
+decides delivery. Range-limited (nothing beyond ``range``, or the sender's own range in a team of
+classes, so links can be asymmetric), lossy (base loss plus a loss that
 grows with distance squared), delayed (fixed + uniform jitter). Fault effects (partitions,
 burst loss, extra delay, reduced range) are overlays with a time window. No Zenoh in here:
 the broker (world/broker.py) moves the bytes.
@@ -174,6 +175,7 @@ class RadioModel:
 
     def __init__(self, cfg: RadioConfig, seed: int):
         self.cfg = cfg
+        self._ranges = np.asarray(cfg.ranges, dtype=float).reshape(-1)   # per sender id
         self.key = radio_key(seed)
         self.effects: list[RadioEffect] = []
         self.counters = RadioCounters()
@@ -200,7 +202,8 @@ class RadioModel:
         c.sent += len(senders)
         effects = self.active(now)
         factors = [e.range for e in effects if e.range != 1.0]
-        reach_max = cfg.range * max([1.0] + factors)
+        reach_max = max(cfg.range, *self._ranges) if len(self._ranges) else cfg.range
+        reach_max *= max([1.0] + factors)
         tab = self.table(snap, reach_max)
         k = tab.index_of(senders)
         live = k >= 0                          # a sender not in the snapshot reaches nobody
@@ -210,7 +213,12 @@ class RadioModel:
         pkt = pkt_all[pkt]
         src_k, dst_k, dist = tab.src[link], tab.dst[link], tab.dist[link]
         # per-packet reach: the sender's range scaled by the effects it is in
-        reach = np.full(len(senders), cfg.range)
+        if len(self._ranges):
+            ok = (senders >= 0) & (senders < len(self._ranges))
+            reach = np.where(ok, self._ranges[np.clip(senders, 0, len(self._ranges) - 1)],
+                             cfg.range)
+        else:
+            reach = np.full(len(senders), cfg.range)
         mem = [e.members(tab.ids, tab.pos) for e in effects]
         for e, m in zip(effects, mem):
             if e.range != 1.0:
