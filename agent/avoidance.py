@@ -23,6 +23,31 @@ from mesh.geometry import extrapolate
 from mesh.params import OrcaParams
 
 
+def class_bodies(roster) -> dict[int, tuple[float, float]]:
+    """Agent id -> (body radius, top speed) from a Mission's team roster (``params.classes``:
+    class table plus the class of each id); empty without one or where it is malformed, and
+    then every neighbour is taken to have our own body."""
+    out: dict[int, tuple[float, float]] = {}
+    if not isinstance(roster, dict):
+        return out
+    table, of = roster.get("table"), roster.get("of")
+    if not isinstance(table, list) or not isinstance(of, list):
+        return out
+    kit = []
+    for c in table:
+        r = c.get("radius") if isinstance(c, dict) else None
+        top = c.get("max_speed") if isinstance(c, dict) else None
+        if not all(isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q)
+                   and 0 < q < 100 for q in (r, top)):
+            return {}
+        kit.append((float(r), float(top)))
+    for i, k in enumerate(of):
+        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(kit):
+            return {}
+        out[i] = kit[k]
+    return out
+
+
 class OrcaMode(Behaviour):
     """``report()`` (Status ext ``orca``) gives the decision count, how many fell back to
     the infeasible program, the neighbours considered and the decision time measured here in
@@ -57,6 +82,8 @@ class OrcaMode(Behaviour):
         self.filter = PoseFilter(tau=self.TAU, accel=self.ACCEL)
         self.command = (0.0, 0.0)
         self.memory: SurfaceMemory | None = None    # when asked for (orca_memory_s > 0)
+        self.bodies: dict[int, tuple[float, float]] = {}   # id -> (radius, top speed)
+        self._bodies_src = None
         self.infeasible = 0
         self.guarded = 0
         self.decisions = 0
@@ -124,6 +151,9 @@ class OrcaMode(Behaviour):
         m = v.mission
         if p.orca_memory_s > 0 and self.memory is None:
             self.memory = SurfaceMemory(p.orca_memory_s)
+        if m is not self._bodies_src:
+            self._bodies_src, self.bodies = m, class_bodies(m.params.get("classes"))
+        bodies = self.bodies
         speed = math.hypot(vx, vy)
         margin = (p.orca_margin + p.orca_margin_speed * speed
                   + min(self.STALE_CAP, self.lateness(v.now, v.period) * speed))
@@ -131,14 +161,17 @@ class OrcaMode(Behaviour):
         rel = []
         for n in v.neighbours.values():
             nx, ny = extrapolate(n.x, n.y, n.vx, n.vy, v.now - n.sent_t, self.MAX_AGE)
-            stale = min(self.STALE_CAP, n.staleness(v.now, v.period) * m.vmax)
-            rel.append((nx - x, ny - y, n.vx, n.vy, stale))
+            # a team of classes: the neighbour's own body and top speed (its roster entry)
+            nr, top = bodies.get(n.id, (m.radius, m.vmax))
+            stale = min(self.STALE_CAP, n.staleness(v.now, v.period) * top)
+            rel.append((nx - x, ny - y, n.vx, n.vy, stale, nr))
         near = nearest(rel, p.orca_neighbours)
         self.max_neighbours = max(self.max_neighbours, len(near))
         self._k = len(near)
         nbrs = [(x + dx, y + dy, nvx, nvy,
-                 r + 2.0 * p.orca_margin_rel * math.hypot(vx - nvx, vy - nvy) + stale, 0.5)
-                for dx, dy, nvx, nvy, stale in near]
+                 r + (nr - m.radius) + 2.0 * p.orca_margin_rel * math.hypot(vx - nvx, vy - nvy)
+                 + stale, 0.5)
+                for dx, dy, nvx, nvy, stale, nr in near]
         ignore_r = m.radius + margin + 0.15
         obst = scan_obstacles(v.scan, v.scan_range, m.radius, [(q[0], q[1]) for q in rel],
                               ignore_r=ignore_r)                 # relative to us
@@ -153,7 +186,8 @@ class OrcaMode(Behaviour):
                                      horizon=p.orca_horizon, horizon_obst=p.orca_horizon_obst,
                                      step=self.STEP)
         if p.orca_guard > 0:
-            g = contact_guard(x, y, ovx, ovy, [(x + q[0], y + q[1], q[2], q[3]) for q in near],
+            g = contact_guard(x, y, ovx, ovy,
+                              [(x + q[0], y + q[1], q[2], q[3], q[5]) for q in near],
                               m.radius, p.orca_guard, p.orca_guard_t)
             if g != (ovx, ovy):
                 self.guarded += 1

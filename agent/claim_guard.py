@@ -171,19 +171,29 @@ class ClaimGuard:
     def _closest(self, k: int, task, now: float) -> float:
         """The nearest ``k`` can have been to ``task`` when it made its bid: over its heard
         track (a bid is kept while the path changes, so an honest agent may fly away from a
-        task it bid on), before the track began (at top speed since the mission start) and
-        since it was last heard."""
+        task it bid on), between two heard points (out of earshot for ``dt`` it may have
+        flown towards the task and back: ``(d_a + d_b - v dt) / 2``), before the track
+        began (at top speed since the mission start) and since it was last heard."""
         v = self.cls(k).speed
         tr, n = self.track[k], self.track_n[k]
         done, dmin = self.near.get((k, task.id), (0, math.inf))
-        for _, x, y in tr[max(0, len(tr) - (n - done)):]:
-            dmin = min(dmin, math.hypot(task.x - x, task.y - y))
+
+        def d(pt):
+            return math.hypot(task.x - pt[1], task.y - pt[2])
+
+        def between(a, b):
+            return 0.5 * (d(a) + d(b) - v * max(0.0, b[0] - a[0]))
+
+        for m in range(max(0, len(tr) - (n - done)), len(tr)):
+            dmin = min(dmin, d(tr[m]))
+            if m > 0:
+                dmin = min(dmin, between(tr[m - 1], tr[m]))
         self.near[(k, task.id)] = (n, dmin)
-        t0, x0, y0 = tr[0]
-        t1, x1, y1 = self.last[k]
-        return min(dmin,
-                   math.hypot(task.x - x0, task.y - y0) - v * max(0.0, t0 - self.params.t_start),
-                   math.hypot(task.x - x1, task.y - y1) - v * max(0.0, now - t1))
+        t0 = tr[0][0]
+        last = self.last[k]
+        return min(dmin, d(tr[0]) - v * max(0.0, t0 - self.params.t_start),
+                   between(tr[-1], last) if last[0] > tr[-1][0] else math.inf,
+                   d(last) - v * max(0.0, now - last[0]))
 
     # -- plausibility ------------------------------------------------------------------------
     def plausible(self, st: CbbaState, j: int, winner: int, bid: float, now: float,

@@ -82,6 +82,7 @@ class Allocate(Behaviour):
         self.bad = 0
         self.ticks = 0
         self.tasks_until = 0      # send the task list on every tick up to this one
+        self.orca: OrcaMode | None = None     # with avoid_service
 
     TASKS_EVERY = 10              # ticks between task-list refreshes once nothing is new
 
@@ -185,17 +186,27 @@ class Allocate(Behaviour):
 
     def step(self, v: View) -> Decision:
         self.cbba_tick(v)
-        cmd = self.drive(v, self.params(v.mission, AllocateParams).speed)
+        p = self.params(v.mission, AllocateParams)
+        cmd = self.drive(v, p.speed)
         ext = {"cbba": self.allocation_ext()}
-        if cmd is None:
-            return Decision(0.0, 0.0, self.heading, ext)
-        vx, vy, self.heading = cmd
+        vx, vy = 0.0, 0.0
+        if cmd is not None:
+            vx, vy, self.heading = cmd
+        if p.avoid_service:
+            # the drive (or holding still) is the preference; ORCA keeps the bodies apart,
+            # each neighbour at its own class's size in a team of classes
+            if self.orca is None:
+                self.orca = OrcaMode(self.id)
+            vx, vy, est = self.orca.guard_velocity(v, vx, vy)
+            return Decision(vx, vy, self.heading, ext, est=est)
         return Decision(vx, vy, self.heading, ext)
 
     def report(self) -> dict:
         out = {"cbba_bad": self.bad}
         if self.guard is not None:
             out.update(self.guard.report())
+        if self.orca is not None:
+            out.update(self.orca.report())
         return out
 
 

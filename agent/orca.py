@@ -210,11 +210,14 @@ def contact_guard(px: float, py: float, vx: float, vy: float, neighbours, body_r
     physical radii), cap the speed at which we close on it so the gap cannot shut within
     ``t_close`` (our ``share`` of it; the neighbour's guard takes the rest). ORCA's own
     lines are soft when the program is infeasible (a compressed crowd): this keeps the
-    bodies apart there. ``neighbours``: (x, y, vx, vy) as believed now."""
-    for nx, ny, nvx, nvy in neighbours:
+    bodies apart there. ``neighbours``: (x, y, vx, vy) as believed now, or (x, y, vx, vy,
+    radius) where the neighbour's body differs from ours (a team of classes)."""
+    for nb in neighbours:
+        nx, ny, nvx, nvy = nb[:4]
         dx, dy = nx - px, ny - py
         d = math.hypot(dx, dy)
-        gap = d - 2.0 * body_r
+        gap = (d - 2.0 * body_r if len(nb) < 5 or nb[4] == body_r
+               else d - body_r - nb[4])
         if gap >= guard or d < 1e-6:
             continue
         ux, uy = dx / d, dy / d

@@ -11,6 +11,12 @@ Prints one line per run and the table rows (and --json). Run it alone on the mac
 
     python bench/adversary_mesh.py --seeds 1 2 3 --port 7670
     python bench/adversary_mesh.py --seeds 1 2 3 --port 7670 --no-liars    # the reference
+    python bench/adversary_mesh.py --curve grab --ks 0 1 2 3 4 5 --seeds 1  # k liars of 12
+    python bench/adversary_mesh.py --curve invert --ks 0 1 3 5 --seeds 1    # map liars
+
+``--curve STRATEGY`` runs k = ``--ks`` liars of that strategy (ids 3, 8, 1, 10, 5 in that
+order, joining at 0.5 s), unhardened and hardened (for ``invert``: plain and robust
+fusion), and prints the curve: honest tasks serviced (or honest map error) against k.
 """
 
 from __future__ import annotations
@@ -54,6 +60,67 @@ def run(args, name: str, scenario: Path, plan: Path, seed: int, duration: float)
     return s
 
 
+LIARS = (3, 8, 1, 10, 5)
+
+
+def plan_with(tmp: Path, strategy: str, k: int, bid: str | None) -> Path:
+    """A chaos plan with k liars of ``strategy`` (none for k = 0)."""
+    p = tmp / f"plan-{strategy}-{k}.toml"
+    text = "seed = 14\n"
+    if k:
+        text += (f'[[fault]]\nkind = "byzantine"\nat = 0.5\nagents = {list(LIARS[:k])}\n'
+                 f'strategy = "{strategy}"\n' + (f'bid = "{bid}"\n' if bid else ""))
+    p.write_text(text)
+    return p
+
+
+def curve(args) -> int:
+    tmp = Path(tempfile.mkdtemp(prefix="advcurve-"))
+    maps = args.curve == "invert"
+    base = ROOT / "world" / "scenarios" / "mapping.toml" if maps else \
+        CHAOS / "scenarios" / "mission_liars.toml"
+    (tmp / "h").mkdir()
+    shells = [("robust" if maps else "hardened",
+               variant(base, {"map_robust": True} if maps else dict.fromkeys(GUARDS, True),
+                       tmp / "h")), ("plain", base)]
+    bid = None if maps else args.bid
+    rows = []
+    for k in args.ks:
+        plan = plan_with(tmp, args.curve, k, bid)
+        for shell, sc in shells:
+            for seed in args.seeds:
+                dur = 30.0 if maps else (40.0 if shell == "hardened" else 25.0)
+                s = run(args, f"{args.curve}-{k}-{shell}", sc, plan, seed, dur)
+                if "error" in s:
+                    print(f"k={k} {shell} seed {seed}: {s['error']}", flush=True)
+                    continue
+                r = {"strategy": args.curve, "bid": bid, "k": k, "shell": shell, "seed": seed,
+                     "adversaries": [a["agent"] for a in s["faults"]["adversaries"]]}
+                if maps:
+                    m = s["mapping"]
+                    r.update(error_honest=m["error_honest"], error_all=m["error"])
+                else:
+                    a = s["allocation"]
+                    r.update(honest_serviced=a["honest_serviced"], honest_tasks=a["honest_tasks"],
+                             double_serviced=a["double_serviced"], guard=a.get("guard"))
+                rows.append(r)
+                print(json.dumps(r), flush=True)
+    what = "honest map error" if maps else "honest tasks serviced / honest tasks"
+    print(f"\n| k of 12 | {shells[0][0]}: {what} | {shells[1][0]}: {what} |")
+    print("|---|---|---|")
+    for k in args.ks:
+        cells = []
+        for shell, _ in shells:
+            rs = [r for r in rows if r["k"] == k and r["shell"] == shell]
+            cells.append(", ".join(f"{r['error_honest']:.4f}" if maps else
+                                   f"{r['honest_serviced']}/{r['honest_tasks']}" for r in rs)
+                         or "-")
+        print(f"| {k} | {cells[0]} | {cells[1]} |")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -63,7 +130,13 @@ def main() -> int:
     ap.add_argument("--no-liars", action="store_true",
                     help="the same runs under an empty plan: the reference without liars")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--curve", default=None, choices=("grab", "flip", "forge", "invert"),
+                    help="k liars of this strategy against both shells (see above)")
+    ap.add_argument("--ks", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
+    ap.add_argument("--bid", default="max", choices=("max", "plausible", "lock"))
     args = ap.parse_args()
+    if args.curve:
+        return curve(args)
     tmp = Path(tempfile.mkdtemp(prefix="advbench-"))
     empty = tmp / "empty.toml"
     empty.write_text("seed = 0\n")

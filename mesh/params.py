@@ -142,6 +142,8 @@ class AllocateParams:
                                  "task's service) before a claimant is ignored", lo=0.5)
     guard_lease_s: float = param(10.0, "s", "watchdog: claims nobody has newer news of lapse "
                                  "after this (longer where the swarm splits up)", lo=0.5)
+    avoid_service: bool = param(False, "", "allocate: fly to the tasks through ORCA (the "
+                                "mission has its own switch, avoid)")
 
 
 @dataclass(frozen=True)
@@ -177,7 +179,8 @@ class MissionParams:
 
 @dataclass(frozen=True)
 class OrcaParams:
-    """ORCA collision avoidance (``orca``, and under the ``mission``'s sweep and service)."""
+    """ORCA collision avoidance (``orca``, under the ``mission``'s sweep and service, and under
+    ``allocate`` with ``avoid_service``)."""
     orca_margin: float = param(0.03, "m", "base radius inflation", lo=0.0, hi=2.0)
     orca_margin_speed: float = param(0.04, "s", "inflation per m/s of own speed", lo=0.0, hi=2.0)
     orca_margin_rel: float = param(0.03, "s", "inflation per m/s of relative speed, each side",

@@ -129,6 +129,21 @@ def test_plausible_bounds_bids_by_top_speed_and_catches_a_liar_about_itself():
     assert g.counts["implausible_bid"] >= 1 and g.counts["caught"] == 1
 
 
+def test_a_claimant_out_of_earshot_may_have_been_nearer_than_either_heard_point():
+    """Heard at (0, 0) and, 16 s later, at (0, 10): both 10 m and 14 m from task 0 at (10, 0).
+    In 16 s at 1 m/s it could have flown to within (10 + 14.1 - 16) / 2 = 4.1 m of it, so a
+    bid as from 4.5 m is plausible; the same two points 2 s apart allow none better than from
+    ~9 m."""
+    honest = 100.0 * 0.95 ** (4.5 - 0.5)          # slack_m 0.5 (GuardParams' default)
+    for gap, ok in ((16.0, True), (2.0, False)):
+        g = guard(plausible=True, slack_m=0.5)
+        st = receiver()
+        g.observe(4, 0.0, 0.0, 1.0)
+        g.observe(4, 0.0, 10.0, 1.0 + gap)
+        out = g.check(st, [msg(4, {0: (4, honest)})], 1.0 + gap)[0]
+        assert (out.z.get(0) == 4) is ok, (gap, g.counts)
+
+
 def test_plausible_voids_relayed_lies_capabilities_and_future_stamps():
     g = ClaimGuard(0, GuardParams(plausible=True), P,
                    {6: AgentClass("scout", 2.0, frozenset({"survey"}), 0.0)})

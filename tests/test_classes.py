@@ -189,3 +189,50 @@ def test_a_roster_of_specs_resolves_defaults_from_physics_and_scenario():
     assert r.of(1).radio_range == 3.0 and r.of(0).radio_range == sc.radio_range
     assert r.of(0).sensor_r == 2.5
     assert r.of(0).colour != r.of(1).colour
+
+
+def swap_with_orca(roster, lifter_parked=False):
+    """A scout (r 0.2) and a lifter (r 0.35) swap sides head-on through ``OrcaMode``, each
+    seeing the other as a heard neighbour, with perfect kinematics (or the lifter parked on
+    the scout's path, as on a task it services); the closest gap between the true disc
+    edges."""
+    from agent.avoidance import OrcaMode
+    from agent.behaviour import View
+    from agent.neighbours import Neighbour
+    from mesh.messages import Mission
+    params = {"orca_bias": 0.0, "orca_guard": 0.0, **({"classes": roster} if roster else {})}
+    radii = (0.2, 0.35)
+    goals = ((4.0, 0.05), (-4.0, -0.05))
+    missions = [Mission(id=i, mode="orca", arena=[20.0, 20.0], obstacles=[], goal=list(goals[i]),
+                        radius=radii[i], vmax=1.0, params=params) for i in range(2)]
+    modes = [OrcaMode(i) for i in range(2)]
+    pos = [np.array([-4.0, 0.05]), np.array([0.0, -0.05] if lifter_parked else [4.0, -0.05])]
+    vel = [np.zeros(2), np.zeros(2)]
+    gap, dt = math.inf, 0.05
+    for k in range(240):
+        t = k * dt
+        for i in range(2):
+            j = 1 - i
+            n = Neighbour(j, k, t, t, float(pos[j][0]), float(pos[j][1]), float(vel[j][0]),
+                          float(vel[j][1]), 0.0, {})
+            v = View(i, t, float(pos[i][0]), float(pos[i][1]), float(vel[i][0]),
+                     float(vel[i][1]), [4.0] * 8, 4.0, {j: n}, missions[i],
+                     np.random.default_rng(i))
+            if i == 1 and lifter_parked:
+                continue
+            d = modes[i].step(v)
+            vel[i] = np.array([d.vx, d.vy])
+        for i in range(2):
+            pos[i] = pos[i] + vel[i] * dt
+        gap = min(gap, float(np.hypot(*(pos[0] - pos[1]))) - sum(radii))
+    return gap
+
+
+def test_orca_keeps_each_neighbour_at_its_own_class_size():
+    roster = {"table": [{"radius": 0.2, "max_speed": 1.0}, {"radius": 0.35, "max_speed": 1.0}],
+              "of": [0, 1]}
+    assert swap_with_orca(roster) > 0.0
+    assert swap_with_orca(roster, lifter_parked=True) > 0.0
+    # without the roster each takes the other for its own size: the scout under-estimates a
+    # parked lifter by 0.15 m, and only its speed margins keep it off (0.04 m measured)
+    assert swap_with_orca(None, lifter_parked=True) < swap_with_orca(roster, True) - 0.1
