@@ -90,7 +90,9 @@ class Allocate(Behaviour):
         p = self.params(v.mission, AllocateParams)
         gp = GuardParams(progress=p.guard_progress, damping=p.guard_damping,
                          plausible=p.guard_plausible, settle_s=p.settle_s,
-                         bound_s=p.guard_bound_s, lease_s=p.guard_lease_s)
+                         bound_s=p.guard_bound_s, lease_s=p.guard_lease_s, ban_s=p.guard_ban_s,
+                         min_progress_m=p.guard_min_progress_m,
+                         half_life_s=p.guard_half_life_s)
         # a team of classes: bid only on what the own class can do, with its own speed
         mine = cbba.class_from_wire(v.mission.params.get("class"))
         self.st = cbba.CbbaState(self.id, cbba.CbbaParams(

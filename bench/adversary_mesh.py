@@ -89,7 +89,7 @@ def curve(args) -> int:
         plan = plan_with(tmp, args.curve, k, bid)
         for shell, sc in shells:
             for seed in args.seeds:
-                dur = 30.0 if maps else (40.0 if shell == "hardened" else 25.0)
+                dur = 30.0 if maps else 40.0      # the same time for both shells
                 s = run(args, f"{args.curve}-{k}-{shell}", sc, plan, seed, dur)
                 if "error" in s:
                     print(f"k={k} {shell} seed {seed}: {s['error']}", flush=True)

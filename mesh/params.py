@@ -142,6 +142,12 @@ class AllocateParams:
                                  "task's service) before a claimant is ignored", lo=0.5)
     guard_lease_s: float = param(10.0, "s", "watchdog: claims nobody has newer news of lapse "
                                  "after this (longer where the swarm splits up)", lo=0.5)
+    guard_ban_s: float = param(30.0, "s", "watchdog and damping: how long a released "
+                               "claimant's claims are ignored (doubling at each repeat)", lo=0.5)
+    guard_min_progress_m: float = param(0.5, "m", "watchdog: how much closer to its task a "
+                                        "claimant must get to count as progress", lo=0.05)
+    guard_half_life_s: float = param(4.0, "s", "damping: the flap penalty halves in this time",
+                                     lo=0.1)
     avoid_service: bool = param(False, "", "allocate: fly to the tasks through ORCA (the "
                                 "mission has its own switch, avoid)")
 

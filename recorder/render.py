@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 from mesh.metrics import mean_degree, order_parameter
 from recorder.logfile import Log
 from recorder.mission import MissionState, fault_label
-from recorder.scene import agent_hex, heard_pairs
+from recorder.scene import agent_hex, class_bodies, heard_pairs
 
 MAX_FRAMES = 300
 LINKS_NS = 500_000_000       # the radio log's last half second draws the links
@@ -234,7 +234,9 @@ def _panel_timeline(ax, tr: dict, t_end: float) -> None:
             ax.plot(t, row[a], "*", ms=10, mfc=agent_hex(a), mec="black", mew=0.6, zorder=4)
             ax.text(t, row[a] + 0.42, f"t{j}", fontsize=5.5, ha="center", va="bottom")
     ax.set_yticks(range(len(ids)))
-    ax.set_yticklabels([str(i) for i in ids], fontsize=6.5)
+    bodies = class_bodies(st.arena)         # a team of classes: "3 scout"
+    ax.set_yticklabels([f"{i} {bodies[i][2]}" if i in bodies else str(i) for i in ids],
+                       fontsize=6.5)
     for lab, i in zip(ax.get_yticklabels(), ids):
         lab.set_color(agent_hex(i))
         lab.set_fontweight("bold")
@@ -287,6 +289,7 @@ def _panel_separation(ax, tr: dict, t_end: float) -> None:
     contacts, and the share of agents at their goals."""
     st, t = tr["state"], tr["t"]
     r = float((st.arena or {}).get("radius", 0.25))
+    bodies = class_bodies(st.arena)        # a team of classes: each disc its own radius
     gap = np.full(len(t), np.nan)
     goals = (st.arena or {}).get("goals") or []
     at_goal = np.zeros(len(t))
@@ -296,7 +299,13 @@ def _panel_separation(ax, tr: dict, t_end: float) -> None:
     for k in range(len(t)):
         ok = np.isfinite(tr["x"][k])
         pos = np.column_stack([tr["x"][k, ok], tr["y"][k, ok]])
-        if len(pos) > 1:
+        if len(pos) > 1 and bodies:
+            rad = np.array([bodies.get(int(i), (None, r))[1] for i in col_ids[ok]])
+            pairs = cKDTree(pos).query_pairs(2 * float(rad.max()) + 3.0, output_type="ndarray")
+            if len(pairs):
+                d = np.hypot(*(pos[pairs[:, 0]] - pos[pairs[:, 1]]).T)
+                gap[k] = float((d - rad[pairs[:, 0]] - rad[pairs[:, 1]]).min())
+        elif len(pos) > 1:
             d, _ = cKDTree(pos).query(pos, k=2)
             gap[k] = float(d[:, 1].min()) - 2 * r
         if len(g):
