@@ -77,7 +77,7 @@ class Coordination(Plugin):
         if self.n_tasks:
             tp = self.tp
             rng = stream(info.cfg.seed, "world", "tasks")
-            n_lift = min(tp.lift_tasks, self.n_tasks)
+            n_lift = int(round(tp.lift_share * self.n_tasks))
             self.tasks = place_tasks(info.spawn, self.n_tasks - n_lift, tp.task_near,
                                      tp.task_service, info.free_at, rng, sc.arena,
                                      anywhere=tp.tasks_anywhere)

@@ -23,8 +23,8 @@ class TaskParams:
     capacity: int = param(1, "tasks", "tasks per agent in the optimum's assignment", lo=1)
     stop_when_serviced: bool = param(False, "", "end the run once every task is serviced")
     # a team of classes ([[class]] tables): some tasks need a capability and carry a weight
-    lift_tasks: int = param(0, "tasks", "of the tasks, how many need the lift capability "
-                            "(placed near the starts: a depot)", lo=0)
+    lift_share: float = param(0.0, "", "share of the tasks that need the lift capability "
+                              "(placed near the starts: a depot)", lo=0.0, hi=1.0)
     lift_cap: str = param("lift", "", "the capability a lift task needs")
     lift_weight: float = param(0.0, "", "payload a lift task takes", lo=0.0)
     lift_near: float = param(3.0, "m", "lift tasks lie within this of some agent's start",
