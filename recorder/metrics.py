@@ -46,6 +46,7 @@ from mesh.tasks import (BroadcastTally, TaskBoard, able_from, allocation_summary
                         with_kinds)
 from recorder.census import Census, needs_fields
 from recorder.logfile import Log
+from recorder.scene import class_bodies
 from recorder.wire import FAULTS_STREAM, from_json, to_wire
 
 SERIES_EVERY = 0.5      # s of sim time between order-parameter samples (as the world samples)
@@ -343,20 +344,6 @@ def tally(c: Ctx) -> BroadcastTally | None:
     return t
 
 
-def radii_from(classes) -> dict[int, float]:
-    """Agent id -> body radius from the class table in ArenaInfo's config (empty: one
-    radius for every agent, the arena's ``radius``)."""
-    out: dict[int, float] = {}
-    if isinstance(classes, dict):
-        try:
-            for c in classes.values():
-                for a in c["agents"]:
-                    out[int(a)] = float(c["radius"])
-        except (KeyError, TypeError, ValueError):
-            return {}
-    return out
-
-
 def allocation(c: Ctx) -> dict:
     live = c.summary.get("allocation")
     if live is None:
@@ -413,7 +400,7 @@ def avoidance(c: Ctx) -> dict:
     arr = Arrivals([tuple(g) if g else None for g in goals] if goals else None, c.n)
     closest = math.inf
     radius = float(c.arena.get("radius", 0.25))
-    radii = radii_from((c.arena.get("config") or {}).get("classes"))
+    radii = {i: b[1] for i, b in class_bodies(c.arena).items()}
     r_max = max([radius, *radii.values()])
     for sn in c.snaps:
         arr.tick(sn.ids, sn.pos, sn.sim_t)

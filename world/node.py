@@ -539,6 +539,13 @@ def print_table(s: dict, out=sys.stdout) -> None:
         rows.append(("tasks claimed / double / cost gap",
                      f"{al['claimed']}/{al['tasks']} / {al['double_assigned']} / "
                      f"{al.get('cost_gap')}"))
+        rows.append(("tasks serviced / all by s", f"{al['serviced']}/{al['tasks']} / "
+                                                  f"{al.get('all_serviced_s')}"))
+        for name, c in (al.get("by_class") or {}).items():
+            rows.append((f"  class {name}: agents / claimed / serviced",
+                         f"{c['agents']} / {c['claimed']} / {c['serviced']}"))
+        if al.get("by_class"):
+            rows.append(("capability violations", str(al.get("capability_violations"))))
     mp = s.get("mapping")
     if mp:
         rows.append(("map error / observed / B per agent s",
