@@ -16,6 +16,7 @@ import math
 import time
 
 from agent.behaviour import Behaviour, Decision, View
+from agent.cbba import roster_of
 from agent.estimator import PoseFilter
 from agent.orca import (SurfaceMemory, contact_guard, nearest, orca_velocity,
                         preferred_velocity, scan_obstacles)
@@ -27,25 +28,13 @@ def class_bodies(roster) -> dict[int, tuple[float, float]]:
     """Agent id -> (body radius, top speed) from a Mission's team roster (``params.classes``:
     class table plus the class of each id); empty without one or where it is malformed, and
     then every neighbour is taken to have our own body."""
-    out: dict[int, tuple[float, float]] = {}
-    if not isinstance(roster, dict):
-        return out
-    table, of = roster.get("table"), roster.get("of")
-    if not isinstance(table, list) or not isinstance(of, list):
-        return out
-    kit = []
-    for c in table:
-        r = c.get("radius") if isinstance(c, dict) else None
-        top = c.get("max_speed") if isinstance(c, dict) else None
-        if not all(isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q)
-                   and 0 < q < 100 for q in (r, top)):
-            return {}
-        kit.append((float(r), float(top)))
-    for i, k in enumerate(of):
-        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(kit):
-            return {}
-        out[i] = kit[k]
-    return out
+    def body(c):
+        r, top = c.get("radius"), c.get("max_speed")
+        if all(isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q)
+               and 0 < q < 100 for q in (r, top)):
+            return float(r), float(top)
+        return None
+    return roster_of(roster, body)
 
 
 class OrcaMode(Behaviour):

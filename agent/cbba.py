@@ -90,25 +90,28 @@ def class_from_wire(d) -> AgentClass | None:
                       payload=math.inf if payload < 0 else float(payload))
 
 
-def roster_from_wire(d, top_speed: bool = True) -> dict[int, AgentClass]:
-    """The team roster of a Mission (``{"table": [class...], "of": [class index per id]}``)
-    as id -> AgentClass; with ``top_speed`` each class's speed is its motor's top speed (what
-    a plausibility bound needs). Empty where it is malformed."""
+def roster_of(d, entry) -> dict:
+    """A Mission's team roster (``{"table": [class...], "of": [class index per id]}``) as
+    id -> ``entry(class dict)``; empty where it, or any entry (``entry`` returns None), is
+    malformed."""
     if not isinstance(d, dict) or not isinstance(d.get("table"), list) \
             or not isinstance(d.get("of"), list):
         return {}
-    table = []
-    for c in d["table"]:
-        ac = class_from_wire({**c, "top": top_speed} if isinstance(c, dict) else None)
-        if ac is None:
-            return {}
-        table.append(ac)
+    table = [entry(c) if isinstance(c, dict) else None for c in d["table"]]
+    if any(x is None for x in table):
+        return {}
     out = {}
     for i, k in enumerate(d["of"]):
         if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(table):
             return {}
         out[i] = table[k]
     return out
+
+
+def roster_from_wire(d, top_speed: bool = True) -> dict[int, AgentClass]:
+    """The roster as id -> AgentClass; with ``top_speed`` each class's speed is its motor's
+    top speed (what a plausibility bound needs)."""
+    return roster_of(d, lambda c: class_from_wire({**c, "top": top_speed}))
 
 
 def params_for(cls: AgentClass, **kw) -> CbbaParams:

@@ -79,23 +79,35 @@ def with_kinds(tasks, kinds) -> list[tuple]:
             for t, k in zip(tasks, kinds)]
 
 
-def able_from(classes) -> "callable | None":
-    """``able(agent, task)`` from the world's class table as its summary and ArenaInfo
-    config carry it (``{name: {"agents": [...], "capabilities": [...] | None, "payload":
-    w | None}}``); None without classes or where the table is malformed."""
-    if not isinstance(classes, dict) or not classes:
-        return None
-    kit: dict[int, tuple] = {}
+def per_agent(classes, entry) -> dict:
+    """Agent id -> ``entry(name, class dict)`` from the world's class table as its summary
+    and ArenaInfo config carry it (``{name: {"agents": [...], "radius": m, "colour": ...,
+    "capabilities": [...] | None, "payload": w | None}}``); empty without classes or where
+    the table is malformed (``entry`` may raise KeyError, TypeError, ValueError)."""
+    out: dict = {}
+    if not isinstance(classes, dict):
+        return out
     try:
-        for c in classes.values():
-            caps = c.get("capabilities")
-            caps = None if caps is None else frozenset(str(x) for x in caps)
-            payload = math.inf if c.get("payload") is None else float(c["payload"])
+        for name, c in classes.items():
+            e = entry(str(name), c)
             for a in c["agents"]:
-                kit[int(a)] = (caps, payload)
-    except (AttributeError, KeyError, TypeError, ValueError):
+                out[int(a)] = e
+    except (AttributeError, KeyError, TypeError, ValueError, IndexError):
+        return {}
+    return out
+
+
+def able_from(classes) -> "callable | None":
+    """``able(agent, task)`` from the world's class table (``per_agent``); None without
+    classes or where the table is malformed."""
+    def kit(name, c):
+        caps = c.get("capabilities")
+        return (None if caps is None else frozenset(str(x) for x in caps),
+                math.inf if c.get("payload") is None else float(c["payload"]))
+    kits = per_agent(classes, kit)
+    if not kits:
         return None
-    return lambda a, t: can_service(*kit.get(a, (None, math.inf)), t)
+    return lambda a, t: can_service(*kits.get(a, (None, math.inf)), t)
 
 
 class TaskBoard:

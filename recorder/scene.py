@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from mesh.tasks import per_agent
 from recorder.mission import TOPICS as STATE_TOPICS
 from recorder.mission import MissionState, fault_label
 
@@ -140,21 +141,11 @@ def class_bodies(arena: dict | None) -> dict[int, tuple[dict, float, str]]:
     """Per agent id of a team of classes (the world's ``config["classes"]`` in ArenaInfo):
     (its class colour, body radius, class name). Empty for a run without classes, or where
     the table is malformed (each agent then keeps its own colour)."""
-    classes = ((arena or {}).get("config") or {}).get("classes")
-    out: dict[int, tuple[dict, float, str]] = {}
-    if not isinstance(classes, dict):
-        return out
-    for name, c in classes.items():
-        try:
-            h = str(c["colour"]).lstrip("#")
-            rgb = [int(h[k:k + 2], 16) / 255.0 for k in (0, 2, 4)]
-            col = {"r": rgb[0], "g": rgb[1], "b": rgb[2], "a": 1.0}
-            r = float(c["radius"])
-            for i in c["agents"]:
-                out[int(i)] = (col, r, str(name))
-        except (KeyError, TypeError, ValueError, IndexError):
-            return {}
-    return out
+    def body(name, c):
+        h = str(c["colour"]).lstrip("#")
+        r, g, b = (int(h[k:k + 2], 16) / 255.0 for k in (0, 2, 4))
+        return {"r": r, "g": g, "b": b, "a": 1.0}, float(c["radius"]), name
+    return per_agent(((arena or {}).get("config") or {}).get("classes"), body)
 
 
 def scene_update(t: float, truth: dict, arena: dict | None = None, radius: float = 0.25,

@@ -123,7 +123,7 @@ class WorldCore:
                     x, y = arena.spawn_positions(1, stream(self.cfg.seed, "respawn", i,
                                                            self.respawns))[0]
                 self.respawns += 1
-                arena.add_agent(i, (x, y), None if not self.roster.declared else self.body_of(i))
+                arena.add_agent(i, (x, y))     # it keeps the body it was given at the start
 
     def tick(self, wall: float, statuses=None, liveliness=()) -> TickOutput:
         """The end of a control period: truth, sensing, metrics, plugins' ``on_tick``."""
