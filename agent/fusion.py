@@ -18,6 +18,8 @@ from collections import OrderedDict
 
 import numpy as np
 
+from agent.robust_fusion import RobustParams, robust_fuse
+
 L_HIT = math.log(0.7 / 0.3)       # +0.847: a ray ended in this cell
 L_MISS = math.log(0.4 / 0.6)      # -0.405: a ray passed through this cell
 L_CLAMP = 4.0                     # |log-odds| bound per layer and of the fused map
@@ -278,8 +280,8 @@ class MapFusion:
 
     def robust_fused(self) -> tuple[np.ndarray, dict[int, float]]:
         """The fused map by ``agent/robust_fusion.py`` and the weight each source got."""
-        from agent.robust_fusion import RobustParams, robust_fuse
-        return robust_fuse(self.own.L, self.layers(), self.robust or RobustParams())
+        return robust_fuse(self.own.L, self.layers(), self.robust or RobustParams(),
+                           clamp=L_CLAMP)
 
     def report(self) -> dict:
         """For scoring by the world: fused map (int8 log-odds / Q), cells seen by own scans;

@@ -26,8 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.fusion import L_CLAMP
-
 COMBINE = ("sum", "median")
 
 
@@ -79,19 +77,20 @@ def source_weights(own: np.ndarray, layers: dict[int, np.ndarray],
     return {s: float(w[n]) for n, s in enumerate(ids)}
 
 
-def robust_fuse(own: np.ndarray, layers: dict[int, np.ndarray],
-                p: RobustParams) -> tuple[np.ndarray, dict[int, float]]:
-    """(fused log-odds grid, weight per source) from the own layer and the others' layers."""
+def robust_fuse(own: np.ndarray, layers: dict[int, np.ndarray], p: RobustParams, *,
+                clamp: float) -> tuple[np.ndarray, dict[int, float]]:
+    """(fused log-odds grid, weight per source) from the own layer and the others' layers;
+    the fused log-odds are clamped to +-``clamp`` (the occupancy layers' own bound)."""
     weights = source_weights(own, layers, p) if p.reputation else {s: 1.0 for s in layers}
     vals = [own.astype(np.float32)] + [layers[s].astype(np.float32) for s in sorted(layers)]
     ws = [p.own_weight] + [weights[s] for s in sorted(layers)]
     total = sum(w * v for w, v in zip(ws, vals))
     if p.combine == "sum":
-        return np.clip(total, -L_CLAMP, L_CLAMP), weights
+        return np.clip(total, -clamp, clamp), weights
     vote = sum(w * opinions(v, p.seen) for w, v in zip(ws, vals))
     side = np.sign(vote)
     kept = sum(w * np.where(np.sign(v) == side, v, 0.0) for w, v in zip(ws, vals))
     confident = sum(w * (opinions(v, p.seen) != 0) for w, v in zip(ws, vals)) > 0
     # a majority: its side only; confident opinions tied: unknown; no opinion: the weak sum
     fused = np.where(side != 0, kept, np.where(confident, 0.0, total))
-    return np.clip(fused, -L_CLAMP, L_CLAMP).astype(np.float32), weights
+    return np.clip(fused, -clamp, clamp).astype(np.float32), weights

@@ -32,7 +32,7 @@ from mesh.keys import Keys  # noqa: E402
 from mesh.messages import Heartbeat, RadioStats, Truth  # noqa: E402
 from mesh.rng import stream  # noqa: E402
 from mesh.transport import add_transport_args, transport_from_args  # noqa: E402
-from world.broker import lat_summary, snapshot_from_truth  # noqa: E402
+from world.broker.core import lat_summary, snapshot_from_truth  # noqa: E402
 from world.config import RadioConfig  # noqa: E402
 
 

@@ -13,7 +13,7 @@ from agent.adversary import FULL, UNBEATABLE, Adversary, invert_tile, top_bid
 from agent.cbba import (LOCKED, NONE, AgentClass, CbbaMsg, CbbaParams, CbbaState, Task,
                         build_bundle, decode_msg)
 from agent.claim_guard import ClaimGuard, GuardParams
-from agent.fusion import HEADER, MapFusion
+from agent.fusion import HEADER, L_CLAMP, MapFusion
 from agent.harness import AllocConfig, MapConfig, run_allocation, run_mapping
 from agent.robust_fusion import RobustParams, robust_fuse, source_weights
 
@@ -228,13 +228,13 @@ def test_robust_fusion_outvotes_and_mutes_a_source_that_inverts():
     layers[9] = np.where(truth != 0, -np.sign(truth) * 4.0, 0.0).astype(np.float32)
     w = source_weights(own, layers, RobustParams())
     assert w[9] == 0.0 and min(w[s] for s in (1, 2, 3)) == 1.0
-    fused, _ = robust_fuse(own, layers, RobustParams())
+    fused, _ = robust_fuse(own, layers, RobustParams(), clamp=L_CLAMP)
     seen = np.abs(fused) > 0.3
     assert seen.mean() > 0.9 and (np.sign(fused[seen]) == np.sign(truth[seen])).all()
     plain = np.clip(own + sum(layers.values()), -4, 4)
     assert (np.sign(plain) != np.sign(truth)).mean() > 0.2      # the plain sum is fooled
     honest = {s: layers[s] for s in (1, 2, 3)}                   # no liar: nothing dropped
-    assert np.allclose(robust_fuse(own, honest, RobustParams())[0],
+    assert np.allclose(robust_fuse(own, honest, RobustParams(), clamp=L_CLAMP)[0],
                        np.clip(own + sum(honest.values()), -4, 4))
 
 

@@ -73,7 +73,7 @@ RECEIVER = {"radio_rx": Heartbeat, "obs": Obs, "mission": Mission, "radio_tx": H
 
 
 def accepted_by_receiver(target: str, i: int, n: int, data: bytes) -> bool:
-    """The checks the real receiver applies (agent/node.py, world/node.py, world/broker.py)."""
+    """The checks the real receiver applies (agent/node.py, world/node.py, world/broker/core.py)."""
     try:
         if target == "radio_rx":      # a broker batch for i, each packet a Heartbeat
             b = decode(data, expect=RadioBatch, max_id=n)

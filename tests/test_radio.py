@@ -6,7 +6,7 @@ import pytest
 
 from mesh.codec import decode, encode
 from mesh.messages import Heartbeat, RadioBatch
-from world.broker import BrokerCore
+from world.broker.core import BrokerCore
 from world.config import RadioConfig
 from world.radio import PerfectRadio, RadioEffect, RadioModel, RouteTable, counter_uniforms
 from world.spatial import Snapshot

@@ -666,7 +666,7 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
     batch is exact but its flush stamp; a broadcast never recorded is named."""
     import numpy as np
 
-    import world.broker as wb
+    import world.broker.core as wb
     from world.config import RadioConfig
     from world.radio import RadioModel
     from world.spatial import Snapshot

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from world.access import Security
 from world.baseline import Goal
-from world.broker import RadioLink
+from world.radiolink import RadioLink
 from world.classes import roster_for
 from world.central import Central
 from world.control import ChaosControl

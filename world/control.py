@@ -4,7 +4,7 @@ Why: a fault must be injected by the one who owns the thing that fails. The worl
 supervisor of the agents it spawned, so it executes ``control/supervisor`` requests (kill =
 SIGKILL, stop = SIGSTOP, cont = SIGCONT, respawn = kill and start again with the same id,
 optionally with extra agent flags such as ``--byzantine fixed``) for agents it owns;
-``control/radio`` requests are applied by the radio broker process (world/broker.py) as
+``control/radio`` requests are applied by the radio broker process (world/broker/process.py) as
 time-windowed RadioEffects, with the same parser (``radio_effect``), and recorded here for
 the summary. It never trusts a request: each is decoded and checked.
 

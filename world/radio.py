@@ -5,7 +5,7 @@ decides delivery. Range-limited (nothing beyond ``range``, or the sender's own r
 classes, so links can be asymmetric), lossy (base loss plus a loss that
 grows with distance squared), delayed (fixed + uniform jitter). Fault effects (partitions,
 burst loss, extra delay, reduced range) are overlays with a time window. No Zenoh in here:
-the broker (world/broker.py) moves the bytes.
+the broker (world/broker/) moves the bytes.
 
 Why it is shaped like this:
 - The neighbour graph is computed once per truth snapshot (``RouteTable``: every directed

@@ -1,0 +1,5 @@
+import sys
+
+from world.broker.process import main
+
+sys.exit(main())
