@@ -15,6 +15,7 @@ import time
 import uuid
 from pathlib import Path
 
+import psutil
 import pytest
 
 from mesh.procs import free_port, pid_alive  # noqa: F401  (tests import them from here)
@@ -120,20 +121,16 @@ def assert_no_orphans(pids, timeout: float = 5.0) -> None:
 
 
 def children(pid: int) -> list[int]:
-    """The direct children of ``pid`` (every thread's), from /proc."""
-    out = []
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/children") as f:
-                out += [int(x) for x in f.read().split()]
-        except OSError:
-            pass
-    return out
+    """The direct children of ``pid`` (raises ``psutil.NoSuchProcess`` if it is gone)."""
+    return [c.pid for c in psutil.Process(pid).children()]
 
 
 def cmdline(pid: int) -> str:
-    with open(f"/proc/{pid}/cmdline", "rb") as f:
-        return f.read().replace(b"\0", b" ").decode()
+    """``pid``'s command line, words joined by spaces ("" once it has exited)."""
+    try:
+        return " ".join(psutil.Process(pid).cmdline())
+    except psutil.Error:
+        return ""
 
 
 def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:

@@ -4,6 +4,7 @@ agents fly it, none of them has torch loaded, and it services tasks."""
 import time
 from pathlib import Path
 
+import psutil
 import pytest
 
 from tests.conftest import assert_no_orphans, cmdline, load_summary, wait_agent_children
@@ -13,10 +14,10 @@ FLOOR = 0.25        # task completion the committed policy must reach in one rea
 
 
 def _maps(pid):
+    """The files mapped into ``pid`` ("" once it has exited)."""
     try:
-        with open(f"/proc/{pid}/maps") as f:
-            return f.read()
-    except OSError:
+        return "\n".join(m.path for m in psutil.Process(pid).memory_maps())
+    except psutil.Error:
         return ""
 
 
