@@ -35,7 +35,7 @@ import time
 from pathlib import Path
 
 import zenoh
-from mcap.writer import CompressionType
+from mcap.writer import CompressionType, Writer
 
 from mesh import PROTOCOL_VERSION
 from mesh.codec import CodecError, decode, encode
@@ -60,13 +60,14 @@ class McapLog:
     """The writing side: channels per (family, kind), JSON messages, time-bounded chunks."""
 
     def __init__(self, path: Path, run: str, flush_every: float = 0.5,
-                 chunk_bytes: int = 2 * 1024 * 1024, validate: bool = False):
+                 chunk_bytes: int = 2 * 1024 * 1024, validate: bool = False,
+                 writer: type[Writer] = FastWriter):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.run = run
         self.prefix = f"swarm/{run}"
         self._f = open(self.path, "wb")
-        self.w = FastWriter(self._f, compression=CompressionType.ZSTD, chunk_size=chunk_bytes)
+        self.w = writer(self._f, compression=CompressionType.ZSTD, chunk_size=chunk_bytes)
         self.w.start(profile="", library=f"swarm-mesh recorder {VERSION}")
         self.flush_every = flush_every
         self.validate = validate            # full value checks (mesh codec), ~2x slower
