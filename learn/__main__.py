@@ -8,20 +8,15 @@ against the scripted swarm (twin and real mesh), measure the twin.
 
 from __future__ import annotations
 
+import argparse
+import ast
+import dataclasses
+import inspect
+import json
 import os
+import sys
 
-# torch's OpenMP pool must not spin while the learner waits for its rollout workers (set
-# before torch loads)
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-import argparse  # noqa: E402
-import ast  # noqa: E402
-import dataclasses  # noqa: E402
-import inspect  # noqa: E402
-import json  # noqa: E402
-import sys  # noqa: E402
-
-from mesh import cli  # noqa: E402
+from mesh import cli
 
 
 def field_docs(cls) -> dict[str, str]:
@@ -87,4 +82,8 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    # torch's OpenMP pool must not spin while the learner waits for its rollout workers: set
+    # before main imports torch, and only in the process itself (main driven in-process, as
+    # the tests do, leaves its caller's environment alone)
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     sys.exit(cli.run_main(main))
