@@ -1,11 +1,17 @@
-"""Shared fixtures: free ports, real world/agent processes, and cleanup by pid.
+"""Shared fixtures: free ports, real world/agent processes, and cleanup by pid; what a test
+needs from the machine (``need``, ``requires``).
 
 Every process a test starts is in its own process group and is killed (group and pid) when
 the test ends, pass or fail; tests then assert that none of the pids is still alive.
+
+Under CI (``SWARM_CI=1``, exported by ``.ci/run``) a missing dependency is a failure naming
+it, never a silent skip; elsewhere such a test is skipped with the reason.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib
 import json
 import os
 import signal
@@ -21,6 +27,39 @@ import pytest
 from mesh.procs import free_port, pid_alive  # noqa: F401  (tests import them from here)
 
 ROOT = Path(__file__).resolve().parent.parent
+CI = os.environ.get("SWARM_CI") == "1"
+
+
+def missing(reason: str):
+    """This test cannot run here: under CI a failure with ``reason``, elsewhere a skip (also
+    at module level)."""
+    if CI:
+        pytest.fail(f"{reason} (required under CI, SWARM_CI=1)", pytrace=False)
+    pytest.skip(reason, allow_module_level=True)
+
+
+def need(module: str):
+    """``import module``, or :func:`missing` naming it (e.g. ``torch = need("torch")``)."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        missing(f"needs {module} ({e})")
+
+
+def requires(ok: bool, reason: str):
+    """Decorator: the test runs where ``ok``; elsewhere it is skipped with ``reason``, and
+    under CI it fails with it."""
+    if ok:
+        return lambda f: f
+    if not CI:
+        return pytest.mark.skip(reason=reason)
+
+    def fail_instead(f):
+        @functools.wraps(f)
+        def failing(*a, **kw):
+            missing(reason)
+        return failing
+    return fail_instead
 
 
 class Procs:

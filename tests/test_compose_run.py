@@ -14,10 +14,13 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import ROOT, assert_no_orphans, pid_alive
+from tests.conftest import ROOT, assert_no_orphans, pid_alive, requires
 
-NETNS_OK = os.geteuid() == 0 and shutil.which("ip") is not None
-needs_netns = pytest.mark.skipif(not NETNS_OK, reason="needs root and iproute2")
+# network namespaces need root (skipped without it, also under CI); as root, a missing
+# iproute2 fails under CI
+needs_netns = (pytest.mark.skipif(os.geteuid() != 0, reason="needs root (network namespaces)")
+               if os.geteuid() != 0 else requires(shutil.which("ip") is not None,
+                                                  "needs iproute2 (the ip command)"))
 
 
 class Compose:
@@ -400,7 +403,8 @@ SSHD = shutil.which("sshd") or ("/usr/sbin/sshd" if os.path.exists("/usr/sbin/ss
 @pytest.mark.slow
 @pytest.mark.root
 @needs_netns
-@pytest.mark.skipif(SSHD is None or shutil.which("ssh") is None, reason="needs sshd and ssh")
+@requires(SSHD is not None and shutil.which("ssh") is not None,
+          "needs sshd and ssh (openssh-server, openssh-client)")
 def test_ssh_backend_for_real(procs, compose, tmp_path):
     """The ssh backend against real sshds: two namespace hosts each run an sshd; compose runs
     in a third and starts the world (TLS) on one and a launcher with 3 agents on the other

@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
-pytest.importorskip("pettingzoo")
-pytest.importorskip("numba")
+from tests.conftest import need
+
+need("pettingzoo")
+need("numba")
 
 from learn.dr import HELD_OUT, TRAIN, setting  # noqa: E402
 from learn.env import BatchEnv, ServiceParallelEnv  # noqa: E402

@@ -5,7 +5,9 @@ import math
 import numpy as np
 import pytest
 
-torch = pytest.importorskip("torch")
+from tests.conftest import need
+
+torch = need("torch")
 
 from learn.mappo import ValueNorm, gae, huber, policy_loss, value_loss  # noqa: E402
 

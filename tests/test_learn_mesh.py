@@ -7,7 +7,8 @@ from pathlib import Path
 import psutil
 import pytest
 
-from tests.conftest import assert_no_orphans, cmdline, load_summary, wait_agent_children
+from tests.conftest import (assert_no_orphans, cmdline, load_summary, requires,
+                            wait_agent_children)
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "service.npz"
 FLOOR = 0.25        # task completion the committed policy must reach in one real run
@@ -22,7 +23,7 @@ def _maps(pid):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not POLICY.exists(), reason="no committed policy")
+@requires(POLICY.exists(), f"no committed policy at {POLICY}")
 def test_twelve_agents_fly_the_committed_policy_without_torch(procs):
     world, summary_path, _, _ = procs.world("--agents", "12", "--scenario",
                                             "learn/scenarios/service.toml", "--seed", "9001",

@@ -6,8 +6,10 @@ import types
 import numpy as np
 import pytest
 
-torch = pytest.importorskip("torch")
-pytest.importorskip("numba")
+from tests.conftest import need
+
+torch = need("torch")
+need("numba")
 
 from agent.neighbours import Neighbour, NeighbourTable  # noqa: E402
 from agent.policy import Actor, PolicyMode  # noqa: E402

@@ -4,8 +4,10 @@ import json
 
 import pytest
 
-pytest.importorskip("torch")
-pytest.importorskip("numba")
+from tests.conftest import need
+
+need("torch")
+need("numba")
 
 from learn.mappo import Args, train  # noqa: E402
 

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")
+from tests.conftest import need
+
+need("numba")
 
 from learn.twin import Twin, TwinSpec  # noqa: E402
 from world.config import RadioConfig, Scenario  # noqa: E402

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from tests.conftest import free_port, load_summary
+from tests.conftest import free_port, load_summary, need
 
 MISSION = """name = "mission_live"
 arena = [12.0, 12.0]
@@ -115,8 +115,8 @@ def _port_open(port: int) -> bool:
 @pytest.mark.slow
 @pytest.mark.timeout(120)
 def test_live_view_serves_the_scene_over_websocket(procs, tmp_path):
-    pytest.importorskip("foxglove")
-    pytest.importorskip("websockets")
+    need("foxglove")
+    need("websockets")
     sc = tmp_path / "mission_live.toml"
     sc.write_text(MISSION)
     port = free_port()
