@@ -1,17 +1,59 @@
 """The committed learned policy flown by 12 real agent processes (world + Zenoh + radio):
 agents fly it, none of them has torch loaded, and it services tasks."""
 
+import threading
 import time
 from pathlib import Path
 
 import psutil
 import pytest
 
+from mesh.codec import CodecError, decode
+from mesh.keys import Keys
+from mesh.messages import Status
+from mesh.transport import Credentials, client
 from tests.conftest import (assert_no_orphans, cmdline, load_summary, requires,
                             wait_agent_children)
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "service.npz"
 FLOOR = 0.25        # task completion the committed policy must reach in one real run
+DECISIONS = 10      # actor decisions every agent reports before its mapped files are read
+
+
+def wait_policy_decisions(port: int, run: str, cred: Path, n_agents: int, decisions: int,
+                          world, timeout: float) -> dict[int, int]:
+    """Listen to the agents' Status reports (as the observer) until every one of the
+    ``n_agents`` says its policy behaviour has made at least ``decisions`` actor decisions:
+    each has then loaded the exported actor and is flying it. Returns the counts seen."""
+    keys = Keys(run)
+    seen: dict[int, int] = {}
+    lock, done = threading.Lock(), threading.Event()
+
+    def on_status(sample):
+        try:
+            st = decode(sample.payload.to_bytes(), expect=Status)
+        except CodecError:
+            return
+        d = (st.ext.get("policy") or {}).get("decisions", 0)
+        with lock:
+            seen[st.id] = max(d, seen.get(st.id, 0))
+            if len(seen) >= n_agents and min(seen.values()) >= decisions:
+                done.set()
+
+    session = client(f"tcp/127.0.0.1:{port}",
+                     credentials=Credentials.load(str(cred))).open(retry_s=30)
+    try:
+        sub = session.declare_subscriber(keys.status("*"), on_status)
+        deadline = time.monotonic() + timeout
+        while not done.wait(0.2):
+            assert world.poll() is None, "the world ended before every agent flew the policy"
+            with lock:
+                assert time.monotonic() < deadline, f"policy decisions per agent: {seen}"
+        sub.undeclare()
+    finally:
+        session.close()
+    with lock:
+        return dict(seen)
 
 
 def _maps(pid):
@@ -25,13 +67,13 @@ def _maps(pid):
 @pytest.mark.slow
 @requires(POLICY.exists(), f"no committed policy at {POLICY}")
 def test_twelve_agents_fly_the_committed_policy_without_torch(procs):
-    world, summary_path, _, _ = procs.world("--agents", "12", "--scenario",
-                                            "learn/scenarios/service.toml", "--seed", "9001",
-                                            "--policy", str(POLICY), "--no-record")
+    world, summary_path, port, run = procs.world("--agents", "12", "--scenario",
+                                                 "learn/scenarios/service.toml", "--seed",
+                                                 "9001", "--policy", str(POLICY), "--no-record")
     kids = wait_agent_children(world.pid, 12)
     assert len(kids) == 12
     assert all("--policy" in cmdline(p) for p in kids)
-    time.sleep(8.0)                   # the agents have loaded the policy and are flying it
+    wait_policy_decisions(port, run, procs.cred(world, "observer"), 12, DECISIONS, world, 60.0)
     loaded = [p for p in kids if "torch" in _maps(p) or "numba" in _maps(p)]
     assert not loaded, "agent processes with torch/numba mapped"
     assert procs.wait(world, 200) == 0, procs.log(world)
