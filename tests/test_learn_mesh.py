@@ -16,7 +16,7 @@ from tests.conftest import (assert_no_orphans, cmdline, load_summary, requires,
                             wait_agent_children)
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "service.npz"
-FLOOR = 0.25        # task completion the committed policy must reach in one real run
+FLOOR = 7 / 12      # task completion the committed policy must reach in one real run
 DECISIONS = 10      # actor decisions every agent reports before its mapped files are read
 
 
@@ -67,6 +67,16 @@ def _maps(pid):
 @pytest.mark.slow
 @requires(POLICY.exists(), f"no committed policy at {POLICY}")
 def test_twelve_agents_fly_the_committed_policy_without_torch(procs):
+    """Every agent reports actor decisions before its mapped files are read (a condition,
+    not a sleep); then no agent maps torch or numba, and the run services tasks.
+
+    The completion floor, measured (seed 9001, the project's 2-CPU AMD EPYC VM, 23 GB, alone
+    under the heavy-job lock): serviced 9, 9, 9 of 12 tasks on 3 runs with the rest of the
+    machine near idle (<= 0.02 cores on two of them, 0.73 on one), and 8, 9, 9 of 12 on 3
+    runs beside other sessions' unlocked work (load average 9-18); RTF 1.00 on all six.
+    The floor is the worst case, 8 of 12, less one task: 7 of 12 (0.58), against the
+    learned policy's milestone completion in the mesh of 0.78 (3 seeds, docs/MILESTONES.md),
+    which this seed's 0.67-0.75 falls short of."""
     world, summary_path, port, run = procs.world("--agents", "12", "--scenario",
                                                  "learn/scenarios/service.toml", "--seed",
                                                  "9001", "--policy", str(POLICY), "--no-record")

@@ -18,8 +18,17 @@ HOG = "import time\nend = time.time() + {s}\nwhile time.time() < end:\n    pass\
 @pytest.mark.slow
 def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     """30 agents starting in an 8 x 8 m square (radio degree ~20, recorder and secure bus
-    on): the radio's lag stays within a control period or two, nearly nothing is dropped as
-    late, and the flock aligns."""
+    on): the radio's lag stays within a control period, nearly nothing is dropped as late,
+    and the flock aligns.
+
+    The p99 bound, measured (this test, seed 2027, on the project's 2-CPU AMD EPYC VM, 23 GB,
+    alone under the heavy-job lock, the rest of the machine using <= 0.02 cores throughout):
+    p99 25.8, 35.4, 27.6, 32.3, 27.2 ms (p50 13.2-14.3 ms, late 0-0.7 %). The bound is the
+    quiet worst case 35.4 ms plus 40 %: 50 ms, one control period at 20 Hz. The milestone
+    target, p99 <= 20 ms, is missed on every run (by 1.3-1.8x). With another session's work
+    on the same CPUs (0.65-0.7 cores) p99 was 38.7 and 55.1 ms (the latter with 3 % late, so
+    failing the late bound too), and under heavier contention 64.5 / 66.2 ms with RTF 0.86
+    (failing the RTF bound)."""
     p, summary, _, _ = procs.world("--agents", "30", "--scenario", "flock", "--duration", "15",
                                    "--seed", "2027", "--record", str(tmp_path / "dense.mcap"))
     assert procs.wait(p, 180) == 0, procs.log(p)[-3000:]
@@ -29,7 +38,7 @@ def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     assert r["mean_degree"] > 15                       # it is the dense case
     assert r["broker"]["final_account"] and r["broker"]["restarts"] == 0
     lat = r["latency_ms"]
-    assert lat["p99"] is not None and lat["p99"] < 100.0, lat     # 2 periods at 20 Hz
+    assert lat["p99"] is not None and lat["p99"] < 50.0, lat      # 1 period at 20 Hz
     assert r["late"]["total"] < 0.02 * r["delivered"], r["late"]
     # every packet and receiver is accounted for exactly once
     assert r["sent"] > 30 * 20 * 10
