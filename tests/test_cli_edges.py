@@ -52,8 +52,11 @@ class Ran:
 def _process_state() -> tuple:
     root = logging.getLogger()
     return ({s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)},
-            list(root.handlers), root.level, dict(os.environ), os.getcwd(),
-            {t.ident for t in threading.enumerate()})
+            list(root.handlers), root.level, dict(os.environ), os.getcwd())
+
+
+def _threads() -> set:
+    return {t.ident for t in threading.enumerate()}
 
 
 @pytest.fixture
@@ -63,7 +66,7 @@ def call(capfd, monkeypatch):
     monkeypatch.chdir(ROOT)
 
     def _call(module: str, *args) -> Ran:
-        before = _process_state()               # importing the entry point is checked too
+        before, threads = _process_state(), _threads()  # importing it is checked too
         main = importlib.import_module(f"{module}.__main__").main
         monkeypatch.setattr(sys, "argv", [str(ROOT / module / "__main__.py"), *map(str, args)])
         capfd.readouterr()
@@ -73,6 +76,7 @@ def call(capfd, monkeypatch):
             code = e.code
         out, err = capfd.readouterr()
         assert _process_state() == before, "the entry point changed the process's state"
+        assert not _threads() - threads, "the entry point left a thread running"
         return Ran(0 if code is None else code, out, err)
     return _call
 
