@@ -1,11 +1,17 @@
-"""Shared fixtures: free ports, real world/agent processes, and cleanup by pid.
+"""Shared fixtures: free ports, real world/agent processes, and cleanup by pid; what a test
+needs from the machine (``need``, ``requires``).
 
 Every process a test starts is in its own process group and is killed (group and pid) when
 the test ends, pass or fail; tests then assert that none of the pids is still alive.
+
+Under CI (``SWARM_CI=1``, exported by ``.ci/run``) a missing dependency is a failure naming
+it, never a silent skip; elsewhere such a test is skipped with the reason.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib
 import json
 import os
 import signal
@@ -15,11 +21,45 @@ import time
 import uuid
 from pathlib import Path
 
+import psutil
 import pytest
 
 from mesh.procs import free_port, pid_alive  # noqa: F401  (tests import them from here)
 
 ROOT = Path(__file__).resolve().parent.parent
+CI = os.environ.get("SWARM_CI") == "1"
+
+
+def missing(reason: str):
+    """This test cannot run here: under CI a failure with ``reason``, elsewhere a skip (also
+    at module level)."""
+    if CI:
+        pytest.fail(f"{reason} (required under CI, SWARM_CI=1)", pytrace=False)
+    pytest.skip(reason, allow_module_level=True)
+
+
+def need(module: str):
+    """``import module``, or :func:`missing` naming it (e.g. ``torch = need("torch")``)."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        missing(f"needs {module} ({e})")
+
+
+def requires(ok: bool, reason: str):
+    """Decorator: the test runs where ``ok``; elsewhere it is skipped with ``reason``, and
+    under CI it fails with it."""
+    if ok:
+        return lambda f: f
+    if not CI:
+        return pytest.mark.skip(reason=reason)
+
+    def fail_instead(f):
+        @functools.wraps(f)
+        def failing(*a, **kw):
+            missing(reason)
+        return failing
+    return fail_instead
 
 
 class Procs:
@@ -120,20 +160,16 @@ def assert_no_orphans(pids, timeout: float = 5.0) -> None:
 
 
 def children(pid: int) -> list[int]:
-    """The direct children of ``pid`` (every thread's), from /proc."""
-    out = []
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/children") as f:
-                out += [int(x) for x in f.read().split()]
-        except OSError:
-            pass
-    return out
+    """The direct children of ``pid`` (raises ``psutil.NoSuchProcess`` if it is gone)."""
+    return [c.pid for c in psutil.Process(pid).children()]
 
 
 def cmdline(pid: int) -> str:
-    with open(f"/proc/{pid}/cmdline", "rb") as f:
-        return f.read().replace(b"\0", b" ").decode()
+    """``pid``'s command line, words joined by spaces ("" once it has exited)."""
+    try:
+        return " ".join(psutil.Process(pid).cmdline())
+    except psutil.Error:
+        return ""
 
 
 def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:
