@@ -36,11 +36,22 @@ class Task:
     service: float = 0.0      # s spent at the task
     cap: str = ""             # capability an agent needs to service it ("": any agent)
     weight: float = 0.0       # payload it takes (an agent's payload capacity must cover it)
+    due: float = math.inf     # mission clock (s) by which it must be serviced, or it expires
 
     def wire(self) -> list:
-        """``[id, x, y, service]``, plus ``cap, weight`` only where the task has either."""
+        """``[id, x, y, service]``, plus ``cap, weight`` only where the task has either, plus
+        ``due`` after them where it has a deadline."""
         base = [self.id, self.x, self.y, self.service]
+        if math.isfinite(self.due):
+            return base + [self.cap, self.weight, self.due]
         return base + [self.cap, self.weight] if (self.cap or self.weight) else base
+
+    @classmethod
+    def of(cls, t) -> "Task":
+        """From the wire form (``[id, x, y, service(, cap, weight(, due))]``)."""
+        return cls(int(t[0]), float(t[1]), float(t[2]), float(t[3]),
+                   *((str(t[4]), float(t[5])) if len(t) >= 6 else ()),
+                   *((float(t[6]),) if len(t) >= 7 else ()))
 
 
 @dataclass(frozen=True)
@@ -141,16 +152,19 @@ class CbbaState:
     path: list[int] = field(default_factory=list)
     done: set[int] = field(default_factory=set)     # tasks this agent has serviced
     replan: bool = False      # a new task was learned: rebuild the bundle from scratch
+    now_m: float = -math.inf  # mission clock (s) of the latest step: deadlines count from it
+    expired: set[int] = field(default_factory=set)  # tasks past their deadline: gone for good
 
     # -- tasks ---------------------------------------------------------------------------
     def learn(self, tasks) -> bool:
-        """Add tasks (``Task``, ``[id, x, y, service]`` or ``[id, x, y, service, cap,
-        weight]``); True if any is new."""
+        """Add tasks (``Task`` or its wire form); True if any is new. A task past its
+        deadline is never (re-)learned: neighbours may still gossip it."""
         new = False
         for t in tasks:
             if not isinstance(t, Task):
-                t = Task(int(t[0]), float(t[1]), float(t[2]), float(t[3]),
-                         *((str(t[4]), float(t[5])) if len(t) >= 6 else ()))
+                t = Task.of(t)
+            if t.id in self.expired or t.due < self.now_m:
+                continue
             if t.id not in self.tasks:
                 self.tasks[t.id] = t
                 new = True
@@ -164,14 +178,18 @@ class CbbaState:
         return can_do(self.params.capabilities, self.params.payload, self.tasks[j])
 
 
-def path_score(p: CbbaParams, pos: tuple[float, float], path: list[Task]) -> float:
-    """Time-discounted reward of visiting ``path`` in order from ``pos``."""
+def path_score(p: CbbaParams, pos: tuple[float, float], path: list[Task],
+               now_m: float = -math.inf) -> float:
+    """Time-discounted reward of visiting ``path`` in order from ``pos``. From mission time
+    ``now_m`` on, a task whose service would end after its deadline earns nothing (it still
+    costs the time to fly there, so it is never worth adding)."""
     t = 0.0
     x, y = pos
     total = 0.0
     for task in path:
         t += math.hypot(task.x - x, task.y - y) / max(p.speed, EPS)
-        total += p.reward * p.discount ** t
+        if now_m + t + task.service <= task.due:
+            total += p.reward * p.discount ** t
         t += task.service
         x, y = task.x, task.y
     return total
@@ -180,11 +198,11 @@ def path_score(p: CbbaParams, pos: tuple[float, float], path: list[Task]) -> flo
 def best_insertion(st: CbbaState, pos, j: int) -> tuple[float, int]:
     """Marginal score of inserting task ``j`` into the path at its best place: (gain, index)."""
     tasks = [st.tasks[k] for k in st.path]
-    base = path_score(st.params, pos, tasks)
+    base = path_score(st.params, pos, tasks, st.now_m)
     best, at = -math.inf, 0
     for n in range(len(tasks) + 1):
         cand = tasks[:n] + [st.tasks[j]] + tasks[n:]
-        gain = path_score(st.params, pos, cand) - base
+        gain = path_score(st.params, pos, cand, st.now_m) - base
         if gain > best + EPS:
             best, at = gain, n
     return best, at
@@ -373,7 +391,32 @@ def release_all(st: CbbaState) -> None:
     st.replan = False
 
 
-def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: float) -> bool:
+def expire(st: CbbaState, now_m: float) -> bool:
+    """Forget every task past its deadline (mission clock ``now_m``): it leaves the table,
+    the bundle and the path, with every bundle task added after it (their bids assumed it),
+    and is never re-learned. True if the own bundle changed."""
+    gone = [j for j, t in st.tasks.items() if t.due < now_m]
+    if not gone:
+        return False
+    changed = False
+    for j in gone:
+        if j in st.bundle:
+            n = st.bundle.index(j)
+            later = [k for k in st.bundle[n + 1:] if k not in st.done]
+            for k in later:
+                if st.z.get(k) == st.me:
+                    _reset(st, k)
+            st.bundle = st.bundle[:n] + [k for k in st.bundle[n + 1:] if k in st.done]
+            st.path = [k for k in st.path if k != j and k not in later]
+            changed = True
+        for d in (st.tasks, st.y, st.z):
+            d.pop(j, None)
+        st.expired.add(j)
+    return changed
+
+
+def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: float,
+         now_m: float | None = None) -> bool:
     """One CBBA iteration: consensus over the messages heard, then rebuild the bundle.
     Returns True if our winners or bundle changed (the shell flies once nothing changed for
     a while). With ``params.settle_on_bundle`` only a change of the own bundle or path
@@ -385,6 +428,9 @@ def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: floa
             return tuple(st.bundle), tuple(st.path)
         return tuple(st.bundle), tuple(sorted(st.z.items()))
     before = state()
+    if now_m is not None:          # the mission clock: deadlines count from it
+        st.now_m = now_m
+        expire(st, now_m)
     for m in msgs:
         receive(st, m, now)
     if st.replan:
@@ -428,16 +474,22 @@ def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> Cbb
             out_s[a] = float(t)
         clean = []
         for t in tasks[:max_tasks]:
-            if not (len(t) in (4, 6) and isinstance(t[0], int) and
+            if not (len(t) in (4, 6, 7) and isinstance(t[0], int) and
                     all(isinstance(v, (int, float)) and math.isfinite(v) for v in t[1:4])):
                 return None
             task = [int(t[0]), float(t[1]), float(t[2]), max(0.0, float(t[3]))]
-            if len(t) == 6:
+            if len(t) >= 6:
                 cap, w = t[4], t[5]
                 if not (isinstance(cap, str) and len(cap) <= MAX_CAP_LEN
                         and isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
                     return None
                 task += [cap, float(w)]
+            if len(t) == 7:
+                due = t[6]
+                if not (isinstance(due, (int, float)) and not isinstance(due, bool)
+                        and math.isfinite(due)):
+                    return None
+                task.append(float(due))
             clean.append(task)
         return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path))
     except (KeyError, TypeError, ValueError):

@@ -7,6 +7,13 @@ neighbour's bitmap is an OR, so repeated, reordered or relayed bitmaps never do 
 Voronoi region (cells closer to it than to any neighbour it hears), which spreads agents out
 instead of sending them all to the same frontier; an agent with an empty region takes the
 nearest unswept cell anywhere.
+
+Persistent coverage (tasks keep appearing, so a swept cell goes stale): the grid also keeps
+when each cell was last swept, on the agent's own clock. A cell not swept for ``revisit_s``
+is due again, and the target cost trades distance against staleness. What neighbours send is
+then the bitmap of the cells they swept in the last ``window`` seconds; a receiver dates those
+cells at the packet's send time minus the window (never later than they really were swept),
+so the merge stays a max: idempotent, commutative, and a lost packet only loses freshness.
 """
 
 from __future__ import annotations
@@ -25,12 +32,14 @@ class CoverageGrid:
         self.nx = max(1, int(math.ceil(self.w / cell)))
         self.ny = max(1, int(math.ceil(self.h / cell)))
         self.covered = np.zeros((self.ny, self.nx), dtype=bool)
+        self.seen = np.full((self.ny, self.nx), -np.inf)    # s (own clock): last swept
         xs = (np.arange(self.nx) + 0.5) * cell
         ys = (np.arange(self.ny) + 0.5) * cell
         self.cx, self.cy = np.meshgrid(xs, ys)      # cell centres, shape (ny, nx)
 
-    def mark_disc(self, x: float, y: float, r: float) -> int:
-        """Mark every cell whose centre is within r of (x, y); returns newly covered cells."""
+    def mark_disc(self, x: float, y: float, r: float, now: float | None = None) -> int:
+        """Mark every cell whose centre is within r of (x, y) (swept at ``now``, when given);
+        returns newly covered cells."""
         c = self.cell
         c0, c1 = max(0, int((x - r) / c)), min(self.nx, int((x + r) / c) + 1)
         r0, r1 = max(0, int((y - r) / c)), min(self.ny, int((y + r) / c) + 1)
@@ -39,6 +48,9 @@ class CoverageGrid:
         sub = (self.cx[r0:r1, c0:c1] - x) ** 2 + (self.cy[r0:r1, c0:c1] - y) ** 2 <= r * r
         before = int(self.covered[r0:r1, c0:c1].sum())
         self.covered[r0:r1, c0:c1] |= sub
+        if now is not None:
+            seen = self.seen[r0:r1, c0:c1]
+            seen[sub] = np.maximum(seen[sub], now)
         return int(self.covered[r0:r1, c0:c1].sum()) - before
 
     def is_covered_point(self, x: float, y: float) -> bool:
@@ -46,36 +58,64 @@ class CoverageGrid:
         r = min(self.ny - 1, max(0, int(y / self.cell)))
         return bool(self.covered[r, c])
 
+    def is_due_point(self, x: float, y: float, now: float, revisit_s: float) -> bool:
+        c = min(self.nx - 1, max(0, int(x / self.cell)))
+        r = min(self.ny - 1, max(0, int(y / self.cell)))
+        if revisit_s <= 0:
+            return not self.covered[r, c]
+        return bool(now - self.seen[r, c] > revisit_s)
+
     def fraction(self) -> float:
         return float(self.covered.mean())
 
     def to_bits(self) -> bytes:
         return np.packbits(self.covered.ravel()).tobytes()
 
-    def merge_bits(self, data: bytes) -> bool:
-        """OR a neighbour's bitmap in; False (and no change) if it has the wrong size."""
+    def merge_bits(self, data: bytes, at: float | None = None) -> bool:
+        """OR a neighbour's bitmap in (its cells swept no later than ``at``, when given);
+        False (and no change) if it has the wrong size."""
         n = self.nx * self.ny
         if not isinstance(data, (bytes, bytearray)) or len(data) != (n + 7) // 8:
             return False
         bits = np.unpackbits(np.frombuffer(bytes(data), dtype=np.uint8))[:n].astype(bool)
-        self.covered |= bits.reshape(self.ny, self.nx)
+        bits = bits.reshape(self.ny, self.nx)
+        self.covered |= bits
+        if at is not None:
+            self.seen[bits] = np.maximum(self.seen[bits], at)
         return True
+
+    def recent_bits(self, now: float, window: float) -> bytes:
+        """The cells swept within ``window`` s before ``now``, as a bitmap (``to_bits``'s
+        layout): what persistent coverage sends."""
+        return np.packbits((now - self.seen <= window).ravel()).tobytes()
+
+    def due(self, now: float, revisit_s: float) -> np.ndarray:
+        """Cells to sweep (again): never swept, or not for ``revisit_s`` s (0: never again)."""
+        if revisit_s <= 0:
+            return ~self.covered
+        return now - self.seen > revisit_s
 
 
 def choose_target(g: CoverageGrid, me: tuple[float, float], others: list[tuple[float, float]],
-                  heading: float = 0.0, turn_cost: float = 0.25) -> tuple[float, float] | None:
-    """The unswept cell to go to next, or None when everything known is swept.
+                  heading: float = 0.0, turn_cost: float = 0.25, todo: np.ndarray | None = None,
+                  age: np.ndarray | None = None, stale_weight: float = 0.0
+                  ) -> tuple[float, float] | None:
+    """The cell to go to next among ``todo`` (default: the unswept ones), or None when there
+    is none.
 
     Cost = distance, plus a small penalty for turning away from the current heading (gives
-    lawn-mower-like straight sweeps); restricted to the own Voronoi region when it has any
-    unswept cell."""
-    free = ~g.covered
+    lawn-mower-like straight sweeps), minus ``stale_weight`` m per second of the cell's
+    ``age`` (persistent coverage: how long since it was swept); restricted to the own Voronoi
+    region when it has any cell to do."""
+    free = ~g.covered if todo is None else todo
     if not free.any():
         return None
     cx, cy = g.cx[free], g.cy[free]
     dx, dy = cx - me[0], cy - me[1]
     d = np.hypot(dx, dy)
     cost = d + turn_cost * (d - (dx * math.cos(heading) + dy * math.sin(heading)))
+    if age is not None and stale_weight:
+        cost = cost - stale_weight * age[free]
     if others:
         o = np.asarray(others, dtype=float)
         dmin = np.min(np.hypot(cx[:, None] - o[None, :, 0], cy[:, None] - o[None, :, 1]), axis=1)

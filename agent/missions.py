@@ -142,7 +142,9 @@ class Allocate(Behaviour):
             msgs = self.guard.check(st, msgs, v.now)
         if st.replan:                 # news: gossip the task list on the next ticks
             self.tasks_until = self.ticks + 3
-        changed = cbba.step(st, (v.x, v.y), msgs, v.now)
+        t_m = v.sensed.get("mission_t") if isinstance(v.sensed, dict) else None
+        t_m = float(t_m) if isinstance(t_m, (int, float)) and math.isfinite(t_m) else None
+        changed = cbba.step(st, (v.x, v.y), msgs, v.now, t_m)
         self.ticks += 1
         if changed or self.stable_since is None:
             self.stable_since = v.now
@@ -219,6 +221,7 @@ class Cover(Behaviour):
     coverage bitmaps neighbours broadcast (OR-merge: idempotent)."""
 
     SHARE_EVERY = 10      # ticks between coverage bitmap broadcasts
+    SHARE_WINDOW_S = 2.0  # persistent coverage: a broadcast names the cells swept this recently
     RETARGET_S = 0.5
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
@@ -239,20 +242,28 @@ class Cover(Behaviour):
             self.grid = CoverageGrid(tuple(m.arena), p.cell)
         g = self.grid
         r = p.sensor_r
-        g.mark_disc(v.x, v.y, r)
+        revisit = p.revisit_s
+        g.mark_disc(v.x, v.y, r, v.now if revisit else None)
         for n in v.neighbours.values():
-            g.mark_disc(n.x, n.y, r)
+            g.mark_disc(n.x, n.y, r, n.sent_t if revisit else None)
         for n, payload in _new_heard(self.last_seq, v, "cov"):
-            if not (isinstance(payload, bytes) and g.merge_bits(payload)):
+            at = n.sent_t - self.SHARE_WINDOW_S if revisit else None
+            if not (isinstance(payload, bytes) and g.merge_bits(payload, at)):
                 self.bad += 1
         self.ticks += 1
         ext = {}
         if self.ticks % self.SHARE_EVERY == (self.id % self.SHARE_EVERY):
-            ext["cov"] = g.to_bits()
-        if (self.target is None or g.is_covered_point(*self.target)
+            ext["cov"] = g.recent_bits(v.now, self.SHARE_WINDOW_S) if revisit else g.to_bits()
+        if (self.target is None or not g.is_due_point(*self.target, v.now, revisit)
                 or v.now - self.target_t > self.RETARGET_S):
             others = [(n.x, n.y) for n in v.neighbours.values()]
-            self.target = choose_target(g, (v.x, v.y), others, self.heading)
+            if revisit:
+                age = np.minimum(v.now - g.seen, 3.0 * revisit)
+                self.target = choose_target(g, (v.x, v.y), others, self.heading,
+                                            todo=g.due(v.now, revisit), age=age,
+                                            stale_weight=p.stale_weight)
+            else:
+                self.target = choose_target(g, (v.x, v.y), others, self.heading)
             self.target_t = v.now
         speed = p.speed
         if self.target is None:

@@ -158,6 +158,10 @@ class CoverParams:
     speed: float = param(1.0, "m/s", "cruise speed", lo=0.0, hi=10.0)
     cell: float = param(0.5, "m", "coverage grid cell", lo=0.05, hi=10.0)
     sensor_r: float = param(1.0, "m", "coverage sensor radius", lo=0.0, hi=50.0)
+    revisit_s: float = param(0.0, "s", "persistent coverage: a cell not swept for this long is "
+                             "swept again (0: sweep once)", lo=0.0, hi=1e6)
+    stale_weight: float = param(0.0, "m/s", "persistent coverage: metres of detour worth one "
+                                "second of a cell's staleness", lo=0.0, hi=100.0)
 
 
 @dataclass(frozen=True)
