@@ -113,9 +113,11 @@ class AgentProcesses:
     they get SIGCONT (in case they were stopped), SIGTERM, and SIGKILL after a grace period.
     Call every method from the main thread (PDEATHSIG is per thread)."""
 
-    def __init__(self, argv_for, log_dir: Path | None, python: str = "", nice: int = 0):
+    def __init__(self, argv_for, log_dir: Path | None, python: str = "", nice: int = 0,
+                 quota=None):
         self.argv_for = argv_for
         self.nice = int(nice)
+        self.quota = quota          # mesh.cpuquota.CpuQuota: each agent in its own CPU budget
         self.python = python or sys.executable
         self.log_dir = log_dir
         self.procs: dict[int, subprocess.Popen] = {}
@@ -127,10 +129,12 @@ class AgentProcesses:
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
 
-    def _child_setup(self) -> None:
+    def _child_setup(self, join=None) -> None:
         die_with_parent()
         if self.nice:
             os.nice(self.nice)
+        if join is not None:
+            join()
 
     def spawn(self, i: int) -> int:
         old = self.procs.get(i)
@@ -140,10 +144,11 @@ class AgentProcesses:
         if self.log_dir is not None:
             out = open(self.log_dir / f"agent-{i}.log", "ab")
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        join = self.quota.joiner(i) if self.quota is not None else None
         p = subprocess.Popen([self.python, "-m", "agent", *self.argv_for(i),
                               *self.extra.get(i, [])],
                              stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                             preexec_fn=self._child_setup, env=env)
+                             preexec_fn=lambda: self._child_setup(join), env=env)
         if out is not subprocess.DEVNULL:
             out.close()
         self.procs[i] = p
@@ -222,3 +227,5 @@ class AgentProcesses:
                 p.kill()
                 p.wait(timeout=5)
         self.poll()
+        if self.quota is not None:
+            self.quota.remove()

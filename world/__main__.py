@@ -66,6 +66,9 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--agent-nice", type=int, default=0, metavar="N",
                    help="run spawned agents N nice levels below the world (oversubscribed "
                         "machines: physics and the radio keep real time, agents run late)")
+    p.add_argument("--agent-cpu-quota", type=float, default=None, metavar="Q",
+                   help="run every spawned agent under a kernel-enforced CPU quota of Q cores "
+                        "(a cgroup of its own; needs root): a small onboard computer")
     p.add_argument("-v", "--verbose", action="store_true")
     p.add_argument("--record", default=None, metavar="PATH",
                    help="record every message of the run to this MCAP file (default "
@@ -115,6 +118,11 @@ def main(argv=None) -> int:
         sc.mode = args.mode
     if args.chaos is not None:
         check_chaos_plan(args.chaos)
+    if args.agent_cpu_quota is not None:
+        from mesh import cpuquota
+        why = cpuquota.check_cores(args.agent_cpu_quota) or cpuquota.unavailable()
+        if why:
+            raise SystemExit(f"--agent-cpu-quota: {why}")
     if args.policy is not None:
         import os
         cli.npz_file(args.policy)
@@ -130,6 +138,7 @@ def main(argv=None) -> int:
                     rate=args.rate, spawn=not args.no_spawn, summary=args.summary,
                     progress=not args.no_progress, agent_args=args.agent_arg,
                     agent_nice=args.agent_nice, log_dir=args.log_dir,
+                    agent_cpu_quota=args.agent_cpu_quota or 0.0,
                     start_timeout=args.start_timeout if args.start_timeout is not None
                     else 30.0 + 0.5 * args.agents)
     from mesh.keys import Keys

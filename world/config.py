@@ -174,4 +174,5 @@ class RunConfig:
     python: str = ""                  # interpreter for agent processes ("" = this one)
     agent_args: list[str] = field(default_factory=list)
     agent_nice: int = 0               # CPU niceness added to spawned agents (0 = same as world)
+    agent_cpu_quota: float = 0.0      # cores each spawned agent may use (cgroup quota; 0 = no limit)
     log_dir: str = "runs/logs"        # the run's process logs go to <log_dir>/<run>-<unix s>/

@@ -257,8 +257,12 @@ class World:
         session = self.session = self.transport.open()
         self.core = core = WorldCore(cfg, sc, self.phys, self.radio_cfg, self.plugins)
         log_dir = Path(cfg.log_dir) / f"{keys.run}-{int(time.time())}"
+        quota = None
+        if cfg.agent_cpu_quota:
+            from mesh.cpuquota import CpuQuota
+            quota = CpuQuota(keys.run, cfg.agent_cpu_quota)
         self.agents = AgentProcesses(self.agent_argv, log_dir if cfg.spawn else None,
-                                     cfg.python, nice=cfg.agent_nice)
+                                     cfg.python, nice=cfg.agent_nice, quota=quota)
         self.info = RunInfo(cfg, sc, self.phys, self.radio_cfg, keys, core.spawn, core.goals,
                             log_dir if cfg.spawn else None, core.arena.free_at)
         self.bus = Bus(session, keys, self.n, self.rejections)
