@@ -235,7 +235,9 @@ class Cover(Behaviour):
         self.heading = float(rng.uniform(-math.pi, math.pi))
         self.bad = 0
 
-    def cover_tick(self, v: View):
+    def cover_mark(self, v: View) -> dict:
+        """Update the coverage knowledge from the own sensor, heard positions and heard
+        bitmaps; the bitmap to broadcast this tick, if any (``{"cov": ...}``)."""
         m = v.mission
         p = self.params(m, CoverParams)
         if self.grid is None:
@@ -254,6 +256,12 @@ class Cover(Behaviour):
         ext = {}
         if self.ticks % self.SHARE_EVERY == (self.id % self.SHARE_EVERY):
             ext["cov"] = g.recent_bits(v.now, self.SHARE_WINDOW_S) if revisit else g.to_bits()
+        return ext
+
+    def cover_tick(self, v: View):
+        ext = self.cover_mark(v)
+        p = self.params(v.mission, CoverParams)
+        g, revisit = self.grid, p.revisit_s
         if (self.target is None or not g.is_due_point(*self.target, v.now, revisit)
                 or v.now - self.target_t > self.RETARGET_S):
             others = [(n.x, n.y) for n in v.neighbours.values()]

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from agent.avoidance import Direct, OrcaMode
 from agent.central import CentralTrack
+from agent.dispatch import DispatchMode
 from agent.flocking import Flock
 from agent.missions import Allocate, Cover, MapBuild, MissionMode
 from agent.navigation import GoTo, Idle
@@ -23,4 +24,5 @@ MODES = {
     "direct": Direct,           # the no-avoidance baseline
     "central": CentralTrack,    # the centralized planner's drone (baseline)
     "policy": PolicyMode,       # a learned actor, numpy inference (stage 6)
+    "dispatch": DispatchMode,   # targets picked by a learned actor or its teacher (stage 6)
 }

@@ -25,11 +25,25 @@ def SENSED_TASK(name, v):
     return _TASK6(name, v) if isinstance(v, (list, tuple)) and len(v) == 6 else _TASK4(name, v)
 
 
+_TASK5 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), TIME)
+
+
+def GOSSIP_TASK(name, v):
+    """A gossiped task: ``[id, x m, y m, service s]``, or with its deadline on the mission
+    clock, ``[id, x, y, service, due s]``."""
+    return _TASK5(name, v) if isinstance(v, (list, tuple)) and len(v) == 5 else _TASK4(name, v)
+
+
 # -- typed ext sub-schemas: what mechanisms put into Heartbeat.ext, Obs.ext, Status.ext
 HEARTBEAT_EXT = _keys({
     "cbba": _ext,                       # CBBA bids, winners, timestamps (agent/cbba.py checks)
     "cov": _b(),                        # coverage bitmap (agent/coverage.py)
     "map": _b(),                        # map tiles (agent/fusion.py)
+    "dsp": _keys({                      # a dispatcher's target and gossip (agent/dispatch.py)
+        "tgt": _tup(F, F, _i(-1, 2**31)),                   # where it flies, the task or -1
+        "k": _l(GOSSIP_TASK, maxlen=64),                    # [id, x, y, service(, due)]
+        "d": _l(_i(0, 2**31), maxlen=64),                   # tasks believed done
+    }),
     "pol": _keys({                      # a learned policy's gossip (agent/policy.py)
         "k": _l(_tup(_i(0, 2**31), F, F, _f(0.0, 1e6))),    # known tasks [id, x, y, service]
         "d": _l(_i(0, 2**31)),                              # tasks believed done
@@ -65,6 +79,9 @@ STATUS_EXT = _keys({
     "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
     "phase": _s(32),                    # the mission's phase: flock, sweep, service
     "detour": _keys({"plans": COUNT, "failed": COUNT}),     # paths planned round obstacles
+    "dispatch": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "serviced",
+                                          "bad")}
+                      | {k: _f(0.0, 1e7) for k in ("ms_p50", "ms_p99", "ms_max")}),
     "policy": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "bad")}
                     | {k: _f(0.0, 1e7) for k in ("tick_cpu_ms", "ms_p50", "ms_p99", "ms_max",
                                                  "cpu_p50", "cpu_p99")}),

@@ -219,6 +219,24 @@ class PolicyParams:
     task_service: float = param(1.0, "s", "time to stay on a task", lo=0.0)
 
 
+@dataclass(frozen=True)
+class DispatchParams:
+    """A swarm that picks targets (``dispatch``): a learned actor or the scripted rule on
+    the same observation (``agent/macro.py``), flown by the go-to, detour and ORCA."""
+    controller: str = param("teacher", "", "who picks the targets: the learned actor in "
+                            "params policy, or the scripted rule on its observation",
+                            choices=("policy", "teacher"))
+    policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
+    decide_s: float = param(1.0, "s", "time between target decisions", lo=0.05, hi=60.0)
+    service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
+    horizon_s: float = param(120.0, "s", "the mission's length (scales the observed time)",
+                             lo=1.0)
+    deadline_s: float = param(30.0, "s", "a task's deadline after it arrives (scales the "
+                              "observed time left)", lo=0.1)
+    radio_range: float = param(6.0, "m", "scale of the observed teammate offsets", lo=0.1)
+    avoid: bool = param(True, "", "fly every command through ORCA")
+
+
 # which groups each agent behaviour (Mission.mode) reads
 MODE_PARAMS: dict[str, tuple] = {
     "flock": (FlockParams,),
@@ -233,6 +251,7 @@ MODE_PARAMS: dict[str, tuple] = {
     "direct": (),
     "central": (),
     "policy": (PolicyParams,),
+    "dispatch": (CoverParams, MapParams, MissionParams, OrcaParams, DispatchParams),
 }
 
 # the behaviour names an agent flies (agent/registry.py maps each to its class): what the

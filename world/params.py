@@ -89,9 +89,9 @@ class LatticeLayout:
 LAYOUT_PARAMS = {"random": (), "density": (DensityLayout,), "antipodal": (AntipodalLayout,),
                  "crossing": (CrossingLayout,), "dense": (DenseLayout,),
                  "lattice": (LatticeLayout,)}
-TASK_MODES = {"allocate", "mission", "policy"}
-COVER_MODES = {"cover", "map", "mission"}
-MAP_MODES = {"map", "mission"}
+TASK_MODES = {"allocate", "mission", "policy", "dispatch"}
+COVER_MODES = {"cover", "map", "mission", "dispatch"}
+MAP_MODES = {"map", "mission", "dispatch"}
 
 
 def groups_for(mode: str, layout: str) -> tuple:
