@@ -1,0 +1,88 @@
+"""The macro trainer's math (learn/ppo_math.py) against its definitions: GAE with a death that
+ends one agent's episode only, masked categorical log-probabilities and entropy, PPO losses."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from learn.ppo_math import categorical, gae, policy_loss, value_loss, ValueNorm
+
+
+def gae_reference(r, v, last, done, alive, alive_next, gamma, lam):
+    """A_t = sum_k (gamma lam)^k delta_{t+k}, cut where the episode or the agent ends."""
+    T = len(r)
+    adv = np.zeros(T)
+    for t in range(T):
+        if not alive[t]:
+            continue
+        acc, disc = 0.0, 1.0
+        for k in range(t, T):
+            nxt = last if k == T - 1 else v[k + 1]
+            cont = (1 - done[k]) * alive_next[k]
+            acc += disc * (r[k] + gamma * nxt * cont - v[k])
+            if not cont:
+                break
+            disc *= gamma * lam
+        adv[t] = acc
+    return adv
+
+
+def test_gae_matches_the_definition_with_episode_ends_and_deaths():
+    rng = np.random.default_rng(0)
+    T, B = 23, 5
+    r, v = rng.normal(size=(T, B)), rng.normal(size=(T, B))
+    last = rng.normal(size=B)
+    done = (rng.random((T, B)) < 0.1).astype(float)
+    alive = np.ones((T + 1, B))
+    for b in range(B):                        # each agent dies at a random step (or never)
+        k = int(rng.integers(3, T + 3))
+        alive[k:, b] = 0.0
+    adv, ret = gae(r, v, last, done, alive[:T], alive[1:], 0.97, 0.9)
+    for b in range(B):
+        ref = gae_reference(r[:, b], v[:, b], last[b], done[:, b], alive[:T, b], alive[1:, b],
+                            0.97, 0.9)
+        assert np.allclose(adv[:, b], ref, atol=1e-12)
+    assert np.allclose(ret, adv + v)
+    # the dying step bootstraps nothing: its advantage is r - V
+    b = int(np.argmin(alive.sum(0)))
+    k = int(alive[:, b].sum()) - 1
+    if 0 <= k < T and not done[k, b]:
+        assert adv[k, b] == pytest.approx(r[k, b] - v[k, b])
+
+
+def test_masked_categorical_never_picks_invalid_and_entropy_counts_valid_only():
+    logits = torch.tensor([[2.0, 100.0, 0.0], [0.0, 0.0, 0.0]])
+    mask = torch.tensor([[True, False, True], [True, True, True]])
+    lg, ent = categorical(logits, mask)
+    p = lg.exp()
+    assert float(p[0, 1]) == 0.0 and math.isclose(float(p[0].sum()), 1.0, rel_tol=1e-6)
+    q = torch.softmax(torch.tensor([2.0, 0.0]), 0)
+    assert float(ent[0]) == pytest.approx(float(-(q * q.log()).sum()), rel=1e-5)
+    assert float(ent[1]) == pytest.approx(math.log(3), rel=1e-6)
+
+
+def test_policy_and_value_losses_clip_and_weight():
+    lo = torch.zeros(4)
+    ln = torch.log(torch.tensor([1.5, 0.5, 1.0, 3.0]))
+    adv = torch.tensor([1.0, -1.0, 2.0, 100.0])
+    w = torch.tensor([1.0, 1.0, 1.0, 0.0])           # the last agent is dead: ignored
+    loss, clipfrac, _ = policy_loss(ln, lo, adv, w, 0.2)
+    assert float(loss) == pytest.approx(-(1.2 - 0.8 + 2.0) / 3)
+    assert float(clipfrac) == pytest.approx(2 / 3)
+    vl = value_loss(torch.tensor([1.0, 0.0]), torch.tensor([0.0, 0.0]),
+                    torch.tensor([1.0, 0.0]), torch.tensor([1.0, 1.0]), 0.2, 10.0)
+    # the clipped estimate 0.2 is off by 0.8: max(0, 0.5 * 0.64) / 2
+    assert float(vl) == pytest.approx(0.5 * 0.64 / 2)
+
+
+def test_value_norm_tracks_mean_and_std():
+    vn = ValueNorm(beta=0.9)
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        vn.update(rng.normal(5.0, 2.0, 256))
+    m, s = vn.stats()
+    assert abs(m - 5.0) < 0.2 and abs(s - 2.0) < 0.2
+    x = np.array([1.0, 9.0])
+    assert np.allclose(vn.denormalize(vn.normalize(x)), x)
