@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from mesh import cpuquota
-from tests.conftest import assert_no_orphans, load_summary
+from tests.conftest import assert_no_orphans, load_summary, requires
 
 
 def test_bad_quota_values_and_a_missing_controller_are_named(tmp_path):
@@ -44,8 +44,8 @@ def test_groups_are_made_limited_and_removed(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.root
-@pytest.mark.skipif(cpuquota.unavailable() is not None, reason="needs the cgroup v1 cpu "
-                    "controller, writable (root)")
+@requires(cpuquota.unavailable() is None, f"needs the cgroup v1 cpu controller, writable "
+          f"(root): {cpuquota.unavailable()}")
 @pytest.mark.timeout(120)
 def test_every_agent_runs_inside_its_own_limited_group(procs):
     p, summary, _, run = procs.world("--agents", "3", "--scenario", "flock", "--duration", "6",
