@@ -298,7 +298,7 @@ class AgentCore:
                                        ext={"gaps": self.neighbours.gaps,
                                             "sent": self.seq,
                                             **self._behaviour_report(),
-                                            **self._resilience_report(now)})))
+                                            **self._resilience_report(now)}))
             self.lat_ms = []
             self.last_status = now
         return out

@@ -102,19 +102,14 @@ def check_chaos_plan(path: str) -> None:
         raise SystemExit(f"--chaos {path}: {lines[-1].split('error: ', 1)[-1]}")
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    from world.node import World, print_table
-
+def build_configs(args) -> tuple[RunConfig, Scenario, PhysicsConfig, RadioConfig]:
+    """The run's configs from parsed flags (``build_parser``): the Zenoh world and the
+    in-process swarm (inproc/) build theirs with this."""
     sc = Scenario.load(args.scenario)
     if args.eta is not None:
         sc.eta = args.eta
     if args.mode is not None:
         sc.mode = args.mode
-    if args.chaos is not None:
-        check_chaos_plan(args.chaos)
     if args.policy is not None:
         import os
         cli.npz_file(args.policy)
@@ -127,14 +122,35 @@ def main(argv=None) -> int:
         if getattr(args, flag) is not None:
             setattr(radio, attr, getattr(args, flag))
     run = RunConfig(agents=args.agents, duration=args.duration, seed=args.seed, run=args.run,
-                    rate=args.rate, spawn=not args.no_spawn, summary=args.summary,
-                    progress=not args.no_progress, agent_args=args.agent_arg,
-                    agent_nice=args.agent_nice, log_dir=args.log_dir,
-                    start_timeout=args.start_timeout if args.start_timeout is not None
+                    rate=args.rate, spawn=not getattr(args, "no_spawn", False),
+                    summary=args.summary, progress=not getattr(args, "no_progress", True),
+                    agent_args=args.agent_arg, agent_nice=getattr(args, "agent_nice", 0),
+                    log_dir=getattr(args, "log_dir", "runs/logs"),
+                    start_timeout=args.start_timeout
+                    if getattr(args, "start_timeout", None) is not None
                     else 30.0 + 0.5 * args.agents)
+    return run, sc, PhysicsConfig(), radio
+
+
+def write_summary(summary: dict, path: str | None) -> None:
+    if path:
+        with open(path, "w") as f:
+            json.dump(summary, f, indent=1)
+        print(f"summary written to {path}")
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from world.node import World
+    from world.summary import print_table
+
+    run, sc, phys, radio = build_configs(args)
+    if args.chaos is not None:
+        check_chaos_plan(args.chaos)
     from mesh.keys import Keys
     from world.assemble import plugins_for
-    phys = PhysicsConfig()
     plugins = plugins_for(run, sc, phys, Keys(run.run), insecure=args.insecure,
                           credentials_dir=args.credentials_dir,
                           record=None if args.no_record else (args.record or ""),
@@ -144,10 +160,7 @@ def main(argv=None) -> int:
     stop_on_signals(world.stop_event)
     summary = world.run()
     print_table(summary)
-    if args.summary:
-        with open(args.summary, "w") as f:
-            json.dump(summary, f, indent=1)
-        print(f"summary written to {args.summary}")
+    write_summary(summary, args.summary)
     return 0
 
 

@@ -23,7 +23,6 @@ import logging
 import math
 import subprocess
 import sys
-import time
 
 import numpy as np
 
@@ -200,7 +199,7 @@ class ChaosControl(Plugin):
         self._sim_t = tick.sim_t
         while self.queue:
             self._execute(tick, *self.queue.popleft())
-        now = time.time()
+        now = self.ctx.wall()
         if now - self._last_scan >= 0.5:
             self._scan_status(tick)
             self._last_scan = now
@@ -235,7 +234,7 @@ class ChaosControl(Plugin):
         agents = self.ctx.agents
         if i not in agents.procs and i not in agents.exits:
             return          # another supervisor's agent (compose host launchers)
-        t = time.time()
+        t = self.ctx.wall()
         if not agents.execute(op, i, extra):
             return
         if op == "respawn":

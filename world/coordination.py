@@ -15,7 +15,6 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-import zenoh
 
 from mesh.codec import CodecError, decode
 from mesh.coverage import TruthCoverage
@@ -69,8 +68,7 @@ class Coordination(Plugin):
         self.ctx = ctx
         info, sc = ctx.info, self.sc
         # a ring the world's tick drains: no callback competing with physics for the GIL
-        self.sub = ctx.bus.session.declare_subscriber(
-            info.keys.radio_tx("*"), zenoh.handlers.RingChannel(max(1024, 64 * info.n)))
+        self.tap = ctx.bus.tap(info.keys.radio_tx("*"), max(1024, 64 * info.n))
         self.tally = BroadcastTally()
         # who was made a liar: the faults process announces it (never the agents' word)
         ctx.bus.subscribe(info.keys.fault_event, FaultEvent, self._on_fault_event)
@@ -136,13 +134,12 @@ class Coordination(Plugin):
     def _drain(self, sim_t: float) -> None:
         n = self.ctx.info.n
         keys = self.ctx.info.keys
-        while (sample := self.sub.try_recv()) is not None:
-            data = sample.payload.to_bytes()
+        for key, data in self.tap.drain():
             try:
                 hb = decode(data, expect=Heartbeat, max_id=n)
             except CodecError:
                 continue                     # the broker counts rejections
-            if hb.id != keys.agent_id_from(str(sample.key_expr)):
+            if hb.id != keys.agent_id_from(key):
                 continue
             self.tally.take(hb.id, hb.seq, hb.ext, len(data), sim_t)
 
@@ -168,7 +165,7 @@ class Coordination(Plugin):
     def summary(self, end: EndView) -> dict:
         info, sc = self.ctx.info, self.sc
         self._drain(end.sim_t)
-        self.sub.undeclare()
+        self.tap.close()
         tally = self.tally
         # where the tally began and ended: a recording re-counts exactly these broadcasts
         out = {"radio_tap": {"from_s": tally.t0,

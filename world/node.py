@@ -28,15 +28,14 @@ from mesh import PROTOCOL_VERSION
 from mesh.codec import Rejections, encode, take
 from mesh.keys import Keys
 from mesh.messages import ArenaInfo, Cmd, Status, Summary, Telemetry
-from mesh.metrics import steady_mean
 from mesh.tasks import task_kind
 from mesh.procs import AgentProcesses, die_with_parent, term_with_parent
 from mesh.transport import Transport, undeclare_quietly
 from world.classes import roster_for
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
 from world.core import WorldCore
-from mesh.metrics import percentiles
 from world.plugin import Plugin, RunInfo, Setup
+from world.summary import build_summary, print_table  # noqa: F401  (print_table: world/__main__.py)
 
 log = logging.getLogger("world")
 ARENA_EVERY = 1.0         # s between ArenaInfo messages (recorders, viewers)
@@ -66,6 +65,12 @@ class Bus:
         sub = self.session.declare_subscriber(key, on_sample)
         self._subs.append((sub, q, cls, handler, sender_in_key))
 
+    def tap(self, key: str, size: int) -> "Tap":
+        """Raw bytes on ``key`` (a key expression) in a ring of ``size`` (the oldest lost
+        when full), drained by the plugin on the main thread: no callback competes with
+        physics for the GIL, nothing is decoded that the plugin does not read."""
+        return Tap(self.session.declare_subscriber(key, zenoh.handlers.RingChannel(size)))
+
     def take(self, key: str, data: bytes, cls, sender_in_key: bool = False):
         """Decode one message; None (counted) if bad or, with ``sender_in_key``, spoofed."""
         return take(data, cls, self.rejections, key, max_id=self.n,
@@ -87,6 +92,22 @@ class Bus:
 
     def close(self) -> None:
         undeclare_quietly([s[0] for s in self._subs])
+
+
+class Tap:
+    """A ring of raw samples (``Bus.tap``): ``drain()`` gives [(key, bytes)] in arrival order."""
+
+    def __init__(self, sub):
+        self._sub = sub
+
+    def drain(self) -> list[tuple[str, bytes]]:
+        out = []
+        while (sample := self._sub.try_recv()) is not None:
+            out.append((str(sample.key_expr), sample.payload.to_bytes()))
+        return out
+
+    def close(self) -> None:
+        undeclare_quietly([self._sub])
 
 
 class Context:
@@ -122,6 +143,12 @@ class Context:
 
     def request_stop(self, reason: str) -> None:
         self._w.request_stop(reason)
+
+    @staticmethod
+    def wall() -> float:
+        """The run's clock for stamps plugins compare with the agents' (wall time here; the
+        in-process swarm's simulated clock there)."""
+        return time.time()
 
 
 class World:
@@ -405,82 +432,16 @@ class World:
 
     # ---------------------------------------------------------------- the summary
     def _summary(self, wall_s: float) -> dict:
-        core = self.core
         with self._lock:
             liveliness = list(self.liveliness_events)
             alive = set(self.alive)
         self._drain_status()
         self.bus.pump()
-        statuses = dict(self.status)
-        end = core.end_view(wall_s, statuses, liveliness)
-        series = list(core.order_series)
-        summary = {
-            "agents": self.n,
-            "scenario": self.sc.name,
-            "seed": self.cfg.seed,
-            "run": self.keys.run,
-            "duration_s": round(core.sim_t, 3),
-            "wall_s": round(wall_s, 3),
-            "real_time_factor": round(core.sim_t / wall_s, 4) if wall_s > 0 else None,
-            "startup_s": round(self.startup_s, 3),
-            "ended_by": self.stop_reason,
-            "agent_pids": list(self.agents.pids_ever),
-            "order_parameter": {"final": series[-1][1] if series else None,
-                                "steady_mean": steady_mean(series), "series": series},
-            "agents_alive_end": len(alive),
-            # the last Status taken from each agent: every figure from agent reports used
-            # these (a recording re-scores the same ones)
-            "status_seq": {str(i): st.seq for i, st in sorted(statuses.items())},
-            "liveliness_events": liveliness,     # as of the run's end
-            "world_tick_ms": percentiles(self.tick_ms),
-            "params": {"eta": self.sc.eta, "speed": self.sc.speed,
-                       "density_per_m2": round(core.density(), 5), "rate_hz": self.cfg.rate},
-        }
-        if core.roster.declared:
-            summary["classes"] = core.roster.describe()
-        for p in self.plugins:
-            for section, value in p.summary(end).items():
-                if section in summary:
-                    raise RuntimeError(f"summary section {section!r} written twice "
-                                       f"(plugin {p.name})")
-                summary[section] = value
-        rej = summary["rejected"] = self._rejected(statuses)
-        summary["rejected_messages"] = sum(sum(rej[who].values())
-                                           for who in ("world", "agents", "broker"))
-        return summary
-
-    def _rejected(self, statuses) -> dict:
-        """Rejections by who caught them, and totals by kind: ``malformed`` (every decode
-        failure), ``spoofed`` (a sender id that is not the key's, caught by a receiver, plus
-        spoofs the router dropped), ``unauthorized`` (refused joins), ``overflow`` (an
-        inbox full)."""
-        agents: dict[str, int] = {}
-        for s in statuses.values():
-            for reason, count in s.rejected.items():
-                if isinstance(count, int):
-                    agents[reason] = agents.get(reason, 0) + count
-        extra: dict[str, dict] = {}
-        for p in self.plugins:
-            for who, counts in p.rejected().items():
-                extra.setdefault(who, {})
-                for k, v in counts.items():
-                    extra[who][k] = extra[who].get(k, 0) + v
-        parts = {"world": self.rejections.snapshot(), "agents": agents,
-                 "broker": extra.pop("broker", {})}
-        router = extra.pop("router", {})
-        counted = list(parts.values())
-
-        def total(*names):
-            return sum(int(d.get(k, 0)) for d in counted for k in names)
-        out = dict(parts)
-        out["malformed"] = total("oversize", "malformed", "version", "kind", "schema", "type",
-                                 "nonfinite", "range", "unknown_id")
-        out["spoofed_at_router"] = router.get("spoofed", 0)
-        out["spoofed"] = total("spoofed") + out["spoofed_at_router"]
-        out["unauthorized"] = total("unauthorized") + router.get("unauthorized", 0)
-        out["overflow"] = total("overflow")
-        out["total"] = out["malformed"] + out["spoofed"] + out["unauthorized"] + out["overflow"]
-        return out
+        return build_summary(self.core, self.cfg, self.sc, self.keys.run, self.plugins,
+                             self.rejections, wall_s=wall_s, startup_s=self.startup_s,
+                             ended_by=self.stop_reason, agent_pids=list(self.agents.pids_ever),
+                             alive=alive, statuses=dict(self.status), liveliness=liveliness,
+                             tick_ms=self.tick_ms)
 
     def _publish_summary(self, summary: dict) -> None:
         """The final summary on ``world/summary`` (as JSON types), for the recording."""
@@ -489,80 +450,3 @@ class World:
             self.session.put(self.keys.summary, encode(Summary(t=time.time(), data=data)))
         except (TypeError, ValueError, zenoh.ZError) as e:
             log.warning("summary not published: %s", e)
-
-
-def _ms(v) -> str:
-    return "-" if v is None else f"{v:.1f}"
-
-
-def print_table(s: dict, out=sys.stdout) -> None:
-    op = s["order_parameter"]
-    r = s.get("radio", {})
-    rows = [
-        ("agents / scenario / seed", f"{s['agents']} / {s['scenario']} / {s['seed']}"),
-        ("duration (sim s) / RTF", f"{s['duration_s']} / {s['real_time_factor']}"),
-        ("order parameter final / steady", f"{op['final']} / {op['steady_mean']}"),
-    ]
-    if r:
-        rows += [
-            ("mean radio degree / connected", f"{r['mean_degree']} / {r['connected_fraction']}"),
-            ("deliveries per round", f"{r['deliveries_per_round']} (n*d={r['n_times_degree']}, "
-                                     f"n(n-1)={r['all_to_all_per_round']})"),
-            ("radio sent / delivered", f"{r['sent']} / {r['delivered']} (range drop "
-                                       f"{r['dropped_range']}, loss {r['dropped_loss']})"),
-            ("radio latency ms p50 / p99", f"{r['latency_ms']['p50']} / {r['latency_ms']['p99']}"),
-            ("radio late drops / batches", f"{r['late']['total']} "
-                                           f"({100.0 * r['late']['total'] / max(1, r['delivered']):.2f} %) / "
-                                           f"{r['broker']['batches']}"),
-        ]
-    c = s.get("collisions", {})
-    rows += [
-        ("collisions agent-agent / obstacle", f"{c.get('agent_agent')} / "
-                                              f"{c.get('agent_obstacle')}"),
-        ("rejected messages", str(s["rejected_messages"])),
-        ("agents alive at end", str(s["agents_alive_end"])),
-    ]
-    if "goal" in s:
-        g = s["goal"]
-        rows.append(("goal reached / time s", f"{g['reached']} / {g['time_s']}"))
-        rows.append(("path / shortest (m)", f"{g['path_length']} / {g['shortest_length']} "
-                                            f"(ratio {g['ratio']})"))
-    cs = s.get("consensus")
-    if cs:
-        rows.append((f"order after consensus phase ({cs['flock_s']} s)", str(cs["order_parameter"])))
-    cv = s.get("coverage")
-    if cv:
-        rows.append(("coverage / time to 95 % s (x T0)",
-                     f"{cv['fraction']} / {cv['time_to_95_s']} ({cv.get('time_to_95_over_floor')})"))
-    al = s.get("allocation")
-    if al:
-        rows.append(("tasks claimed / double / cost gap",
-                     f"{al['claimed']}/{al['tasks']} / {al['double_assigned']} / "
-                     f"{al.get('cost_gap')}"))
-        rows.append(("tasks serviced / all by s", f"{al['serviced']}/{al['tasks']} / "
-                                                  f"{al.get('all_serviced_s')}"))
-        for name, c in (al.get("by_class") or {}).items():
-            rows.append((f"  class {name}: agents / claimed / serviced",
-                         f"{c['agents']} / {c['claimed']} / {c['serviced']}"))
-        if al.get("by_class"):
-            rows.append(("capability violations", str(al.get("capability_violations"))))
-    mp = s.get("mapping")
-    if mp:
-        rows.append(("map error / observed / B per agent s",
-                     f"{mp['error']} / {mp['observed_fraction']} / {mp['bytes_per_agent_s']}"))
-    av = s.get("avoidance")
-    if av and av.get("completed") is not None and s.get("goal") is None and av.get("arrived"):
-        rows.append(("avoidance completed / time s / min gap",
-                     f"{av['completed']} / {av['completion_time_s']} / {av['min_separation']}"))
-    ft = s.get("faults")
-    if ft and ft.get("events"):
-        det = ft.get("detected") or []
-        rows.append(("faults / detected", f"{len(ft['events'])} / {len(det)}"))
-        hop = s.get("honest_order_parameter")
-        if hop:
-            rows.append(("honest order final / steady", f"{hop['final']} / {hop['steady_mean']}"))
-    w = max(len(a) for a, _ in rows)
-    print("-" * (w + 40), file=out)
-    for a, b in rows:
-        print(f"{a:<{w}}  {b}", file=out)
-    print("-" * (w + 40), file=out)

@@ -117,28 +117,7 @@ class RadioLink(Plugin):
     def counters(self) -> dict:
         """The run's per-packet counters: the final (or latest) account plus those of any
         broker instance that died; ``rejected`` (by reason) summed the same way."""
-        out: dict = {"rejected": {}}
-        for s in [*self.earlier, self.final or self.stats]:
-            if s is None:
-                continue
-            for k, v in s.counters.items():
-                if isinstance(v, int) and not isinstance(v, bool):
-                    out[k] = out.get(k, 0) + v
-                elif k == "rejected" and isinstance(v, dict):
-                    for reason, x in v.items():
-                        if isinstance(x, int):
-                            out["rejected"][reason] = out["rejected"].get(reason, 0) + x
-        return out
-
-    @staticmethod
-    def agents_rx(statuses) -> dict[str, int]:
-        """The agents' radio inbox accounts (Status.rx totals), summed over agents."""
-        out: dict[str, int] = {}
-        for st in statuses.values():
-            for k, v in st.rx.items():
-                if isinstance(v, int) and not isinstance(v, bool):
-                    out[k] = out.get(k, 0) + v
-        return out
+        return sum_accounts([*self.earlier, self.final or self.stats])
 
     def live(self) -> dict:
         """Radio lag over the last second (sender stamp -> arrival, from the agents' reports;
@@ -154,7 +133,7 @@ class RadioLink(Plugin):
             p50 = p99 = None
         c = self.counters()
         late = (c.get("late_in", 0) + c.get("late_out", 0)
-                + self.agents_rx(self._statuses).get("late", 0))
+                + agents_rx(self._statuses).get("late", 0))
         rate = self.ctx.info.cfg.rate
         bound_ms = self.LAG_WARN_PERIODS * 1000.0 / rate
         if p99 is not None and p99 > bound_ms and not self.lag_warned:
@@ -176,42 +155,10 @@ class RadioLink(Plugin):
         return {"broker": self.counters()["rejected"]}
 
     def summary(self, end: EndView) -> dict:
-        info = self.ctx.info
-        radio_cfg, n = info.radio, info.n
         final = self.freeze()             # counters final; routed_upto marks where they end
-        c = self.counters()
-        sent, delivered = c.get("sent", 0), c.get("delivered", 0)
-        rounds = sent / max(1, n) if sent else 0
-        rx = self.agents_rx(end.statuses)
-        deg = float(np.mean(end.degree_samples)) if end.degree_samples else 0.0
-        bstats = final or self.stats
-        late = {"at_broker_in": c.get("late_in", 0), "at_broker_out": c.get("late_out", 0),
-                "at_agents": rx.get("late", 0)}
-        late["total"] = sum(late.values())
-        comps = end.components_samples
-        return {"radio": {
-            "model": radio_cfg.model,
-            **{k: c.get(k, 0) for k in ("sent", "delivered", "dropped_range", "dropped_loss",
-                                        "dropped_fault")},
-            "late": late,
-            "late_bound_ms": {"delay_plus_period": round(
-                radio_cfg.delay_ms + radio_cfg.jitter_ms + 1000.0 / info.cfg.rate, 3)},
-            "routed_upto": dict(final.routed_upto) if final is not None else {},
-            "range": radio_cfg.range,
-            "mean_degree": round(deg, 3),
-            "deliveries_per_round": round(delivered / rounds, 2) if rounds else 0.0,
-            "n_times_degree": round(n * deg, 2),
-            "all_to_all_per_round": n * (n - 1),
-            "connected_fraction": round(float(np.mean([x == 1 for x in comps])), 4)
-            if comps else None,
-            "latency_ms": percentiles(self.latency_ms, (50, 99, 100)),
-            "broker_latency_ms": dict(bstats.latency_ms) if bstats is not None else {},
-            "lag_warned": self.lag_warned,
-            "agents_rx": rx,
-            "broker": {"batches": c.get("batches", 0), "bytes_out": c.get("bytes_out", 0),
-                       "unrouted": c.get("unrouted", 0), "restarts": self.restarts,
-                       "final_account": final is not None},
-        }}
+        return {"radio": radio_section(self.ctx.info, end, self.counters(), final,
+                                       final or self.stats, self.latency_ms,
+                                       lag_warned=self.lag_warned, restarts=self.restarts)}
 
     def stop(self) -> None:
         if self.proc is None:
@@ -226,3 +173,73 @@ class RadioLink(Plugin):
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=5)
+
+
+# ---------------------------------------------------------------- the radio's account, pure
+def sum_accounts(accounts) -> dict:
+    """Per-packet counters summed over broker accounts (RadioStats; None skipped), with
+    ``rejected`` (by reason) summed the same way."""
+    out: dict = {"rejected": {}}
+    for s in accounts:
+        if s is None:
+            continue
+        for k, v in s.counters.items():
+            if isinstance(v, int) and not isinstance(v, bool):
+                out[k] = out.get(k, 0) + v
+            elif k == "rejected" and isinstance(v, dict):
+                for reason, x in v.items():
+                    if isinstance(x, int):
+                        out["rejected"][reason] = out["rejected"].get(reason, 0) + x
+    return out
+
+
+def agents_rx(statuses) -> dict[str, int]:
+    """The agents' radio inbox accounts (Status.rx totals), summed over agents."""
+    out: dict[str, int] = {}
+    for st in statuses.values():
+        for k, v in st.rx.items():
+            if isinstance(v, int) and not isinstance(v, bool):
+                out[k] = out.get(k, 0) + v
+    return out
+
+
+def radio_section(info, end: EndView, c: dict, final: RadioStats | None,
+                  latest: RadioStats | None, latency_ms: list, *, lag_warned: bool = False,
+                  restarts: int = 0) -> dict:
+    """The summary's ``radio`` section from the broker's account: ``c`` its counters
+    (``sum_accounts``), ``final`` its final RadioStats (None if it never came), ``latest``
+    the account its latency percentiles come from, ``latency_ms`` the agents' reported
+    sender-to-arrival lags. One function for the process broker (``RadioLink``) and the
+    in-process one (inproc/), so both runs write the same keys."""
+    radio_cfg, n = info.radio, info.n
+    sent, delivered = c.get("sent", 0), c.get("delivered", 0)
+    rounds = sent / max(1, n) if sent else 0
+    rx = agents_rx(end.statuses)
+    deg = float(np.mean(end.degree_samples)) if end.degree_samples else 0.0
+    late = {"at_broker_in": c.get("late_in", 0), "at_broker_out": c.get("late_out", 0),
+            "at_agents": rx.get("late", 0)}
+    late["total"] = sum(late.values())
+    comps = end.components_samples
+    return {
+        "model": radio_cfg.model,
+        **{k: c.get(k, 0) for k in ("sent", "delivered", "dropped_range", "dropped_loss",
+                                    "dropped_fault")},
+        "late": late,
+        "late_bound_ms": {"delay_plus_period": round(
+            radio_cfg.delay_ms + radio_cfg.jitter_ms + 1000.0 / info.cfg.rate, 3)},
+        "routed_upto": dict(final.routed_upto) if final is not None else {},
+        "range": radio_cfg.range,
+        "mean_degree": round(deg, 3),
+        "deliveries_per_round": round(delivered / rounds, 2) if rounds else 0.0,
+        "n_times_degree": round(n * deg, 2),
+        "all_to_all_per_round": n * (n - 1),
+        "connected_fraction": round(float(np.mean([x == 1 for x in comps])), 4)
+        if comps else None,
+        "latency_ms": percentiles(latency_ms, (50, 99, 100)),
+        "broker_latency_ms": dict(latest.latency_ms) if latest is not None else {},
+        "lag_warned": lag_warned,
+        "agents_rx": rx,
+        "broker": {"batches": c.get("batches", 0), "bytes_out": c.get("bytes_out", 0),
+                   "unrouted": c.get("unrouted", 0), "restarts": restarts,
+                   "final_account": final is not None},
+    }
