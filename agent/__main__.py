@@ -11,7 +11,7 @@ from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args
 
 
-def main(argv=None) -> int:
+def build_parser() -> cli.ArgumentParser:
     p = cli.ArgumentParser(prog="python -m agent", description=__doc__)
     cli.version_action(p)
     p.add_argument("--id", type=cli.nonneg_int, required=True, help="this agent's id (0..n-1)")
@@ -48,10 +48,13 @@ def main(argv=None) -> int:
                         "mode policy, numpy inference")
     p.add_argument("-v", "--verbose", action="store_true")
     add_transport_args(p, role="client")
-    args = p.parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format=f"%(asctime)s agent{args.id} %(levelname)s %(message)s")
-    from agent.node import AgentConfig, AgentNode
+    return p
+
+
+def config_from_args(args):
+    """The agent's config from its parsed flags: the process and the in-process swarm
+    (inproc/, which parses the same flags a spawned agent gets) build it alike."""
+    from agent.core import AgentConfig
     cfg = AgentConfig(id=args.id, run=args.run, seed=args.seed, rate=args.rate, mode=args.mode,
                       neighbour_timeout=args.neighbour_timeout, lockstep=args.lockstep)
     params = {k: v for k, v in (("consensus", args.consensus), ("F", args.F),
@@ -65,6 +68,19 @@ def main(argv=None) -> int:
     cfg.rejoin = args.rejoin
     cfg.byzantine, cfg.byzantine_value = args.byzantine, args.byzantine_value
     cfg.byzantine_bid = args.byzantine_bid
+    return cfg
+
+
+def config_from_argv(argv: list[str]):
+    return config_from_args(build_parser().parse_args(argv))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
+                        format=f"%(asctime)s agent{args.id} %(levelname)s %(message)s")
+    from agent.node import AgentNode
+    cfg = config_from_args(args)
     node = AgentNode(cfg, transport_from_args(args, role="client"))
 
     stop_on_signals(node.stop_event)
