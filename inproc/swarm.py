@@ -40,6 +40,7 @@ from mesh.codec import Rejections, encode
 from mesh.keys import Keys
 from mesh.messages import Cmd, Status
 from mesh.procs import respawn_flags
+from mesh.transport import LEASE_MS
 from world.access import Security
 from world.assemble import plugins_for
 from world.broker.core import snapshot_from_truth
@@ -53,6 +54,7 @@ from inproc.radio import InprocRadio
 
 log = logging.getLogger("inproc")
 EPOCH = 1_700_000_000.0     # s: the synthetic wall clock at simulated time 0
+LEASE_S = LEASE_MS / 1000.0   # s: a hung agent's session expires at the router after this
 RESPAWN_S = 1.0             # s of run time a respawned agent takes to come up (a new
                             # process: interpreter, imports, session; measured 0.8-1.3 s)
 
@@ -93,6 +95,7 @@ class Agents:
         self.pids_ever: list[int] = []               # no processes in-process
         self.extra: dict[int, list[str]] = {}
         self.coming: list[tuple[float, int]] = []    # (run time, id) of respawns under way
+        self.leases: dict[int, float] = {}            # hung agent -> when its lease runs out
 
     def argv(self, i: int) -> list[str]:
         s = self.swarm
@@ -110,8 +113,10 @@ class Agents:
         if self.procs.pop(i, None) is not None:
             self.exits.setdefault(i, []).append(rc)
             self.stopped.discard(i)
+            self.leases.pop(i, None)
             self.swarm.inbox.pop(i, None)
-            self.swarm.liveliness(i, "down")
+            if i in self.swarm.alive:
+                self.swarm.liveliness(i, "down")
 
     def execute(self, op: str, i: int, extra: list[str]) -> bool:
         if op == "kill":
@@ -119,10 +124,20 @@ class Agents:
                 return False
             self._gone(i, -9)
             return True
-        if op in ("stop", "cont"):
+        if op == "stop":
             if i not in self.procs:
                 return False
-            (self.stopped.add if op == "stop" else self.stopped.discard)(i)
+            if i not in self.stopped:
+                self.stopped.add(i)
+                self.leases[i] = self.swarm.core.sim_t + LEASE_S
+            return True
+        if op == "cont":
+            if i not in self.procs:
+                return False
+            self.stopped.discard(i)
+            self.leases.pop(i, None)
+            if i not in self.swarm.alive:          # its session comes back
+                self.swarm.liveliness(i, "up")
             return True
         if any(j == i for _, j in self.coming):          # respawn
             return False
@@ -132,8 +147,14 @@ class Agents:
         return True
 
     def poll(self) -> None:
-        """Respawns whose new agent is up by now."""
+        """Respawns whose new agent is up by now; hung agents whose session lease ran out
+        (the router drops a silent session: its liveliness goes down, its body stays)."""
         now = self.swarm.core.sim_t
+        for i, t in list(self.leases.items()):
+            if t <= now + 1e-9:
+                del self.leases[i]
+                if i in self.swarm.alive:
+                    self.swarm.liveliness(i, "down")
         for t, i in sorted(self.coming):
             if t <= now + 1e-9:
                 self.coming.remove((t, i))
