@@ -56,7 +56,8 @@ log = logging.getLogger("inproc")
 EPOCH = 1_700_000_000.0     # s: the synthetic wall clock at simulated time 0
 LEASE_S = LEASE_MS / 1000.0   # s: a hung agent's session expires at the router after this
 RESPAWN_S = 1.0             # s of run time a respawned agent takes to come up (a new
-                            # process: interpreter, imports, session; measured 0.8-1.3 s)
+                            # process: interpreter, imports, session; 0.89 and 0.99 s in a
+                            # real run of examples/chaos/alloc_liars.toml)
 
 
 class Inbox:
