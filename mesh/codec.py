@@ -147,6 +147,97 @@ def _opt(inner: Callable[[str, Any], Any]):
     return check
 
 
+def _choice(*choices: str):
+    """One of a fixed set of strings (anything else is out of range)."""
+    allowed = frozenset(choices)
+
+    def check(name: str, v: Any) -> str:
+        if not isinstance(v, str):
+            raise CodecError("type", f"{name} must be a string, got {type(v).__name__}")
+        if v not in allowed:
+            raise CodecError("range", f"{name}={v[:40]!r} not one of {sorted(allowed)}")
+        return v
+    check.shape = ("call",)
+    return check
+
+
+def _map(key: Callable[[str, Any], Any], value: Callable[[str, Any], Any],
+         maxlen: int = MAX_LIST):
+    """A map of names to values of one type (``key`` checks each name, ``value`` each value):
+    a class table by class name, per-agent figures by id."""
+    def check(name: str, v: Any) -> dict:
+        if not isinstance(v, dict):
+            raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
+        if len(v) > maxlen:
+            raise CodecError("range", f"{name} has {len(v)} entries, expected at most {maxlen}")
+        out = {}
+        for k, x in v.items():
+            k = key(f"{name} key", k)
+            out[k] = value(f"{name}.{k}", x)
+        return out
+    check.shape = ("call",)
+    return check
+
+
+def struct(**spec: Callable[[str, Any], Any]):
+    """Class decorator: a nested typed record (a map inside a message with declared fields,
+    each with its validator), declared like a ``message`` and converted the same way.
+
+    The decorated class becomes a frozen dataclass whose fields are ``spec``'s; a field with a
+    default may be absent on the wire, one without must be there. ``cls.check`` is the field
+    validator (use it in a message's or another struct's spec): it returns the map as a plain
+    dict of checked values (what msgpack and a recording's JSON carry), rejects an undeclared
+    or missing key (``schema``) and anything a field's validator rejects. ``cls.parse(d)``
+    checks and builds an instance (nested structs stay dicts unless the class parses them);
+    ``inst.wire()`` is the dict again, absent optional fields (None) left out."""
+    def wrap(cls):
+        cls = dataclasses.dataclass(frozen=True)(cls)
+        fields = dataclasses.fields(cls)
+        names = [f.name for f in fields]
+        differ = set(names) ^ set(spec)
+        if differ:
+            raise TypeError(f"{cls.__name__}: spec and fields differ on {sorted(differ)}")
+        required = frozenset(f.name for f in fields if f.default is dataclasses.MISSING
+                             and f.default_factory is dataclasses.MISSING)
+
+        def check(name: str, v: Any) -> dict:
+            if not isinstance(v, dict):
+                raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
+            out = {}
+            for k, x in v.items():
+                c = spec.get(k) if isinstance(k, str) else None
+                if c is None:
+                    raise CodecError("schema", f"{name} has an undeclared key {str(k)[:40]!r}")
+                out[k] = c(f"{name}.{k}", x)
+            absent = required - out.keys()
+            if absent:
+                raise CodecError("schema", f"{name} lacks {sorted(absent)}")
+            return out
+        check.shape = ("call",)
+
+        def parse(c, d: Any, name: str = ""):
+            return c(**check(name or c.__name__, d))
+
+        def wire(self) -> dict:
+            out = {}
+            for n in names:
+                x = getattr(self, n)
+                if x is None and n not in required:
+                    continue
+                out[n] = x.wire() if hasattr(x, "wire") else x
+            return out
+        cls.SPEC = spec
+        cls.FIELDS = tuple(names)
+        cls.REQUIRED = required
+        cls.check = staticmethod(check)
+        if "parse" not in cls.__dict__:         # a class may parse its nested structs itself
+            cls.parse = classmethod(parse)
+        if "wire" not in cls.__dict__:
+            cls.wire = wire
+        return cls
+    return wrap
+
+
 def _ext(name: str, v: Any) -> dict:
     """A bounded free-form map for mechanism payloads (bids, map deltas, ...)."""
     if not isinstance(v, dict):
