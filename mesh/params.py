@@ -1,12 +1,22 @@
-"""Typed parameters: one dataclass per behaviour (and, in world/params.py, per world plugin),
-each field with its unit and a one-line doc.
+"""Typed parameters: one dataclass per behaviour and per world plugin and layout, each field
+with its unit, a one-line doc and its allowed values.
 
 Why: read as a free dict through ``.get(key, default)`` all over the code, a typo in a
-scenario's ``[params]`` would be silently ignored. Here every key has one declaration; a
-scenario is checked when it loads (``check``: an unknown or mistyped key is an error that
-names the key and the known ones), and a behaviour reads its parameters once, typed
-(``parse``). The agent-side groups live in ``mesh`` because they are part of the contract
-between the world (which sends ``Mission.params``) and the agents (which fly by them).
+scenario's ``[params]`` would be silently ignored, and a reader that re-supplies a default by
+hand can differ from the world. Here every key has one declaration; a scenario is checked
+when it loads (``check``: an unknown or mistyped key is an error that names the key and the
+known ones); the world resolves each group once (``resolve``) and sends the resolved groups:
+the agents' in their ``Mission.params`` (the groups of the mission's mode), every group in
+``ArenaInfo.config.params`` (what the recorder and ``learn`` read back: the values the run
+used, never a default of their own). Each group has a wire name (``GROUP``) and a codec
+validator built from its declaration (``group_check``: every field present, of its type, in
+its range). The groups live in ``mesh`` because they are the contract between the world
+(which resolves them), the agents (which fly by them) and the recorder (which re-scores with
+them); world/params.py says which of them a scenario may set.
+
+A parameter name means one thing wherever it is declared: a name in several groups (the
+cruise ``speed``, ``service_tol``, ``sensor_r`` ...) is the same quantity in the same unit,
+set by one scenario key (tests/test_params.py checks it).
 """
 
 from __future__ import annotations
@@ -16,9 +26,15 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from mesh.codec import CodecError, _bool, _choice, _f, _i, _keys, _s
+
 
 class ParamError(ValueError):
     """A parameter that is unknown, of the wrong type or out of range."""
+
+
+class NotResolved(TypeError):
+    """Parameters handed to a reader of resolved groups as a flat map (a caller's bug)."""
 
 
 def param(default: Any, unit: str, doc: str, *, lo: float | None = None,
@@ -28,9 +44,24 @@ def param(default: Any, unit: str, doc: str, *, lo: float | None = None,
                                             "choices": choices})
 
 
+def group(name: str):
+    """Class decorator: a parameter group (a frozen dataclass of ``param`` fields) with its
+    wire name ``GROUP`` (the key of its resolved values in ``Mission.params`` and
+    ``ArenaInfo.config.params``)."""
+    def wrap(cls):
+        cls = dataclass(frozen=True)(cls)
+        cls.GROUP = name
+        return cls
+    return wrap
+
+
+def _type(f) -> str:
+    return f.type if isinstance(f.type, str) else f.type.__name__
+
+
 def _check(cls, name: str, value: Any, where: str) -> Any:
     f = {x.name: x for x in dataclasses.fields(cls)}[name]
-    md, typ = f.metadata, f.type if isinstance(f.type, str) else f.type.__name__
+    md, typ = f.metadata, _type(f)
     what = f"{where}{name}"
     if typ == "bool":
         if not isinstance(value, bool):
@@ -38,12 +69,13 @@ def _check(cls, name: str, value: Any, where: str) -> Any:
         return value
     if typ == "str":
         if not isinstance(value, str) or (md["choices"] and value not in md["choices"]):
-            raise ParamError(f"{what} must be one of {list(md['choices'])}, got {value!r}")
+            raise ParamError(f"{what} must be one of {list(md['choices'] or ['a string'])}, "
+                             f"got {value!r}")
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamError(f"{what} must be a number ({md['unit'] or 'no unit'}), got {value!r}")
     if typ == "int":
-        if value != int(value):
+        if not math.isfinite(value) or value != int(value):
             raise ParamError(f"{what} must be a whole number, got {value!r}")
         value = int(value)
     else:
@@ -85,7 +117,7 @@ def value_from_text(cls, name: str, text: str) -> Any:
     if name not in names(cls):
         raise ParamError(f"unknown parameter {name!r}; known: {', '.join(sorted(names(cls)))}")
     f = {x.name: x for x in dataclasses.fields(cls)}[name]
-    typ = f.type if isinstance(f.type, str) else f.type.__name__
+    typ = _type(f)
     if typ == "bool":
         if text.lower() not in ("true", "false", "1", "0"):
             raise ParamError(f"{name} must be true or false, got {text!r}")
@@ -107,7 +139,7 @@ def describe(cls) -> list[tuple[str, str, Any, str]]:
 
 
 # ------------------------------------------------------------------ agent behaviours
-@dataclass(frozen=True)
+@group('flock')
 class FlockParams:
     """Vicsek alignment (``flock``, and the first phase of ``mission``)."""
     eta: float = param(0.3, "rad", "width of the uniform heading noise", lo=0.0, hi=2 * math.pi)
@@ -118,11 +150,12 @@ class FlockParams:
                        "flown heading", choices=("state", "actuation"))
 
 
-@dataclass(frozen=True)
+@group('allocate')
 class AllocateParams:
     """CBBA task allocation, then driving to and servicing the won tasks (``allocate``)."""
     speed: float = param(1.0, "m/s", "cruise speed", lo=0.0, hi=10.0)
-    capacity: int = param(1, "tasks", "CBBA bundle length", lo=1, hi=64)
+    capacity: int = param(1, "tasks", "CBBA bundle length: most tasks an agent takes on",
+                          lo=1, hi=64)
     reward: float = param(100.0, "", "a task's reward before time discounting", lo=0.0)
     discount: float = param(0.95, "1/s", "time discount of a task's reward", lo=0.0, hi=1.0)
     settle_s: float = param(1.0, "s", "unchanged local CBBA state before the agent moves",
@@ -152,7 +185,7 @@ class AllocateParams:
                                 "mission has its own switch, avoid)")
 
 
-@dataclass(frozen=True)
+@group('cover')
 class CoverParams:
     """Coverage sweep (``cover``, ``map``, and the sweep of ``mission``)."""
     speed: float = param(1.0, "m/s", "cruise speed", lo=0.0, hi=10.0)
@@ -160,7 +193,7 @@ class CoverParams:
     sensor_r: float = param(1.0, "m", "coverage sensor radius", lo=0.0, hi=50.0)
 
 
-@dataclass(frozen=True)
+@group('map')
 class MapParams:
     """Occupancy mapping and map fusion (``map``, ``mission``)."""
     map_cell: float = param(0.5, "m", "occupancy grid cell", lo=0.05, hi=10.0)
@@ -170,7 +203,7 @@ class MapParams:
                              "reputations (agent/robust_fusion.py) instead of the plain sum")
 
 
-@dataclass(frozen=True)
+@group('mission')
 class MissionParams:
     """The combined mission's phases (``mission``)."""
     flock_s: float = param(10.0, "s", "mission clock spent aligning headings", lo=0.0)
@@ -183,7 +216,7 @@ class MissionParams:
                          "own fused map (agent/detour.py)")
 
 
-@dataclass(frozen=True)
+@group('orca')
 class OrcaParams:
     """ORCA collision avoidance (``orca``, under the ``mission``'s sweep and service, and under
     ``allocate`` with ``avoid_service``)."""
@@ -207,7 +240,7 @@ class OrcaParams:
     orca_bias: float = param(0.1, "m/s", "keep-right symmetry breaker", lo=0.0, hi=2.0)
 
 
-@dataclass(frozen=True)
+@group('policy')
 class PolicyParams:
     """A learned actor (``policy``): the exported file and the task rules it was trained on."""
     policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
@@ -234,3 +267,179 @@ MODE_PARAMS: dict[str, tuple] = {
 # the behaviour names an agent flies (agent/registry.py maps each to its class): what the
 # world may put in ``Mission.mode`` and the command lines accept for --mode
 MODES: tuple[str, ...] = tuple(MODE_PARAMS)
+
+
+# ------------------------------------------------------------------ world plugins, layouts
+# (the world resolves them; world/params.py says which a scenario may set; the recorder
+# re-scores a recording with the values its ArenaInfo carries)
+@group("tasks")
+class TaskParams:
+    """Where tasks are, what the task sensor sees, when a task counts as serviced."""
+    tasks: int = param(0, "tasks", "how many tasks (0: tasks_per_agent x agents)", lo=0)
+    tasks_per_agent: float = param(0.0, "tasks", "tasks per agent", lo=0.0)
+    task_near: float = param(3.0, "m", "tasks lie within this of some agent's start", lo=0.0)
+    tasks_anywhere: bool = param(False, "", "tasks lie anywhere on free ground instead")
+    task_sense_r: float = param(3.0, "m", "task sensor radius", lo=0.0)
+    task_service: float = param(1.0, "s", "time an agent must stay on a task", lo=0.0)
+    service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
+    optimum_capacity: int = param(0, "tasks", "most tasks per agent in the optimum's "
+                                  "assignment the claims are scored against (0: the CBBA "
+                                  "bundle length, capacity)", lo=0, hi=64)
+    stop_when_serviced: bool = param(False, "", "end the run once every task is serviced")
+    # a team of classes ([[class]] tables): some tasks need a capability and carry a weight
+    lift_share: float = param(0.0, "", "share of the tasks that need the lift capability "
+                              "(placed near the starts: a depot)", lo=0.0, hi=1.0)
+    lift_cap: str = param("lift", "", "the capability a lift task needs")
+    lift_weight: float = param(0.0, "", "payload a lift task takes", lo=0.0)
+    lift_near: float = param(3.0, "m", "lift tasks lie within this of some agent's start",
+                             lo=0.0)
+    lift_service: float = param(0.0, "s", "time on a lift task (0: task_service)", lo=0.0)
+
+
+def optimum_capacity(tasks: TaskParams, alloc: AllocateParams) -> int:
+    """Tasks per agent in the optimum's assignment: ``optimum_capacity``, or (0) the CBBA
+    bundle length the agents allocate with, so the cost gap compares like with like."""
+    return tasks.optimum_capacity or alloc.capacity
+
+
+@group("coverage")
+class CoverageParams:
+    """Truth coverage: the cells swept by the agents' sensor footprints."""
+    sensor_r: float = param(1.0, "m", "coverage sensor radius", lo=0.0, hi=50.0)
+    cell: float = param(0.5, "m", "coverage grid cell", lo=0.05, hi=10.0)
+    stop_at_coverage: float = param(0.0, "", "end the run once this fraction of the arena "
+                                    "is covered (0: off)", lo=0.0, hi=1.0)
+
+
+@group("map_score")
+class MapScoreParams:
+    """Map scoring against the truth occupancy."""
+    map_cell: float = param(0.5, "m", "occupancy grid cell", lo=0.05, hi=10.0)
+
+
+@group("consensus_score")
+class ConsensusScoreParams:
+    """The mission's consensus phase, scored from truth."""
+    flock_s: float = param(10.0, "s", "mission clock spent aligning headings", lo=0.0)
+
+
+@group("judge")
+class JudgeParams:
+    """Goal completion judged from truth."""
+    stop_on_complete: bool = param(True, "", "end the run once every agent is at its goal")
+
+
+@group("layout_density")
+class DensityLayout:
+    m2_per_agent: float = param(11.0, "m^2", "spawn area per agent", lo=0.1)
+
+
+@group("layout_antipodal")
+class AntipodalLayout:
+    circle_radius: float = param(0.0, "m", "radius of the start circle (0: half the arena's "
+                                 "short side less 1.5 m)", lo=0.0)
+
+
+@group("layout_crossing")
+class CrossingLayout:
+    gap: float = param(1.0, "m", "spacing in the two groups", lo=0.1)
+    columns: int = param(2, "", "columns per group", lo=1)
+
+
+@group("layout_dense")
+class DenseLayout:
+    min_spacing: float = param(1.0, "m", "minimum spacing of starts and of goals", lo=0.0)
+
+
+@group("layout_lattice")
+class LatticeLayout:
+    lattice_spacing: float = param(4.0, "m", "grid spacing of the start lattice", lo=0.1)
+
+
+BEHAVIOUR_GROUPS: tuple = (FlockParams, AllocateParams, CoverParams, MapParams, MissionParams,
+                           OrcaParams, PolicyParams)
+WORLD_GROUPS: tuple = (TaskParams, CoverageParams, MapScoreParams, ConsensusScoreParams,
+                       JudgeParams, DensityLayout, AntipodalLayout, CrossingLayout, DenseLayout,
+                       LatticeLayout)
+GROUPS: dict[str, type] = {g.GROUP: g for g in BEHAVIOUR_GROUPS + WORLD_GROUPS}
+
+
+# ------------------------------------------------------------------ resolved, on the wire
+def field_check(f):
+    """The codec validator of one parameter field, from its declared type and range."""
+    md, typ = f.metadata, _type(f)
+    if typ == "bool":
+        return _bool
+    if typ == "str":
+        return _choice(*md["choices"]) if md["choices"] else _s(4096)
+    lo = md["lo"] if md["lo"] is not None else None
+    hi = md["hi"] if md["hi"] is not None else None
+    if typ == "int":
+        return _i(-2**53 if lo is None else int(math.ceil(lo)),
+                  2**53 if hi is None else int(math.floor(hi)))
+    return _f(-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi))
+
+
+def group_check(cls):
+    """The codec validator of a resolved group: every field present, each of its declared
+    type and in its range (an undeclared or missing field is a ``schema`` rejection)."""
+    spec = {f.name: field_check(f) for f in dataclasses.fields(cls)}
+    inner = _keys(spec)
+    need = frozenset(spec)
+
+    def check(name: str, v):
+        out = inner(name, v)
+        if out.keys() != need:
+            raise CodecError("schema", f"{name} lacks {sorted(need - out.keys())}")
+        return out
+    check.shape = ("call",)
+    return check
+
+
+def groups_check(groups):
+    """A map of resolved groups by wire name, each checked by its ``group_check``; a group
+    may be absent (its readers then have none to read)."""
+    return _keys({g.GROUP: group_check(g) for g in groups})
+
+
+MISSION_PARAMS = groups_check(BEHAVIOUR_GROUPS)     # Mission.params: the behaviours' groups
+RESOLVED_PARAMS = groups_check(GROUPS.values())     # ArenaInfo.config.params: every group
+
+
+def resolve(groups, params: dict) -> dict:
+    """The resolved groups of ``groups`` from a flat parameter map (the scenario's
+    ``[params]`` with what the world sets, e.g. the cruise speed): per wire name every field,
+    as the wire carries it. Raises ParamError like ``parse``."""
+    return {g.GROUP: dataclasses.asdict(parse(g, params)) for g in groups}
+
+
+def resolve_mode(mode: str, params: dict) -> dict:
+    """``Mission.params`` of a mission of ``mode``: the resolved groups its behaviour reads."""
+    return resolve(MODE_PARAMS.get(mode, ()), params)
+
+
+def of(params: dict, cls):
+    """The typed group ``cls`` from resolved groups (``Mission.params``,
+    ``ArenaInfo.config.params``): its values as resolved, or where the group is absent its
+    declared defaults. Raises ParamError where a value is mistyped (the codec rejects such a
+    message before anything reads it) or ``params`` is not a map of resolved groups (a flat
+    map: resolve it first, NotResolved)."""
+    if not isinstance(params, dict) or any(not isinstance(v, dict) for v in params.values()):
+        raise NotResolved(f"parameters must be resolved groups by name ({', '.join(GROUPS)}),"
+                          f" not {sorted(params)[:6] if isinstance(params, dict) else params!r}"
+                          f" (mesh.params.resolve)")
+    got = params.get(cls.GROUP)
+    return cls() if got is None else parse(cls, got, f"{cls.GROUP}.")
+
+
+def override(params: dict, flat: dict, groups) -> dict:
+    """Resolved groups with the flat values ``flat`` set over them (an agent's command-line
+    ``--consensus wmsr``): every group of ``groups`` that declares a key takes its value, a
+    group the mission lacks starts from its defaults. Raises ParamError like ``parse``."""
+    out = dict(params)
+    for g in groups:
+        own = {k: v for k, v in flat.items() if k in names(g)}
+        if own or g.GROUP not in out:
+            base = out.get(g.GROUP) or {}
+            out[g.GROUP] = dataclasses.asdict(parse(g, {**base, **own}))
+    return out
