@@ -16,25 +16,19 @@ import math
 import time
 
 from agent.behaviour import Behaviour, Decision, View
-from agent.cbba import roster_of
 from agent.estimator import PoseFilter
 from agent.orca import (SurfaceMemory, contact_guard, nearest, orca_velocity,
                         preferred_velocity, scan_obstacles)
 from mesh.geometry import extrapolate
 from mesh.params import OrcaParams
+from mesh.roster import Roster
 
 
-def class_bodies(roster) -> dict[int, tuple[float, float]]:
-    """Agent id -> (body radius, top speed) from a Mission's team roster (``params.classes``:
-    class table plus the class of each id); empty without one or where it is malformed, and
-    then every neighbour is taken to have our own body."""
-    def body(c):
-        r, top = c.get("radius"), c.get("max_speed")
-        if all(isinstance(q, (int, float)) and not isinstance(q, bool) and math.isfinite(q)
-               and 0 < q < 100 for q in (r, top)):
-            return float(r), float(top)
-        return None
-    return roster_of(roster, body)
+def class_bodies(roster: Roster) -> dict[int, tuple[float, float]]:
+    """Agent id -> (body radius, top speed) from a Mission's team roster (``Mission.roster``,
+    mesh/roster.py); empty without a team of classes, and then every neighbour is taken to
+    have our own body."""
+    return {a: (c.radius, c.max_speed) for _, c in roster.classes for a in c.agents}
 
 
 class OrcaMode(Behaviour):
@@ -141,7 +135,7 @@ class OrcaMode(Behaviour):
         if p.orca_memory_s > 0 and self.memory is None:
             self.memory = SurfaceMemory(p.orca_memory_s)
         if m is not self._bodies_src:
-            self._bodies_src, self.bodies = m, class_bodies(m.params.get("classes"))
+            self._bodies_src, self.bodies = m, class_bodies(self.roster(m))
         bodies = self.bodies
         speed = math.hypot(vx, vy)
         margin = (p.orca_margin + p.orca_margin_speed * speed

@@ -22,6 +22,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from mesh.roster import Roster, TeamClass
+
 NONE = -1           # "no winner"
 EPS = 1e-9
 LOCKED = 1e6        # the bid of a task its winner has serviced: nobody outbids it
@@ -64,54 +66,20 @@ class CbbaParams:
     settle_on_bundle: bool = False    # step's "changed" = own bundle or path only (see step)
 
 
-def class_from_wire(d) -> AgentClass | None:
-    """An agent's class as its Mission carries it (world/classes.py ``ResolvedClass.wire``):
-    name, cruise ``speed`` (the speed it bids with), ``capabilities`` (None: every one) and
-    ``payload`` (-1: any weight). None where it is malformed (a forged mission)."""
-    if not isinstance(d, dict):
-        return None
-    name, speed = d.get("name"), d.get("speed")
-    caps, payload = d.get("capabilities"), d.get("payload", -1.0)
-    if not (isinstance(name, str) and len(name) <= MAX_CAP_LEN
-            and isinstance(speed, (int, float)) and not isinstance(speed, bool)
-            and math.isfinite(speed) and speed > 0
-            and isinstance(payload, (int, float)) and not isinstance(payload, bool)
-            and math.isfinite(payload)):
-        return None
-    if caps is not None and not (isinstance(caps, list) and all(
-            isinstance(c, str) and len(c) <= MAX_CAP_LEN for c in caps)):
-        return None
-    top = d.get("max_speed", speed)
-    if not (isinstance(top, (int, float)) and not isinstance(top, bool) and math.isfinite(top)
-            and top >= speed):
-        top = speed
-    return AgentClass(name=name, speed=float(top) if d.get("top") else float(speed),
-                      capabilities=None if caps is None else frozenset(caps),
-                      payload=math.inf if payload < 0 else float(payload))
+def class_of(entry: TeamClass, name: str, top_speed: bool = False) -> AgentClass:
+    """An agent's class as allocation needs it, from its roster entry (``mesh.roster``, the
+    struct the Mission carries): its cruise speed (what it bids with; with ``top_speed`` its
+    motor's top speed, what a plausibility bound needs), capabilities and payload."""
+    return AgentClass(name=name, speed=entry.max_speed if top_speed else entry.speed,
+                      capabilities=None if entry.capabilities is None
+                      else frozenset(entry.capabilities),
+                      payload=entry.payload_limit)
 
 
-def roster_of(d, entry) -> dict:
-    """A Mission's team roster (``{"table": [class...], "of": [class index per id]}``) as
-    id -> ``entry(class dict)``; empty where it, or any entry (``entry`` returns None), is
-    malformed."""
-    if not isinstance(d, dict) or not isinstance(d.get("table"), list) \
-            or not isinstance(d.get("of"), list):
-        return {}
-    table = [entry(c) if isinstance(c, dict) else None for c in d["table"]]
-    if any(x is None for x in table):
-        return {}
-    out = {}
-    for i, k in enumerate(d["of"]):
-        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(table):
-            return {}
-        out[i] = table[k]
-    return out
-
-
-def roster_from_wire(d, top_speed: bool = True) -> dict[int, AgentClass]:
-    """The roster as id -> AgentClass; with ``top_speed`` each class's speed is its motor's
-    top speed (what a plausibility bound needs)."""
-    return roster_of(d, lambda c: class_from_wire({**c, "top": top_speed}))
+def team_classes(roster: Roster, top_speed: bool = True) -> dict[int, AgentClass]:
+    """The roster as id -> AgentClass (empty without a team of classes); with ``top_speed``
+    each class's speed is its motor's top speed."""
+    return {a: class_of(c, n, top_speed) for n, c in roster.classes for a in c.agents}
 
 
 def params_for(cls: AgentClass, **kw) -> CbbaParams:

@@ -94,7 +94,9 @@ class Allocate(Behaviour):
                          min_progress_m=p.guard_min_progress_m,
                          half_life_s=p.guard_half_life_s)
         # a team of classes: bid only on what the own class can do, with its own speed
-        mine = cbba.class_from_wire(v.mission.params.get("class"))
+        ro = self.roster(v.mission)
+        own = ro.by_agent().get(self.id)
+        mine = cbba.class_of(own[1], own[0]) if own is not None else None
         self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
             capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
             capabilities=mine.capabilities if mine else None,
@@ -105,7 +107,7 @@ class Allocate(Behaviour):
             t0 = v.now - t if isinstance(t, (int, float)) and math.isfinite(t) else v.now
             # the roster bounds each neighbour by its class's top speed; without one every
             # agent flies at most the mission's top speed
-            roster = cbba.roster_from_wire(v.mission.params.get("classes"))
+            roster = cbba.team_classes(ro)
             top = cbba.AgentClass(speed=max([p.speed, v.mission.vmax]
                                             + [c.speed for c in roster.values()]))
             self.guard = ClaimGuard(self.id, dataclasses.replace(gp, t_start=t0),

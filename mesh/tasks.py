@@ -79,34 +79,13 @@ def with_kinds(tasks, kinds) -> list[tuple]:
             for t, k in zip(tasks, kinds)]
 
 
-def per_agent(classes, entry) -> dict:
-    """Agent id -> ``entry(name, class dict)`` from the world's class table as its summary
-    and ArenaInfo config carry it (``{name: {"agents": [...], "radius": m, "colour": ...,
-    "capabilities": [...] | None, "payload": w | None}}``); empty without classes or where
-    the table is malformed (``entry`` may raise KeyError, TypeError, ValueError)."""
-    out: dict = {}
-    if not isinstance(classes, dict):
-        return out
-    try:
-        for name, c in classes.items():
-            e = entry(str(name), c)
-            for a in c["agents"]:
-                out[int(a)] = e
-    except (AttributeError, KeyError, TypeError, ValueError, IndexError):
-        return {}
-    return out
-
-
-def able_from(classes) -> "callable | None":
-    """``able(agent, task)`` from the world's class table (``per_agent``); None without
-    classes or where the table is malformed."""
-    def kit(name, c):
-        caps = c.get("capabilities")
-        return (None if caps is None else frozenset(str(x) for x in caps),
-                math.inf if c.get("payload") is None else float(c["payload"]))
-    kits = per_agent(classes, kit)
-    if not kits:
+def able_from(roster) -> "callable | None":
+    """``able(agent, task)`` from the team roster (``mesh.roster.Roster``, as ArenaInfo's
+    config and the summary carry it); None without a team of classes."""
+    if not roster:
         return None
+    kits = {a: (None if c.capabilities is None else frozenset(c.capabilities), c.payload_limit)
+            for _, c in roster.classes for a in c.agents}
     return lambda a, t: can_service(*kits.get(a, (None, math.inf)), t)
 
 

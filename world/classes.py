@@ -6,17 +6,20 @@ exists uses its own class: physics (radius, mass, speed and acceleration limits)
 scene and the summary. A scenario names its classes in ``[[class]]`` tables; without any,
 one class built from the physics and scenario defaults keeps every run as it was.
 
-Agents are given their class in their Mission (``params["class"]``) and the team's roster
-(``params["classes"]``: class table plus the class of each id), which the claim checks need
-to bound a neighbour's bids by its class's top speed. The world, never the agent, decides
-who has which body.
+Agents are given the team's roster in their Mission (``Mission.roster``: per class its
+agents and what allocation and avoidance need of it, ``mesh/roster.py``), from which each
+reads its own class and the claim checks bound a neighbour's bids by its class's top speed.
+The same struct is the summary's ``classes`` and ``ArenaInfo.config.classes``. The world,
+never the agent, decides who has which body.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
+
+from mesh.roster import Roster as TeamRoster, TeamClass
 
 PALETTE = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
            "#7f7f7f")
@@ -35,7 +38,7 @@ class AgentClassSpec:
     max_speed: float | None = None      # m/s, the motor's speed limit
     accel: float | None = None          # m/s^2, the motor's acceleration limit
     speed: float | None = None          # m/s, cruise speed the agent flies and bids with
-    sensor_r: float | None = None       # m, task sensor radius
+    task_sense_r: float | None = None   # m, task sensor radius
     radio_range: float | None = None    # m, how far its broadcasts reach
     payload: float | None = None        # heaviest task weight it can carry (None: any)
     capabilities: tuple[str, ...] | None = None   # None: every capability (a generalist)
@@ -51,21 +54,14 @@ class ResolvedClass:
     max_speed: float
     accel: float
     speed: float
-    sensor_r: float
+    task_sense_r: float
     radio_range: float
     payload: float                      # math.inf: any weight
     capabilities: tuple[str, ...] | None
     colour: str
 
-    def wire(self) -> dict:
-        """The class as an agent's Mission carries it (msgpack has no inf: -1 = any)."""
-        d = asdict(self)
-        d["payload"] = -1.0 if math.isinf(self.payload) else self.payload
-        d["capabilities"] = None if self.capabilities is None else list(self.capabilities)
-        return d
 
-
-_FLOATS = ("radius", "mass", "max_speed", "accel", "speed", "sensor_r", "radio_range",
+_FLOATS = ("radius", "mass", "max_speed", "accel", "speed", "task_sense_r", "radio_range",
            "payload")
 
 
@@ -136,25 +132,27 @@ def split_counts(counts: list[int], n: int) -> list[int]:
 class Roster:
     """Who has which class: ids ``0..n-1`` are handed out class by class, in table order."""
 
-    def __init__(self, specs: list[AgentClassSpec], n: int, phys, sc, sensor_r: float):
+    def __init__(self, specs: list[AgentClassSpec], n: int, phys, sc, task_sense_r: float):
         self.declared = bool(specs)        # False: no [[class]] tables, every run as before
         if not specs:
             specs = [AgentClassSpec()]
             counts = [n]
         else:
             counts = split_counts([c.count for c in specs], n)
-        self.classes = [self._resolve(s, k, phys, sc, sensor_r) for k, s in enumerate(specs)]
+        self.classes = [self._resolve(s, k, phys, sc, task_sense_r)
+                        for k, s in enumerate(specs)]
         self.class_of: list[int] = [k for k, c in enumerate(counts) for _ in range(c)]
         self.counts = counts
 
     @staticmethod
-    def _resolve(s: AgentClassSpec, k: int, phys, sc, sensor_r: float) -> ResolvedClass:
+    def _resolve(s: AgentClassSpec, k: int, phys, sc, task_sense_r: float) -> ResolvedClass:
         d = lambda v, default: default if v is None else v       # noqa: E731
         max_speed = d(s.max_speed, phys.speed_max)
         return ResolvedClass(
             name=s.name, radius=d(s.radius, phys.radius), mass=d(s.mass, phys.mass),
             max_speed=max_speed, accel=d(s.accel, phys.accel_max),
-            speed=min(d(s.speed, sc.speed), max_speed), sensor_r=d(s.sensor_r, sensor_r),
+            speed=min(d(s.speed, sc.speed), max_speed),
+            task_sense_r=d(s.task_sense_r, task_sense_r),
             radio_range=d(s.radio_range, sc.radio_range), payload=d(s.payload, math.inf),
             capabilities=s.capabilities, colour=s.colour or PALETTE[k % len(PALETTE)])
 
@@ -169,19 +167,24 @@ class Roster:
         radio's own range, as before)."""
         return [] if not self.declared else [self.of(i).radio_range for i in range(len(self.class_of))]
 
-    def wire(self) -> dict:
-        """The roster as every agent's Mission carries it."""
-        return {"table": [c.wire() for c in self.classes], "of": list(self.class_of)}
+    def struct(self) -> TeamRoster:
+        """The roster as the wire carries it (mesh/roster.py): in every agent's Mission, in
+        ArenaInfo's config and as the summary's ``classes``. Empty without [[class]]
+        tables."""
+        if not self.declared:
+            return TeamRoster()
+        return TeamRoster(tuple(
+            (c.name, TeamClass(agents=tuple(i for i, k in enumerate(self.class_of) if k == j),
+                               colour=c.colour, speed=c.speed, max_speed=c.max_speed,
+                               radius=c.radius, radio_range=c.radio_range,
+                               payload=None if math.isinf(c.payload) else c.payload,
+                               capabilities=c.capabilities))
+            for j, c in enumerate(self.classes)))
 
     def describe(self) -> dict:
-        """For the summary and the recorder's scene: per class its agents and colour."""
-        return {c.name: {"agents": [i for i, k in enumerate(self.class_of) if k == j],
-                         "colour": c.colour, "speed": c.speed, "max_speed": c.max_speed,
-                         "radius": c.radius, "radio_range": c.radio_range,
-                         "payload": None if math.isinf(c.payload) else c.payload,
-                         "capabilities": None if c.capabilities is None
-                         else list(c.capabilities)}
-                for j, c in enumerate(self.classes)}
+        """The summary's ``classes`` (the struct's wire form): per class its agents, colour,
+        speeds, radius, radio range, payload and capabilities."""
+        return self.struct().wire()
 
 
 def roster_for(sc, phys, n: int) -> Roster:

@@ -23,7 +23,7 @@ from mesh.mapping import mapping_summary, truth_labels
 from mesh.messages import FaultEvent, Heartbeat
 from mesh.metrics import consensus_summary
 from mesh.rng import stream
-from mesh.params import AllocateParams, MapParams, parse
+from mesh.params import AllocateParams, MapParams, optimum_capacity, parse
 from mesh.tasks import (BroadcastTally, TaskBoard, allocation_summary, honest_service,
                         hop_diameter, place_tasks, can_service, by_class)
 from world.params import (COVER_MODES, MAP_MODES, TASK_MODES, ConsensusScoreParams,
@@ -129,7 +129,7 @@ class Coordination(Plugin):
         # it together, as a broadcast time signal would make them on a real swarm
         out = {"mission_t": round(tick.sim_t, 3)}
         if self.board is not None:
-            r = self.roster.of(i).sensor_r if self._classes else None
+            r = self.roster.of(i).task_sense_r if self._classes else None
             out["tasks"] = self.board.sensed(tick.snap.pos[k], r)
         return out
 
@@ -176,7 +176,8 @@ class Coordination(Plugin):
         dur = tally.duration(end.sim_t)
         if self.board is not None:
             out["allocation"] = allocation_summary(
-                self.board, info.spawn, tally, info.n, self.tp.capacity, info.cfg.rate,
+                self.board, info.spawn, tally, info.n,
+                optimum_capacity(self.tp, parse(AllocateParams, sc.params)), info.cfg.rate,
                 end.sim_t, self.diameter, self.all_serviced)
             a = out["allocation"]
             a.update(honest_service(self.board, self.adversaries, range(info.n)))
