@@ -14,6 +14,8 @@ import numpy as np
 
 from agent.neighbours import NeighbourTable
 from mesh import params as P
+from mesh.codec import CodecError
+from mesh.roster import Roster
 
 
 @dataclass
@@ -59,6 +61,8 @@ class Behaviour:
         self.id = agent_id
         self._params: dict = {}
         self._params_src = None
+        self._roster: Roster = Roster()
+        self._roster_src = None
 
     def step(self, v: View) -> Decision:
         raise NotImplementedError
@@ -74,17 +78,32 @@ class Behaviour:
         self.adversary = adversary
 
     def params(self, mission, group):
-        """This mission's parameters of ``group`` (mesh/params.py), parsed once per mission
-        message. A mistyped value (the world checks them; a forged mission might not) falls
-        back to the group's defaults."""
+        """This mission's parameters of ``group`` (mesh/params.py), typed once per mission
+        message: the group as the world resolved it (``Mission.params``, checked by the codec
+        against the group's declared types and ranges), or the group's defaults where the
+        mission has none of it (a behaviour the agent flies by its own ``--mode``). A value
+        that is mistyped all the same (a mission built in-process, not decoded) falls back to
+        the group's defaults; a flat parameter map (not resolved groups) raises NotResolved."""
         if mission is not self._params_src:
             self._params_src = mission
             self._params = {}
         got = self._params.get(group)
         if got is None:
             try:
-                got = P.parse(group, mission.params)
+                got = P.of(mission.params, group)
             except P.ParamError:
                 got = group()
             self._params[group] = got
         return got
+
+    def roster(self, mission) -> Roster:
+        """The team of classes in this mission (``Mission.roster``, mesh/roster.py), parsed
+        once per mission message; empty without a team of classes or where it is malformed
+        (the codec rejects such a mission before it reaches a behaviour)."""
+        if mission is not self._roster_src:
+            self._roster_src = mission
+            try:
+                self._roster = Roster.parse(getattr(mission, "roster", None))
+            except CodecError:
+                self._roster = Roster()
+        return self._roster

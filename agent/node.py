@@ -28,6 +28,7 @@ import zenoh
 from mesh.codec import MAX_ID, CodecError, Rejections, decode, encode, take
 from mesh.keys import Keys
 from mesh.messages import Cmd, Heartbeat, Mission, Obs, RadioBatch, Status
+from mesh.params import MODE_PARAMS, ParamError, override
 from mesh.rng import stream
 from mesh.transport import Transport
 from agent.behaviour import Decision, View
@@ -167,10 +168,13 @@ class AgentNode:
                 m = cand
         if m is None:
             return
-        if self.cfg.params:                  # command-line overrides (e.g. --consensus wmsr --F 2)
-            m.params = {**m.params, **self.cfg.params}
-        self.mission = m
         mode = self.cfg.mode or m.mode
+        if self.cfg.params:                  # command-line overrides (e.g. --consensus wmsr --F 2)
+            try:
+                m.params = override(m.params, self.cfg.params, MODE_PARAMS.get(mode, ()))
+            except ParamError as e:           # flown with the mission's values, counted
+                self.rejections.add("range", f"command-line parameter: {e}", "mission")
+        self.mission = m
         if mode != self.behaviour_mode:
             cls = MODES.get(mode)
             if cls is None:

@@ -10,6 +10,10 @@ from dataclasses import field
 
 from mesh.codec import (REASONS, AGENT_ID, ANGLE, F, MAX_LIST, MAX_MESSAGE_BYTES, SEQ, TIME, _b, _bool,
                         _ext, _f, _i, _keys, _l, _opt, _s, _tup, message)
+from mesh.params import MISSION_PARAMS
+from mesh.roster import ROSTER
+from mesh.runconfig import RUN_CONFIG
+from mesh.summary import SUMMARY
 
 POINT = _l(F, maxlen=2, minlen=2)
 POLYGON = _l(POINT, maxlen=64, minlen=3)
@@ -190,11 +194,19 @@ class Cmd:
 
 
 @message("mission", id=AGENT_ID, mode=_s(32), arena=POINT, obstacles=_l(POLYGON, maxlen=256),
-         goal=_opt(POINT), radius=_f(0.0, 100.0), vmax=_f(0.0, 1e3), params=_ext)
+         goal=_opt(POINT), radius=_f(0.0, 100.0), vmax=_f(0.0, 1e3), params=MISSION_PARAMS,
+         roster=ROSTER)
 class Mission:
     """What the world tells an agent about its task. ``mode`` names the behaviour
     (``flock``, ``goto`` ...). ``obstacles`` is only filled when the scenario grants the map
-    (the single-agent baseline); swarm agents get an empty list and must sense."""
+    (the single-agent baseline); swarm agents get an empty list and must sense. ``radius``
+    and ``vmax`` are the agent's own body and cruise speed.
+
+    ``params``: the resolved parameter groups of the mode's behaviour by wire name
+    (``mesh.params.resolve_mode``: ``{"flock": {"eta": ..., ...}, ...}``), every field of a
+    group present and checked against its declared type and range. ``roster``: the team of
+    classes (``mesh.roster``: class name -> its agents, speeds, body, payload,
+    capabilities), empty without one."""
     id: int
     mode: str
     arena: list
@@ -203,6 +215,7 @@ class Mission:
     radius: float
     vmax: float
     params: dict = field(default_factory=dict)
+    roster: dict = field(default_factory=dict)
 
     ID_FIELDS = ("id",)
 
@@ -294,19 +307,21 @@ class FaultEvent:
     ID_FIELDS = ("agents",)
 
 
-@message("summary", t=TIME, data=_ext)
+@message("summary", t=TIME, data=SUMMARY)
 class Summary:
-    """The run's final summary JSON, published once when the world ends."""
+    """The run's final summary JSON, published once when the world ends: its sections as
+    declared in mesh/summary.py (names, types, ranges), what ``--summary PATH`` writes."""
     t: float
     data: dict
 
 
 @message("arena", t=TIME, size=POINT, obstacles=_l(POLYGON, maxlen=256), radio_range=_f(0.0, 1e6),
-         radius=_f(0.0, 100.0), config=_ext, starts=_l(POINT), goals=_l(_opt(POINT)),
+         radius=_f(0.0, 100.0), config=RUN_CONFIG, starts=_l(POINT), goals=_l(_opt(POINT)),
          tasks=_l(_l(F, maxlen=3, minlen=3)), task_kinds=_l(_tup(_s(32), _f(0.0, 1e6))))
 class ArenaInfo:
     """The arena (walled rectangle ``size``, convex obstacle polygons), the run's resolved
-    config and its layout (``starts[i]``, ``goals[i]`` (None: no goal) of agent i, the tasks
+    config (``mesh.runconfig.RunConfig``: run, scenario, physics and radio settings, every
+    parameter group resolved, the roster) and its layout (``starts[i]``, ``goals[i]`` (None: no goal) of agent i, the tasks
     placed as ``[x, y, service s]``), published by the world about once per second on
     ``world/arena`` for recorders and viewers (agents never read it: swarm agents must sense
     obstacles and tasks). The layout is what a recording is re-scored against.
@@ -317,7 +332,7 @@ class ArenaInfo:
     obstacles: list
     radio_range: float
     radius: float
-    config: dict = field(default_factory=dict)
+    config: dict
     starts: list = field(default_factory=list)
     goals: list = field(default_factory=list)
     tasks: list = field(default_factory=list)

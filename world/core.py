@@ -16,6 +16,7 @@ from types import MappingProxyType
 import numpy as np
 
 from mesh.messages import Mission, Obs, Truth
+from mesh.params import resolve_mode
 from mesh.metrics import order_parameter
 from mesh.rng import stream
 from world.layouts import LAYOUTS
@@ -26,6 +27,12 @@ from world.spatial import Snapshot
 
 STALE_CMD_S = 0.5       # s: a drone whose agent has not commanded it for this long holds still
 SERIES_EVERY = 0.5      # s between order-parameter series samples
+
+
+def scenario_params(sc) -> dict:
+    """The flat parameter map every group of a run is resolved from: the scenario's
+    ``[params]`` over its heading noise and cruise speed (``eta``, ``speed``)."""
+    return {"eta": sc.eta, "speed": sc.speed, **sc.params}
 
 
 @dataclass
@@ -43,6 +50,8 @@ class WorldCore:
         self.n = cfg.agents
         self.plugins = list(plugins)
         self.roster = roster_for(sc, phys, self.n)
+        self._roster_wire = self.roster.describe()        # what every Mission carries
+        self._mission_params: dict[float, dict] = {}      # cruise speed -> resolved groups
         if not radio.ranges:
             radio.ranges = self.roster.radio_ranges()     # the broker routes with these
         self.arena = Arena(sc, phys)
@@ -170,20 +179,27 @@ class WorldCore:
 
     # ------------------------------------------------------------------ the agents' task
     def mission_for(self, i: int) -> Mission:
-        """Agent i's task. In a team of classes its own body and cruise speed, its class and
-        the team's roster (the claim checks bound each neighbour by its class)."""
+        """Agent i's task: the resolved parameter groups of the mode (mesh/params.py). In a
+        team of classes its own body and cruise speed (the groups' ``speed`` too) and the
+        team's roster (the claim checks bound each neighbour by its class)."""
         sc = self.sc
         goal = self.goals[i] if self.goals else sc.goal
-        radius, speed, extra = self.phys.radius, sc.speed, {}
+        radius, speed, flat, roster = self.phys.radius, sc.speed, scenario_params(sc), {}
         if self.roster.declared:
             c = self.roster.of(i)
             radius, speed = c.radius, c.speed
-            extra = {"class": c.wire(), "classes": self.roster.wire()}
+            flat["speed"] = speed
+            roster = self._roster_wire
         return Mission(id=i, mode=sc.mode, arena=list(sc.arena),
                        obstacles=[[list(p) for p in o] for o in sc.obstacles] if sc.grant_map else [],
                        goal=list(goal) if goal else None, radius=radius,
-                       vmax=speed, params={"eta": sc.eta, "speed": sc.speed, **sc.params,
-                                                **({"speed": speed, **extra} if extra else {})})
+                       vmax=speed, params=self._params_at(speed, flat), roster=roster)
+
+    def _params_at(self, speed: float, flat: dict) -> dict:
+        got = self._mission_params.get(speed)
+        if got is None:
+            got = self._mission_params[speed] = resolve_mode(self.sc.mode, flat)
+        return got
 
     def end_view(self, wall_s: float, statuses=None, liveliness=()) -> EndView:
         return EndView(self.sim_t, wall_s, self.alive, MappingProxyType(dict(statuses or {})),

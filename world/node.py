@@ -25,16 +25,19 @@ from pathlib import Path
 import zenoh
 
 from mesh import PROTOCOL_VERSION
-from mesh.codec import Rejections, encode, take
+from mesh import params as P
+from mesh.codec import CodecError, Rejections, encode, take
 from mesh.keys import Keys
 from mesh.messages import ArenaInfo, Cmd, Status, Summary, Telemetry
 from mesh.metrics import steady_mean
+from mesh.runconfig import RunConfig as RunConfigStruct
+from mesh.summary import check_summary
 from mesh.tasks import task_kind
 from mesh.procs import AgentProcesses, die_with_parent, term_with_parent
 from mesh.transport import Transport, undeclare_quietly
 from world.classes import roster_for
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
-from world.core import WorldCore
+from world.core import WorldCore, scenario_params
 from mesh.metrics import percentiles
 from world.plugin import Plugin, RunInfo, Setup
 
@@ -42,6 +45,28 @@ log = logging.getLogger("world")
 ARENA_EVERY = 1.0         # s between ArenaInfo messages (recorders, viewers)
 MISSION_EVERY = 2.0       # s between mission re-sends (a late joiner learns its task)
 INBOX_PER_AGENT = 64      # queued samples per agent before the oldest is lost (counted)
+
+
+def resolved_config(cfg: RunConfig, sc: Scenario, phys: PhysicsConfig,
+                    radio: RadioConfig) -> dict:
+    """The run's resolved configuration as ``ArenaInfo.config`` carries it
+    (mesh/runconfig.py): the run, scenario, physics and radio settings, every parameter
+    group resolved from the scenario's ``[params]`` (the values the run uses, so a recording
+    is re-scored with them) and, in a team of classes, the roster; as JSON types, checked
+    against its declaration (a world bug otherwise, said at start)."""
+    scenario = dataclasses.asdict(sc)
+    for resolved_elsewhere in ("params", "classes"):
+        scenario.pop(resolved_elsewhere)
+    out = {"run": dataclasses.asdict(cfg), "scenario": scenario,
+           "physics": dataclasses.asdict(phys), "radio": dataclasses.asdict(radio),
+           "protocol": PROTOCOL_VERSION,
+           "params": P.resolve(P.GROUPS.values(), scenario_params(sc))}
+    roster = roster_for(sc, phys, cfg.agents)
+    if roster.declared:               # who has which class (the recorder's scene colours them)
+        out["classes"] = roster.describe()
+    out = json.loads(json.dumps(out, default=str))
+    RunConfigStruct.check("config", out)
+    return out
 
 
 class Bus:
@@ -104,123 +129,10 @@ class Context:
         return self._w.child_link(user)
 
     def resolved_config(self) -> dict:
-        return self._w.resolved_config()
-
-    def spawn(self, name: str, argv: list[str], *, term: bool = False) -> subprocess.Popen:
-        """Start a helper process of the run (its log beside the agents'); it gets SIGKILL,
-        or SIGTERM with ``term``, when the world dies."""
-        log_dir = self.info.log_dir
-        out = open(Path(log_dir) / f"{name}.log", "ab") if log_dir else subprocess.DEVNULL
-        p = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL,
-                             preexec_fn=term_with_parent if term else die_with_parent,
-                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
-        if out is not subprocess.DEVNULL:
-            out.close()
-        log.info("%s pid %d", name, p.pid)
-        return p
-
-    def request_stop(self, reason: str) -> None:
-        self._w.request_stop(reason)
-
-
-class World:
-    def __init__(self, run: RunConfig, scenario: Scenario, phys: PhysicsConfig,
-                 radio: RadioConfig, transport: Transport, plugins: list[Plugin] = ()):
-        self.cfg, self.sc, self.phys, self.radio_cfg = run, scenario, phys, radio
-        self.transport = transport
-        self.plugins = list(plugins)
-        self.keys = Keys(run.run)
-        self.n = run.agents
-        self.rejections = Rejections("world.rejected")
-        self.stop_event = threading.Event()
-        self.stop_reason: str | None = None
-        self.alive: set[int] = set()
-        self.liveliness_events: list[dict] = []
-        self.status: dict[int, Status] = {}
-        self.agent_flags: list = []
-        self.startup_s = 0.0
-        self._lock = threading.Lock()       # liveliness callback vs the main thread only
-
-    # ---------------------------------------------------------------- the shell's edges
-    def _on_alive(self, sample: zenoh.Sample) -> None:
-        i = self.keys.agent_id_from(str(sample.key_expr))
-        if i is None or not 0 <= i < self.n:
-            self.rejections.add("unknown_id", "liveliness token", str(sample.key_expr))
-            return
-        up = sample.kind == zenoh.SampleKind.PUT
-        with self._lock:
-            (self.alive.add if up else self.alive.discard)(i)
-            self.liveliness_events.append({"agent": i, "event": "up" if up else "down",
-                                           "t": time.time()})
-        log.info("agent %d %s", i, "up" if up else "down")
-
-    def _inbox(self, q: collections.deque):
-        """A callback that only queues the sample (the main loop decodes it): nothing slow
-        runs on Zenoh's threads, and a full queue loses its oldest, counted."""
-        def on_sample(sample: zenoh.Sample) -> None:
-            if len(q) == q.maxlen:
-                self.rejections.add("overflow", "world inbox full", str(sample.key_expr))
-            q.append((str(sample.key_expr), sample.payload.to_bytes()))
-        return on_sample
-
-    def _drain_cmds(self) -> None:
-        now = time.time()
-        q = self._cmd_in
-        while q:
-            key, data = q.popleft()
-            c = self.bus.take(key, data, Cmd, sender_in_key=True)
-            if c is not None:
-                self.core.command(c.id, c.vx, c.vy, now)
-
-    def _drain_status(self) -> None:
-        q = self._status_in
-        while q:
-            key, data = q.popleft()
-            s = self.bus.take(key, data, Status, sender_in_key=True)
-            if s is not None:
-                self.status[s.id] = s
-
-    def request_stop(self, reason: str) -> None:
-        if self.stop_reason is None:
-            self.stop_reason = reason
-            log.info("run ends: %s", reason)
-        self.stop_event.set()
-
-    # ---------------------------------------------------------------- helpers
-    def child_link(self, user: str | None = None) -> list[str]:
-        """How a process the world starts on its own host reaches the world's router: the
-        endpoint it listens on (over loopback), the TLS root certificate when it listens on
-        TLS, the link queue it gave itself, and ``user``'s credentials on a secure bus."""
-        ep = self.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
-        argv = ["--connect", ep]
-        for k, v in self.transport.extra.items():
-            if k.startswith(("transport/link/tx/queue", "transport/link/tls/root_ca")):
-                argv += ["--cfg", f"{k}:{v}"]
-        if user is not None and self.creds_dir is not None:
-            argv += ["--credentials", str(Path(self.creds_dir) / f"{user}.cred")]
-        return argv
-
-    @property
-    def creds_dir(self):
-        return self.setup.credentials_dir
-
-    def agent_argv(self, i: int) -> list[str]:
-        argv = ["--id", str(i), *self.child_link(), "--run", self.keys.run,
-                "--seed", str(self.cfg.seed), "--rate", str(self.cfg.rate)]
-        argv += list(self.cfg.agent_args)
-        for extra in self.agent_flags:
-            argv += extra(i)
-        return argv
-
-    def resolved_config(self) -> dict:
-        out = {"run": dataclasses.asdict(self.cfg), "scenario": dataclasses.asdict(self.sc),
-               "physics": dataclasses.asdict(self.phys), "radio": dataclasses.asdict(self.radio_cfg),
-               "protocol": PROTOCOL_VERSION}
-        roster = roster_for(self.sc, self.phys, self.n)
-        if roster.declared:           # who has which class (the recorder's scene colours them)
-            out["classes"] = roster.describe()
-        return out
+        """The run's resolved configuration (``resolved_config`` below), once."""
+        if self._config is None:
+            self._config = resolved_config(self.cfg, self.sc, self.phys, self.radio_cfg)
+        return self._config
 
     def _arena_info(self) -> ArenaInfo:
         sc, core = self.sc, self.core
@@ -231,7 +143,7 @@ class World:
                          obstacles=[[[float(a), float(b)] for a, b in poly]
                                     for poly in sc.obstacles],
                          radio_range=float(self.radio_cfg.range), radius=float(self.phys.radius),
-                         config=json.loads(json.dumps(self.resolved_config(), default=str)),
+                         config=self.resolved_config(),
                          starts=[[float(x), float(y)] for x, y in core.spawn],
                          goals=[[float(g[0]), float(g[1])] if g is not None else None
                                 for g in core.goals] if core.goals else [],
@@ -483,10 +395,17 @@ class World:
         return out
 
     def _publish_summary(self, summary: dict) -> None:
-        """The final summary on ``world/summary`` (as JSON types), for the recording."""
+        """The final summary on ``world/summary`` (as JSON types), for the recording. It must
+        match its declared sections (mesh/summary.py): one that does not is a world bug,
+        logged as an error and not published (every receiver would reject it); the
+        ``--summary`` file is written all the same."""
         try:
             data = json.loads(json.dumps(summary, default=str))
+            check_summary(data)
             self.session.put(self.keys.summary, encode(Summary(t=time.time(), data=data)))
+        except CodecError as e:
+            log.error("summary not published: it does not match its declared sections "
+                      "(mesh/summary.py): %s", e)
         except (TypeError, ValueError, zenoh.ZError) as e:
             log.warning("summary not published: %s", e)
 
