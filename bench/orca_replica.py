@@ -62,7 +62,8 @@ def run(scenario: str, n: int, seed: int, *, loss: float = 0.1, delay: float = 0
     tables = [NeighbourTable(i) for i in range(n)]
     missions = [Mission(id=i, mode=mode, arena=list(sc.arena), obstacles=[],
                         goal=list(goals[i]), radius=phys.radius, vmax=sc.speed,
-                        params={"eta": sc.eta, "speed": sc.speed, **sc.params})
+                        params=P.resolve_mode(mode, {"eta": sc.eta, "speed": sc.speed,
+                                                     **sc.params}))
                 for i in range(n)]
     inbox: list = []                  # (delivery time, order, receiver, heartbeat)
     order = 0

@@ -64,16 +64,15 @@ def world_layout(scenario, n: int, seed: int):
     from world.config import PhysicsConfig
     from world.layouts import LAYOUTS
     from world.physics import Arena
+    from mesh.params import TaskParams, parse
     from mesh.tasks import place_tasks
     sc = scenario
     arena = Arena(sc, PhysicsConfig())
     starts, _ = LAYOUTS[sc.layout](sc, n, stream(seed, "world", "spawn"), arena)
-    p = sc.params
-    m = int(p.get("tasks", 0)) or int(round(float(p.get("tasks_per_agent", 0)) * n))
-    tasks = place_tasks(starts, m, float(p.get("task_near", 3.0)),
-                        float(p.get("task_service", 1.0)), arena.free_at,
-                        stream(seed, "world", "tasks"), sc.arena,
-                        anywhere=bool(p.get("tasks_anywhere", False)))
+    tp = parse(TaskParams, sc.params)        # the values the world places them with
+    m = tp.tasks or int(round(tp.tasks_per_agent * n))
+    tasks = place_tasks(starts, m, tp.task_near, tp.task_service, arena.free_at,
+                        stream(seed, "world", "tasks"), sc.arena, anywhere=tp.tasks_anywhere)
     return np.asarray(starts, dtype=float), np.asarray([t[:2] for t in tasks], dtype=float)
 
 

@@ -27,6 +27,7 @@ def run_scripted(scenario_path: str, seed: int, starts, tasks, n_agents: int = 1
     from agent.behaviour import View
     from agent.registry import MODES
     from agent.neighbours import NeighbourTable
+    from mesh.params import resolve_mode
     from mesh.rng import stream
     from world.config import Scenario
     sc = Scenario.load(scenario_path)
@@ -36,7 +37,7 @@ def run_scripted(scenario_path: str, seed: int, starts, tasks, n_agents: int = 1
     tw.reset()
     tw.set_layout(0, starts, tasks)
     N, P = n_agents, spec.period
-    params = {"eta": sc.eta, "speed": sc.speed, **sc.params}
+    params = resolve_mode(mode, {"eta": sc.eta, "speed": sc.speed, **sc.params})
     missions = [types.SimpleNamespace(id=i, mode=mode, arena=list(sc.arena), obstacles=[],
                                       goal=None, radius=spec.phys.radius, vmax=sc.speed,
                                       params=dict(params)) for i in range(N)]

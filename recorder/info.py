@@ -89,8 +89,9 @@ def _from_scan(log: Log) -> dict:
 def _report(log: Log, c: dict, meta: dict, acc: dict | None, source: str, complete: bool,
             status: str, problem: str | None = None) -> dict:
     cfg = _maybe_json((meta.get("config") or {}).get("json")) or {}
-    run_cfg = cfg.get("run", {}) if isinstance(cfg, dict) else {}
-    sc = cfg.get("scenario", {}) if isinstance(cfg, dict) else {}
+    # metadata of a recording: any part may be missing in an old or damaged file
+    run_cfg = (cfg.get("run") or {}) if isinstance(cfg, dict) else {}
+    sc = (cfg.get("scenario") or {}) if isinstance(cfg, dict) else {}
     t0, t1 = c["start_ns"], c["end_ns"]
     duration = (t1 - t0) / 1e9 if c["messages"] and t0 is not None else 0.0
     topics = c["topics"]

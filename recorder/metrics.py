@@ -37,14 +37,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mesh.codec import CodecError
 from mesh.coverage import TruthCoverage
 from mesh.geometry import wrap
 from mesh.mapping import mapping_summary, truth_labels
 from mesh.metrics import (Arrivals, components, consensus_summary, heading_of, mean_degree,
                           order_parameter, steady_mean)
+from mesh.params import (AllocateParams, ConsensusScoreParams, CoverageParams, MapScoreParams,
+                         TaskParams, optimum_capacity)
 from mesh.tasks import (BroadcastTally, TaskBoard, able_from, allocation_summary, hop_diameter,
                         with_kinds)
 from recorder.census import Census, needs_fields
+from recorder.legacy import run_config
 from recorder.logfile import Log
 from recorder.scene import class_bodies
 from recorder.wire import FAULTS_STREAM, from_json, to_wire
@@ -166,27 +170,40 @@ def snaps(r: Loaded) -> list[Snap]:
 
 
 class Ctx:
-    """Everything the stages share: the run's config and layout, its ticks, its notes."""
+    """Everything the stages share: the run's config and layout, its ticks, its notes.
+
+    The config is the one the run used (ArenaInfo's typed config, ``mesh.runconfig``; a
+    protocol 2 recording's through recorder/legacy.py): every parameter a stage scores with
+    is read from it, none is supplied here. Without it (no world/arena recorded, or one
+    that does not parse) nothing is re-scored."""
 
     def __init__(self, r: Loaded):
         self.r = r
         self.summary = r.summary or {}
-        a = r.arena or {}
-        self.arena = a
-        self.cfg = a.get("config") or {}
-        run = self.cfg.get("run") or {}
-        self.sc = self.cfg.get("scenario") or {}
-        self.params = self.sc.get("params") or {}
-        self.n = run.get("agents") or self.summary.get("agents") or 0
-        self.rate = float(run.get("rate") or 20.0)
-        self.hz = float((self.cfg.get("physics") or {}).get("hz") or 100.0)
-        self.range = a.get("radio_range")
-        self.snaps = snaps(r)
-        self.end = self.summary.get("duration_s",
-                                    self.snaps[-1].sim_t if self.snaps else 0.0)
         self.notes: list[str] = []
         self.deps: dict[str, set] = {}          # metric key prefix -> streams it needs
         self.rules: dict[str, tuple] = {}       # metric key -> (rule, tolerance)
+        self.arena = a = r.arena
+        self.config = None
+        if a is not None:
+            try:
+                self.config = run_config(a["config"])
+            except (CodecError, KeyError) as e:
+                self.notes.append(f"world/arena's config does not parse ({e}): nothing "
+                                  f"re-scored")
+        cfg = self.config
+        if cfg is None:
+            return
+        self.n = cfg.run.agents
+        self.rate = cfg.run.rate
+        self.hz = cfg.physics.hz
+        self.sc = cfg.scenario
+        self.range = a["radio_range"]
+        self.roster = cfg.roster
+        self.snaps = snaps(r)
+        # a summary that says how long the run was is the end; else the last truth tick
+        self.end = self.summary["duration_s"] if "duration_s" in self.summary else \
+            (self.snaps[-1].sim_t if self.snaps else 0.0)
 
     def needs(self, prefix: str, *streams: str) -> None:
         self.deps.setdefault(prefix, set()).update(streams)
@@ -298,10 +315,9 @@ def flock(c: Ctx) -> dict:
 
 
 def consensus(c: Ctx) -> dict:
-    if "consensus" not in c.summary and c.sc.get("mode") != "mission":
+    if "consensus" not in c.summary and c.sc.mode != "mission":
         return {}
-    cs = consensus_summary(c.series, float(c.params.get("flock_s", 10.0)),
-                           float(c.sc.get("eta", 0.0)))
+    cs = consensus_summary(c.series, c.config.group(ConsensusScoreParams).flock_s, c.sc.eta)
     c.needs("consensus", "/world/truth")
     return {"consensus": {"order_parameter": cs["order_parameter"]}}      # the rest: config
 
@@ -309,13 +325,12 @@ def consensus(c: Ctx) -> dict:
 def coverage(c: Ctx) -> dict:
     if "coverage" not in c.summary:
         return {}
-    a = c.arena
-    cov = TruthCoverage(a["size"], a.get("obstacles", []), float(c.params.get("sensor_r", 1.0)),
-                        float(c.params.get("cell", 0.5)))
+    a, cp = c.arena, c.config.group(CoverageParams)
+    cov = TruthCoverage(a["size"], a["obstacles"], cp.sensor_r, cp.cell)
     for sn in c.snaps:
         if sn.ids:
             cov.tick(sn.pos, sn.sim_t)
-    out = cov.summary(len(c.snaps[-1].ids) if c.snaps else c.n, float(c.sc.get("speed", 0.5)))
+    out = cov.summary(len(c.snaps[-1].ids) if c.snaps else c.n, c.sc.speed)
     for echo in ("sensor_r", "random_search_95_over_floor"):
         out.pop(echo)
     c.needs("coverage", "/world/truth")
@@ -354,16 +369,16 @@ def allocation(c: Ctx) -> dict:
         c.notes.append("allocation: the recording's world/arena has no task layout: it "
                        "cannot be re-scored")
         return {}
-    p = c.params
-    board = TaskBoard(tasks, float(p.get("task_sense_r", 3.0)), float(p.get("service_tol", 0.3)),
-                      able=able_from((c.arena.get("config") or {}).get("classes")))
+    tp = c.config.group(TaskParams)
+    board = TaskBoard(tasks, tp.task_sense_r, tp.service_tol, able=able_from(c.roster))
     dt = 1.0 / c.rate
     for sn in c.snaps:
         board.judge(sn, dt, sn.sim_t)
     diameter = hop_diameter(np.asarray(starts, dtype=float), c.range) if c.range else None
-    out = allocation_summary(board, starts, tally(c), c.n, int(p.get("capacity", 1)), c.rate,
+    out = allocation_summary(board, starts, tally(c), c.n,
+                             optimum_capacity(tp, c.config.group(AllocateParams)), c.rate,
                              c.end, diameter,
-                             board.all_serviced_s if p.get("stop_when_serviced") else None)
+                             board.all_serviced_s if tp.stop_when_serviced else None)
     for echo in ("tasks", "capacity", "task_xy", "starts"):
         out.pop(echo)
     c.needs("allocation", "/radio/tx")            # claims, winners, their bytes
@@ -379,11 +394,11 @@ def mapping(c: Ctx) -> dict:
     if "mapping" not in c.summary:
         return {}
     a = c.arena
-    labels = truth_labels(a["size"], a.get("obstacles", []), float(c.params.get("map_cell", 0.5)))
+    labels = truth_labels(a["size"], a["obstacles"], c.config.group(MapScoreParams).map_cell)
     reports = {i: (st.get("ext") or {}).get("map") for i, st in c.status_at_end().items()}
     t = tally(c)
     liars = {i for f in c.r.faults if f.get("kind") == "byzantine" and f.get("phase") == "start"
-             for i in f.get("agents", []) if isinstance(i, int)}
+             for i in f.get("agents") or [] if isinstance(i, int)}
     out = mapping_summary(reports, labels, t.bytes_map, t.bytes_total, c.n, t.duration(c.end),
                           adversaries=liars)
     c.needs("mapping", "/agent/status")
@@ -399,8 +414,8 @@ def avoidance(c: Ctx) -> dict:
     goals = c.arena.get("goals") or None
     arr = Arrivals([tuple(g) if g else None for g in goals] if goals else None, c.n)
     closest = math.inf
-    radius = float(c.arena.get("radius", 0.25))
-    radii = {i: b[1] for i, b in class_bodies(c.arena).items()}
+    radius = c.arena["radius"]
+    radii = {i: b[1] for i, b in class_bodies(c.roster).items()}
     r_max = max([radius, *radii.values()])
     for sn in c.snaps:
         arr.tick(sn.ids, sn.pos, sn.sim_t)
@@ -418,7 +433,7 @@ def avoidance(c: Ctx) -> dict:
                 d = np.hypot(*(sn.pos[pairs[:, 0]] - sn.pos[pairs[:, 1]]).T)
                 closest = min(closest, float((d - r[pairs[:, 0]] - r[pairs[:, 1]]).min()))
     starts = [tuple(x) for x in c.arena.get("starts") or []]
-    out = arr.summary(starts, float(c.sc.get("speed", 0.5))) if starts else \
+    out = arr.summary(starts, c.sc.speed) if starts else \
         {k: v for k, v in arr.summary([], 0.0).items() if k != "straight_line_bound_s"}
     if math.isfinite(closest):
         out["min_separation"] = round(closest, 4)
@@ -550,12 +565,13 @@ def metrics_from_log(path: str) -> dict:
     if r.problem:
         notes.append(r.problem)
     if r.arena is None:
-        notes.append("no world/arena in the log: radio range and layout unknown")
+        notes.append("no world/arena in the log: the run's config and layout unknown, "
+                      "nothing re-scored")
     m: dict = {}
-    if c.snaps:
+    if c.config is not None and c.snaps:
         for stage in STAGES:
             m.update(stage(c))
-    else:
+    elif c.config is not None:
         notes.append("no world/truth in the log: nothing to re-score")
     if r.summary is None:
         notes.append("no world/summary in the log: nothing to compare with")

@@ -9,19 +9,29 @@ judged with the code the world scores with (``mesh.tasks.TaskBoard``,
 ``mesh.coverage.TruthCoverage``); claims are each agent's last broadcast CBBA path
 (``Heartbeat.ext["cbba"]["b"]`` on ``radio/tx``, as the world's radio tap reads them);
 phases are what each agent reports in ``Status.ext["phase"]`` (flock, sweep, service);
-the consensus phase ends on the mission clock at the scenario's ``flock_s``.
+the consensus phase ends on the mission clock at the scenario's ``flock_s``. Every parameter
+is the value the run used, from ArenaInfo's typed config (``mesh.runconfig``; a protocol 2
+recording's through recorder/legacy.py).
 Pure: no I/O.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from mesh.codec import CodecError
 from mesh.coverage import TruthCoverage
+from mesh.params import ConsensusScoreParams, CoverageParams, TaskParams
+from mesh.roster import Roster
+from mesh.runconfig import RunConfig
 from mesh.tasks import TaskBoard, able_from, with_kinds
+from recorder.legacy import run_config
+
+log = logging.getLogger("recorder.mission")
 
 COVER_MODES = ("cover", "map", "mission")     # the modes the world sweeps truth coverage for
 SERVICE_PHASES = ("flock", "sweep", "service")
@@ -35,11 +45,10 @@ class _Snap:                         # what TaskBoard.judge reads of a truth tic
 
 @dataclass
 class MissionState:
-    arena: dict | None = None         # the first world/arena: size, obstacles, tasks, config
+    arena: dict | None = None         # the first world/arena: size, obstacles, tasks, roster
+    config: RunConfig | None = None   # its typed config (None: unreadable, said in the log)
     mode: str = ""
     scenario: str = ""
-    params: dict = field(default_factory=dict)
-    rate: float = 20.0
     board: TaskBoard | None = None
     cov: TruthCoverage | None = None
     first_covered: np.ndarray | None = None     # sim s each coverage cell was first swept
@@ -74,28 +83,34 @@ class MissionState:
     def _arena(self, f: dict) -> None:
         if self.arena is not None:
             return
-        cfg = f.get("config") or {}
-        sc = cfg.get("scenario") or {}
-        self.arena = {"size": f.get("size") or [0.0, 0.0], "obstacles": f.get("obstacles") or [],
-                      "radio_range": f.get("radio_range"), "radius": f.get("radius", 0.25),
+        try:
+            cfg = run_config(f["config"])
+        except (CodecError, KeyError) as e:
+            log.warning("world/arena config unreadable (nothing judged): %s", e)
+            cfg = None
+        self.config = cfg
+        # size, obstacles, radio_range and radius are required fields of every ArenaInfo;
+        # the layout lists were added after the first recordings (absent there: none)
+        self.arena = {"size": f["size"], "obstacles": f["obstacles"],
+                      "radio_range": f["radio_range"], "radius": f["radius"],
                       "tasks": f.get("tasks") or [], "starts": f.get("starts") or [],
-                      "goals": f.get("goals") or [], "config": cfg}
-        self.mode = str(sc.get("mode") or "")
-        self.scenario = str(sc.get("name") or "")
-        self.params = sc.get("params") or {}
-        self.rate = float((cfg.get("run") or {}).get("rate") or 20.0)
-        p = self.params
+                      "goals": f.get("goals") or [],
+                      "roster": cfg.roster if cfg is not None else Roster()}
+        self.changed.add("arena")
+        if cfg is None:
+            return
+        self.mode, self.scenario = cfg.scenario.mode, cfg.scenario.name
         tasks = with_kinds([t for t in self.arena["tasks"] if isinstance(t, (list, tuple))],
                            f.get("task_kinds") or [])
         if tasks:
-            self.board = TaskBoard(tasks, float(p.get("task_sense_r", 3.0)),
-                                   float(p.get("service_tol", 0.3)),
-                                   able=able_from(cfg.get("classes")))
+            tp = cfg.group(TaskParams)
+            self.board = TaskBoard(tasks, tp.task_sense_r, tp.service_tol,
+                                   able=able_from(cfg.roster))
         if self.mode in COVER_MODES and self.arena["size"][0] > 0:
-            self.cov = TruthCoverage(self.arena["size"], self.arena["obstacles"],
-                                     float(p.get("sensor_r", 1.0)), float(p.get("cell", 0.5)))
+            cp = cfg.group(CoverageParams)
+            self.cov = TruthCoverage(self.arena["size"], self.arena["obstacles"], cp.sensor_r,
+                                     cp.cell)
             self.first_covered = np.full(self.cov.covered.shape, np.nan)
-        self.changed.add("arena")
 
     def _truth(self, f: dict) -> None:
         ids = f.get("ids") or []
@@ -106,7 +121,8 @@ class MissionState:
             return
         pos = np.column_stack([f["x"], f["y"]])
         if self.board is not None:
-            self.board.judge(_Snap(list(ids), cKDTree(pos)), 1.0 / self.rate, self.sim_t)
+            self.board.judge(_Snap(list(ids), cKDTree(pos)), 1.0 / self.config.run.rate,
+                             self.sim_t)
             if len(self.board.serviced) != self._serviced_n:
                 self._serviced_n = len(self.board.serviced)
                 self.changed.add("tasks")
@@ -171,7 +187,7 @@ class MissionState:
         """End of the consensus phase on the mission clock (the mission only)."""
         if self.mode != "mission":
             return None
-        return float(self.params.get("flock_s", 10.0))
+        return self.config.group(ConsensusScoreParams).flock_s
 
     def task_states(self) -> list[dict]:
         """Per task: id, x, y, claimants now, who serviced it and when."""

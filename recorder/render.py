@@ -75,7 +75,7 @@ def load_tracks(path: str) -> dict:
             vel = np.column_stack([d["vx"], d["vy"]]) if d["ids"] else np.zeros((0, 2))
             pos = np.column_stack([d["x"], d["y"]]) if d["ids"] else np.zeros((0, 2))
             order.append(order_parameter(vel))
-            rr = (st.arena or {}).get("radio_range")
+            rr = st.arena["radio_range"] if st.arena is not None else None
             degree.append(mean_degree(pos, rr) if rr else math.nan)
             hits.append((d.get("hits_aa", 0), d.get("hits_ao", 0)))
     ids = sorted(ids_seen)
@@ -234,7 +234,7 @@ def _panel_timeline(ax, tr: dict, t_end: float) -> None:
             ax.plot(t, row[a], "*", ms=10, mfc=agent_hex(a), mec="black", mew=0.6, zorder=4)
             ax.text(t, row[a] + 0.42, f"t{j}", fontsize=5.5, ha="center", va="bottom")
     ax.set_yticks(range(len(ids)))
-    bodies = class_bodies(st.arena)         # a team of classes: "3 scout"
+    bodies = class_bodies(st.arena["roster"]) if st.arena else {}   # a team: "3 scout"
     ax.set_yticklabels([f"{i} {bodies[i][2]}" if i in bodies else str(i) for i in ids],
                        fontsize=6.5)
     for lab, i in zip(ax.get_yticklabels(), ids):
@@ -288,10 +288,10 @@ def _panel_separation(ax, tr: dict, t_end: float) -> None:
     """Avoidance: the smallest gap between two agents (edge to edge) per truth tick,
     contacts, and the share of agents at their goals."""
     st, t = tr["state"], tr["t"]
-    r = float((st.arena or {}).get("radius", 0.25))
-    bodies = class_bodies(st.arena)        # a team of classes: each disc its own radius
+    r = st.arena["radius"]                 # the panel is drawn only with an arena (_panels)
+    bodies = class_bodies(st.arena["roster"])    # a team of classes: each disc its own radius
     gap = np.full(len(t), np.nan)
-    goals = (st.arena or {}).get("goals") or []
+    goals = st.arena["goals"]
     at_goal = np.zeros(len(t))
     col_ids = np.asarray(tr["ids"])
     g = np.array([goals[i] if i < len(goals) and goals[i] else (np.nan, np.nan)
@@ -423,7 +423,7 @@ def _panel_order(ax, tr: dict, t_end: float, bottom: bool) -> None:
     ax.set_ylabel("order parameter")
     ax.grid(alpha=0.3)
     a2 = ax.twinx()
-    rr = (st.arena or {}).get("radio_range", "?")
+    rr = st.arena["radio_range"] if st.arena is not None else "?"
     handles += a2.plot(t, tr["degree"], color="#2ca02c", lw=1.0, alpha=0.8,
                        label=f"mean radio degree (r={rr} m)")
     a2.set_ylim(0, float(np.nanmax(tr["degree"])) * 1.15 + 0.5
@@ -441,9 +441,10 @@ def _panels(tr: dict) -> list[str]:
         out.append("timeline")
     if st.cov is not None or st.board is not None:
         out.append("progress")
-    goals = (st.arena or {}).get("goals") or []
+    goals = st.arena["goals"] if st.arena is not None else []
     contacts = ((st.summary or {}).get("avoidance") or {}).get("collisions") or 0
-    if any(goals) or contacts or (len(tr["hits"]) and tr["hits"][:, 0].any()):
+    if st.arena is not None and (any(goals) or contacts
+                                 or (len(tr["hits"]) and tr["hits"][:, 0].any())):
         out.append("separation")
     if st.faults:
         out.append("faults")
@@ -532,9 +533,9 @@ def render(path: str, out: str, gif: str | None = None, fps: float = 10.0) -> di
     if not len(t):
         from recorder.logfile import LogError
         raise LogError(f"{path}: no world/truth messages to draw")
-    cfg = (arena or {}).get("config", {})
-    sc = (cfg.get("scenario") or {}).get("name", "?")
-    run = (cfg.get("run") or {}).get("run", tr["log"].metadata.get("recorder", {}).get("run"))
+    cfg = tr["state"].config
+    sc = cfg.scenario.name if cfg is not None else "?"
+    run = cfg.run.run if cfg is not None else (tr["log"].metadata.get("recorder") or {}).get("run")
     n = len(tr["ids"])
     t_end = float(t[-1])
     panels = _panels(tr)

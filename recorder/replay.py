@@ -31,6 +31,7 @@ from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Cmd, Heartbeat, ReplayOut, ReplayStep
 from mesh.transport import Transport
+from recorder import legacy
 from recorder.logfile import Log, LogError
 from recorder.radio import RadioRebuild
 from recorder.wire import from_json, to_wire
@@ -45,9 +46,10 @@ def _free_port() -> int:
 
 
 def load_inputs(path: str, agent: int) -> dict:
-    """Everything agent ``agent`` received and produced, from the recording."""
+    """Everything agent ``agent`` received and produced, from the recording (a protocol 2
+    recording's missions rewritten into today's wire, recorder/legacy.py)."""
     log = Log(path)
-    missions: list[tuple[int, bytes]] = []
+    missions: list[tuple[int, dict]] = []
     obs: dict[int, bytes] = {}
     radio = RadioRebuild(receivers={agent})
     batches = []
@@ -74,7 +76,7 @@ def load_inputs(path: str, agent: int) -> dict:
         if t == "/agent/obs":
             obs[d["seq"]] = to_wire(from_json(e.data))
         elif t == "/agent/mission":
-            missions.append((e.log_time, to_wire(from_json(e.data))))
+            missions.append((e.log_time, from_json(e.data)))
         elif t == "/agent/cmd":
             d["_log_time"] = e.log_time
             cmds.append(d)
@@ -83,15 +85,23 @@ def load_inputs(path: str, agent: int) -> dict:
         elif t == "/agent/status":
             status_t.add(d["t"])
     batches += radio.finish()
+    if config is None:
+        raise LogError(f"{path}: no world/arena in the recording: the run's config (seed, "
+                       f"rate, agent flags) is unknown")
+    try:
+        cfg = legacy.run_config(config)
+    except CodecError as e:
+        raise LogError(f"{path}: the recorded world/arena config does not parse: {e}") from None
+    old = legacy.is_legacy(config)
+    missions = [(ns, to_wire(legacy.mission(m) if old else m)) for ns, m in missions]
     if not cmds:
         raise LogError(f"{path}: agent {agent} made no recorded decision (no /agent/cmd with "
                        f"id {agent}); agents in this file: see `python -m recorder info`")
     cmds.sort(key=lambda c: c["seq"])
     batches.sort(key=lambda b: (b.instance, b.seq))
-    run = (log.metadata.get("recorder") or {}).get("run") or \
-        ((config or {}).get("run") or {}).get("run")
+    run = (log.metadata.get("recorder") or {}).get("run") or cfg.run.run
     return {"missions": missions, "obs": obs, "batches": batches, "cmds": cmds, "txs": txs,
-            "status_t": status_t, "config": config or {}, "run": run,
+            "status_t": status_t, "config": cfg, "run": run,
             "log_gaps": radio.log_gaps, "complete": log.complete and not log.problem}
 
 
@@ -201,11 +211,10 @@ def compare_step(s: dict, out: ReplayOut | None) -> dict | None:
 
 
 def agent_argv(inp: dict, agent: int, endpoint: str) -> list[str]:
-    run_cfg = inp["config"].get("run") or {}
+    run_cfg = inp["config"].run             # the seed, rate and agent flags of the run
     argv = ["-m", "agent", "--id", str(agent), "--connect", endpoint, "--run", inp["run"],
-            "--seed", str(run_cfg.get("seed", 0)), "--rate", str(run_cfg.get("rate", 20.0)),
-            "--lockstep"]
-    return argv + [str(a) for a in run_cfg.get("agent_args", [])]
+            "--seed", str(run_cfg.seed), "--rate", str(run_cfg.rate), "--lockstep"]
+    return argv + [str(a) for a in run_cfg.agent_args]
 
 
 def replay_agent(path: str, agent: int, max_steps: int | None = None,

@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from mesh.tasks import per_agent
+from mesh.roster import Roster
 from recorder.mission import TOPICS as STATE_TOPICS
 from recorder.mission import MissionState, fault_label
 
@@ -37,6 +37,7 @@ ARENA_TOPIC = "/scene/arena"
 TASKS_TOPIC = "/scene/tasks"
 COVERAGE_TOPIC = "/scene/coverage"
 FAULTS_TOPIC = "/scene/faults"
+MARKER_R = 0.25         # m: how big an agent is drawn before the arena says its body size
 TOPICS = (ARENA_TOPIC, TOPIC, TASKS_TOPIC, COVERAGE_TOPIC, FAULTS_TOPIC)
 WALL = {"r": 0.8, "g": 0.8, "b": 0.8, "a": 1.0}
 OBSTACLE = {"r": 0.55, "g": 0.45, "b": 0.35, "a": 1.0}
@@ -127,7 +128,7 @@ def arena_update(t: float, arena: dict) -> dict:
     """The static scene: walls, obstacles and (avoidance scenarios) each agent's goal."""
     w, h = arena["size"]
     lines = [_line([(0, 0), (w, 0), (w, h), (0, h)], WALL, 0.1)]
-    lines += [_line(poly, OBSTACLE, 0.12) for poly in arena.get("obstacles", [])]
+    lines += [_line(poly, OBSTACLE, 0.12) for poly in arena["obstacles"]]
     texts = []
     for i, g in enumerate(arena.get("goals") or []):
         if g:
@@ -137,26 +138,30 @@ def arena_update(t: float, arena: dict) -> dict:
     return {"deletions": [], "entities": [_entity("arena", t, lines=lines, texts=texts)]}
 
 
-def class_bodies(arena: dict | None) -> dict[int, tuple[dict, float, str]]:
-    """Per agent id of a team of classes (the world's ``config["classes"]`` in ArenaInfo):
-    (its class colour, body radius, class name). Empty for a run without classes, or where
-    the table is malformed (each agent then keeps its own colour)."""
-    def body(name, c):
-        h = str(c["colour"]).lstrip("#")
+def class_bodies(roster: Roster) -> dict[int, tuple[dict, float, str]]:
+    """Per agent id of a team of classes (the roster of ArenaInfo's config,
+    ``mesh.roster``): (its class colour, body radius, class name). Empty for a run without
+    classes (each agent then keeps its own colour)."""
+    out = {}
+    for name, c in roster.classes:
+        h = c.colour.lstrip("#")
         r, g, b = (int(h[k:k + 2], 16) / 255.0 for k in (0, 2, 4))
-        return {"r": r, "g": g, "b": b, "a": 1.0}, float(c["radius"]), name
-    return per_agent(((arena or {}).get("config") or {}).get("classes"), body)
+        for a in c.agents:
+            out[a] = ({"r": r, "g": g, "b": b, "a": 1.0}, c.radius, name)
+    return out
 
 
-def scene_update(t: float, truth: dict, arena: dict | None = None, radius: float = 0.25,
+def scene_update(t: float, truth: dict, arena: dict | None = None,
                  links: list[tuple[int, int]] | None = None,
                  phases: dict | None = None) -> dict:
-    """One update of the agents at this truth instant (each in its colour, or its class's
-    colour and body size in a team of classes, with its id and, where it reports one, its
-    phase) and a line for each pair of agent ids in ``links`` that are both in the truth."""
-    if arena is not None:
-        radius = arena.get("radius", radius)
-    bodies = class_bodies(arena)
+    """One update of the agents at this truth instant (each in its colour at the run's body
+    radius, or its class's colour and body size in a team of classes, with its id and,
+    where it reports one, its phase) and a line for each pair of agent ids in ``links``
+    that are both in the truth. ``arena``: ``MissionState.arena`` (its ``radius`` and
+    ``roster``); before the first ArenaInfo the body size is unknown and each agent is
+    drawn as a marker of ``MARKER_R``."""
+    radius = arena["radius"] if arena is not None else MARKER_R
+    bodies = class_bodies(arena["roster"]) if arena is not None and "roster" in arena else {}
     xs, ys, vxs, vys = truth["x"], truth["y"], truth["vx"], truth["vy"]
     spheres, arrows, texts = [], [], []
     for i, x, y, vx, vy in zip(truth["ids"], xs, ys, vxs, vys):
