@@ -17,6 +17,7 @@ from agent.neighbours import Neighbour, NeighbourTable
 from faults.plan import PlanError, parse
 from mesh.codec import decode, encode
 from mesh.messages import Status
+from mesh.params import resolve_mode
 
 TASKS = [[0, 1.0, 0.0, 0.5], [1, 3.0, 0.0, 0.5], [2, 5.0, 0.0, 0.5]]
 
@@ -29,7 +30,7 @@ def run_shells(params: dict, liar: int | None, ticks: int = 120, dt: float = 0.1
     shells = {i: Allocate(i, np.random.default_rng(i)) for i in range(3)}
     if liar is not None:
         shells[liar].compromise(Adversary("grab", agent_id=liar))
-    m = NS(params=params, vmax=1.0)
+    m = NS(params=resolve_mode("allocate", params), vmax=1.0)
     ext: dict[int, dict] = {}
     tables = {i: NeighbourTable(i, 1.0) for i in range(3)}
     for k in range(1, ticks + 1):
@@ -83,7 +84,8 @@ def test_guard_from_sets_the_service_phase_once():
 
 
 def test_invert_liar_sends_inverted_own_tiles():
-    m = NS(params={"map_budget": 4000}, vmax=1.0, arena=[6.0, 6.0], radius=0.15)
+    m = NS(params=resolve_mode("map", {"map_budget": 4000}), vmax=1.0, arena=[6.0, 6.0],
+           radius=0.15)
     shells = {}
     for strat in (None, "invert"):
         b = MapBuild(0, np.random.default_rng(0))
@@ -100,7 +102,8 @@ def test_invert_liar_sends_inverted_own_tiles():
 
 def test_status_with_guard_and_source_weights_passes_the_codec():
     b = MapBuild(0, np.random.default_rng(0))
-    m = NS(params={"map_robust": True}, vmax=1.0, arena=[6.0, 6.0], radius=0.15)
+    m = NS(params=resolve_mode("map", {"map_robust": True}), vmax=1.0, arena=[6.0, 6.0],
+           radius=0.15)
     v = NS(mission=m, sensed={}, neighbours=NeighbourTable(0, 1.0), x=3.0, y=3.0, vx=0.0,
            vy=0.0, scan=[2.0] * 8, scan_range=3.0, now=1.0)
     b.map_tick(v)

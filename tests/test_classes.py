@@ -7,8 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from agent.cbba import AgentClass, CbbaParams, CbbaState, Task, build_bundle, class_from_wire, \
-    roster_from_wire
+from agent.cbba import AgentClass, CbbaParams, CbbaState, Task, build_bundle, class_of, \
+    team_classes
+from mesh.codec import CodecError
+from mesh.roster import Roster as TeamRoster
 from mesh.tasks import TaskBoard, by_class, can_service, honest_service, place_tasks
 from world.classes import AgentClassSpec, Roster, parse_classes, roster_for, split_counts
 from world.config import PhysicsConfig, RadioConfig, Scenario
@@ -153,18 +155,26 @@ def test_lift_tasks_keep_their_kind_and_the_plain_placement_is_unchanged():
 def test_an_agent_learns_its_class_and_the_roster_from_its_mission():
     sc = Scenario.load("hetero")
     r = roster_for(sc, PhysicsConfig(), 12)
-    scout = class_from_wire(r.of(0).wire())
-    lifter = class_from_wire(r.of(11).wire())
-    assert scout == AgentClass("scout", 1.8, frozenset({"survey"}), 0.0)
+    ro = TeamRoster.parse(r.describe())
+    (n0, scout), (n11, lifter) = ro.by_agent()[0], ro.by_agent()[11]
+    assert class_of(scout, n0) == AgentClass("scout", 1.8, frozenset({"survey"}), 0.0)
+    lifter = class_of(lifter, n11)
     assert lifter.payload == 5.0 and lifter.capabilities == frozenset({"lift", "survey"})
-    roster = roster_from_wire(r.wire())
+    roster = team_classes(ro)
     assert len(roster) == 12 and roster[0].speed == 2.2 and roster[11].speed == 0.9
-    # a forged class or roster gives nothing rather than a crash
-    for bad in (None, {"name": 3}, {"name": "a", "speed": -1}, {"name": "a", "speed": 1,
-                                                                 "capabilities": [1]}):
-        assert class_from_wire(bad) is None
-    assert roster_from_wire({"table": [], "of": [0]}) == {}
-    assert roster_from_wire({"table": "x", "of": []}) == {}
+    # a forged roster is a rejection with a reason, never a crash
+    good = r.describe()
+    for bad, reason in (({"scout": {**good["scout"], "speed": -1.0}}, "range"),
+                        ({"scout": {**good["scout"], "capabilities": [1]}}, "type"),
+                        ({"scout": {**good["scout"], "max_speed": 0.5}}, "range"),
+                        ({"scout": good["scout"], "lifter": {**good["lifter"],
+                                                             "agents": [0]}}, "range"),
+                        ({"3x": good["scout"]}, "range"), ({"scout": {"agents": [0]}}, "schema"),
+                        ("x", "type")):
+        with pytest.raises(CodecError) as e:
+            TeamRoster.parse(bad)
+        assert e.value.reason == reason, bad
+    assert not TeamRoster.parse({}) and not TeamRoster.parse(None)
 
 
 def test_a_scout_never_bids_on_a_lift_task_and_bids_with_its_own_speed():
@@ -187,7 +197,7 @@ def test_a_roster_of_specs_resolves_defaults_from_physics_and_scenario():
                 AgentClassSpec(name="b", count=1, radio_range=3.0)], 2, phys, sc, 2.5)
     assert r.of(0).speed == phys.speed_max            # cruise never above its motor's limit
     assert r.of(1).radio_range == 3.0 and r.of(0).radio_range == sc.radio_range
-    assert r.of(0).sensor_r == 2.5
+    assert r.of(0).task_sense_r == 2.5
     assert r.of(0).colour != r.of(1).colour
 
 
@@ -200,11 +210,13 @@ def swap_with_orca(roster, lifter_parked=False):
     from agent.behaviour import View
     from agent.neighbours import Neighbour
     from mesh.messages import Mission
-    params = {"orca_bias": 0.0, "orca_guard": 0.0, **({"classes": roster} if roster else {})}
+    from mesh.params import resolve_mode
+    params = resolve_mode("orca", {"orca_bias": 0.0, "orca_guard": 0.0})
     radii = (0.2, 0.35)
     goals = ((4.0, 0.05), (-4.0, -0.05))
     missions = [Mission(id=i, mode="orca", arena=[20.0, 20.0], obstacles=[], goal=list(goals[i]),
-                        radius=radii[i], vmax=1.0, params=params) for i in range(2)]
+                        radius=radii[i], vmax=1.0, params=params, roster=roster or {})
+                for i in range(2)]
     modes = [OrcaMode(i) for i in range(2)]
     pos = [np.array([-4.0, 0.05]), np.array([0.0, -0.05] if lifter_parked else [4.0, -0.05])]
     vel = [np.zeros(2), np.zeros(2)]
@@ -229,8 +241,10 @@ def swap_with_orca(roster, lifter_parked=False):
 
 
 def test_orca_keeps_each_neighbour_at_its_own_class_size():
-    roster = {"table": [{"radius": 0.2, "max_speed": 1.0}, {"radius": 0.35, "max_speed": 1.0}],
-              "of": [0, 1]}
+    body = {"colour": "#1f77b4", "speed": 1.0, "max_speed": 1.0, "radio_range": 6.0,
+            "payload": None, "capabilities": None}
+    roster = {"scout": {**body, "agents": [0], "radius": 0.2},
+              "lifter": {**body, "agents": [1], "radius": 0.35}}
     assert swap_with_orca(roster) > 0.0
     assert swap_with_orca(roster, lifter_parked=True) > 0.0
     # without the roster each takes the other for its own size: the scout under-estimates a

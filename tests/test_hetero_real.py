@@ -68,8 +68,9 @@ def test_hetero_mixed_team_services_by_capability_over_asymmetric_links(procs, t
     assert longest["lifter"] <= 6.0 + 0.3, longest
     assert longest["scout"] > 6.3, longest
 
+    from recorder.legacy import run_config
     from recorder.scene import class_bodies
-    bodies = class_bodies(arena)
+    bodies = class_bodies(run_config(arena["config"]).roster)
     assert bodies[0][1] == 0.2 and bodies[11][1] == 0.35
     assert bodies[0][0] != bodies[11][0] and bodies[0][2] == "scout"
     assert_no_orphans(s["agent_pids"])

@@ -15,6 +15,7 @@ from agent.policy_obs import OBS_DIM, SELF_DIM  # noqa: E402
 from learn.export import export_actor  # noqa: E402
 from learn.mappo import ActorNet  # noqa: E402
 from learn.twin import Twin, TwinSpec  # noqa: E402
+from mesh.params import resolve_mode  # noqa: E402
 
 SCENARIO = "learn/scenarios/service.toml"
 
@@ -101,8 +102,9 @@ def test_policy_mode_flies_and_gossips(tmp_path):
     export_actor(a, str(path), {"n_agents": 12, "radio_range": 6.0, "decide_every": 4})
     beh = PolicyMode(3, np.random.default_rng(0))
     mission = types.SimpleNamespace(arena=[20.0, 20.0], vmax=1.0,
-                                    params={"policy": str(path), "service_tol": 0.3,
-                                            "task_service": 2.0})
+                                    params=resolve_mode("policy", {
+                                        "policy": str(path), "service_tol": 0.3,
+                                        "task_service": 2.0}))
     table = NeighbourTable(3)
     table.table[5] = Neighbour(5, 1, 9.95, 10.0, 11.0, 10.0, 0.1, 0.0, 0.0,
                                {"pol": {"k": [[7, 12.0, 12.0, 2.0]], "d": [], "v": 1}})

@@ -22,6 +22,7 @@ from mesh.codec import decode, encode
 from mesh.keys import Keys
 from mesh.messages import (Cmd, Heartbeat, Mission, Obs, RadioBatch, RadioLog,
                            ReplayStep, Truth)
+from mesh.params import resolve_mode
 from mesh.transport import Transport
 from recorder.census import Census
 from recorder.gaps import GapTracker
@@ -747,7 +748,7 @@ def test_wire_json_round_trip_is_byte_exact():
                 scan=[1.0, 2.5, 3.0], scan_range=5.0, n=5),
             Cmd(id=1, seq=2, t=1.7e9, vx=0.3, vy=-0.4, obs_seq=2, rx_n=7),
             Mission(id=0, mode="flock", arena=[40.0, 40.0], obstacles=[], goal=None,
-                    radius=0.25, vmax=0.5, params={"eta": 0.3}),
+                    radius=0.25, vmax=0.5, params=resolve_mode("flock", {"eta": 0.3})),
             Truth(seq=1, t=1.0, sim_t=0.05, ids=[0, 1], x=[1.0, 2.0], y=[1.0, 2.0],
                   vx=[0.1, 0.2], vy=[0.0, 0.1], hits_aa=1),
             ReplayStep(seq=1, now=2.0, obs=b"\x81\xa1k", mission=None, rx=[b"ab", b""])]

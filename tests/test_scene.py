@@ -14,14 +14,21 @@ from recorder.scene import (ARENA_TOPIC, COVERAGE_TOPIC, FAULTS_TOPIC, TASKS_TOP
                             SceneBuilder, agent_hex, agent_rgb)
 from tests.conftest import ROOT
 
+
+def _config() -> dict:
+    """The config a world of this little mission publishes (the world's own resolution)."""
+    from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
+    from world.node import resolved_config
+    sc = Scenario(name="m", arena=(6.0, 4.0), mode="mission",
+                  params={"flock_s": 1.0, "service_tol": 0.3, "task_sense_r": 2.0,
+                          "sensor_r": 0.5, "cell": 0.5})
+    return resolved_config(RunConfig(agents=2, rate=20.0, run="r"), sc, PhysicsConfig(),
+                           RadioConfig(range=3.0))
+
+
 ARENA = {"t": 100.0, "size": [6.0, 4.0], "obstacles": [[[4, 0], [5, 0], [5, 1], [4, 1]]],
          "radio_range": 3.0, "radius": 0.25, "tasks": [[2.0, 2.0, 1.0], [5.0, 3.0, 1.0]],
-         "starts": [[1.0, 1.0], [1.5, 1.0]], "goals": [],
-         "config": {"run": {"rate": 20.0, "run": "r"},
-                    "scenario": {"name": "m", "mode": "mission",
-                                 "params": {"flock_s": 1.0, "service_tol": 0.3,
-                                            "task_sense_r": 2.0, "sensor_r": 0.5,
-                                            "cell": 0.5}}}}
+         "starts": [[1.0, 1.0], [1.5, 1.0]], "goals": [], "config": _config()}
 
 
 def _truth(k: int, x0: float) -> dict:
