@@ -129,7 +129,118 @@ class Context:
         return self._w.child_link(user)
 
     def resolved_config(self) -> dict:
-        """The run's resolved configuration (``resolved_config`` below), once."""
+        return self._w.resolved_config()
+
+    def spawn(self, name: str, argv: list[str], *, term: bool = False) -> subprocess.Popen:
+        """Start a helper process of the run (its log beside the agents'); it gets SIGKILL,
+        or SIGTERM with ``term``, when the world dies."""
+        log_dir = self.info.log_dir
+        out = open(Path(log_dir) / f"{name}.log", "ab") if log_dir else subprocess.DEVNULL
+        p = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL,
+                             preexec_fn=term_with_parent if term else die_with_parent,
+                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        if out is not subprocess.DEVNULL:
+            out.close()
+        log.info("%s pid %d", name, p.pid)
+        return p
+
+    def request_stop(self, reason: str) -> None:
+        self._w.request_stop(reason)
+
+
+class World:
+    def __init__(self, run: RunConfig, scenario: Scenario, phys: PhysicsConfig,
+                 radio: RadioConfig, transport: Transport, plugins: list[Plugin] = ()):
+        self.cfg, self.sc, self.phys, self.radio_cfg = run, scenario, phys, radio
+        self.transport = transport
+        self.plugins = list(plugins)
+        self.keys = Keys(run.run)
+        self.n = run.agents
+        self.rejections = Rejections("world.rejected")
+        self.stop_event = threading.Event()
+        self.stop_reason: str | None = None
+        self.alive: set[int] = set()
+        self.liveliness_events: list[dict] = []
+        self.status: dict[int, Status] = {}
+        self.agent_flags: list = []
+        self.startup_s = 0.0
+        self._config: dict | None = None     # resolved_config, once
+        self._lock = threading.Lock()       # liveliness callback vs the main thread only
+
+    # ---------------------------------------------------------------- the shell's edges
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        i = self.keys.agent_id_from(str(sample.key_expr))
+        if i is None or not 0 <= i < self.n:
+            self.rejections.add("unknown_id", "liveliness token", str(sample.key_expr))
+            return
+        up = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            (self.alive.add if up else self.alive.discard)(i)
+            self.liveliness_events.append({"agent": i, "event": "up" if up else "down",
+                                           "t": time.time()})
+        log.info("agent %d %s", i, "up" if up else "down")
+
+    def _inbox(self, q: collections.deque):
+        """A callback that only queues the sample (the main loop decodes it): nothing slow
+        runs on Zenoh's threads, and a full queue loses its oldest, counted."""
+        def on_sample(sample: zenoh.Sample) -> None:
+            if len(q) == q.maxlen:
+                self.rejections.add("overflow", "world inbox full", str(sample.key_expr))
+            q.append((str(sample.key_expr), sample.payload.to_bytes()))
+        return on_sample
+
+    def _drain_cmds(self) -> None:
+        now = time.time()
+        q = self._cmd_in
+        while q:
+            key, data = q.popleft()
+            c = self.bus.take(key, data, Cmd, sender_in_key=True)
+            if c is not None:
+                self.core.command(c.id, c.vx, c.vy, now)
+
+    def _drain_status(self) -> None:
+        q = self._status_in
+        while q:
+            key, data = q.popleft()
+            s = self.bus.take(key, data, Status, sender_in_key=True)
+            if s is not None:
+                self.status[s.id] = s
+
+    def request_stop(self, reason: str) -> None:
+        if self.stop_reason is None:
+            self.stop_reason = reason
+            log.info("run ends: %s", reason)
+        self.stop_event.set()
+
+    # ---------------------------------------------------------------- helpers
+    def child_link(self, user: str | None = None) -> list[str]:
+        """How a process the world starts on its own host reaches the world's router: the
+        endpoint it listens on (over loopback), the TLS root certificate when it listens on
+        TLS, the link queue it gave itself, and ``user``'s credentials on a secure bus."""
+        ep = self.transport.listen[0].replace("0.0.0.0", "127.0.0.1")
+        argv = ["--connect", ep]
+        for k, v in self.transport.extra.items():
+            if k.startswith(("transport/link/tx/queue", "transport/link/tls/root_ca")):
+                argv += ["--cfg", f"{k}:{v}"]
+        if user is not None and self.creds_dir is not None:
+            argv += ["--credentials", str(Path(self.creds_dir) / f"{user}.cred")]
+        return argv
+
+    @property
+    def creds_dir(self):
+        return self.setup.credentials_dir
+
+    def agent_argv(self, i: int) -> list[str]:
+        argv = ["--id", str(i), *self.child_link(), "--run", self.keys.run,
+                "--seed", str(self.cfg.seed), "--rate", str(self.cfg.rate)]
+        argv += list(self.cfg.agent_args)
+        for extra in self.agent_flags:
+            argv += extra(i)
+        return argv
+
+    def resolved_config(self) -> dict:
+        """The run's resolved configuration (``resolved_config`` above), once."""
         if self._config is None:
             self._config = resolved_config(self.cfg, self.sc, self.phys, self.radio_cfg)
         return self._config
