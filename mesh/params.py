@@ -16,7 +16,7 @@ them); world/params.py says which of them a scenario may set.
 
 A parameter name means one thing wherever it is declared: a name in several groups (the
 cruise ``speed``, ``service_tol``, ``sensor_r`` ...) is the same quantity in the same unit,
-set by one scenario key (tests/test_params.py checks it).
+set by one scenario key (tests/test_typed.py checks it).
 """
 
 from __future__ import annotations
