@@ -56,6 +56,11 @@ FIFO = 1 << 20               # samples Zenoh may hold for the receiver thread (G
 RECEIVE_BATCH = 64           # samples taken from one channel before looking at the next
 
 
+# the run's config and its summary: declared structs (mesh/runconfig.py, mesh/summary.py) that
+# metrics, render and replay read back; rare, so always fully checked
+VALUES_CHECKED = (ArenaInfo, Summary)
+
+
 class McapLog:
     """The writing side: channels per (family, kind), JSON messages, time-bounded chunks."""
 
@@ -126,6 +131,8 @@ class McapLog:
                 cls, f = type(msg), {n: getattr(msg, n) for n in type(msg).FIELDS}
             else:
                 cls, f = structural_decode(data)
+                if cls in VALUES_CHECKED:   # what readers read back typed: its values too
+                    decode(data)            # (kept as sent; a bad one goes to /raw, counted)
             if ident is not None:
                 if "id" not in cls.SPEC:
                     extra = {"agent": ident}
