@@ -372,8 +372,7 @@ def field_check(f):
         return _bool
     if typ == "str":
         return _choice(*md["choices"]) if md["choices"] else _s(4096)
-    lo = md["lo"] if md["lo"] is not None else None
-    hi = md["hi"] if md["hi"] is not None else None
+    lo, hi = md["lo"], md["hi"]
     if typ == "int":
         return _i(-2**53 if lo is None else int(math.ceil(lo)),
                   2**53 if hi is None else int(math.floor(hi)))

@@ -529,7 +529,7 @@ def render(path: str, out: str, gif: str | None = None, fps: float = 10.0) -> di
     import matplotlib.pyplot as plt
 
     tr = load_tracks(path)
-    arena, t = tr["arena"], tr["t"]
+    t = tr["t"]
     if not len(t):
         from recorder.logfile import LogError
         raise LogError(f"{path}: no world/truth messages to draw")
