@@ -322,9 +322,9 @@ class ArenaInfo:
     """The arena (walled rectangle ``size``, convex obstacle polygons), the run's resolved
     config (``mesh.runconfig.RunConfig``: run, scenario, physics and radio settings, every
     parameter group resolved, the roster) and its layout (``starts[i]``, ``goals[i]``
-    (None: no goal) of agent i, the tasks placed as ``[x, y, service s]``), published by the world about once per second on
-    ``world/arena`` for recorders and viewers (agents never read it: swarm agents must sense
-    obstacles and tasks). The layout is what a recording is re-scored against.
+    (None: no goal) of agent i, the tasks placed as ``[x, y, service s]``), published by the
+    world about once per second on ``world/arena`` for recorders and viewers (agents never
+    read it: swarm agents must sense obstacles and tasks). The layout is what a recording is re-scored against.
     ``task_kinds[j]``: ``[capability, weight]`` of task j, where some task needs one (a team
     of classes; empty otherwise)."""
     t: float
