@@ -252,7 +252,7 @@ class PolicyParams:
     task_service: float = param(1.0, "s", "time to stay on a task", lo=0.0)
 
 
-@dataclass(frozen=True)
+@group("dispatch")
 class DispatchParams:
     """A swarm that picks targets (``dispatch``): a learned actor or the scripted rule on
     the same observation (``agent/macro.py``), flown by the go-to, detour and ORCA."""
@@ -380,7 +380,7 @@ class LatticeLayout:
 
 
 BEHAVIOUR_GROUPS: tuple = (FlockParams, AllocateParams, CoverParams, MapParams, MissionParams,
-                           OrcaParams, PolicyParams)
+                           OrcaParams, PolicyParams, DispatchParams)
 WORLD_GROUPS: tuple = (TaskParams, CoverageParams, MapScoreParams, ConsensusScoreParams,
                        JudgeParams, DensityLayout, AntipodalLayout, CrossingLayout, DenseLayout,
                        LatticeLayout)

@@ -26,7 +26,7 @@ POS = _f(0.0, 1e9)
 @struct(agents=_i(1, 4096), duration=_opt(POS), seed=_i(-2**63, 2**63), run=_s(64), rate=POS,
         spawn=_bool, start_timeout=POS, summary=_opt(_s(4096)), progress=_bool,
         python=_s(4096), agent_args=_l(_s(4096), maxlen=256), agent_nice=_i(-40, 40),
-        log_dir=_s(4096))
+        log_dir=_s(4096), agent_cpu_quota=_f(0.0, 4096.0))
 class RunSection:
     """How the run was started (world/config.py ``RunConfig``)."""
     agents: int
@@ -42,6 +42,7 @@ class RunSection:
     agent_args: list
     agent_nice: int
     log_dir: str
+    agent_cpu_quota: float = 0.0
 
 
 @struct(name=_s(256), description=_s(4096), arena=POINT, spawn=_l(_f(), maxlen=4, minlen=4),
