@@ -16,13 +16,13 @@ import math
 
 import numpy as np
 
-from mesh.geometry import dist_to_edges, inside_polygon
+from mesh.geometry import WALL, dist_to_edges, inside_polygon
 
 SUB = 4
 
 
 def truth_labels(arena, obstacles, cell: float, margin: float = 0.1,
-                 wall: float = 0.05) -> np.ndarray:
+                 wall: float = WALL) -> np.ndarray:
     """int8 grid: 0 free, 1 occupied, -1 mixed (not scored)."""
     nx, ny = int(math.ceil(arena[0] / cell)), int(math.ceil(arena[1] / cell))
     off = (np.arange(SUB) + 0.5) / SUB * cell

@@ -33,11 +33,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mesh.geometry import convex_dist
+from world.model.contact import WALL_RADIUS as WALL
 from world.plugin import EndView, Plugin, TickView
 
 log = logging.getLogger("world.central")
-
-WALL = 0.05          # m: the arena walls are pymunk segments of this radius on the border
 
 
 @dataclass
@@ -72,14 +72,6 @@ class Plan:
         return max((len(p) - 1) * self.dt for p in self.paths) if self.paths else 0.0
 
 
-def _edge_dist(px, py, ax, ay, bx, by):
-    """Distance of points (arrays) to the segment ab."""
-    ex, ey = bx - ax, by - ay
-    L = ex * ex + ey * ey
-    t = np.clip(((px - ax) * ex + (py - ay) * ey) / L, 0.0, 1.0) if L > 0 else 0.0
-    return np.hypot(ax + t * ex - px, ay + t * ey - py)
-
-
 class FreeGrid:
     """Where a disc centre may be: inside the walls and ``clear`` away from every convex
     obstacle, sampled on a grid of ``res`` metres (looked up at the nearest sample)."""
@@ -93,18 +85,7 @@ class FreeGrid:
         lo = WALL + clear
         free = (X >= lo) & (X <= w - lo) & (Y >= lo) & (Y <= h - lo)
         for poly in obstacles:
-            P = [tuple(map(float, p)) for p in poly]
-            n = len(P)
-            d = np.full(X.shape, np.inf)
-            inside = np.ones(X.shape, bool)
-            area2 = sum(P[k][0] * P[(k + 1) % n][1] - P[(k + 1) % n][0] * P[k][1]
-                        for k in range(n))
-            for k in range(n):
-                (ax, ay), (bx, by) = P[k], P[(k + 1) % n]
-                d = np.minimum(d, _edge_dist(X, Y, ax, ay, bx, by))
-                c = (bx - ax) * (Y - ay) - (by - ay) * (X - ax)
-                inside &= (c >= 0) if area2 > 0 else (c <= 0)
-            free &= (d >= clear) & ~inside
+            free &= convex_dist(X, Y, [tuple(map(float, p)) for p in poly]) >= clear
         self.free = free
         self.nx, self.ny = free.shape
 

@@ -32,9 +32,10 @@ import fcl
 import numpy as np
 from scipy.spatial import cKDTree
 
-from mesh.geometry import dist_to_edges, dist_to_polygon
+from mesh.geometry import ccw, convex_dist, convex_segment_dist, scalar
 from mesh.metrics import Arrivals
 from mesh.params import parse
+from world.model.contact import RELEASE, WALL_RADIUS
 from world.params import JudgeParams
 from world.plugin import EndView, Plugin, StepView, TickView
 
@@ -51,11 +52,8 @@ _FEW = 24               # fewer candidate pairs than this: visiting each costs l
 
 def _prism(poly, half_h: float = 1.0) -> fcl.CollisionObject:
     """A convex polygon (CCW or CW) extruded to a prism around z=0."""
-    P = np.asarray(poly, dtype=float)
+    P = ccw(poly)
     n = len(P)
-    area2 = float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
-    if area2 < 0:
-        P = P[::-1]
     verts = np.vstack([np.c_[P, -half_h * np.ones(n)], np.c_[P, half_h * np.ones(n)]])
     faces = [n, *range(n - 1, -1, -1), n, *range(n, 2 * n)]
     for i in range(n):
@@ -65,83 +63,20 @@ def _prism(poly, half_h: float = 1.0) -> fcl.CollisionObject:
                                fcl.Transform())
 
 
-def _seg_point_dist(ax, ay, bx, by, px, py) -> float:
-    ex, ey = bx - ax, by - ay
-    L = ex * ex + ey * ey
-    t = 0.0 if L == 0 else max(0.0, min(1.0, ((px - ax) * ex + (py - ay) * ey) / L))
-    return math.hypot(ax + t * ex - px, ay + t * ey - py)
-
-
-def _poly_dist(poly, x, y) -> float:
-    """Distance from (x, y) to a convex polygon (0 inside)."""
-    n = len(poly)
-    inside = True
-    sign = None
-    d = math.inf
-    for k in range(n):
-        ax, ay = poly[k]
-        bx, by = poly[(k + 1) % n]
-        c = (bx - ax) * (y - ay) - (by - ay) * (x - ax)
-        s = c >= 0
-        if sign is None:
-            sign = s
-        elif s != sign:
-            inside = False
-        d = min(d, _seg_point_dist(ax, ay, bx, by, x, y))
-    return 0.0 if inside else d
-
-
-def _seg_seg_dist(a, b, c, d) -> float:
-    """Distance between segments ab and cd in the plane (0 if they cross)."""
-    def orient(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
-    if o1 * o2 < 0 and o3 * o4 < 0:
-        return 0.0
-    return min(_seg_point_dist(a[0], a[1], b[0], b[1], c[0], c[1]),
-               _seg_point_dist(a[0], a[1], b[0], b[1], d[0], d[1]),
-               _seg_point_dist(c[0], c[1], d[0], d[1], a[0], a[1]),
-               _seg_point_dist(c[0], c[1], d[0], d[1], b[0], b[1]))
-
-
-def _seg_poly_dist(poly, p0, p1) -> float:
-    """Distance from the segment p0 -> p1 to a convex polygon (0 if it enters it)."""
-    if _poly_dist(poly, p0[0], p0[1]) == 0.0:
-        return 0.0
-    n = len(poly)
-    return min(_seg_seg_dist(p0, p1, poly[k], poly[(k + 1) % n]) for k in range(n))
-
-
-def _pt_seg(px, py, ax, ay, bx, by):
-    """Distances from points (px, py) to segments a-b, elementwise."""
-    ex, ey = bx - ax, by - ay
-    L = ex * ex + ey * ey
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.where(L == 0, 0.0, np.clip(((px - ax) * ex + (py - ay) * ey) / L, 0.0, 1.0))
-    return np.hypot(ax + t * ex - px, ay + t * ey - py)
+_convex_dist = scalar(convex_dist)                  # (x, y, poly): one point, Python floats
+_convex_segment_dist = scalar(convex_segment_dist)  # (ax, ay, bx, by, poly)
 
 
 def poly_dist(poly: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """``_poly_dist`` for many points (to within rounding)."""
-    return dist_to_polygon(pts[:, 0], pts[:, 1], poly)
+    """Distance from many points to a convex polygon (0 inside): ``_convex_dist`` on arrays
+    (equal to within rounding)."""
+    return convex_dist(pts[:, 0], pts[:, 1], poly)
 
 
 def seg_poly_dist(poly: np.ndarray, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """``_seg_poly_dist`` for many segments q0 -> q1 (to within rounding): 0 where the
-    segment starts inside or crosses an edge, else the least vertex-segment distance."""
-    ax, ay, bx, by = q0[:, 0], q0[:, 1], q1[:, 0], q1[:, 1]
-    d = np.minimum(dist_to_edges(ax, ay, poly), dist_to_edges(bx, by, poly))
-    zero = dist_to_polygon(ax, ay, poly) == 0.0
-    m = len(poly)
-    for k in range(m):
-        (cx, cy), (ex, ey) = poly[k], poly[(k + 1) % m]
-        d = np.minimum(d, _pt_seg(cx, cy, ax, ay, bx, by))
-        o1 = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-        o2 = (bx - ax) * (ey - ay) - (by - ay) * (ex - ax)
-        o3 = (ex - cx) * (ay - cy) - (ey - cy) * (ax - cx)
-        o4 = (ex - cx) * (by - cy) - (ey - cy) * (bx - cx)
-        zero |= (o1 * o2 < 0) & (o3 * o4 < 0)
-    return np.where(zero, 0.0, d)
+    """Distance from many segments q0 -> q1 to a convex polygon: 0 where the segment starts
+    inside or crosses an edge, else the least endpoint-edge or vertex-segment distance."""
+    return convex_segment_dist(q0[:, 0], q0[:, 1], q1[:, 0], q1[:, 1], poly)
 
 
 def closest_approach(p0a, p1a, p0b, p1b) -> float:
@@ -159,7 +94,7 @@ class Judge:
     ``radius`` unless ``radii`` (agent id -> radius) or ``set_radius`` gives it its own."""
 
     def __init__(self, radius: float, obstacles=(), arena: tuple[float, float] | None = None,
-                 wall: float = 0.05, release: float = 0.02,
+                 wall: float = WALL_RADIUS, release: float = RELEASE,
                  radii: dict[int, float] | None = None):
         self.r = float(radius)
         self.radii: dict[int, float] = {}   # agents whose disc is not ``radius``
@@ -492,9 +427,9 @@ class Judge:
             a, k = int(ai[m]), int(ki[m])
             if visit[m]:
                 self._obstacle_pair(a, k, ids, p0, p1, disp, t, dt, still)
-            elif _poly_dist(self.polys[k], p1[a][0], p1[a][1]) - self._ra(a) \
+            elif _convex_dist(p1[a][0], p1[a][1], self.polys[k]) - self._ra(a) \
                     <= disp[a] + NEAR_MISS:
-                sw = _seg_poly_dist(self.polys[k], p0[a], p1[a]) - self._ra(a)
+                sw = _convex_segment_dist(p0[a][0], p0[a][1], p1[a][0], p1[a][1], self.polys[k]) - self._ra(a)
                 self.min_obstacle_separation = min(self.min_obstacle_separation, sw)
 
     def _obstacle_pair(self, a, k, ids, p0, p1, disp, t, dt, still) -> None:
@@ -503,10 +438,10 @@ class Judge:
         key = (i, "o", k)
         poly = self.polys[k]
         r = self._ra(a)
-        gap = _poly_dist(poly, p1[a][0], p1[a][1]) - r
+        gap = _convex_dist(p1[a][0], p1[a][1], poly) - r
         if gap > disp[a] + NEAR_MISS:
             return          # it cannot have come within reach during the step
-        swept = _seg_poly_dist(poly, p0[a], p1[a]) - r
+        swept = _convex_segment_dist(p0[a][0], p0[a][1], p1[a][0], p1[a][1], poly) - r
         self.min_obstacle_separation = min(self.min_obstacle_separation, swept)
         if key in self.in_contact:
             if not gap > self.release:

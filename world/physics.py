@@ -23,6 +23,8 @@ import pymunk
 import pymunk.batch as batch
 
 from world.config import PhysicsConfig, Scenario
+from world.model.contact import (E_AGENT, E_STATIC, FRICTION, SOLVER_ITERATIONS, SPEED_CAP,
+                                 WALL_RADIUS)
 from world.raycast import Geometry, scan_all
 
 AGENT, OBSTACLE = 1, 2
@@ -73,7 +75,7 @@ class Arena:
         self.cfg = phys
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
-        self.space.iterations = 10
+        self.space.iterations = SOLVER_ITERATIONS
         self.bodies: dict[int, pymunk.Body] = {}
         self.shapes: dict[int, pymunk.Circle] = {}
         self.collisions = {"agent_agent": 0, "agent_obstacle": 0}
@@ -83,15 +85,15 @@ class Arena:
         corners = [(0, 0), (w, 0), (w, h), (0, h)]
         self.walls = []
         for a, b in zip(corners, corners[1:] + corners[:1]):
-            seg = pymunk.Segment(static, a, b, 0.05)
+            seg = pymunk.Segment(static, a, b, WALL_RADIUS)
             seg.collision_type = OBSTACLE
-            seg.elasticity = 0.2
+            seg.elasticity = E_STATIC
             self.walls.append(seg)
         self.space.add(*self.walls)
         for poly in scenario.obstacles:
             shape = pymunk.Poly(static, [tuple(p) for p in poly])
             shape.collision_type = OBSTACLE
-            shape.elasticity = 0.2
+            shape.elasticity = E_STATIC
             self.space.add(shape)
         self.space.on_collision(AGENT, AGENT, begin=self._on_agent_agent)
         self.space.on_collision(AGENT, OBSTACLE, begin=self._on_agent_obstacle)
@@ -161,8 +163,8 @@ class Arena:
         body.position = pos
         shape = pymunk.Circle(body, kind.radius)
         shape.collision_type = AGENT
-        shape.elasticity = 0.1
-        shape.friction = 0.3
+        shape.elasticity = E_AGENT
+        shape.friction = FRICTION
         shape.filter = pymunk.ShapeFilter(group=i + 1)
         self.space.add(body, shape)
         self.bodies[i] = body
@@ -262,11 +264,11 @@ class Arena:
         self.space.step(dt)
         if n:
             vel = self._read(_VEL)
-            for k in np.nonzero(over(vel[:, 0], vel[:, 1], vmax * 1.05))[0]:
+            for k in np.nonzero(over(vel[:, 0], vel[:, 1], vmax * SPEED_CAP))[0]:
                 vx, vy = float(vel[k, 0]), float(vel[k, 1])
                 s = math.hypot(vx, vy)
                 v = float(vmax[k])
-                self.bodies[self._order[k]].velocity = (vx * v * 1.05 / s, vy * v * 1.05 / s)
+                self.bodies[self._order[k]].velocity = (vx * v * SPEED_CAP / s, vy * v * SPEED_CAP / s)
 
     def step_per_body(self, dt: float) -> None:
         """The per-body reference of ``step`` (a Python loop over pymunk bodies)."""
@@ -290,8 +292,8 @@ class Arena:
             v = self._body[i].speed_max
             vx, vy = body.velocity
             s = math.hypot(vx, vy)
-            if s > v * 1.05:
-                body.velocity = (vx * v * 1.05 / s, vy * v * 1.05 / s)
+            if s > v * SPEED_CAP:
+                body.velocity = (vx * v * SPEED_CAP / s, vy * v * SPEED_CAP / s)
 
     # -- truth and sensors --------------------------------------------------------------
     def state(self) -> tuple[list[int], np.ndarray, np.ndarray]:

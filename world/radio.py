@@ -16,49 +16,27 @@ Why it is shaped like this:
   sequence number, receiver, purpose). The same seed gives the same deliveries whatever
   order packets arrive in, in whatever batches; there is no generator whose state depends on
   arrival order.
+- The per-link math (reach, loss, delay, draws) is ``world/model/radio.py``'s, the same
+  functions the twin compiles: here they run on the arrays of one snapshot's links.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 from dataclasses import dataclass
 
 import numpy as np
 
 from world.config import RadioConfig
+from world.model.radio import (as_u64, delivered, in_reach, link_delay_ms, link_draws,
+                               link_loss, radio_key, with_extra_loss)
 from world.spatial import Snapshot
-
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31, _S32 = (np.uint64(k) for k in (30, 27, 31, 32))
-_LOW32 = np.uint64(0xFFFFFFFF)
-_U32 = 1.0 / 4294967296.0
-
-
-def radio_key(seed: int) -> int:
-    """The 64-bit key of a run's radio draws (independent of every other stream)."""
-    h = hashlib.blake2b(repr((int(seed), "world", "radio")).encode(), digest_size=8)
-    return int.from_bytes(h.digest(), "little")
-
-
-def _mix(x: np.ndarray) -> np.ndarray:
-    """splitmix64's finaliser: a bijection of uint64 that scatters every input bit."""
-    x = (x ^ (x >> _S30)) * _M1
-    x = (x ^ (x >> _S27)) * _M2
-    return x ^ (x >> _S31)
-
 
 def counter_uniforms(key: int, sender, seq, receiver) -> tuple[np.ndarray, np.ndarray]:
     """Two independent uniform [0, 1) draws (loss, jitter) per (sender, seq, receiver)
-    element: a pure function of the run's ``key`` and those counters. Ids are < 4096 and
-    sequence numbers < 2**40, so (seq, sender, receiver) packs into one 64-bit counter
-    without collisions; two rounds of splitmix64 keyed by the run make it a random stream."""
-    c = ((np.asarray(seq).astype(np.uint64) << np.uint64(24))
-         | (np.asarray(sender).astype(np.uint64) << np.uint64(12))
-         | np.asarray(receiver).astype(np.uint64))
-    h = _mix(_mix(c ^ np.uint64(key)) + np.uint64(key))
-    return (h >> _S32).astype(np.float64) * _U32, (h & _LOW32).astype(np.float64) * _U32
+    element: a pure function of the run's ``key`` and those counters
+    (``world.model.radio.link_draws``, the twin's too)."""
+    return link_draws(np.uint64(key), as_u64(sender), as_u64(seq), as_u64(receiver))
 
 
 @dataclass
@@ -224,14 +202,13 @@ class RadioModel:
             if e.range != 1.0:
                 reach[live] *= np.where(m[k[live]], e.range, 1.0)
         r_pkt = reach[pkt]
-        inside = dist <= r_pkt
+        inside = in_reach(dist, r_pkt)
         in_range = np.bincount(pkt[inside], minlength=len(senders))
         c.dropped_range += int(others * live.sum() - in_range[live].sum())
         pkt, src_k, dst_k, dist, r_pkt = (pkt[inside], src_k[inside], dst_k[inside],
                                           dist[inside], r_pkt[inside])
         # loss grows with distance as a fraction of the (effective) range
-        scale = np.where(r_pkt > 0, dist / np.maximum(r_pkt, 1e-12), 0.0)
-        p = np.minimum(1.0, cfg.base_loss + cfg.edge_loss * scale * scale)
+        p = link_loss(dist, r_pkt, cfg.base_loss, cfg.edge_loss)
         extra = np.zeros(len(pkt))
         cut = np.zeros(len(pkt), dtype=bool)
         for e, m in zip(effects, mem):
@@ -240,7 +217,7 @@ class RadioModel:
                 cut |= si != sj
             touched = si | sj
             if e.loss:
-                p = np.where(touched, np.minimum(1.0, p + e.loss), p)
+                p = with_extra_loss(p, touched, e.loss)
             if e.delay_ms:
                 extra += np.where(touched, e.delay_ms, 0.0)
         c.dropped_fault += int(cut.sum())
@@ -248,12 +225,10 @@ class RadioModel:
         pkt, dst_k, p, extra = pkt[keep], dst_k[keep], p[keep], extra[keep]
         receivers = tab.ids[dst_k]
         u_loss, u_jitter = counter_uniforms(self.key, senders[pkt], seqs[pkt], receivers)
-        ok = u_loss >= p
+        ok = delivered(u_loss, p)
         c.dropped_loss += int((~ok).sum())
         pkt, receivers, extra = pkt[ok], receivers[ok], extra[ok]
-        delay = cfg.delay_ms + extra
-        if cfg.jitter_ms > 0:
-            delay = delay + cfg.jitter_ms * u_jitter[ok]
+        delay = link_delay_ms(cfg.delay_ms + extra, cfg.jitter_ms, u_jitter[ok])
         c.delivered += len(pkt)
         return Deliveries(pkt, receivers, delay / 1000.0)
 
