@@ -9,7 +9,7 @@ begins, per pair of shapes.
 Per-body work is done on arrays: bodies are read and written with ``pymunk.batch`` and the
 motor model is evaluated in numpy, with the same floating-point operations as the per-body
 loop (``step_per_body``, ``state_per_body``, kept as the reference the tests and
-bench/world_tick.py compare against). Scans of every agent come from ``world.raycast``.
+bench/world_tick.py compare against). Scans of every agent come from ``world.model.scan``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import pymunk.batch as batch
 from world.config import PhysicsConfig, Scenario
 from world.model.contact import (E_AGENT, E_STATIC, FRICTION, SOLVER_ITERATIONS, SPEED_CAP,
                                  WALL_RADIUS)
-from world.raycast import Geometry, scan_all
+from world.model.scan import Geometry, scan_all
 
 AGENT, OBSTACLE = 1, 2
 _ID = batch.BodyFields.BODY_ID
