@@ -8,7 +8,12 @@ time), never from what agents claim. The allocation scorer compares the agents' 
 claims (read off the radio, ``BroadcastTally``) with the centralized optimum (Hungarian,
 ``scipy.optimize.linear_sum_assignment``): the optimum lives in the world/bench only.
 It lives in ``mesh`` because two processes score with it: the world live, and
-``python -m recorder metrics`` again from a recording (same code, same numbers).
+``python -m recorder metrics`` again from a recording (same code, same numbers); the twin
+(learn/twin.py) compiles the judge's per-element rules (``@elementwise`` below) with numba.
+
+Tasks may arrive over the run (``arrival_times``: a seeded Poisson process) and expire at a
+deadline: a task is *open* from its arrival until it expires; only open tasks are sensed and
+serviced, and the ``tasks`` summary scores service in time against arrivals.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 from scipy.spatial import cKDTree
+
+from mesh.geometry import elementwise, scalar, select
 
 
 def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, arena,
@@ -54,6 +61,47 @@ def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, 
     if len(out) < n_tasks:
         raise SystemExit(f"cannot place {n_tasks} tasks")
     return out
+
+
+def arrival_times(rate: float, until: float, seed: int, most: int = 4096) -> np.ndarray:
+    """When tasks arrive (s, increasing): a Poisson process of ``rate`` tasks/s over
+    [0, ``until``), from its own seeded stream (at most ``most`` of them)."""
+    if rate <= 0 or until <= 0:
+        return np.zeros(0)
+    from mesh.rng import stream
+    rng = stream(seed, "world", "arrivals")
+    out, t = [], 0.0
+    while len(out) < most:
+        t += float(rng.exponential(1.0 / rate))
+        if t >= until:
+            break
+        out.append(round(t, 3))
+    return np.asarray(out, dtype=float)
+
+
+# the service judge's rules, per element (TaskBoard here, the twin's kernel compiled)
+@elementwise
+def task_open(arrive, expire, now):
+    """A task exists from its arrival until it expires (static tasks: 0 to inf)."""
+    return (arrive <= now) & (now < expire)
+
+
+@elementwise
+def within(dx, dy, r):
+    """Is a point (dx, dy) from a task within r of it (sensor range, service tolerance)?"""
+    return dx * dx + dy * dy <= r * r
+
+
+@elementwise
+def dwell_after(dwell, on, dt):
+    """Time an agent has stayed on a task: grows while it is on the open task, else 0."""
+    return select(on, dwell + dt, 0.0)
+
+
+@elementwise
+def dwelt(dwell, service):
+    """Has it stayed its service time?"""
+    return dwell >= service
 
 
 def task_kind(task) -> tuple[str, float]:
@@ -110,6 +158,10 @@ def able_from(classes) -> "callable | None":
     return lambda a, t: can_service(*kits.get(a, (None, math.inf)), t)
 
 
+_open1, _within1 = scalar(task_open), scalar(within)        # one task, Python floats
+_dwell1, _dwelt1 = scalar(dwell_after), scalar(dwelt)
+
+
 class TaskBoard:
     """The tasks and their truth state. ``sensed`` is O(log m + k) per agent (KD-tree).
 
@@ -117,44 +169,64 @@ class TaskBoard:
     that dwells its service time on a task it may not do does not service it, and counts one
     capability violation (the issue's rule: a failure, never a success)."""
 
-    def __init__(self, tasks: list[tuple], sense_r: float, tol: float, able=None):
+    def __init__(self, tasks: list[tuple], sense_r: float, tol: float, able=None,
+                 arrive=None, expire=None):
         self.tasks = tasks
         self.xy = np.array([t[:2] for t in tasks], dtype=float).reshape(-1, 2)
         self.tree = cKDTree(self.xy) if tasks else None
         self.sense_r = sense_r
         self.tol = tol
         self.able = able
+        m = len(tasks)
+        self.arrive = np.zeros(m) if arrive is None else np.asarray(arrive, dtype=float)
+        self.expire = np.full(m, math.inf) if expire is None else np.asarray(expire, dtype=float)
+        self.timed = bool(m) and (self.arrive.any() or np.isfinite(self.expire).any())
         self.dwell: dict[tuple[int, int], float] = {}      # (task, agent) -> s within tol
         self.serviced: dict[int, tuple[int, float]] = {}   # task -> (agent, sim time)
         self.done_by: dict[int, set[int]] = {}             # task -> every agent that dwelt
         self.violations: set[tuple[int, int]] = set()      # (task, agent) without capability
         self.all_serviced_s: float | None = None           # when the last one was serviced
 
-    def sensed(self, pos, r: float | None = None) -> list[list]:
-        """What a task sensor of radius ``r`` (the board's own by default) at ``pos`` sees:
-        ``[id, x, y, service]``, plus ``cap, weight`` for a task that has them."""
+    def open_at(self, now: float) -> np.ndarray:
+        """Which tasks exist at ``now`` (arrived, not expired)."""
+        return task_open(self.arrive, self.expire, now)
+
+    def sensed(self, pos, r: float | None = None, now: float | None = None) -> list[list]:
+        """What a task sensor of radius ``r`` (the board's own by default) at ``pos`` sees
+        (at run time ``now``: only the tasks open then): ``[id, x, y, service]``, plus
+        ``cap, weight`` for a task that has them."""
         if self.tree is None:
             return []
+        r = self.sense_r if r is None else r
         out = []
-        for j in sorted(self.tree.query_ball_point(pos, self.sense_r if r is None else r)):
+        for j in sorted(self.tree.query_ball_point(pos, _ball(r))):
             t = self.tasks[j]
+            if not _within1(t[0] - pos[0], t[1] - pos[1], r):
+                continue
+            if now is not None and self.timed and not _open1(self.arrive[j], self.expire[j], now):
+                continue
             out.append([int(j), t[0], t[1], t[2], *t[3:5]])
         return out
 
     def judge(self, snap, dt: float, now: float) -> None:
         """Advance dwell times from truth; a task is serviced once an agent that may do it
-        has stayed within ``tol`` for its service time (the first agent to do so gets it)."""
+        has stayed within ``tol`` of it for its service time while it was open (the first
+        agent to do so gets it; agents in id order)."""
         if snap.tree is None or self.tree is None:
             return
-        near = snap.tree.query_ball_point(self.xy, self.tol)
+        near = snap.tree.query_ball_point(self.xy, _ball(self.tol))
+        live = self.open_at(now) if self.timed else None
         for j, ks in enumerate(near):
-            present = {snap.ids[k] for k in ks}
+            tx, ty = self.xy[j]
+            present = sorted(snap.ids[k] for k in ks
+                             if _within1(tx - snap.pos[k, 0], ty - snap.pos[k, 1], self.tol)) \
+                if live is None or live[j] else []
             for key in [key for key in self.dwell if key[0] == j and key[1] not in present]:
                 del self.dwell[key]
             for a in present:
-                d = self.dwell.get((j, a), 0.0) + dt
+                d = _dwell1(self.dwell.get((j, a), 0.0), True, dt)
                 self.dwell[(j, a)] = d
-                if d >= self.tasks[j][2]:
+                if _dwelt1(d, self.tasks[j][2]):
                     if self.able is not None and not self.able(a, self.tasks[j]):
                         self.violations.add((j, a))
                         continue
@@ -164,9 +236,36 @@ class TaskBoard:
         if self.all_serviced_s is None and self.tasks and len(self.serviced) == len(self.tasks):
             self.all_serviced_s = round(now, 3)
 
+    def expired(self, now: float) -> int:
+        """Tasks whose deadline passed before anyone serviced them."""
+        return sum(1 for j in range(len(self.tasks))
+                   if self.expire[j] <= now and j not in self.serviced)
+
     def double_serviced(self) -> int:
         """Tasks that more than one agent physically serviced (truth's double assignment)."""
         return sum(1 for a in self.done_by.values() if len(a) > 1)
+
+
+def _ball(r: float) -> float:
+    """A KD-tree ball a hair wider than r: it only finds candidates, ``within`` decides."""
+    return r * (1.0 + 1e-9) + 1e-12
+
+
+def tasks_summary(board: TaskBoard, end: float) -> dict:
+    """The ``tasks`` summary: service in time against the tasks that arrived by ``end``
+    (static tasks arrive at 0 and never expire); wait = service time less arrival."""
+    arrived = [j for j in range(len(board.tasks)) if board.arrive[j] <= end]
+    served = [j for j in arrived if j in board.serviced]
+    waits = np.array([board.serviced[j][1] - board.arrive[j] for j in served], dtype=float)
+
+    def pct(q):
+        return round(float(np.percentile(waits, q)), 3) if len(waits) else None
+    return {"arrived": len(arrived), "arriving": int(np.count_nonzero(board.arrive[arrived] > 0)),
+            "serviced_in_time": len(served), "expired": board.expired(end),
+            "open_at_end": len(arrived) - len(served) - board.expired(end),
+            "completion": round(len(served) / len(arrived), 4) if arrived else None,
+            "wait_p50_s": pct(50), "wait_p90_s": pct(90),
+            "wait_mean_s": round(float(waits.mean()), 3) if len(waits) else None}
 
 
 def hop_diameter(pos: np.ndarray, radio_range: float) -> int | None:

@@ -1,13 +1,14 @@
 """World-side parts of the coordination stages (a plugin, switched on by the scenario's mode).
 
-Stage 2 (allocation): places tasks, adds the task sensor to ``Obs.ext["tasks"]``, judges
-service from truth, and reads the agents' CBBA claims off the radio (``radio/tx/*`` bytes, the
+Stage 2 (allocation): places tasks (static, lift, and arriving over the run with a deadline:
+world/model/placement.py), adds the task sensor to ``Obs.ext["tasks"]`` (only tasks that
+have arrived and not expired), judges service from truth (``tasks``: service in time), and reads the agents' CBBA claims off the radio (``radio/tx/*`` bytes, the
 same packets the radio model carries) to count claims, double assignments and convergence.
 Stage 3 (coverage): sweeps a truth coverage grid every control tick. Stage 4 (mapping): scores
 the maps agents report in ``Status.ext["map"]`` and counts map bytes on the radio.
 The mode switches each part on (allocate/mission: tasks; cover/map/mission: coverage;
 map/mission: mapping; typed parameters in world/params.py). The results land in the summary
-under ``allocation``, ``coverage``, ``mapping`` (and ``consensus`` for the mission).
+under ``allocation``, ``tasks``, ``coverage``, ``mapping`` (and ``consensus`` for the mission).
 """
 
 from __future__ import annotations
@@ -22,10 +23,10 @@ from mesh.coverage import TruthCoverage
 from mesh.mapping import mapping_summary, truth_labels
 from mesh.messages import FaultEvent, Heartbeat
 from mesh.metrics import consensus_summary
-from mesh.rng import stream
 from mesh.params import AllocateParams, MapParams, parse
 from mesh.tasks import (BroadcastTally, TaskBoard, allocation_summary, honest_service,
-                        hop_diameter, place_tasks, can_service, by_class)
+                        hop_diameter, can_service, by_class, tasks_summary)
+from world.model.placement import run_tasks, static_count
 from world.params import (COVER_MODES, MAP_MODES, TASK_MODES, ConsensusScoreParams,
                           CoverageParams, MapScoreParams, TaskParams)
 from world.plugin import EndView, Plugin, TickView
@@ -46,7 +47,9 @@ class Coordination(Plugin):
         self.tp = parse(TaskParams, p) if sc.mode in TASK_MODES else None
         n_tasks = 0
         if self.tp is not None:
-            n_tasks = self.tp.tasks or int(round(self.tp.tasks_per_agent * n_agents))
+            n_tasks = static_count(self.tp, n_agents)
+            if self.tp.arrival_rate > 0:          # tasks arrive: a board even with none at 0
+                n_tasks = max(n_tasks, 1)
         self.n_tasks = n_tasks
         self.cp = parse(CoverageParams, p) if sc.mode in COVER_MODES else None
         self.mp = parse(MapScoreParams, p) if sc.mode in MAP_MODES else None
@@ -76,19 +79,13 @@ class Coordination(Plugin):
         ctx.bus.subscribe(info.keys.fault_event, FaultEvent, self._on_fault_event)
         if self.n_tasks:
             tp = self.tp
-            rng = stream(info.cfg.seed, "world", "tasks")
-            n_lift = int(round(tp.lift_share * self.n_tasks))
-            self.tasks = place_tasks(info.spawn, self.n_tasks - n_lift, tp.task_near,
-                                     tp.task_service, info.free_at, rng, sc.arena,
-                                     anywhere=tp.tasks_anywhere)
-            if n_lift:
-                # a depot of heavy work near the team's starts: only capable agents may do it
-                self.tasks += place_tasks(info.spawn, n_lift, tp.lift_near,
-                                          tp.lift_service or tp.task_service, info.free_at, rng,
-                                          sc.arena, taken=self.tasks,
-                                          kind=(tp.lift_cap, tp.lift_weight))
+            # static, lift and arriving tasks: world/model/placement.py (the twin's too)
+            ts = run_tasks(tp, info.n, info.spawn, info.free_at, info.cfg.seed, sc.arena,
+                           sc.duration)
+            self.tasks = ts.tasks
             self.board = TaskBoard(self.tasks, tp.task_sense_r, tp.service_tol,
-                                   able=self._able if self._classes else None)
+                                   able=self._able if self._classes else None,
+                                   arrive=ts.arrive, expire=ts.expire)
             self.diameter = hop_diameter(np.asarray(info.spawn, dtype=float), info.radio.range)
         if self.cp is not None:
             self.cov = TruthCoverage(sc.arena, sc.obstacles, self.cp.sensor_r, self.cp.cell)
@@ -130,7 +127,7 @@ class Coordination(Plugin):
         out = {"mission_t": round(tick.sim_t, 3)}
         if self.board is not None:
             r = self.roster.of(i).sensor_r if self._classes else None
-            out["tasks"] = self.board.sensed(tick.snap.pos[k], r)
+            out["tasks"] = self.board.sensed(tick.snap.pos[k], r, tick.sim_t)
         return out
 
     def _drain(self, sim_t: float) -> None:
@@ -192,6 +189,8 @@ class Coordination(Plugin):
             guard = self._guard_totals(end.statuses)
             if guard:
                 a["guard"] = guard
+            # service in time against arrivals (every task arrives at 0 unless some arrive)
+            out["tasks"] = tasks_summary(self.board, end.sim_t)
         if self.cov is not None:
             n_alive = len(end.snap.ids) if end.snap is not None else info.n
             out["coverage"] = self.cov.summary(n_alive, sc.speed)

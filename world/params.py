@@ -30,6 +30,13 @@ class TaskParams:
     lift_near: float = param(3.0, "m", "lift tasks lie within this of some agent's start",
                              lo=0.0)
     lift_service: float = param(0.0, "s", "time on a lift task (0: task_service)", lo=0.0)
+    # tasks that appear over the run: a seeded Poisson process, anywhere on free ground
+    arrival_rate: float = param(0.0, "tasks/s", "tasks arriving per second (0: none)", lo=0.0,
+                                hi=100.0)
+    arrival_until_s: float = param(0.0, "s", "tasks arrive until this run time (0: the "
+                                   "scenario's duration, 60 s without one)", lo=0.0)
+    deadline_s: float = param(30.0, "s", "an arriving task expires unserviced this long after "
+                              "it arrived (0: never)", lo=0.0)
 
 
 @dataclass(frozen=True)
