@@ -1,9 +1,10 @@
 """``python -m learn eval``: scripted vs learned (no DR) vs learned (DR), in the twin and in
 the real mesh, on held-out seeds and pseudo-realities. Writes a JSON and a markdown table.
 
-- Layouts: for every held-out seed, the agents' starts and the tasks are the world's own
-  draws for that seed (``world_layout``: the world's spawn layout and ``place_tasks`` on the
-  same seeded streams), so twin and mesh episodes of one seed are the same problem.
+- Layouts: for every held-out seed, the agents' starts, the tasks and the radio's draws are
+  the world's own for that seed (``Twin.set_seed``; ``world_layout``: the world's spawn
+  layout and the coordination plugin's placement on the same seeded streams), so twin and
+  mesh episodes of one seed are the same problem.
 - Twin: each learned policy (its deterministic mean action) on each held-out pseudo-reality
   (``learn.dr.HELD_OUT``, never sampled in training), all seeds batched.
 - Mesh: ``python -m world --scenario S --seed K --summary out.json`` as a subprocess, the
@@ -59,22 +60,13 @@ class EvalArgs:
 
 # ---------------------------------------------------------------------------- layouts
 def world_layout(scenario, n: int, seed: int):
-    """(starts (n, 2), tasks (m, 2)) exactly as ``python -m world --seed seed`` draws them."""
-    from mesh.rng import stream
-    from world.config import PhysicsConfig
-    from world.layouts import LAYOUTS
-    from world.physics import Arena
-    from mesh.tasks import place_tasks
-    sc = scenario
-    arena = Arena(sc, PhysicsConfig())
-    starts, _ = LAYOUTS[sc.layout](sc, n, stream(seed, "world", "spawn"), arena)
-    p = sc.params
-    m = int(p.get("tasks", 0)) or int(round(float(p.get("tasks_per_agent", 0)) * n))
-    tasks = place_tasks(starts, m, float(p.get("task_near", 3.0)),
-                        float(p.get("task_service", 1.0)), arena.free_at,
-                        stream(seed, "world", "tasks"), sc.arena,
-                        anywhere=bool(p.get("tasks_anywhere", False)))
-    return np.asarray(starts, dtype=float), np.asarray([t[:2] for t in tasks], dtype=float)
+    """(starts (n, 2), tasks (m, 2)) exactly as ``python -m world --seed seed`` draws them:
+    the world's layout, then the coordination plugin's placement (static, lift and arriving
+    tasks: ``world.model.placement.run_tasks``) on the free ground with the agents at their
+    starts (``learn.layout.WorldDraws``)."""
+    from learn.layout import WorldDraws
+    starts, ts = WorldDraws(scenario, n=n).draw(seed)
+    return starts, ts.xy
 
 
 def _summarize(eps: list[dict], horizon: float) -> dict:
@@ -102,8 +94,7 @@ def eval_twin(actor, scenario_path: str, seeds: list[int], row=None, n_agents: i
     tw = Twin(spec, len(seeds), seed=int(seeds[0]), params=row, auto_reset=False)
     tw.reset()
     for e, s in enumerate(seeds):
-        st, tk = world_layout(sc, n_agents, s)
-        tw.set_layout(e, st, tk)
+        tw.set_seed(e, s)             # the world run of seed s: starts, tasks, radio draws
     every = int(actor.header.get("decide_every", 1))
     for k in range(spec.ticks):
         if k % every == 0:
@@ -226,12 +217,7 @@ def run_eval(a: EvalArgs) -> dict:
     if a.scripted:
         # the scripted swarm in the twin (Python speed: the mesh seeds, nominal setting)
         from learn.scripted import run_scripted
-        from world.config import Scenario
-        sc = Scenario.load(a.scenario)
-        eps = []
-        for s_ in mseeds:
-            st, tk = world_layout(sc, a.agents, s_)
-            eps.append(run_scripted(a.scenario, s_, st, tk, a.agents))
+        eps = [run_scripted(a.scenario, s_, n_agents=a.agents) for s_ in mseeds]
         res["twin"]["scripted"] = {"nominal_mesh_seeds": _summarize(eps, spec.horizon)}
     res["twin_wall_s"] = round(time.time() - t0, 1)
     if a.mesh:

@@ -20,10 +20,11 @@ import numpy as np
 from learn.twin import MAX_LAG, NEIGHBOUR_TIMEOUT, Twin, TwinSpec
 
 
-def run_scripted(scenario_path: str, seed: int, starts, tasks, n_agents: int = 12,
+def run_scripted(scenario_path: str, seed: int, starts=None, tasks=None, n_agents: int = 12,
                  mode: str | None = None, row=None) -> dict:
-    """One episode of the scripted swarm on the twin (layout given); returns the twin's
-    episode record (completion, mean_time, hits ...)."""
+    """One episode of the scripted swarm on the twin (the world run of ``seed``: its starts,
+    tasks and radio draws; or the layout given); returns the twin's episode record
+    (completion, mean_time, hits ...)."""
     from agent.behaviour import View
     from agent.registry import MODES
     from agent.neighbours import NeighbourTable
@@ -34,7 +35,10 @@ def run_scripted(scenario_path: str, seed: int, starts, tasks, n_agents: int = 1
     mode = mode or sc.mode
     tw = Twin(spec, 1, seed=seed, params=row, auto_reset=False)
     tw.reset()
-    tw.set_layout(0, starts, tasks)
+    if starts is None:
+        tw.set_seed(0, seed)
+    else:
+        tw.set_layout(0, starts, tasks)
     N, P = n_agents, spec.period
     params = {"eta": sc.eta, "speed": sc.speed, **sc.params}
     missions = [types.SimpleNamespace(id=i, mode=mode, arena=list(sc.arena), obstacles=[],
@@ -45,7 +49,6 @@ def run_scripted(scenario_path: str, seed: int, starts, tasks, n_agents: int = 1
     tables = [NeighbourTable(i, NEIGHBOUR_TIMEOUT) for i in range(N)]
     ring: list[list] = [[None] * N for _ in range(MAX_LAG)]
     seq = [0] * N
-    r2 = spec.task_sense_r ** 2
     for k in range(spec.ticks):
         now = k * P
         kg = tw.kg
@@ -62,10 +65,7 @@ def run_scripted(scenario_path: str, seed: int, starts, tasks, n_agents: int = 1
             if not tw.alive[0, i]:
                 continue
             tables[i].expire(now)
-            px, py = tw.pos[0, i]
-            d2 = ((tw.task_xy[0, :, 0] - px) ** 2 + (tw.task_xy[0, :, 1] - py) ** 2)
-            sensed = [[int(j), float(tw.task_xy[0, j, 0]), float(tw.task_xy[0, j, 1]),
-                       spec.task_service] for j in np.nonzero(d2 <= r2)[0]]
+            sensed = tw.sensed(0, i)         # the world's task sensor, as Obs.ext carries it
             fx, fy = tw.fix[0, i]
             fvx, fvy = tw.fix_v[0, i]
             view = View(i, now, float(fx), float(fy), float(fvx), float(fvy),

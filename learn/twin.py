@@ -1,29 +1,37 @@
-"""The twin: the world's physics, sensors, radio and tasks, batched over E envs x N agents.
+"""The twin: the world's models batched over E envs x N agents, for training.
 
 Why: the real mesh (world + agent processes + Zenoh) runs at real time, a few hundred
 agent-steps per second; training needs millions. The twin reproduces what the mesh does to an
-agent, from the same scenario file and the same config dataclasses (``world.config``):
+agent, from the same scenario file, the same typed parameters (``world.config``,
+``world.params.TaskParams``, the class roster ``world.classes``) and the same model functions:
 
-- physics (``world/physics.py``): 100 Hz steps, the motor model (desired velocity clamped to
-  ``speed_max``, tracked with time constant ``tau`` under an ``accel_max`` limit, drag
-  feed-forward at the desired velocity, drag on the real one), pymunk's integration order
-  (position from the old velocity, then the velocity), the 1.05 x speed cap; walls are
-  pymunk's 5 cm segments, obstacles the convex polygons; contacts are resolved (push-out plus
-  a normal impulse) and counted as events per pair, like the judge (``world/judge.py``);
-- sensors at the control rate: the pose fix with ``gps_sigma`` / ``vel_sigma`` noise, the 8
-  world-frame rays (range 4 m, free distance minus the radius, walls / polygons / other
-  discs), the task sensor (tasks within ``task_sense_r`` of the true position);
-- the radio as masks: range, loss ``RadioConfig.loss_at(d)``, delay + jitter rounded to
-  ticks, asynchronous tick phases (message age), the neighbour table's 0.6 s expiry;
-- tasks (``world/tasks.py``): placed on free ground, serviced once an agent stayed within
-  ``service_tol`` for ``task_service`` s (truth), and the agents' own beliefs, the same rules
-  as ``agent/policy.py``: known tasks (own sensor + gossip), tasks believed done (own dwell
-  + gossip) and visited coverage cells (own + gossip), OR-merged over the radio.
+- its own batched integrator (the one model of the world written here): 100 Hz steps, the
+  motor model (desired velocity clamped to each body's ``speed_max``, tracked with time
+  constant ``tau`` under its ``accel_max``, drag feed-forward at the desired velocity, drag
+  on the real one), pymunk's integration order (position from the old velocity, then the
+  velocity), the speed cap; walls are pymunk's segments, obstacles the convex polygons;
+  contacts are resolved (push-out plus a normal impulse, by mass) and counted as events per
+  pair, like the judge (``world/judge.py``); bodies, constants and elasticities from the
+  roster and ``world/model/contact.py``; checked against pymunk by tests/test_learn_twin.py;
+- everything else is the world's own code, compiled with numba (learn/jit.py): the range scan
+  (``world.model.scan.scan_envs``, Chipmunk's arithmetic, each disc at its own radius), the
+  radio (``world.model.radio.route_link``: each sender's own range, loss
+  ``base + edge (d / range)^2``, delay + jitter, the counter-based draws keyed by the env's
+  run seed, sender, per-agent heartbeat sequence number and receiver, so an env with seed s
+  hears what ``python -m world --seed s`` hears from the same states), the task sensor and
+  the service judge (``mesh.tasks.sense_envs`` / ``judge_envs``: capabilities, arrivals and
+  deadlines), and each episode's starts and tasks (``learn.layout.WorldDraws``: the world's
+  layout and ``world.model.placement.run_tasks`` for the env's seed);
+- the radio's timing as ticks: delays rounded down to ticks, asynchronous tick phases
+  (message age), the neighbour table's 0.6 s expiry; and the agents' own beliefs, the same
+  rules as ``agent/policy.py``: known tasks (own sensor + gossip), tasks believed done (own
+  dwell + gossip) and visited coverage cells (own + gossip), OR-merged over the radio.
 
 Domain randomization (``learn/dr.py``) gives each env its own mass, drag, motor lag,
 actuation delay, sensor noise, radio range / loss / delay / jitter and force kicks.
 The hot loops are numba kernels over envs (``prange``); the observation is built by the
-same numpy function the agent process calls (``agent.policy_obs.build_obs``).
+same numpy function the agent process calls (``agent.policy_obs.build_obs``). Fault effects
+of the radio (partitions, burst loss) are the world's only: the twin has none.
 """
 
 from __future__ import annotations
@@ -35,52 +43,79 @@ import numba as nb
 import numpy as np
 
 from agent.policy_obs import GRID, VISIT_R, build_obs
+from learn.jit import compiled, kernel
+from learn.layout import WorldDraws
+from mesh.geometry import ccw, orient, segment_closest
+from mesh.params import parse
+from mesh.tasks import can_service, judge_envs, sense_envs, task_open
+from world.classes import roster_for
 from world.config import PhysicsConfig, RadioConfig, Scenario
+from world.model.contact import E_AGENT, E_STATIC, RELEASE, SPEED_CAP, WALL_RADIUS
+from world.model.placement import arrival_horizon, static_count
+from world.model.radio import radio_key, route_link
+from world.model.scan import scan_envs
+from world.params import TaskParams
 
-WALL = 0.05            # m, pymunk wall segment radius (world/physics.py)
-E_AGENT = 0.1          # elasticities (world/physics.py): agent 0.1, static 0.2; pymunk
-E_STATIC = 0.2         # multiplies them
-RELEASE = 0.02         # m, a contact ends once the gap exceeds this (world/judge.py)
 NEIGHBOUR_TIMEOUT = 0.6  # s (agent/node.py AgentConfig.neighbour_timeout)
 DONE_MARGIN = 0.3      # s beyond the service time before an agent believes a task done
 MAX_LAG = 8            # ring slots of the radio (delays up to MAX_LAG - 2 ticks)
+MAX_TASKS = 62         # task sets are 64-bit masks
+
+
+def arrival_slots(tp: TaskParams, horizon: float) -> int:
+    """Task slots kept for arrivals: the Poisson count's mean + 4 sd (an env whose seed
+    draws more loses the latest ones: the twin's only departure from the world's tasks)."""
+    mean = tp.arrival_rate * min(arrival_horizon(tp, horizon), horizon)
+    return int(math.ceil(mean + 4.0 * math.sqrt(mean) + 1.0)) if mean > 0 else 0
 
 
 @dataclass
 class TwinSpec:
-    """Everything fixed across a twin's envs: geometry, nominal physics, rates, task rules.
+    """Everything fixed across a twin's envs: geometry, nominal physics, rates, task rules,
+    the team (per agent: body, task sensor, radio range).
 
-    Built from the world's own config objects (``from_scenario``) so the two cannot drift.
-    """
+    Built from the world's own config objects and typed parameters (``from_scenario``) so
+    the two cannot drift."""
     arena: tuple[float, float]
     spawn: tuple[float, float, float, float]
     obstacles: list
     n_agents: int = 12
-    n_tasks: int = 12
+    n_tasks: int = 12                  # task slots: the static tasks and room for arrivals
     rate: float = 20.0                 # Hz, control / sensor rate
     horizon: float = 60.0              # s, episode length
     speed: float = 1.0                 # m/s, the scenario's cruise speed (policy vmax)
-    task_sense_r: float = 2.0          # m
-    task_service: float = 2.0          # s
-    service_tol: float = 0.3           # m
+    tasks: TaskParams = field(default_factory=TaskParams)
     phys: PhysicsConfig = field(default_factory=PhysicsConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
+    scenario: Scenario | None = None   # where each episode's starts and tasks come from
+    roster: object = None              # world.classes.Roster (None: one class of phys)
 
     @classmethod
     def from_scenario(cls, scenario: str | Scenario, n_agents: int = 12, rate: float = 20.0,
                       phys: PhysicsConfig | None = None, radio: RadioConfig | None = None,
                       horizon: float | None = None) -> "TwinSpec":
         sc = Scenario.load(scenario) if isinstance(scenario, str) else scenario
-        p = sc.params
-        n_tasks = int(p.get("tasks", 0)) or int(round(float(p.get("tasks_per_agent", 1)) * n_agents))
+        tp = parse(TaskParams, sc.params, f"{sc.name}: [params] ")
+        phys = phys or PhysicsConfig()
+        horizon = float(horizon or sc.duration or 60.0)
+        n_tasks = static_count(tp, n_agents) + arrival_slots(tp, horizon)
         return cls(arena=tuple(sc.arena), spawn=tuple(sc.spawn), obstacles=sc.obstacles,
-                   n_agents=n_agents, n_tasks=n_tasks, rate=rate,
-                   horizon=float(horizon or sc.duration or 60.0), speed=sc.speed,
-                   task_sense_r=float(p.get("task_sense_r", 2.0)),
-                   task_service=float(p.get("task_service", 2.0)),
-                   service_tol=float(p.get("service_tol", 0.3)),
-                   phys=phys or PhysicsConfig(),
-                   radio=radio or RadioConfig(range=sc.radio_range))
+                   n_agents=n_agents, n_tasks=n_tasks, rate=rate, horizon=horizon,
+                   speed=sc.speed, tasks=tp, phys=phys,
+                   radio=radio or RadioConfig(range=sc.radio_range), scenario=sc,
+                   roster=roster_for(sc, phys, n_agents))
+
+    @property
+    def task_sense_r(self) -> float:
+        return self.tasks.task_sense_r
+
+    @property
+    def task_service(self) -> float:
+        return self.tasks.task_service
+
+    @property
+    def service_tol(self) -> float:
+        return self.tasks.service_tol
 
     @property
     def n_sub(self) -> int:
@@ -94,6 +129,35 @@ class TwinSpec:
     def ticks(self) -> int:
         return int(round(self.horizon / self.period))
 
+    def world_scenario(self) -> Scenario:
+        """The scenario (one built from the geometry when the spec was made by hand)."""
+        return self.scenario or Scenario(name="twin", arena=tuple(self.arena),
+                                         spawn=tuple(self.spawn), obstacles=self.obstacles,
+                                         speed=self.speed, radio_range=self.radio.range,
+                                         mode="policy", duration=self.horizon)
+
+    def team(self):
+        """The roster (who has which class), the scenario's own or one class of ``phys``."""
+        return self.roster or roster_for(self.world_scenario(), self.phys, self.n_agents)
+
+    def bodies(self) -> np.ndarray:
+        """(N, 4): each agent's radius, mass, speed_max, accel_max (its class's)."""
+        ro = self.team()
+        return np.array([[c.radius, c.mass, c.max_speed, c.accel]
+                         for c in (ro.of(i) for i in range(self.n_agents))], dtype=float)
+
+    def sensor_radii(self) -> np.ndarray:
+        """(N,): each agent's task sensor radius (its class's, else ``task_sense_r``)."""
+        ro = self.team()
+        return np.array([ro.of(i).sensor_r if ro.declared else self.tasks.task_sense_r
+                         for i in range(self.n_agents)], dtype=float)
+
+    def radio_ranges(self) -> np.ndarray:
+        """(N,): how far each agent's broadcasts reach: ``RadioConfig.ranges``, else its
+        class's, else the radio's range (as ``WorldCore`` fills them in)."""
+        r = list(self.radio.ranges) or self.team().radio_ranges()
+        return np.array(r if r else [self.radio.range] * self.n_agents, dtype=float)
+
 
 # per-env parameter columns (DR draws one value per env for each)
 PARAMS = ("mass", "drag", "tau", "act_lag", "gps_sigma", "vel_sigma", "radio_range",
@@ -102,22 +166,20 @@ P = {k: i for i, k in enumerate(PARAMS)}
 
 
 def nominal_params(spec: TwinSpec) -> np.ndarray:
-    """The world's own values (no randomization), one row."""
+    """The world's own values (no randomization), one row. ``mass`` and ``radio_range`` are
+    those of the default body and radio: each agent's own is scaled by the env's ratio."""
     ph, r = spec.phys, spec.radio
     return np.array([ph.mass, ph.drag, ph.tau, 0.0, ph.gps_sigma, ph.vel_sigma, r.range,
                      r.base_loss, r.edge_loss, r.delay_ms, r.jitter_ms, 0.0, 0.0])
 
 
 def _edges(obstacles) -> tuple[np.ndarray, np.ndarray]:
-    """Polygon edges for the kernels: (K + P, 4) rows x0, y0, x1, y1 of every edge (CCW
-    polygons), then one row (cx, cy, bounding radius, 0) per polygon; and (P + 1,) offsets
-    of each polygon's first edge."""
+    """Polygon edges for the integrator's contacts: (K + P, 4) rows x0, y0, x1, y1 of every
+    edge (CCW polygons), then one row (cx, cy, bounding radius, 0) per polygon; and (P + 1,)
+    offsets of each polygon's first edge."""
     rows, circles, off = [], [], [0]
     for poly in obstacles:
-        P_ = np.asarray(poly, dtype=float)
-        area2 = float(np.sum(P_[:, 0] * np.roll(P_[:, 1], -1) - np.roll(P_[:, 0], -1) * P_[:, 1]))
-        if area2 < 0:
-            P_ = P_[::-1]
+        P_ = ccw(poly)
         for a in range(len(P_)):
             b = (a + 1) % len(P_)
             rows.append([P_[a, 0], P_[a, 1], P_[b, 0], P_[b, 1]])
@@ -129,7 +191,7 @@ def _edges(obstacles) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------- kernels
-@nb.njit(cache=True)
+@kernel()
 def _poly_push(px, py, r, edges, owner, k):
     """(overlap depth, normal x, normal y) of a disc (px, py, r) against convex polygon k
     (edges CCW; ``owner`` holds each polygon's first edge, then its bounding circle in
@@ -145,16 +207,12 @@ def _poly_push(px, py, r, edges, owner, k):
     bx = by = 0.0
     for q in range(owner[k], owner[k + 1]):
         x0, y0, x1, y1 = edges[q, 0], edges[q, 1], edges[q, 2], edges[q, 3]
-        ex, ey = x1 - x0, y1 - y0
-        L2 = ex * ex + ey * ey
-        t = ((px - x0) * ex + (py - y0) * ey) / L2 if L2 > 0 else 0.0
-        t = min(1.0, max(0.0, t))
-        cx, cy = x0 + t * ex, y0 + t * ey
+        cx, cy = segment_closest(px, py, x0, y0, x1, y1)
         d2 = (px - cx) ** 2 + (py - cy) ** 2
         if d2 < best:
             best = d2
             bx, by = cx, cy
-        if ex * (py - y0) - ey * (px - x0) < 0.0:       # right of a CCW edge: outside
+        if orient(x0, y0, x1, y1, px, py) < 0.0:       # right of a CCW edge: outside
             inside = False
     d = math.sqrt(best)
     if inside:
@@ -166,7 +224,7 @@ def _poly_push(px, py, r, edges, owner, k):
     return r - d, (px - bx) / d, (py - by) / d
 
 
-@nb.njit(cache=True, inline="always")
+@kernel(inline="always")
 def _static_contact(e, i, k, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao, hit_i):
     """Agent i against static body k (wall or obstacle) at penetration ``depth`` along the
     outward normal (nx, ny): push out, reflect the inbound velocity, count a new contact."""
@@ -185,22 +243,21 @@ def _static_contact(e, i, k, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao, h
         contact_ao[e, i, k] = False
 
 
-@nb.njit(cache=True)
-def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel_max, speed_max,
-                 radius, W, H, edges, owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao,
-                 ev_aa, ev_ao, hit_i):
+@kernel()
+def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, body, mass_ref, drag_nom, W, H, edges,
+                 owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao, ev_aa, ev_ao, hit_i):
     N = pos.shape[1]
-    m_true = prm[e, 0]
+    m_scale = prm[e, 0] / mass_ref           # the env's mass factor, on every body
     d_true = prm[e, 1]
     tau = prm[e, 2]
     e_aa = E_AGENT * E_AGENT
     e_ao = E_AGENT * E_STATIC
-    cap = speed_max * 1.05
     for s in range(n_sub):
         # positions from the old velocities (pymunk integrates positions first)
         for i in range(N):
             if not alive[e, i]:
                 continue
+            speed_max, accel_max = body[i, 2], body[i, 3]
             vx, vy = vel[e, i, 0], vel[e, i, 1]
             dx, dy = cmd_q[lagk, e, i, 0], cmd_q[lagk, e, i, 1]
             sp = math.sqrt(dx * dx + dy * dy)
@@ -212,13 +269,14 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                 ax, ay = ax * accel_max / a, ay * accel_max / a
             # the motor computes its force from the nominal mass and drag (its model of the
             # drone); the body answers with its true mass and drag
-            fx = mass_nom * ax + drag_nom * dx - d_true * vx + kick[e, i, 0]
-            fy = mass_nom * ay + drag_nom * dy - d_true * vy + kick[e, i, 1]
+            fx = body[i, 1] * ax + drag_nom * dx - d_true * vx + kick[e, i, 0]
+            fy = body[i, 1] * ay + drag_nom * dy - d_true * vy + kick[e, i, 1]
+            m_true = body[i, 1] * m_scale
             pos[e, i, 0] += vx * dt
             pos[e, i, 1] += vy * dt
             vel[e, i, 0] = vx + fx / m_true * dt
             vel[e, i, 1] = vy + fy / m_true * dt
-        # contacts: agent-agent
+        # contacts: agent-agent (push-out and impulse shared by mass)
         for i in range(N):
             if not alive[e, i]:
                 continue
@@ -228,7 +286,7 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                 rx = pos[e, j, 0] - pos[e, i, 0]
                 ry = pos[e, j, 1] - pos[e, i, 1]
                 d = math.sqrt(rx * rx + ry * ry)
-                gap = d - 2 * radius
+                gap = d - (body[i, 0] + body[j, 0])
                 if gap < 0.0:
                     if not contact_aa[e, i, j]:
                         contact_aa[e, i, j] = True
@@ -239,25 +297,26 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                         nx, ny = 1.0, 0.0
                     else:
                         nx, ny = rx / d, ry / d
-                    h = -gap * 0.5
-                    pos[e, i, 0] -= nx * h
-                    pos[e, i, 1] -= ny * h
-                    pos[e, j, 0] += nx * h
-                    pos[e, j, 1] += ny * h
+                    mi, mj = body[i, 1], body[j, 1]
+                    wi, wj = mj / (mi + mj), mi / (mi + mj)       # 0.5 each for equal masses
+                    pos[e, i, 0] += nx * gap * wi
+                    pos[e, i, 1] += ny * gap * wi
+                    pos[e, j, 0] -= nx * gap * wj
+                    pos[e, j, 1] -= ny * gap * wj
                     vn = (vel[e, j, 0] - vel[e, i, 0]) * nx + (vel[e, j, 1] - vel[e, i, 1]) * ny
                     if vn < 0.0:
-                        jn = -(1.0 + e_aa) * vn * 0.5
-                        vel[e, i, 0] -= jn * nx
-                        vel[e, i, 1] -= jn * ny
-                        vel[e, j, 0] += jn * nx
-                        vel[e, j, 1] += jn * ny
+                        jn = -(1.0 + e_aa) * vn
+                        vel[e, i, 0] -= jn * wi * nx
+                        vel[e, i, 1] -= jn * wi * ny
+                        vel[e, j, 0] += jn * wj * nx
+                        vel[e, j, 1] += jn * wj * ny
                 elif gap > RELEASE:
                     contact_aa[e, i, j] = False
         # contacts: walls (obstacles 0..3) and polygons (4..)
-        lo = WALL + radius
         for i in range(N):
             if not alive[e, i]:
                 continue
+            lo = WALL_RADIUS + body[i, 0]
             for w in range(4):
                 if w == 0:
                     depth, nx, ny = lo - pos[e, i, 1], 0.0, 1.0
@@ -269,11 +328,13 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                     depth, nx, ny = pos[e, i, 0] - (W - lo), -1.0, 0.0
                 _static_contact(e, i, w, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao, hit_i)
             for k in range(n_poly):
-                depth, nx, ny = _poly_push(pos[e, i, 0], pos[e, i, 1], radius, edges, owner, k)
+                depth, nx, ny = _poly_push(pos[e, i, 0], pos[e, i, 1], body[i, 0], edges, owner,
+                                           k)
                 _static_contact(e, i, 4 + k, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao,
                                 hit_i)
         # the world's speed cap after each step
         for i in range(N):
+            cap = body[i, 2] * SPEED_CAP
             vx, vy = vel[e, i, 0], vel[e, i, 1]
             sp = math.sqrt(vx * vx + vy * vy)
             if sp > cap:
@@ -281,87 +342,25 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, mass_nom, drag_nom, accel
                 vel[e, i, 1] = vy * cap / sp
 
 
-@nb.njit(parallel=True, cache=True)
-def physics(pos, vel, cmd_q, lag, alive, prm, mass_nom, drag_nom, accel_max, speed_max, radius,
-            W, H, edges, owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao, ev_aa, ev_ao,
-            hit_i):
+@kernel(parallel=True)
+def physics(pos, vel, cmd_q, lag, alive, prm, body, mass_ref, drag_nom, W, H, edges, owner,
+            n_poly, dt, n_sub, kick, contact_aa, contact_ao, ev_aa, ev_ao, hit_i):
     """``n_sub`` physics steps of every env; ``cmd_q[lag[e]]`` is the command each env's
-    motors see (actuation delay)."""
+    motors see (actuation delay); ``body`` (N, 4) each agent's radius, mass, speed_max,
+    accel_max."""
     for e in nb.prange(pos.shape[0]):
-        _physics_env(e, pos, vel, cmd_q, lag[e], alive, prm, mass_nom, drag_nom, accel_max,
-                     speed_max, radius, W, H, edges, owner, n_poly, dt, n_sub, kick,
-                     contact_aa, contact_ao, ev_aa, ev_ao, hit_i)
+        _physics_env(e, pos, vel, cmd_q, lag[e], alive, prm, body, mass_ref, drag_nom, W, H,
+                     edges, owner, n_poly, dt, n_sub, kick, contact_aa, contact_ao, ev_aa, ev_ao,
+                     hit_i)
 
 
-@nb.njit(parallel=True, cache=True, fastmath=True)
-def scan(pos, alive, radius, rng_max, W, H, edges, owner, dirs, out):
-    """The world's range scan: per agent, per world-frame ray, the free distance (hit
-    distance minus the radius, >= 0) or ``rng_max`` when nothing is within range."""
-    E, N = pos.shape[0], pos.shape[1]
-    R = dirs.shape[0]
-    n_poly = owner.shape[0] - 1
-    K = edges.shape[0] - n_poly
-    for e in nb.prange(E):
-        t = np.empty(R)
-        for i in range(N):
-            if not alive[e, i]:
-                for k in range(R):
-                    out[e, i, k] = rng_max
-                continue
-            px, py = pos[e, i, 0], pos[e, i, 1]
-            for k in range(R):
-                dx, dy = dirs[k, 0], dirs[k, 1]
-                tk = rng_max
-                # walls: pymunk's segments have radius WALL
-                if dx > 1e-12:
-                    tk = min(tk, (W - WALL - px) / dx)
-                elif dx < -1e-12:
-                    tk = min(tk, (WALL - px) / dx)
-                if dy > 1e-12:
-                    tk = min(tk, (H - WALL - py) / dy)
-                elif dy < -1e-12:
-                    tk = min(tk, (WALL - py) / dy)
-                t[k] = tk
-            # polygons within reach: their edges
-            for pk in range(n_poly):
-                if math.hypot(edges[K + pk, 0] - px, edges[K + pk, 1] - py) > rng_max + edges[K + pk, 2]:
-                    continue
-                for q in range(owner[pk], owner[pk + 1]):
-                    x0, y0 = edges[q, 0], edges[q, 1]
-                    ex, ey = edges[q, 2] - x0, edges[q, 3] - y0
-                    wx, wy = x0 - px, y0 - py
-                    for k in range(R):
-                        dx, dy = dirs[k, 0], dirs[k, 1]
-                        den = dx * ey - dy * ex
-                        if abs(den) < 1e-12:
-                            continue
-                        tt = (wx * ey - wy * ex) / den
-                        uu = (wx * dy - wy * dx) / den
-                        if tt >= 0.0 and 0.0 <= uu <= 1.0 and tt < t[k]:
-                            t[k] = tt
-            # other agents' discs within reach
-            for j in range(N):
-                if j == i or not alive[e, j]:
-                    continue
-                rx, ry = pos[e, j, 0] - px, pos[e, j, 1] - py
-                c = rx * rx + ry * ry - radius * radius
-                if c > (rng_max + radius) ** 2:
-                    continue
-                for k in range(R):
-                    b = rx * dirs[k, 0] + ry * dirs[k, 1]
-                    if b <= 0.0:
-                        continue
-                    disc = b * b - c
-                    if disc < 0.0:
-                        continue
-                    tt = max(0.0, b - math.sqrt(disc))
-                    if tt < t[k]:
-                        t[k] = tt
-            for k in range(R):
-                out[e, i, k] = rng_max if t[k] >= rng_max else max(0.0, t[k] - radius)
+scan = kernel(parallel=True)(scan_envs)          # the world's scan (world/model/scan.py)
+sense_tasks = kernel(parallel=True)(sense_envs)  # the world's task sensor (mesh/tasks.py)
+judge_tasks = kernel(parallel=True)(judge_envs)  # the world's service judge (mesh/tasks.py)
+link = compiled(route_link)                      # one radio link (world/model/radio.py)
 
 
-@nb.njit(parallel=True, cache=True)
+@kernel(parallel=True)
 def radio_deliver(k, alive, lagq, hb_tick, nb_tick, nb_heard, hb_pos, hb_vel, hb_known,
                   hb_done, hb_vis, nb_pos, nb_vel, known, done, visited, timeout_ticks):
     """Deliveries arriving at tick k: the newest packet of each sender whose scheduled lag
@@ -394,64 +393,56 @@ def radio_deliver(k, alive, lagq, hb_tick, nb_tick, nb_heard, hb_pos, hb_vel, hb
                     nb_tick[e, j, i] = -1
 
 
-@nb.njit(parallel=True, cache=True)
-def radio_send(k, alive, pos, prm, period, u_loss, u_jit, lagq, hb_tick):
-    """Schedule this tick's broadcasts: for each live pair within range, lost with
-    ``loss_at(d)``, else delivered after 1 + floor(delay / period) ticks (delay = fixed +
-    uniform jitter, ms)."""
+@kernel(parallel=True)
+def radio_send(k, alive, pos, prm, ranges, range_ref, period, rkey, seq, lagq, hb_tick):
+    """This tick's broadcasts: every live agent sends its next heartbeat (``seq[e, i]`` + 1);
+    each link is routed by the world's radio (``route_link``: the sender's own range scaled
+    by the env's, loss, delay + jitter, the draws keyed by the env's ``rkey`` and the
+    heartbeat's sequence number) and delivered 1 + floor(delay / period) ticks later."""
     E, N = alive.shape
-    for e in nb.prange(E):
-        _send_env(e, k, alive, pos, prm, period, u_loss, u_jit, lagq, hb_tick)
-
-
-@nb.njit(cache=True)
-def _send_env(e, k, alive, pos, prm, period, u_loss, u_jit, lagq, hb_tick):
-    N = alive.shape[1]
     L = lagq.shape[0]
     s = k % L
-    if True:
-        rr = prm[e, 6]
+    for e in nb.prange(E):
+        scale = prm[e, 6] / range_ref
         base, edge = prm[e, 7], prm[e, 8]
         dms, jms = prm[e, 9], prm[e, 10]
+        key = rkey[e]
         for i in range(N):
             hb_tick[s, e, i] = k if alive[e, i] else -10
             for j in range(N):
                 lagq[s, e, i, j] = -1
-                if i == j or not alive[e, i] or not alive[e, j]:
+            if not alive[e, i]:
+                continue
+            seq[e, i] += 1
+            q = np.uint64(seq[e, i])
+            reach = ranges[i] * scale
+            for j in range(N):
+                if i == j or not alive[e, j]:
                     continue
-                dx = pos[e, i, 0] - pos[e, j, 0]
-                dy = pos[e, i, 1] - pos[e, j, 1]
-                d2 = dx * dx + dy * dy
-                if d2 > rr * rr:
+                d = np.hypot(pos[e, i, 0] - pos[e, j, 0], pos[e, i, 1] - pos[e, j, 1])
+                if d > reach:
                     continue
-                p = min(1.0, base + edge * d2 / (rr * rr))
-                if u_loss[e, i, j] < p:
-                    continue
-                delay = (dms + u_jit[e, i, j] * jms) / 1000.0
-                lag = int(delay / period)
-                if lag > L - 2:
-                    lag = L - 2
-                lagq[s, e, i, j] = lag
+                ok, delay_ms = link(key, np.uint64(i), q, np.uint64(j), d, reach, base, edge,
+                                    dms, jms)
+                if ok:
+                    lagq[s, e, i, j] = min(int(delay_ms / 1000.0 / period), L - 2)
 
 
-@nb.njit(parallel=True, cache=True)
-def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, known, done,
+@kernel(parallel=True)
+def beliefs(now_e, alive, fix, task_xy, service, n_tasks, seen, tol, known, done,
             visited, dw_task, dw_since, W, H, grid, new_cell, visit_r):
-    """The agent-side rules of ``agent/policy.py`` per agent: tasks within ``sense_r`` of
-    the true position become known; the own coverage cell (from the fix) is visited once within ``VISIT_R`` of its centre; the
-    dwell tracker believes a task done after ``service + DONE_MARGIN`` s within
-    ``0.6 * tol`` .. ``tol`` of it (by the fix)."""
+    """The agent-side rules of ``agent/policy.py`` per agent: the tasks its sensor sees
+    (``seen``, the world's task sensor) become known; the own coverage cell (from the fix)
+    is visited once within ``VISIT_R`` of its centre; the dwell tracker believes a task done
+    after its service time + ``DONE_MARGIN`` s within ``0.6 * tol`` .. ``tol`` of it (by
+    the fix)."""
     E, N = alive.shape
     for e in nb.prange(E):
         now = now_e[e]
         for i in range(N):
             if not alive[e, i]:
                 continue
-            px, py = pos[e, i, 0], pos[e, i, 1]
-            for m in range(n_tasks):
-                dx, dy = task_xy[e, m, 0] - px, task_xy[e, m, 1] - py
-                if dx * dx + dy * dy <= sense_r * sense_r:
-                    known[e, i] |= np.int64(1) << m
+            known[e, i] |= seen[e, i]
             fx, fy = fix[e, i, 0], fix[e, i, 1]
             cx = min(grid - 1, max(0, int(fx / W * grid)))
             cy = min(grid - 1, max(0, int(fy / H * grid)))
@@ -467,7 +458,7 @@ def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, kno
                 d = math.hypot(task_xy[e, t, 0] - fx, task_xy[e, t, 1] - fy)
                 if d > tol or not (open_ >> t) & 1:
                     dw_task[e, i] = -1
-                elif now - dw_since[e, i] >= service + DONE_MARGIN - 1e-9:
+                elif now - dw_since[e, i] >= service[e, t] + DONE_MARGIN - 1e-9:
                     done[e, i] |= np.int64(1) << t
                     dw_task[e, i] = -1
             if dw_task[e, i] < 0:
@@ -482,91 +473,6 @@ def beliefs(now_e, alive, pos, fix, task_xy, n_tasks, sense_r, tol, service, kno
                     dw_since[e, i] = now
 
 
-@nb.njit(parallel=True, cache=True)
-def judge_tasks(now_e, period, alive, pos, task_xy, n_tasks, tol, service, dwell, serviced_t,
-                new_serviced, serv_i):
-    """Truth service judge (``TaskBoard.judge``): per (task, agent) continuous time within
-    ``tol``; a task is serviced when some agent's reaches ``service``."""
-    E, N = alive.shape
-    for e in nb.prange(E):
-        now = now_e[e]
-        new_serviced[e] = 0
-        for i in range(N):
-            serv_i[e, i] = 0
-        for m in range(n_tasks):
-            for i in range(N):
-                if alive[e, i]:
-                    dx, dy = task_xy[e, m, 0] - pos[e, i, 0], task_xy[e, m, 1] - pos[e, i, 1]
-                    inside = dx * dx + dy * dy <= tol * tol
-                else:
-                    inside = False
-                if inside:
-                    dwell[e, m, i] += period
-                    if dwell[e, m, i] >= service - 1e-9 and serviced_t[e, m] < 0:
-                        serviced_t[e, m] = now
-                        new_serviced[e] += 1
-                        serv_i[e, i] += 1
-                else:
-                    dwell[e, m, i] = 0.0
-
-
-@nb.njit(cache=True)
-def _free(x, y, clear, W, H, edges, owner, n_poly):
-    if not (clear <= x <= W - clear and clear <= y <= H - clear):
-        return False
-    for k in range(n_poly):
-        depth, _, _ = _poly_push(x, y, clear, edges, owner, k)
-        if depth > 0.0:
-            return False
-    return True
-
-
-@nb.njit(cache=True)
-def place(seed, envs, pos, task_xy, n_tasks, spawn, radius, W, H, edges, owner, n_poly):
-    """Starts (``Arena.spawn_positions``: free at 2 r, 4 r apart, in the spawn box) and tasks
-    (``place_tasks`` with ``anywhere``: free at 0.4 m, 1 m apart, 0.6 m from every start) for
-    the listed envs, from numba's generator seeded with ``seed``."""
-    np.random.seed(seed)
-    N = pos.shape[1]
-    x0, y0, x1, y1 = spawn[0], spawn[1], spawn[2], spawn[3]
-    for q in range(envs.shape[0]):
-        e = envs[q]
-        n = 0
-        for _ in range(200000):
-            if n == N:
-                break
-            x, y = np.random.uniform(x0, x1), np.random.uniform(y0, y1)
-            if not _free(x, y, 2 * radius, W, H, edges, owner, n_poly):
-                continue
-            ok = True
-            for a in range(n):
-                if (x - pos[e, a, 0]) ** 2 + (y - pos[e, a, 1]) ** 2 < (4 * radius) ** 2:
-                    ok = False
-                    break
-            if ok:
-                pos[e, n, 0], pos[e, n, 1] = x, y
-                n += 1
-        m = 0
-        for _ in range(100000):
-            if m == n_tasks:
-                break
-            x, y = np.random.uniform(0, W), np.random.uniform(0, H)
-            if not _free(x, y, 0.4, W, H, edges, owner, n_poly):
-                continue
-            ok = True
-            for a in range(m):
-                if (x - task_xy[e, a, 0]) ** 2 + (y - task_xy[e, a, 1]) ** 2 < 1.0:
-                    ok = False
-                    break
-            for a in range(N):
-                if (x - pos[e, a, 0]) ** 2 + (y - pos[e, a, 1]) ** 2 < 0.36:
-                    ok = False
-                    break
-            if ok:
-                task_xy[e, m, 0], task_xy[e, m, 1] = x, y
-                m += 1
-
-
 # --------------------------------------------------------------------------------- twin
 class Twin:
     """E envs x N agents of the service task. ``reset()`` then ``observe()`` / ``step(cmd)``.
@@ -574,27 +480,37 @@ class Twin:
     ``step`` takes velocity commands (E, N, 2) in m/s (what an agent publishes in ``Cmd``)
     and advances one control period; ``observe`` returns the policy observations (E, N, D)
     built by ``agent.policy_obs.build_obs`` from each agent's local view. Episodes end at
-    the horizon or when every task is serviced; ``step`` resets those envs itself (the
-    returned ``done`` says which did) when ``auto_reset`` is on.
+    the horizon or when every task is serviced (or expired, with none still to arrive);
+    ``step`` resets those envs itself (the returned ``done`` says which did) when
+    ``auto_reset`` is on. Each env episode is a world run of its own seed (``env_seed``):
+    its starts, tasks and radio draws are that run's.
     """
 
     def __init__(self, spec: TwinSpec, n_envs: int, seed: int = 0, params: np.ndarray | None = None,
                  dr=None, auto_reset: bool = True):
         self.spec = spec
         self.E, self.N, self.M = n_envs, spec.n_agents, spec.n_tasks
-        if self.M > 62:
-            raise ValueError("the twin keeps task sets as 64-bit masks: at most 62 tasks")
+        if self.M > MAX_TASKS:
+            raise ValueError(f"the twin keeps task sets as 64-bit masks: at most {MAX_TASKS} "
+                             f"tasks (this spec has {self.M} slots)")
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.dr = dr
         self.fixed_params = params
         self.auto_reset = auto_reset
         ph = spec.phys
+        roster = spec.team()
+        self.draws = WorldDraws(spec.world_scenario(), ph, spec.n_agents, roster)
+        self.body = spec.bodies()                          # (N, 4) radius, mass, vmax, amax
+        self.radius = np.ascontiguousarray(self.body[:, 0])
+        self.sense_r = spec.sensor_radii()
+        self.ranges = spec.radio_ranges()
+        self._kits = [(roster.of(i).capabilities, roster.of(i).payload) if roster.declared
+                      else (None, math.inf) for i in range(spec.n_agents)]
         self.edges, self.owner = _edges(spec.obstacles)
         self.n_poly = len(spec.obstacles)
-        self.dirs = np.array([[math.cos(2 * math.pi * k / ph.scan_rays),
-                               math.sin(2 * math.pi * k / ph.scan_rays)]
-                              for k in range(ph.scan_rays)])
+        self.geometry = self.draws.arena.geometry.arrays()  # pymunk's shapes, for the scan
+        self.dirs = self.draws.arena._ray_arr.copy()
         self.timeout_ticks = int(round(NEIGHBOUR_TIMEOUT / spec.period))
         E, N, M = self.E, self.N, self.M
         self.prm = np.tile(nominal_params(spec), (E, 1))
@@ -609,19 +525,32 @@ class Twin:
         self.contact_ao = np.zeros((E, N, 4 + self.n_poly), dtype=np.bool_)
         self.ev_aa = np.zeros(E, dtype=np.int64)
         self.ev_ao = np.zeros(E, dtype=np.int64)
+        # tasks per env: a slot is a task of the env's run (its place, arrival, deadline,
+        # service time, who may do it) or empty (never arrives)
         self.task_xy = np.zeros((E, M, 2))
+        self.task_arrive = np.full((E, M), np.inf)
+        self.task_expire = np.full((E, M), np.inf)
+        self.task_service = np.full((E, M), spec.tasks.task_service)
+        self.task_able = np.ones((E, M, N), dtype=np.bool_)
+        self.task_list: list[list] = [[] for _ in range(E)]   # the run's tasks (as placed)
         self.dwell = np.zeros((E, M, N))
         self.serviced_t = np.full((E, M), -1.0)
+        self.serviced_by = np.full((E, M), -1, dtype=np.int64)
+        self.violated = np.zeros((E, M, N), dtype=np.bool_)
         self.new_serviced = np.zeros(E, dtype=np.int64)
         self.serv_i = np.zeros((E, N), dtype=np.int64)      # services by each agent, this tick
         self.hit_i = np.zeros((E, N), dtype=np.int64)       # contact events of each agent
         self.new_cell = np.zeros((E, N), dtype=np.bool_)    # entered a cell it knew unvisited
+        self.seen = np.zeros((E, N), dtype=np.int64)        # the task sensor's, this tick
         self.known = np.zeros((E, N), dtype=np.int64)
         self.done = np.zeros((E, N), dtype=np.int64)
         self.visited = np.zeros((E, N), dtype=np.int64)
         self.dw_task = np.full((E, N), -1, dtype=np.int64)
         self.dw_since = np.zeros((E, N))
         L = MAX_LAG
+        self.env_seed = np.zeros(E, dtype=np.int64)         # the world run each env plays
+        self.rkey = np.zeros(E, dtype=np.uint64)            # its radio key
+        self.hb_seq = np.zeros((E, N), dtype=np.int64)      # each agent's heartbeat counter
         self.lagq = np.full((L, E, N, N), -1, dtype=np.int64)
         self.hb_tick = np.full((L, E, N), -10, dtype=np.int64)
         self.hb_pos = np.zeros((L, E, N, 2))
@@ -661,9 +590,8 @@ class Twin:
             self.prm[envs] = nominal_params(spec)
         lag_ticks = np.clip(np.round(self.prm[envs, P["act_lag"]] / 1000.0 / spec.period), 0, 3)
         self.lag[envs] = lag_ticks.astype(np.int64)
-        seed = int(self.rng.integers(2**31 - 1))
-        place(seed, envs, self.pos, self.task_xy, self.M, np.asarray(spec.spawn, dtype=float),
-              spec.phys.radius, spec.arena[0], spec.arena[1], self.edges, self.owner, self.n_poly)
+        for e, s in zip(envs.tolist(), self.rng.integers(2**31 - 1, size=len(envs)).tolist()):
+            self._draw(e, s)
         for a in (self.vel, self.kick):
             a[envs] = 0.0
         self.cmd_q[:, envs] = 0.0
@@ -678,6 +606,8 @@ class Twin:
         self.hit_i[envs] = 0
         self.dwell[envs] = 0.0
         self.serviced_t[envs] = -1.0
+        self.serviced_by[envs] = -1
+        self.violated[envs] = False
         self.known[envs] = 0
         self.done[envs] = 0
         self.visited[envs] = 0
@@ -685,10 +615,44 @@ class Twin:
         self.nb_tick[envs] = -1
         self.lagq[:, envs] = -1
         self.hb_tick[:, envs] = -10
+        self.hb_seq[envs] = 0
         self.phase[envs] = self.rng.random((len(envs), self.N))
         self.k[envs] = 0
         self.k0[envs] = 0
         self.ended[envs] = False
+        self._sense(deliver=False)
+
+    def _draw(self, e: int, seed: int) -> None:
+        """Env e plays the world run of ``seed``: its starts, its tasks, its radio key."""
+        starts, ts = self.draws.draw(seed)
+        self.pos[e] = starts
+        self._set_tasks(e, ts.tasks, ts.arrive, ts.expire)
+        self.env_seed[e] = seed
+        self.rkey[e] = np.uint64(radio_key(seed))
+
+    def _set_tasks(self, e: int, tasks, arrive, expire) -> None:
+        m = min(len(tasks), self.M)               # arrivals beyond the slots are dropped
+        self.task_list[e] = list(tasks[:m])
+        self.task_xy[e] = 0.0
+        self.task_arrive[e] = np.inf
+        self.task_expire[e] = np.inf
+        self.task_service[e] = self.spec.tasks.task_service
+        self.task_able[e] = True
+        for j, t in enumerate(tasks[:m]):
+            self.task_xy[e, j] = t[0], t[1]
+            self.task_service[e, j] = t[2]
+            self.task_able[e, j] = [can_service(caps, pay, t) for caps, pay in self._kits]
+        self.task_arrive[e, :m] = np.asarray(arrive, dtype=float)[:m]
+        self.task_expire[e, :m] = np.asarray(expire, dtype=float)[:m]
+
+    def set_seed(self, e: int, seed: int) -> None:
+        """Make env e the world run of ``seed`` (call after reset): its starts, tasks and
+        radio draws, e.g. a held-out seed of the evaluation."""
+        self._draw(e, int(seed))
+        self.vel[e] = 0.0
+        self.known[e] = 0
+        self.visited[e] = 0
+        self.dw_task[e] = -1
         self._sense(deliver=False)
 
     def stagger(self) -> None:
@@ -698,10 +662,13 @@ class Twin:
         self.k0[:] = self.k
 
     def set_layout(self, e: int, starts, tasks) -> None:
-        """Put env e's agents at ``starts`` (N, 2) and its tasks at ``tasks`` (M, 2), e.g. the
-        world's own draws for a seed (``learn.evaluate.world_layout``); call after reset."""
+        """Put env e's agents at ``starts`` (N, 2) and static tasks at ``tasks`` (m, 2) of the
+        scenario's service time; call after reset."""
         self.pos[e] = np.asarray(starts, dtype=float).reshape(self.N, 2)
-        self.task_xy[e] = np.asarray(tasks, dtype=float).reshape(self.M, 2)
+        xy = np.asarray(tasks, dtype=float).reshape(-1, 2)
+        svc = self.spec.tasks.task_service
+        self._set_tasks(e, [(float(x), float(y), svc) for x, y in xy], np.zeros(len(xy)),
+                        np.full(len(xy), np.inf))
         self.vel[e] = 0.0
         self.known[e] = 0
         self.visited[e] = 0
@@ -713,10 +680,24 @@ class Twin:
         """Re-read sensors and beliefs after positions were set by hand (tests, layouts)."""
         self._sense(deliver=False)
 
+    def now(self, ahead: int = 0) -> np.ndarray:
+        """(E,): each env's run time (s) at its tick (+ ``ahead``), counted as the world
+        counts it (physics steps x step length), so the two clocks agree to the bit."""
+        return ((self.k + ahead) * self.spec.n_sub) * (1.0 / self.spec.phys.hz)
+
+    def sense(self) -> None:
+        """The world's sensors at the current state: every agent's scan (``scan_out``) and
+        task sensor (``seen``: bit m = open task m within its sensor radius)."""
+        spec, ph = self.spec, self.spec.phys
+        scan(self.pos, self.alive, self.radius, ph.scan_range, self.dirs, *self.geometry,
+             self.scan_out)
+        sense_tasks(self.now(), self.alive, self.pos, self.task_xy, self.task_arrive,
+                    self.task_expire, self.M, self.sense_r, self.seen)
+
     def _sense(self, deliver: bool = True) -> None:
         """Radio arrivals (``deliver``), sensors and beliefs at the current tick, before the
         agents decide. Re-running it within a tick (after a reset) only redraws the noise."""
-        spec, ph = self.spec, self.spec.phys
+        spec = self.spec
         E, N = self.E, self.N
         if deliver:
             radio_deliver(self.kg, self.alive, self.lagq, self.hb_tick, self.nb_tick,
@@ -726,12 +707,30 @@ class Twin:
         noise = self.rng.standard_normal((E, N, 4), dtype=np.float32)
         self.fix = self.pos + noise[..., :2] * self.prm[:, None, P["gps_sigma"], None]
         self.fix_v = self.vel + noise[..., 2:] * self.prm[:, None, P["vel_sigma"], None]
-        scan(self.pos, self.alive, ph.radius, ph.scan_range, spec.arena[0], spec.arena[1],
-             self.edges, self.owner, self.dirs, self.scan_out)
-        beliefs(self.k * spec.period, self.alive, self.pos, self.fix, self.task_xy, self.M,
-                spec.task_sense_r, spec.service_tol, spec.task_service, self.known, self.done,
-                self.visited, self.dw_task, self.dw_since, spec.arena[0], spec.arena[1], GRID,
-                self.new_cell, VISIT_R)
+        self.sense()
+        beliefs(self.now(), self.alive, self.fix, self.task_xy, self.task_service, self.M,
+                self.seen, spec.tasks.service_tol, self.known, self.done, self.visited,
+                self.dw_task, self.dw_since, spec.arena[0], spec.arena[1], GRID, self.new_cell,
+                VISIT_R)
+
+    def sensed(self, e: int, i: int) -> list[list]:
+        """Agent i's task sensor reading of env e as the world sends it (``Obs.ext["tasks"]``:
+        ``[id, x, y, service(, cap, weight)]``)."""
+        bits = int(self.seen[e, i])
+        return [[j, *(float(v) for v in t[:3]), *t[3:5]]
+                for j, t in enumerate(self.task_list[e]) if (bits >> j) & 1]
+
+    def route(self) -> None:
+        """Broadcast this tick's heartbeats through the world's radio (``radio_send``)."""
+        radio_send(self.kg, self.alive, self.pos, self.prm, self.ranges, self.spec.radio.range,
+                   self.spec.period, self.rkey, self.hb_seq, self.lagq, self.hb_tick)
+
+    def judge(self, now: np.ndarray) -> None:
+        """The world's service judge on the current truth at run times ``now`` (E,)."""
+        judge_tasks(now, self.spec.period, self.alive, self.pos, self.task_xy, self.task_arrive,
+                    self.task_expire, self.task_service, self.task_able, self.M,
+                    self.spec.tasks.service_tol, self.dwell, self.serviced_t, self.serviced_by,
+                    self.new_serviced, self.serv_i, self.violated)
 
     def views(self) -> dict:
         """Each agent's local view as arrays (what ``build_obs`` takes), plus ``alive``."""
@@ -766,14 +765,18 @@ class Twin:
         d = np.where(open_, np.minimum(d, cap), cap).min(-1) if self.M else np.full((self.E, self.N), cap)
         return np.where(self.alive, -d / cap, 0.0)
 
+    def open_tasks(self) -> np.ndarray:
+        """(E, M): tasks that exist now (arrived, not expired) and are not serviced."""
+        return task_open(self.task_arrive, self.task_expire, self.now()[:, None]) \
+            & (self.serviced_t < 0)
+
     def potential(self) -> np.ndarray:
-        """-(mean over unserviced tasks of the nearest live agent's distance, m), per env:
-        the simple_spread-like shaping term."""
+        """-(mean over open unserviced tasks of the nearest live agent's distance, m), per
+        env: the simple_spread-like shaping term."""
         d = np.hypot(self.task_xy[:, :, None, 0] - self.pos[:, None, :, 0],
                      self.task_xy[:, :, None, 1] - self.pos[:, None, :, 1])
         d = np.where(self.alive[:, None, :], d, 1e3).min(-1)
-        open_ = self.serviced_t < 0
-        return -(np.minimum(d, 10.0) * open_).sum(-1) / self.M
+        return -(np.minimum(d, 10.0) * self.open_tasks()).sum(-1) / self.M
 
     def step(self, cmd: np.ndarray) -> dict:
         """Apply velocity commands (E, N, 2) for one control period. Returns per-env
@@ -783,16 +786,13 @@ class Twin:
         E, N = self.E, self.N
         cmd = np.where(self.alive[..., None], np.asarray(cmd, dtype=np.float64), 0.0)
         # broadcast this tick's heartbeats (fix, gossip), schedule their deliveries
-        L = MAX_LAG
-        s = self.kg % L
+        s = self.kg % MAX_LAG
         self.hb_pos[s] = self.fix
         self.hb_vel[s] = self.fix_v
         self.hb_known[s] = self.known
         self.hb_done[s] = self.done
         self.hb_vis[s] = self.visited
-        u = self.rng.random((2, E, N, N), dtype=np.float32)
-        radio_send(self.kg, self.alive, self.pos, self.prm, spec.period, u[0], u[1], self.lagq,
-                   self.hb_tick)
+        self.route()
         # motors: the command queue (actuation delay), force kicks
         self.cmd_q = np.roll(self.cmd_q, 1, axis=0)
         self.cmd_q[0] = cmd
@@ -800,19 +800,20 @@ class Twin:
         if np.any(ks > 0):
             self.kick = self.rng.standard_normal((E, N, 2)) * ks[:, None, None]
         ev0_aa, ev0_ao, hit0 = self.ev_aa.copy(), self.ev_ao.copy(), self.hit_i.copy()
-        physics(self.pos, self.vel, self.cmd_q, self.lag, self.alive, self.prm, ph.mass, ph.drag,
-                ph.accel_max, ph.speed_max, ph.radius, spec.arena[0], spec.arena[1], self.edges,
-                self.owner, self.n_poly, 1.0 / ph.hz, spec.n_sub, self.kick, self.contact_aa,
+        physics(self.pos, self.vel, self.cmd_q, self.lag, self.alive, self.prm, self.body,
+                ph.mass, ph.drag, spec.arena[0], spec.arena[1], self.edges, self.owner,
+                self.n_poly, 1.0 / ph.hz, spec.n_sub, self.kick, self.contact_aa,
                 self.contact_ao, self.ev_aa, self.ev_ao, self.hit_i)
-        judge_tasks((self.k + 1) * spec.period, spec.period, self.alive, self.pos, self.task_xy,
-                    self.M, spec.service_tol, spec.task_service, self.dwell, self.serviced_t,
-                    self.new_serviced, self.serv_i)
+        self.judge(self.now(ahead=1))
         self.k += 1
         self.kg += 1
         dead = (self.die_at == self.k[:, None])
         if dead.any():
             self.alive &= ~dead
-        all_done = (self.serviced_t >= 0).all(-1)
+        now = self.now()[:, None]
+        real = np.isfinite(self.task_arrive)
+        settled = (self.serviced_t >= 0) | (self.task_expire <= now) | ~real
+        all_done = settled.all(-1) & ((self.task_arrive <= now) | ~real).all(-1)
         done = all_done | (self.k >= spec.ticks)
         out = {"serviced": self.new_serviced.copy(), "serviced_by": self.serv_i.copy(),
                "hits_agent": self.hit_i - hit0, "hits_aa": self.ev_aa - ev0_aa,
@@ -822,10 +823,15 @@ class Twin:
             self.ended |= done
         for e in envs:
             st = self.serviced_t[e]
-            self.finished.append({"env": int(e), "partial": bool(self.k0[e] > 0),
-                                  "completion": float((st >= 0).mean()),
+            arrived = real[e] & (self.task_arrive[e] <= now[e, 0])
+            served = st[arrived] >= 0
+            self.finished.append({"env": int(e), "seed": int(self.env_seed[e]),
+                                  "partial": bool(self.k0[e] > 0),
+                                  "completion": float(served.mean()) if arrived.any() else 1.0,
                                   "mean_time": float(st[st >= 0].mean()) if (st >= 0).any() else None,
                                   "time_all": float(self.k[e] * spec.period) if all_done[e] else None,
+                                  "expired": int((arrived & (self.task_expire[e] <= now[e, 0])
+                                                  & (st < 0)).sum()),
                                   "hits_aa": int(self.ev_aa[e]), "hits_ao": int(self.ev_ao[e]),
                                   "params": self.prm[e].tolist()})
         self.episodes += len(envs)

@@ -46,11 +46,19 @@ prange = range
 
 
 def rebind(fn, prims: dict, make=None, _memo: dict | None = None):
-    """A copy of the elementwise ``fn`` whose primitives are ``prims`` and whose marked
-    callees are rebound the same way (each passed through ``make``, e.g. a compiler)."""
+    """A copy of the marked ``fn`` whose primitives are ``prims`` and whose marked callees
+    are rebound the same way, each passed through ``make`` (e.g. a compiler), ``fn`` too."""
     memo = {} if _memo is None else _memo
-    if fn in memo:
-        return memo[fn]
+    if fn not in memo:
+        f = copy_with(fn, prims, make, memo)
+        memo[fn] = make(f) if make is not None else f
+    return memo[fn]
+
+
+def copy_with(fn, prims: dict, make=None, _memo: dict | None = None):
+    """A copy of any function whose globals name ``prims`` or marked functions: those are
+    bound to ``prims`` and to ``rebind(callee, prims, make)``; ``fn`` itself is not made."""
+    memo = {} if _memo is None else _memo
     g = dict(fn.__globals__)
     for name in fn.__code__.co_names:
         if name in prims:
@@ -59,8 +67,7 @@ def rebind(fn, prims: dict, make=None, _memo: dict | None = None):
             g[name] = rebind(g[name], prims, make, memo)
     f = types.FunctionType(fn.__code__, g, fn.__name__, fn.__defaults__, fn.__closure__)
     f.__qualname__, f.__module__, f.__doc__ = fn.__qualname__, fn.__module__, fn.__doc__
-    out = memo[fn] = make(f) if make is not None else f
-    return out
+    return f
 
 
 def _choose(c, a, b):

@@ -27,7 +27,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
 from scipy.spatial import cKDTree
 
-from mesh.geometry import elementwise, scalar, select
+from mesh.geometry import batched, elementwise, prange, scalar, select
 
 
 def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, arena,
@@ -476,3 +476,50 @@ def by_class(board: TaskBoard, claims: dict, class_of, names) -> dict:
         if 0 <= a < len(class_of):
             out[names[class_of[a]]]["serviced"] += 1
     return out
+
+
+# the judge and the task sensor over E envs at once (the twin compiles these; plain Python
+# on small inputs they are the reference): the same rules as TaskBoard, agents in id order
+@batched
+def sense_envs(now_e, alive, pos, task_xy, arrive, expire, n_tasks, sense_r, out):
+    """``out[e, i]``: bit m set where agent i's task sensor (radius ``sense_r[i]``, true
+    position) sees open task m of env e at ``now_e[e]``."""
+    for e in prange(alive.shape[0]):
+        now = now_e[e]
+        for i in range(alive.shape[1]):
+            bits = 0
+            if alive[e, i]:
+                for m in range(n_tasks):
+                    if task_open(arrive[e, m], expire[e, m], now) and \
+                            within(task_xy[e, m, 0] - pos[e, i, 0], task_xy[e, m, 1] - pos[e, i, 1],
+                                   sense_r[i]):
+                        bits |= 1 << m
+            out[e, i] = bits
+
+
+@batched
+def judge_envs(now_e, dt, alive, pos, task_xy, arrive, expire, service, able, n_tasks, tol,
+               dwell, serviced_t, serviced_by, new_serviced, serv_i, violated):
+    """``TaskBoard.judge`` for E envs: per (task, agent) the time on the open task; the first
+    agent (in id order) that may do it (``able[e, m, i]``) and dwelt its service time
+    services it (``serviced_t``, ``serviced_by``; ``new_serviced[e]``, ``serv_i[e, i]`` count
+    this call's); one that may not is marked in ``violated[e, m, i]``."""
+    for e in prange(alive.shape[0]):
+        now = now_e[e]
+        new_serviced[e] = 0
+        for i in range(alive.shape[1]):
+            serv_i[e, i] = 0
+        for m in range(n_tasks):
+            live = task_open(arrive[e, m], expire[e, m], now)
+            for i in range(alive.shape[1]):
+                on = live and alive[e, i] and within(task_xy[e, m, 0] - pos[e, i, 0],
+                                                     task_xy[e, m, 1] - pos[e, i, 1], tol)
+                dwell[e, m, i] = dwell_after(dwell[e, m, i], on, dt)
+                if on and dwelt(dwell[e, m, i], service[e, m]):
+                    if not able[e, m, i]:
+                        violated[e, m, i] = True
+                    elif serviced_t[e, m] < 0:
+                        serviced_t[e, m] = now
+                        serviced_by[e, m] = i
+                        new_serviced[e] += 1
+                        serv_i[e, i] += 1

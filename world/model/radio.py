@@ -82,3 +82,13 @@ def link_delay_ms(delay_ms, jitter_ms, u_jitter):
 def as_u64(a) -> np.ndarray:
     """Ids and sequence numbers as the uint64 the draws take."""
     return np.asarray(a).astype(np.uint64)
+
+
+@elementwise
+def route_link(key, sender, seq, receiver, dist, reach, base, edge, delay_ms, jitter_ms):
+    """One link with no fault effect, as ``RadioModel.route`` decides it: (delivered, delay
+    ms). The twin routes every pair with it; the world applies the same steps to arrays with
+    its effects between them."""
+    u_loss, u_jitter = link_draws(key, sender, seq, receiver)
+    ok = in_reach(dist, reach) & delivered(u_loss, link_loss(dist, reach, base, edge))
+    return ok, link_delay_ms(delay_ms, jitter_ms, u_jitter)

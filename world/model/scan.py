@@ -51,10 +51,15 @@ def circle_t(dax, day, dbx, dby, rsum):
 
 
 @elementwise
+def disc_inside(dax, day, r):
+    """Does a ray that starts at centre + da start inside the disc of radius r?"""
+    return sqrt(dax * dax + day * day) - r <= 0.0
+
+
+@elementwise
 def disc_t(dax, day, dbx, dby, r):
     """A ray against a disc of radius r (its start at centre + da): 0 if it starts inside."""
-    t = circle_t(dax, day, dbx, dby, r)
-    return select(sqrt(dax * dax + day * day) - r <= 0.0, 0.0, t)
+    return select(disc_inside(dax, day, r), 0.0, circle_t(dax, day, dbx, dby, r))
 
 
 @elementwise
@@ -81,11 +86,17 @@ def segment_t(ax, ay, bx, by, tax, tay, tbx, tby, nx, ny, r):
 
 
 @elementwise
+def capsule_inside(ax, ay, tax, tay, tbx, tby, r):
+    """Does a ray that starts at (ax, ay) start within the capsule ta-tb of radius r?
+    (Chipmunk's point query measures from the segment's second end.)"""
+    return segment_dist(ax, ay, tbx, tby, tax, tay) - r <= 0.0
+
+
+@elementwise
 def capsule_t(ax, ay, bx, by, tax, tay, tbx, tby, nx, ny, r):
-    """``segment_t``, with a start within the capsule hitting at alpha 0 (Chipmunk's point
-    query takes the distance from the segment's second end)."""
-    inside = segment_dist(ax, ay, tbx, tby, tax, tay) - r <= 0.0
-    return select(inside, 0.0, segment_t(ax, ay, bx, by, tax, tay, tbx, tby, nx, ny, r))
+    """``segment_t``, with a start within the capsule hitting at alpha 0."""
+    return select(capsule_inside(ax, ay, tax, tay, tbx, tby, r), 0.0,
+                  segment_t(ax, ay, bx, by, tax, tay, tbx, tby, nx, ny, r))
 
 
 @elementwise
@@ -219,13 +230,17 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
             for k in range(R):
                 alpha[k] = INF
             for s in range(segs.shape[0]):
-                if segment_dist(ax, ay, segs[s, 2], segs[s, 3], segs[s, 0], segs[s, 1]) \
-                        > reach + segs[s, 6]:
+                tax, tay, tbx, tby = segs[s, 0], segs[s, 1], segs[s, 2], segs[s, 3]
+                if segment_dist(ax, ay, tbx, tby, tax, tay) > reach + segs[s, 6]:
+                    continue
+                if capsule_inside(ax, ay, tax, tay, tbx, tby, segs[s, 6]):
+                    for k in range(R):
+                        alpha[k] = minimum(alpha[k], 0.0)
                     continue
                 for k in range(R):
-                    t = capsule_t(ax, ay, ax + dirs[k, 0] * scan_range,
-                                  ay + dirs[k, 1] * scan_range, segs[s, 0], segs[s, 1],
-                                  segs[s, 2], segs[s, 3], segs[s, 4], segs[s, 5], segs[s, 6])
+                    t = segment_t(ax, ay, ax + dirs[k, 0] * scan_range,
+                                  ay + dirs[k, 1] * scan_range, tax, tay, tbx, tby, segs[s, 4],
+                                  segs[s, 5], segs[s, 6])
                     alpha[k] = minimum(alpha[k], t)
             for p in range(boxes.shape[0]):
                 if box_gap(ax, ay, boxes[p, 0], boxes[p, 1], boxes[p, 2], boxes[p, 3]) > reach:
@@ -239,11 +254,22 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
                 if j == i or not alive[e, j]:
                     continue
                 cx, cy = pos[e, j, 0], pos[e, j, 1]
-                if hypot(ax - cx, ay - cy) > cull:
+                dax, day = ax - cx, ay - cy
+                if dax * dax + day * day > cull * cull:
+                    continue
+                rj = radius[j] + 0.0
+                if dax * dax + day * day < (rj + 1e-6) * (rj + 1e-6) and disc_inside(dax, day, rj):
+                    for k in range(R):
+                        alpha[k] = minimum(alpha[k], 0.0)
                     continue
                 for k in range(R):
-                    t = disc_t(ax - cx, ay - cy, ax + dirs[k, 0] * scan_range - cx,
-                               ay + dirs[k, 1] * scan_range - cy, radius[j] + 0.0)
+                    ux, uy = dirs[k, 0], dirs[k, 1]
+                    # a ray whose line passes the disc, or that points away from it, cannot
+                    # hit it (the margins keep this a pure skip: circle_t would give inf)
+                    if dax * ux + day * uy > 1e-9 or abs(dax * uy - day * ux) > rj + 1e-9:
+                        continue
+                    t = circle_t(dax, day, ax + ux * scan_range - cx, ay + uy * scan_range - cy,
+                                 rj)
                     alpha[k] = minimum(alpha[k], t)
             for k in range(R):
                 out[e, i, k] = free_distance(alpha[k], scan_range, radius[i])
