@@ -1,19 +1,20 @@
 """Path planning on an occupancy grid: for an agent given the map (the single-agent baseline),
 and round obstacles on an agent's own fused map (``agent/detour.py``).
 
-A* on an occupancy grid (8-connected, obstacles grown by the agent's radius plus a margin),
-then line-of-sight shortcutting of the grid path (string pulling), so the path is close to
-the true shortest path rather than a staircase.
+The shortest path on an occupancy grid (8-connected, obstacles grown by the agent's radius
+plus a margin; the one graph search of ``mesh/search.py``), then line-of-sight shortcutting
+of the grid path (string pulling), so the path is close to the true shortest path rather
+than a staircase.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
 
 from mesh.geometry import dist_to_polygon
+from mesh.search import grid_route
 
 Point = tuple[float, float]
 
@@ -64,40 +65,10 @@ class GridMap:
 
 
 def astar(grid: GridMap, start: Point, goal: Point) -> list[Point] | None:
-    """Grid A* (octile heuristic); returns cell centres from start to goal, or None."""
-    s, g = grid.cell(start), grid.cell(goal)
-    if grid.blocked[s] or grid.blocked[g]:
-        return None
-    moves = [(dx, dy, math.hypot(dx, dy)) for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy]
-
-    def h(c):
-        dx, dy = abs(c[0] - g[0]), abs(c[1] - g[1])
-        return (dx + dy) + (math.sqrt(2) - 2) * min(dx, dy)
-    best = {s: 0.0}
-    prev: dict = {}
-    heap = [(h(s), 0.0, s)]
-    while heap:
-        _, cost, c = heapq.heappop(heap)
-        if c == g:
-            path = [c]
-            while c in prev:
-                c = prev[c]
-                path.append(c)
-            return [grid.center(x) for x in reversed(path)]
-        if cost > best.get(c, math.inf):
-            continue
-        for dx, dy, w in moves:
-            n = (c[0] + dx, c[1] + dy)
-            if not (0 <= n[0] < grid.nx and 0 <= n[1] < grid.ny) or grid.blocked[n]:
-                continue
-            if dx and dy and (grid.blocked[c[0] + dx, c[1]] or grid.blocked[c[0], c[1] + dy]):
-                continue   # no corner cutting
-            nc = cost + w
-            if nc < best.get(n, math.inf):
-                best[n] = nc
-                prev[n] = c
-                heapq.heappush(heap, (nc + h(n), nc, n))
-    return None
+    """A shortest 8-connected grid path (no corner cutting; ``mesh.search``, Dijkstra on
+    the grid's graph): cell centres from start to goal, or None."""
+    cells = grid_route(grid.blocked, grid.cell(start), grid.cell(goal))
+    return None if cells is None else [grid.center(c) for c in cells]
 
 
 def shortcut(grid: GridMap, path: list[Point]) -> list[Point]:

@@ -23,11 +23,10 @@ import math
 import msgpack
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import shortest_path
 from scipy.spatial import cKDTree
 
 from mesh.geometry import batched, elementwise, prange, scalar, select
+from mesh.search import hops
 
 
 def place_tasks(spawn, n_tasks: int, near: float, service: float, free_at, rng, arena,
@@ -274,8 +273,7 @@ def hop_diameter(pos: np.ndarray, radio_range: float) -> int | None:
     if n < 2:
         return 0
     pairs = np.array(sorted(cKDTree(pos).query_pairs(radio_range)), dtype=int).reshape(-1, 2)
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)).tocsr()
-    d = shortest_path(g, directed=False, unweighted=True)
+    d = hops(pairs, n)
     if not np.isfinite(d).all():
         return None
     return int(d.max())

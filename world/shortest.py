@@ -1,20 +1,25 @@
-"""Exact-ish shortest path among convex polygonal obstacles: a visibility graph + Dijkstra.
+"""Exact-ish shortest path among convex polygonal obstacles: a visibility graph + Dijkstra
+(``mesh.search.route``, the planner's search too).
 
-This is the world's independent reference for the single-agent baseline (the agent plans
-with its own A*); obstacles are grown by the agent radius with mitred corners.
+This is the world's independent reference for the single-agent baseline (the agent plans on
+its own occupancy grid); obstacles are grown by the agent radius with mitred corners.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
+
+import numpy as np
+from scipy.sparse import csr_matrix
+
+from mesh.geometry import ccw, orient
+from mesh.search import route
 
 Point = tuple[float, float]
 
 
-def _ccw(poly: list[Point]) -> list[Point]:
-    area = sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(poly, poly[1:] + poly[:1]))
-    return poly if area > 0 else poly[::-1]
+def _ccw(poly) -> list[Point]:
+    return [tuple(v) for v in ccw(poly).tolist()]
 
 
 def inflate(poly: list[Point], r: float) -> list[Point]:
@@ -47,15 +52,14 @@ def _inside(pt: Point, poly: list[Point]) -> bool:
     n = len(poly)
     for k in range(n):
         (x0, y0), (x1, y1) = poly[k], poly[(k + 1) % n]
-        if (x1 - x0) * (y - y0) - (y1 - y0) * (x - x0) <= 1e-9:
+        if orient(x0, y0, x1, y1, x, y) <= 1e-9:
             return False
     return True
 
 
 def _segments_cross(a: Point, b: Point, c: Point, d: Point) -> bool:
-    def orient(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
+    o1, o2 = orient(*a, *b, *c), orient(*a, *b, *d)
+    o3, o4 = orient(*c, *d, *a), orient(*c, *d, *b)
     eps = 1e-9
     return (o1 * o2 < -eps) and (o3 * o4 < -eps)
 
@@ -87,32 +91,13 @@ def shortest_path(start: Point, goal: Point, obstacles: list[list[Point]], r: fl
             q = (x + dx / L * 1e-6, y + dy / L * 1e-6)
             if r <= q[0] <= w - r and r <= q[1] <= h - r and not any(_inside(q, p) for p in polys):
                 nodes.append(q)
-    dist = {0: 0.0}
-    prev: dict[int, int] = {}
-    heap = [(0.0, 0)]
-    done = set()
-    while heap:
-        d, u = heapq.heappop(heap)
-        if u in done:
-            continue
-        done.add(u)
-        if u == 1:
-            break
-        for v in range(len(nodes)):
-            if v in done or v == u:
-                continue
-            if not visible(nodes[u], nodes[v], polys):
-                continue
-            nd = d + math.dist(nodes[u], nodes[v])
-            if nd < dist.get(v, math.inf):
-                dist[v] = nd
-                prev[v] = u
-                heapq.heappush(heap, (nd, v))
-    if 1 not in dist:
+    n = len(nodes)
+    w = np.zeros((n, n))
+    for u in range(n):
+        for v in range(u + 1, n):
+            if visible(nodes[u], nodes[v], polys):
+                w[u, v] = w[v, u] = max(math.dist(nodes[u], nodes[v]), 1e-12)
+    length, path = route(csr_matrix(w), 0, 1)
+    if path is None:
         return math.inf, []
-    path = [nodes[1]]
-    k = 1
-    while k != 0:
-        k = prev[k]
-        path.append(nodes[k])
-    return dist[1], path[::-1]
+    return length, [nodes[k] for k in path]
