@@ -4,10 +4,10 @@ A drone that drives to its task in a straight line (with the scan's reactive pus
 in the pocket of an obstacle that stands between it and the task: the push and the pull
 cancel and it sits there until the mission ends. When the distance to its target stops
 shrinking and its own fused occupancy map shows an obstacle on the straight line (a drone
-slowed by its neighbours is not stuck), it plans a path on that map (A* on the map's cells,
-what the swarm has seen occupied grown by the drone's radius; unknown cells count as free,
-so the plan routes only round what is known) and follows the waypoints; stalled again, it
-plans again with what it has learnt since. Pure: a function of the agent's own map and pose.
+slowed by its neighbours is not stuck), it plans a path on that map (the planner's grid
+search on the map's cells, what the swarm has seen occupied grown by the drone's radius;
+unknown cells count as free, so the plan routes only round what is known) and follows the
+waypoints; stalled again, it plans again with what it has learnt since. Pure: a function of the agent's own map and pose.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import math
 import numpy as np
 from scipy.ndimage import binary_dilation
 
-from agent.planner import GridMap, astar, shortcut
+from agent.planner import GridMap, plan_on_grid
 
 STALL_S = 3.0         # s without getting STALL_M closer to the target: stalled
 STALL_M = 0.3         # m
@@ -44,12 +44,7 @@ def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float) -> GridMa
 def plan_on_map(L: np.ndarray, cell: float, start, goal, radius: float,
                 grid: GridMap | None = None) -> list | None:
     """Waypoints from start to goal round what ``L`` shows occupied; None if no path."""
-    grid = grid or grown_grid(L, cell, start, goal, radius)
-    raw = astar(grid, start, goal)
-    if raw is None:
-        return None
-    raw[0], raw[-1] = tuple(start), tuple(goal)
-    return shortcut(grid, raw)
+    return plan_on_grid(grid or grown_grid(L, cell, start, goal, radius), start, goal)
 
 
 class Detour:

@@ -89,7 +89,11 @@ def shortcut(grid: GridMap, path: list[Point]) -> list[Point]:
 def plan(arena: Point, obstacles: list[list[Point]], start: Point, goal: Point,
          clearance: float, resolution: float = 0.1) -> list[Point] | None:
     """Waypoints from start to goal (start and goal included), or None if unreachable."""
-    grid = GridMap(arena, obstacles, clearance, resolution)
+    return plan_on_grid(GridMap(arena, obstacles, clearance, resolution), start, goal)
+
+
+def plan_on_grid(grid: GridMap, start: Point, goal: Point) -> list[Point] | None:
+    """``plan`` on a ready grid: the grid path from start to goal, string-pulled."""
     raw = astar(grid, start, goal)
     if raw is None:
         return None

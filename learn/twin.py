@@ -649,6 +649,10 @@ class Twin:
         """Make env e the world run of ``seed`` (call after reset): its starts, tasks and
         radio draws, e.g. a held-out seed of the evaluation."""
         self._draw(e, int(seed))
+        self._placed(e)
+
+    def _placed(self, e: int) -> None:
+        """Env e was given a new layout: at rest, nothing known yet."""
         self.vel[e] = 0.0
         self.known[e] = 0
         self.visited[e] = 0
@@ -669,11 +673,7 @@ class Twin:
         svc = self.spec.tasks.task_service
         self._set_tasks(e, [(float(x), float(y), svc) for x, y in xy], np.zeros(len(xy)),
                         np.full(len(xy), np.inf))
-        self.vel[e] = 0.0
-        self.known[e] = 0
-        self.visited[e] = 0
-        self.dw_task[e] = -1
-        self._sense(deliver=False)
+        self._placed(e)
 
     # -- per tick
     def refresh(self) -> None:
