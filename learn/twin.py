@@ -416,12 +416,14 @@ def radio_send(k, alive, pos, prm, ranges, range_ref, period, rkey, seq, lagq, h
             seq[e, i] += 1
             q = np.uint64(seq[e, i])
             reach = ranges[i] * scale
+            reach2 = reach * reach * (1.0 + 1e-9)
             for j in range(N):
                 if i == j or not alive[e, j]:
                     continue
-                d = np.hypot(pos[e, i, 0] - pos[e, j, 0], pos[e, i, 1] - pos[e, j, 1])
-                if d > reach:
+                dx, dy = pos[e, i, 0] - pos[e, j, 0], pos[e, i, 1] - pos[e, j, 1]
+                if dx * dx + dy * dy > reach2:         # out of reach by a margin: no link
                     continue
+                d = np.hypot(dx, dy)
                 ok, delay_ms = link(key, np.uint64(i), q, np.uint64(j), d, reach, base, edge,
                                     dms, jms)
                 if ok:

@@ -220,7 +220,7 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
         r_max = maximum(r_max, radius[j])
     cull = scan_range + r_max + 1e-9
     for e in prange(E):
-        alpha = np.empty(R)
+        alpha, bx, by = np.empty(R), np.empty(R), np.empty(R)
         for i in range(N):
             if not alive[e, i]:
                 for k in range(R):
@@ -229,6 +229,8 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
             ax, ay = pos[e, i, 0], pos[e, i, 1]
             for k in range(R):
                 alpha[k] = INF
+                bx[k] = ax + dirs[k, 0] * scan_range
+                by[k] = ay + dirs[k, 1] * scan_range
             for s in range(segs.shape[0]):
                 tax, tay, tbx, tby = segs[s, 0], segs[s, 1], segs[s, 2], segs[s, 3]
                 if segment_dist(ax, ay, tbx, tby, tax, tay) > reach + segs[s, 6]:
@@ -238,8 +240,7 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
                         alpha[k] = minimum(alpha[k], 0.0)
                     continue
                 for k in range(R):
-                    t = segment_t(ax, ay, ax + dirs[k, 0] * scan_range,
-                                  ay + dirs[k, 1] * scan_range, tax, tay, tbx, tby, segs[s, 4],
+                    t = segment_t(ax, ay, bx[k], by[k], tax, tay, tbx, tby, segs[s, 4],
                                   segs[s, 5], segs[s, 6])
                     alpha[k] = minimum(alpha[k], t)
             for p in range(boxes.shape[0]):
@@ -247,9 +248,7 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
                     continue
                 v, nrm = verts[offs[p]:offs[p + 1]], normals[offs[p]:offs[p + 1]]
                 for k in range(R):
-                    t = poly_t(ax, ay, ax + dirs[k, 0] * scan_range,
-                               ay + dirs[k, 1] * scan_range, v, nrm)
-                    alpha[k] = minimum(alpha[k], t)
+                    alpha[k] = minimum(alpha[k], poly_t(ax, ay, bx[k], by[k], v, nrm))
             for j in range(N):
                 if j == i or not alive[e, j]:
                     continue
@@ -257,19 +256,8 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
                 dax, day = ax - cx, ay - cy
                 if dax * dax + day * day > cull * cull:
                     continue
-                rj = radius[j] + 0.0
-                if dax * dax + day * day < (rj + 1e-6) * (rj + 1e-6) and disc_inside(dax, day, rj):
-                    for k in range(R):
-                        alpha[k] = minimum(alpha[k], 0.0)
-                    continue
                 for k in range(R):
-                    ux, uy = dirs[k, 0], dirs[k, 1]
-                    # a ray whose line passes the disc, or that points away from it, cannot
-                    # hit it (the margins keep this a pure skip: circle_t would give inf)
-                    if dax * ux + day * uy > 1e-9 or abs(dax * uy - day * ux) > rj + 1e-9:
-                        continue
-                    t = circle_t(dax, day, ax + ux * scan_range - cx, ay + uy * scan_range - cy,
-                                 rj)
+                    t = disc_t(dax, day, bx[k] - cx, by[k] - cy, radius[j] + 0.0)
                     alpha[k] = minimum(alpha[k], t)
             for k in range(R):
                 out[e, i, k] = free_distance(alpha[k], scan_range, radius[i])
