@@ -36,6 +36,7 @@ of the radio (partitions, burst loss) are the world's only: the twin has none.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -130,11 +131,16 @@ class TwinSpec:
         return int(round(self.horizon / self.period))
 
     def world_scenario(self) -> Scenario:
-        """The scenario (one built from the geometry when the spec was made by hand)."""
-        return self.scenario or Scenario(name="twin", arena=tuple(self.arena),
-                                         spawn=tuple(self.spawn), obstacles=self.obstacles,
-                                         speed=self.speed, radio_range=self.radio.range,
-                                         mode="policy", duration=self.horizon)
+        """The scenario (one built from the geometry and ``tasks`` when the spec was made by
+        hand: ``n_tasks`` tasks anywhere unless ``tasks`` places some)."""
+        if self.scenario is not None:
+            return self.scenario
+        params = dataclasses.asdict(self.tasks)
+        if not static_count(self.tasks, self.n_agents):
+            params.update(tasks=self.n_tasks, tasks_anywhere=True)
+        return Scenario(name="twin", arena=tuple(self.arena), spawn=tuple(self.spawn),
+                        obstacles=self.obstacles, speed=self.speed, radio_range=self.radio.range,
+                        mode="policy", duration=self.horizon, params=params)
 
     def team(self):
         """The roster (who has which class), the scenario's own or one class of ``phys``."""
