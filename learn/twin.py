@@ -197,17 +197,18 @@ def _edges(obstacles) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------- kernels
-@kernel()
+@kernel(inline="always")
 def _poly_push(px, py, r, edges, owner, k):
     """(overlap depth, normal x, normal y) of a disc (px, py, r) against convex polygon k
     (edges CCW; ``owner`` holds each polygon's first edge, then its bounding circle in
-    ``edges``' last rows); depth <= 0: apart by at least -depth."""
+    ``edges``' last rows); depth <= 0: apart by at least -depth (far from it: 2 RELEASE,
+    all a contact's end needs)."""
     n_poly = owner.shape[0] - 1
     cx, cy, cr = edges[edges.shape[0] - n_poly + k, 0], edges[edges.shape[0] - n_poly + k, 1], \
         edges[edges.shape[0] - n_poly + k, 2]
-    far = math.hypot(px - cx, py - cy) - cr - r
-    if far > 0.0:
-        return -far, 0.0, 0.0                 # outside the bounding circle: apart by >= far
+    gx, gy, clear = px - cx, py - cy, cr + r + 2.0 * RELEASE
+    if gx * gx + gy * gy > clear * clear:     # beyond the bounding circle by 2 RELEASE
+        return -2.0 * RELEASE, 0.0, 0.0
     inside = True
     best = 1e18
     bx = by = 0.0
