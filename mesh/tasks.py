@@ -208,17 +208,18 @@ class TaskBoard:
         return out
 
     def judge(self, snap, dt: float, now: float) -> None:
-        """Advance dwell times from truth; a task is serviced once an agent that may do it
+        """Advance dwell times from truth (``snap``: its ``ids`` and their KD-tree); a task is serviced once an agent that may do it
         has stayed within ``tol`` of it for its service time while it was open (the first
         agent to do so gets it; agents in id order)."""
         if snap.tree is None or self.tree is None:
             return
         near = snap.tree.query_ball_point(self.xy, _ball(self.tol))
+        pts = snap.tree.data                    # the snapshot's positions (ids' order)
         live = self.open_at(now) if self.timed else None
         for j, ks in enumerate(near):
             tx, ty = self.xy[j]
             present = sorted(snap.ids[k] for k in ks
-                             if _within1(tx - snap.pos[k, 0], ty - snap.pos[k, 1], self.tol)) \
+                             if _within1(tx - pts[k, 0], ty - pts[k, 1], self.tol)) \
                 if live is None or live[j] else []
             for key in [key for key in self.dwell if key[0] == j and key[1] not in present]:
                 del self.dwell[key]
