@@ -182,9 +182,9 @@ class DispatchMode(MapBuild):
         m = v.mission
         p = self.params(m, DispatchParams)
         spec = macro.MacroSpec(arena=tuple(m.arena), speed=float(m.vmax),
-                               horizon=p.horizon_s, deadline=p.deadline_s,
+                               horizon=p.horizon_s, deadline=p.deadline_scale_s,
                                revisit=max(1e-3, self.params(m, CoverParams).revisit_s or 20.0),
-                               cell=self.grid.cell, radio_range=p.radio_range)
+                               cell=self.grid.cell, radio_range=p.mate_range_m)
         ids = open_tasks(self.known, self.done, t_m)
         M = max(1, len(ids))
         txy = np.zeros((1, M, 2))

@@ -155,7 +155,7 @@ class TwinSpec:
     def sensor_radii(self) -> np.ndarray:
         """(N,): each agent's task sensor radius (its class's, else ``task_sense_r``)."""
         ro = self.team()
-        return np.array([ro.of(i).sensor_r if ro.declared else self.tasks.task_sense_r
+        return np.array([ro.of(i).task_sense_r if ro.declared else self.tasks.task_sense_r
                          for i in range(self.n_agents)], dtype=float)
 
     def radio_ranges(self) -> np.ndarray:

@@ -21,12 +21,15 @@ COUNT = _i(0, 2**53)
 
 _TASK4 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6))
 _TASK6 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), _s(32), _f(0.0, 1e6))
+_TASK7 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), _s(32), _f(0.0, 1e6), TIME)
 
 
 def SENSED_TASK(name, v):
     """A sensed task: ``[id, x m, y m, service s]``, or with what it needs, ``[id, x, y,
-    service, capability, weight]`` (a team of classes)."""
-    return _TASK6(name, v) if isinstance(v, (list, tuple)) and len(v) == 6 else _TASK4(name, v)
+    service, capability, weight]`` (a team of classes), or with its deadline on the mission
+    clock as well, ``[id, x, y, service, capability, weight, due s]`` (tasks that expire)."""
+    n = len(v) if isinstance(v, (list, tuple)) else 0
+    return (_TASK7 if n == 7 else _TASK6 if n == 6 else _TASK4)(name, v)
 
 
 _TASK5 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), TIME)
@@ -55,7 +58,7 @@ HEARTBEAT_EXT = _keys({
     }),
 })
 OBS_EXT = _keys({
-    "tasks": _l(SENSED_TASK),          # sensed [id, x m, y m, service s(, capability, weight)]
+    "tasks": _l(SENSED_TASK),          # sensed [id, x, y, service(, capability, weight(, due))]
     "mission_t": TIME,                  # s, the mission clock
     "central": _l(F, maxlen=4, minlen=4),   # the centralized plan's reference x, y, vx, vy
 })

@@ -264,9 +264,10 @@ class DispatchParams:
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
     horizon_s: float = param(120.0, "s", "the mission's length (scales the observed time)",
                              lo=1.0)
-    deadline_s: float = param(30.0, "s", "a task's deadline after it arrives (scales the "
-                              "observed time left)", lo=0.1)
-    radio_range: float = param(6.0, "m", "scale of the observed teammate offsets", lo=0.1)
+    deadline_scale_s: float = param(30.0, "s", "scale of the observed time left (a task's "
+                                    "deadline after it arrives)", lo=0.1)
+    mate_range_m: float = param(6.0, "m", "scale of the observed teammate offsets (the "
+                                "radio's range)", lo=0.1)
     avoid: bool = param(True, "", "fly every command through ORCA")
 
 

@@ -322,17 +322,23 @@ class RadioTap:
     upto: dict
 
 
-@struct(arrived=COUNT, serviced_in_time=COUNT, expired=COUNT, completion=OFRACTION,
-        wait_p50_s=ONONNEG, wait_p90_s=ONONNEG)
+@struct(arrived=COUNT, arriving=COUNT, serviced_in_time=COUNT, expired=COUNT,
+        open_at_end=COUNT, completion=OFRACTION, wait_p50_s=ONONNEG, wait_p90_s=ONONNEG,
+        wait_mean_s=ONONNEG)
 class Tasks:
-    """Tasks that arrive during the run (the coordination plugin): how many arrived, were
-    serviced before they expired, expired; the share serviced in time and the waits."""
+    """The run's tasks as service in time (the coordination plugin): how many existed by the
+    end (``arrived``; ``arriving``: of them, those that appeared after the start), were
+    serviced before they expired, expired, were still open; the share serviced in time
+    (J) and the waits from arrival to service."""
     arrived: int
+    arriving: int
     serviced_in_time: int
     expired: int
+    open_at_end: int
     completion: float | None
     wait_p50_s: float | None
     wait_p90_s: float | None
+    wait_mean_s: float | None
 
 
 # ------------------------------------------------------------------ the judge (world/judge.py)

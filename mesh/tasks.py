@@ -172,7 +172,8 @@ class TaskBoard:
     def sensed(self, pos, r: float | None = None, now: float | None = None) -> list[list]:
         """What a task sensor of radius ``r`` (the board's own by default) at ``pos`` sees
         (at run time ``now``: only the tasks open then): ``[id, x, y, service]``, plus
-        ``cap, weight`` for a task that has them."""
+        ``cap, weight`` for a task that has them, plus ``due`` (when it expires, on the
+        mission clock) for a task that expires."""
         if self.tree is None:
             return []
         r = self.sense_r if r is None else r
@@ -183,7 +184,12 @@ class TaskBoard:
                 continue
             if now is not None and self.timed and not _open1(self.arrive[j], self.expire[j], now):
                 continue
-            out.append([int(j), t[0], t[1], t[2], *t[3:5]])
+            due = self.expire[j] if self.timed else math.inf
+            if math.isfinite(due):         # it expires: the sensor says when (mission clock)
+                out.append([int(j), t[0], t[1], t[2], *(t[3:5] if len(t) >= 5 else ("", 0.0)),
+                            float(due)])
+            else:
+                out.append([int(j), t[0], t[1], t[2], *t[3:5]])
         return out
 
     def judge(self, snap, dt: float, now: float) -> None:

@@ -105,7 +105,7 @@ def test_world_and_twin_agree_event_by_event(name, n, seed):
         assert np.abs(scans - tw.scan_out[0]).max() <= 1e-9
         hits += int((scans < spec.phys.scan_range).sum())
         for i in range(n):
-            r = core.roster.of(i).sensor_r if core.roster.declared else None
+            r = core.roster.of(i).task_sense_r if core.roster.declared else None
             want = [row[0] for row in board.sensed(snap.pos[i], r, t)]
             got = [j for j in range(tw.M) if (int(tw.seen[0, i]) >> j) & 1]
             assert got == want, (tick, i)

@@ -202,8 +202,9 @@ def test_summary_sections_are_declared_and_checked():
     s = shell()
     assert set(s) == set(SHELL_KEYS)
     assert check_summary(s) == s
-    tasks = {"arrived": 4, "serviced_in_time": 3, "expired": 1, "completion": 0.75,
-             "wait_p50_s": 2.0, "wait_p90_s": None}
+    tasks = {"arrived": 4, "arriving": 4, "serviced_in_time": 3, "expired": 1,
+             "open_at_end": 0, "completion": 0.75, "wait_p50_s": 2.0, "wait_p90_s": None,
+             "wait_mean_s": 2.0}
     assert check_summary({**s, "tasks": tasks})["tasks"] == tasks
     assert decode(encode(Summary(t=1.0, data={**s, "tasks": tasks}))).data["tasks"] == tasks
     for bad, reason in (({**s, "bogus": {}}, "schema"),
@@ -384,7 +385,7 @@ def test_an_old_recording_is_read_by_info_metrics_and_replay(tmp_path):
 
 # ------------------------------------------------------------------ no default by hand
 # learn/twin.py's TwinSpec is being rewritten onto the world's typed groups by another change
-NOT_YET = {"learn/twin.py"}
+NOT_YET: set[str] = set()
 
 
 def test_recorder_and_learn_supply_no_parameter_default_by_hand():
