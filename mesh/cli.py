@@ -140,6 +140,30 @@ def npz_file(path: str, what: str = "--policy") -> str:
     return path
 
 
+MACRO_FORMAT = "swarm-mesh-macro/1"      # a learned dispatcher (mode dispatch)
+
+
+def policy_mode(path: str, what: str = "--policy") -> str:
+    """The behaviour that flies the exported actor at ``path``: ``dispatch`` for a learned
+    dispatcher (its header says ``MACRO_FORMAT``), else ``policy`` (a velocity actor). Reads
+    the header's JSON without numpy; raises BadInput."""
+    import json
+    npz_file(path, what)
+    try:
+        with zipfile.ZipFile(path) as z:
+            raw = z.read("header.npy")
+        # .npy: magic (6 B), version (2 B), header length (2 B in v1, 4 B from v2), the
+        # array header, then the data (here: the UTF-8 JSON bytes)
+        wide = raw[6] >= 2
+        n = int.from_bytes(raw[8:12] if wide else raw[8:10], "little")
+        header = json.loads(raw[(12 if wide else 10) + n:].decode())
+        if not isinstance(header, dict):
+            raise ValueError("the header is not a JSON object")
+    except (zipfile.BadZipFile, OSError, ValueError, UnicodeDecodeError, IndexError) as e:
+        raise BadInput(f"{what} {path}: unreadable header ({e})") from None
+    return "dispatch" if header.get("format") == MACRO_FORMAT else "policy"
+
+
 # ------------------------------------------------------------------ running a main
 def one_line(text: str) -> str:
     """An error message as one line: source locations of native libraries dropped, newlines

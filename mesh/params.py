@@ -262,12 +262,13 @@ class DispatchParams:
     policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
     decide_s: float = param(1.0, "s", "time between target decisions", lo=0.05, hi=60.0)
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
-    horizon_s: float = param(120.0, "s", "the mission's length (scales the observed time)",
-                             lo=1.0)
-    deadline_scale_s: float = param(30.0, "s", "scale of the observed time left (a task's "
-                                    "deadline after it arrives)", lo=0.1)
+    horizon_s: float = param(150.0, "s", "the mission's length (scales the observed time; a "
+                             "learned actor brings its own)", lo=1.0)
+    deadline_scale_s: float = param(20.0, "s", "scale of the observed time left (a task's "
+                                    "deadline after it arrives; a learned actor brings its "
+                                    "own)", lo=0.1)
     mate_range_m: float = param(6.0, "m", "scale of the observed teammate offsets (the "
-                                "radio's range)", lo=0.1)
+                                "radio's range; a learned actor brings its own)", lo=0.1)
     avoid: bool = param(True, "", "fly every command through ORCA")
 
 
