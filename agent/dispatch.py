@@ -111,7 +111,7 @@ class DispatchMode(MapBuild):
         self.target: tuple[float, float] | None = None       # where the choice flies
         self.task: int | None = None                         # the task it heads for
         self.dwell_since: float | None = None
-        self.last_decision = -math.inf
+        self.last_decision = -1              # the decision grid's last slot
         self.guard = OrcaMode(agent_id)
         self.detour = Detour()
         self.ms: list[float] = []
@@ -179,12 +179,7 @@ class DispatchMode(MapBuild):
 
     def inputs(self, v: View, t_m: float) -> macro.DecideInputs:
         """This tick's candidates and observation (B = 1) from the view and the beliefs."""
-        m = v.mission
-        p = self.params(m, DispatchParams)
-        spec = macro.MacroSpec(arena=tuple(m.arena), speed=float(m.vmax),
-                               horizon=p.horizon_s, deadline=p.deadline_scale_s,
-                               revisit=max(1e-3, self.params(m, CoverParams).revisit_s or 20.0),
-                               cell=self.grid.cell, radio_range=p.mate_range_m)
+        spec = self.spec(v)
         ids = open_tasks(self.known, self.done, t_m)
         M = max(1, len(ids))
         txy = np.zeros((1, M, 2))
@@ -200,19 +195,38 @@ class DispatchMode(MapBuild):
                                    np.array([v.now]), np.array([t_m]), txy, due, serv, tid, val,
                                    self.grid.seen[None], rel, tgt, age, mval)
 
+    def spec(self, v: View) -> macro.MacroSpec:
+        """The observation's scales: a learned actor's own (what it was trained with, in its
+        header), else the mission's ``DispatchParams``."""
+        m = v.mission
+        p = self.params(m, DispatchParams)
+        h = self.actor.header if self.actor is not None else {}
+        return macro.MacroSpec(
+            arena=tuple(m.arena), speed=float(m.vmax),
+            horizon=float(h.get("horizon_s", p.horizon_s)),
+            deadline=float(h.get("deadline_scale_s", p.deadline_scale_s)),
+            revisit=float(h.get("revisit_s", self.params(m, CoverParams).revisit_s or 20.0)),
+            cell=self.grid.cell, radio_range=float(h.get("mate_range_m", p.mate_range_m)))
+
+    def _actor(self, p) -> MacroActor | None:
+        if p.controller != "policy":
+            return None
+        if self.actor is None:
+            if not p.policy:
+                raise RuntimeError("dispatch with controller = policy needs params['policy'] "
+                                   "(python -m agent --policy FILE)")
+            if p.policy not in self._cache:
+                self._cache[p.policy] = MacroActor.load(p.policy)
+            self.actor = self._cache[p.policy]
+        return self.actor
+
     # -- deciding and flying
     def _decide(self, v: View, t_m: float, p) -> None:
         t0 = time.perf_counter()
+        actor = self._actor(p)
         inp = self.inputs(v, t_m)
-        if p.controller == "policy":
-            if self.actor is None:
-                if not p.policy:
-                    raise RuntimeError("dispatch with controller = policy needs params"
-                                       "['policy'] (python -m agent --policy FILE)")
-                if p.policy not in self._cache:
-                    self._cache[p.policy] = MacroActor.load(p.policy)
-                self.actor = self._cache[p.policy]
-            a = int(self.actor.choose(inp.obs, inp.mask)[0])
+        if actor is not None:
+            a = int(actor.choose(inp.obs, inp.mask)[0])
         else:
             a = int(macro.teacher(inp)[0])
         self.choice = a
@@ -238,8 +252,7 @@ class DispatchMode(MapBuild):
                     self._mark_done(self.task)
                     self.serviced += 1
                     self.task, self.target, self.dwell_since = None, None, None
-                    self.last_decision = -math.inf          # decide again now
-                    return 0.0, 0.0, self.heading
+                    return 0.0, 0.0, self.heading           # hold until the next decision
             elif d > p.service_tol:
                 self.dwell_since = None
             tx, ty = self.detour.target(v.now, v.x, v.y, (t[0], t[1]), self.fusion.fused,
@@ -262,9 +275,15 @@ class DispatchMode(MapBuild):
         ext.update(self.cover_mark(v))
         self._learn(v, t_m)
         servicing = self.dwell_since is not None and self.task is not None
-        if not servicing and v.now - self.last_decision >= p.decide_s - 1e-6:
+        # decisions on a fixed grid of the mission clock (as the twin trains them); one that
+        # falls while it services a task is skipped: it finishes what it started
+        actor = self._actor(p)
+        every = float(actor.header.get("decide_s", p.decide_s)) if actor is not None \
+            else p.decide_s
+        slot = int(math.floor(t_m / every + 1e-6))
+        if slot != self.last_decision and not servicing:
             self._decide(v, t_m, p)
-            self.last_decision = v.now
+            self.last_decision = slot
         vx, vy, h = self._fly(v, t_m, p)
         self.heading = h
         self.ticks_d += 1

@@ -260,7 +260,8 @@ class DispatchParams:
                             "params policy, or the scripted rule on its observation",
                             choices=("policy", "teacher"))
     policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
-    decide_s: float = param(1.0, "s", "time between target decisions", lo=0.05, hi=60.0)
+    decide_s: float = param(0.5, "s", "time between target decisions (a learned actor brings "
+                            "its own)", lo=0.05, hi=60.0)
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
     horizon_s: float = param(150.0, "s", "the mission's length (scales the observed time; a "
                              "learned actor brings its own)", lo=1.0)
