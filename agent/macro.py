@@ -90,10 +90,11 @@ def block_staleness(spec: MacroSpec, seen: np.ndarray, now) -> np.ndarray:
                      3.0)
     r, c = spec.blocks
     k = int(round(BLOCK / spec.cell))
+    if (ny, nx) == (r * k, c * k):           # the blocks tile the memory exactly
+        return age.reshape(B, r, k, c, k).mean(axis=(2, 4)).reshape(B, r * c)
     pad = np.full((B, r * k, c * k), np.nan)
     pad[:, :ny, :nx] = age
-    blocks = np.nanmean(pad.reshape(B, r, k, c, k), axis=(2, 4))
-    return blocks.reshape(B, r * c)
+    return np.nanmean(pad.reshape(B, r, k, c, k), axis=(2, 4)).reshape(B, r * c)
 
 
 @dataclass
@@ -187,30 +188,27 @@ def decide_inputs(spec: MacroSpec, xy, v, now, t_m, task_xy, task_due, task_serv
     centres = spec.block_centres()                           # (nb, 2)
     d_b = np.hypot(centres[None, :, 0] - xy[:, None, 0], centres[None, :, 1] - xy[:, None, 1])
     score = stale - d_b / (sp * spec.revisit)
-    if mrel.shape[1]:
-        gb = np.hypot(mate_goal[:, None, :, 0] - centres[None, :, None, 0],
-                      mate_goal[:, None, :, 1] - centres[None, :, None, 1])
-        taken_b = (has_goal[:, None, :] & (gb <= BLOCK)).any(-1)
-        mate_b = np.where(mval[:, None, :], np.hypot(
-            mate_pos[:, None, :, 0] - centres[None, :, None, 0],
-            mate_pos[:, None, :, 1] - centres[None, :, None, 1]), np.inf).min(-1)
-    else:
-        taken_b = np.zeros_like(stale, dtype=bool)
-        mate_b = np.full(stale.shape, np.inf)
     best = np.argsort(-score, axis=1, kind="stable")[:, :K_CELLS]
     b = np.arange(B)
     for k in range(min(K_CELLS, best.shape[1])):
         q = best[:, k]
         a = K_TASKS + k
         base = SELF_F + K_TASKS * TASK_F + k * CELL_F
-        rel = centres[q] - xy
+        cq = centres[q]                                            # (B, 2)
+        rel = cq - xy
+        if mrel.shape[1]:                # teammates heading near it, and the nearest one
+            gq = np.hypot(mate_goal[..., 0] - cq[:, None, 0], mate_goal[..., 1] - cq[:, None, 1])
+            taken = (has_goal & (gq <= BLOCK)).any(-1)
+            mq = np.where(mval, np.hypot(mate_pos[..., 0] - cq[:, None, 0],
+                                         mate_pos[..., 1] - cq[:, None, 1]), np.inf).min(-1)
+        else:
+            taken, mq = np.zeros(B, dtype=bool), np.full(B, np.inf)
         obs[:, base:base + CELL_F] = np.stack([
             rel[:, 0] / w, rel[:, 1] / h, d_b[b, q] / diag, stale[b, q] / 3.0,
-            taken_b[b, q].astype(np.float64),
-            np.clip(np.where(np.isfinite(mate_b[b, q]), mate_b[b, q], diag) / diag, 0.0, 1.0)],
-            axis=1)
+            taken.astype(np.float64),
+            np.clip(np.where(np.isfinite(mq), mq, diag) / diag, 0.0, 1.0)], axis=1)
         mask[:, a] = True
-        target[:, a] = centres[q]
+        target[:, a] = cq
 
     # -- pooled staleness around the agent (POOL x POOL blocks; outside the arena: -1)
     r_, c_ = spec.blocks

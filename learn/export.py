@@ -17,6 +17,23 @@ from agent.policy import FORMAT, Actor
 from agent.policy_obs import K_NBR, K_TASK, NBR_DIM, OBS_DIM, SELF_DIM
 
 
+def export_macro(actor, path, header: dict | None = None) -> dict:
+    """Write a learned dispatcher (``learn.mappo.ActorNet``) to ``path``: its layers
+    ``l0..l2`` and observation normalizer, the header with the format, the observation and
+    action sizes, the decision period and the observation's scales it was trained with
+    (``agent.dispatch.MacroActor`` uses those, not the mission's); returns the header."""
+    from agent import macro
+    from agent.dispatch import FORMAT as MACRO, MacroActor
+    arrays = actor.arrays()
+    h = {"format": MACRO, "obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS,
+         "k_tasks": macro.K_TASKS, "k_cells": macro.K_CELLS, **(header or {})}
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(p, header=np.frombuffer(json.dumps(h).encode(), dtype=np.uint8), **arrays)
+    MacroActor.load(str(p))            # the agent side must accept what we wrote
+    return h
+
+
 def export_actor(actor, path: str, header: dict | None = None) -> dict:
     """Write ``actor`` (``learn.mappo.ActorNet``) to ``path``; returns the header."""
     arrays = actor.arrays()

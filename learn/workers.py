@@ -1,10 +1,17 @@
-"""Rollout workers: processes beside the learner, each with its own twin envs.
+"""Rollout workers: the dispatch twin's envs beside the learner, as local processes or as Ray
+actors; the same sampler code either way.
 
-The seed's "trained across parallel simulators": p workers, each stepping ``n_envs / p``
-twin envs, sample actions with the numpy actor (``agent.policy.Actor``: the same inference
+The seed's "trained across parallel simulators": p workers, each stepping ``n_envs / p`` twin
+envs, choose actions with the numpy actor (``agent.dispatch.MacroActor``: the same inference
 code the agent processes fly, never torch) from the weights the learner sends each
-iteration, and send back the rollout. Phi = p * f frames/s while sampling; the learner's
+iteration, and send back the rollout. Phi = p * f decisions/s while sampling; the learner's
 update is serial. ``workers = 0`` samples in the learner's own process.
+
+``--backend ray [--ray-address ADDR]`` runs the samplers as Ray actors (``ray`` is an extra:
+``pip install 'ray'``), on a local Ray or on a cluster, with the weights broadcast once per
+iteration through the object store; only this module imports ray. On this project's 2-core
+machine a second worker adds contention, not throughput: the backend is there for users with
+more machines.
 
 This module imports neither numba nor torch at the top, so a spawned worker sets its thread
 count before the twin's kernels load.
@@ -17,80 +24,98 @@ import os
 
 import numpy as np
 
+MODES = ("policy", "dagger", "greedy")
+
+
+def _softmax_sample(logits: np.ndarray, mask: np.ndarray, rng) -> tuple[np.ndarray, np.ndarray]:
+    """Sample from the masked categorical (invalid actions never), with log-probabilities."""
+    z = np.where(mask, logits, -1e9)
+    z = z - z.max(-1, keepdims=True)
+    p = np.exp(z) * mask
+    p /= p.sum(-1, keepdims=True)
+    u = rng.random(p.shape[:-1] + (1,))
+    a = (p.cumsum(-1) < u).sum(-1)
+    a = np.minimum(a, p.shape[-1] - 1)
+    a = np.where(np.take_along_axis(mask, a[..., None], -1)[..., 0], a,
+                 np.argmax(np.where(mask, p, -1.0), -1))
+    logp = np.log(np.take_along_axis(p, a[..., None], -1)[..., 0] + 1e-12)
+    return a, logp
+
 
 class Sampler:
-    """One set of twin envs and the loop that fills a rollout."""
+    """One set of dispatch twin envs and the loop that fills a rollout of ``n_steps``
+    decisions."""
 
     def __init__(self, cfg: dict, n_envs: int, seed: int):
+        from learn.dispatch_twin import DispatchTwin
         from learn.dr import TRAIN
-        from learn.env import BatchEnv
-        from learn.twin import TwinSpec
-        self.spec = TwinSpec.from_scenario(cfg["scenario"], n_agents=cfg["n_agents"],
-                                           horizon=cfg["horizon"])
-        self.env = BatchEnv(self.spec, n_envs, seed=seed, dr=TRAIN if cfg["dr"] else None,
-                            gamma=cfg["gamma"])
+        self.tw = DispatchTwin(cfg["scenario"], n_envs, cfg["n_agents"], seed=seed,
+                               dr=TRAIN if cfg["dr"] else None)
+        self.tw.reset()
+        self.tw.stagger()
         self.rng = np.random.default_rng(seed + 7919)
         self.n_steps = cfg["n_steps"]
-        self.obs = self.env.reset(stagger=True)
+        self.state_dim = self.tw.state_dim
 
-    def collect(self, arrays: dict, teacher: float = 0.0) -> dict:
-        """One rollout with the actor in ``arrays`` (Gaussian around its mean); with
-        ``teacher`` > 0 the greedy rule of ``learn.teacher`` acts instead (noise std
-        ``teacher``) and ``actions`` holds its noise-free choice (imitation targets)."""
-        from agent.policy import Actor
-        from agent.policy_obs import OBS_DIM
-        from learn.teacher import teacher_action
-        actor = Actor(arrays, {"obs_dim": OBS_DIM})
-        std = np.exp(arrays["log_std"])
-        env, T = self.env, self.n_steps
-        E, N = env.E, env.N
-        out = {"obs": np.zeros((T, E, N, OBS_DIM), np.float32),
-               "actions": np.zeros((T, E, N, 2), np.float32),
+    def collect(self, arrays: dict, mode: str = "policy", beta: float = 0.0) -> dict:
+        """One rollout. ``mode``: ``policy`` samples the actor in ``arrays``; ``dagger``
+        executes the teacher's choice with probability ``beta`` per agent and decision, the
+        actor's otherwise; ``greedy`` the actor's argmax (evaluation). ``teacher`` always
+        holds the teacher's choice (the imitation labels)."""
+        from agent import macro
+        from agent.dispatch import MacroActor
+        tw = self.tw
+        actor = MacroActor(arrays, {"obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS})
+        T, E, N, D, A = self.n_steps, tw.E, tw.N, macro.OBS_DIM, macro.N_ACTIONS
+        out = {"obs": np.zeros((T, E, N, D), np.float32),
+               "mask": np.zeros((T, E, N, A), np.bool_),
+               "action": np.zeros((T, E, N), np.int64),
+               "teacher": np.zeros((T, E, N), np.int64),
                "logp": np.zeros((T, E, N), np.float32),
-               "rewards": np.zeros((T, E, N), np.float32),
-               "dones": np.zeros((T, E), np.bool_),
-               "alive": np.zeros((T, E, N), np.bool_),
-               "critic": np.zeros((T + 1, E, N, env.state_dim), np.float32)}
-        n_fin = len(env.twin.finished)
+               "reward": np.zeros((T, E, N), np.float32),
+               "done": np.zeros((T, E), np.bool_),
+               "alive": np.zeros((T + 1, E, N), np.bool_),
+               "acting": np.zeros((T, E, N), np.bool_),
+               "state": np.zeros((T + 1, E, N, tw.state_dim), np.float32)}
+        eps = []
+        inp = tw.decide_inputs()
         for t in range(T):
-            o = self.obs
-            eps = self.rng.standard_normal((E, N, 2))
-            if teacher > 0:
-                mu = teacher_action(o, self.spec.arena, self.spec.radio.range)
-                a, logp = mu + teacher * eps, np.zeros((E, N))
-                out["actions"][t] = mu
+            obs = inp.obs.reshape(E, N, D)
+            mask = inp.mask.reshape(E, N, A)
+            teach = macro.teacher(inp).reshape(E, N)
+            logits = actor.logits(inp.obs).reshape(E, N, A)
+            if mode == "greedy":
+                a = np.argmax(np.where(mask, logits, -1e9), -1)
+                logp = np.zeros((E, N))
             else:
-                mu = actor.mean(o.reshape(-1, OBS_DIM)).reshape(E, N, 2)
-                a = mu + std * eps
-                logp = (-0.5 * eps ** 2 - np.log(std) - 0.5 * np.log(2 * np.pi)).sum(-1)
-                out["actions"][t] = a
-            out["obs"][t] = o
-            out["logp"][t] = logp
-            out["alive"][t] = env.twin.alive
-            out["critic"][t] = env.critic_input()
-            self.obs, r, done, _ = env.step(a)
-            out["rewards"][t] = r
-            out["dones"][t] = done
-        out["critic"][T] = env.critic_input()
-        out["episodes"] = [{k: v for k, v in e.items() if k != "params"}
-                           for e in env.twin.finished[n_fin:] if not e["partial"]]
-        del env.twin.finished[:-1000]
+                a, logp = _softmax_sample(logits, mask, self.rng)
+                if mode == "dagger":
+                    use = self.rng.random((E, N)) < beta
+                    a = np.where(use, teach, a)
+            out["obs"][t], out["mask"][t], out["action"][t] = obs, mask, a
+            out["teacher"][t], out["logp"][t] = teach, logp
+            out["alive"][t] = tw.alive
+            out["acting"][t] = tw.acting()
+            out["state"][t] = tw.state(obs)
+            res = tw.step(inp, a)
+            out["reward"][t] = res["reward"][:, None]
+            out["done"][t] = res["done"]
+            eps += res["episodes"]
+            inp = tw.decide_inputs()
+        out["alive"][T] = tw.alive
+        out["state"][T] = tw.state(inp.obs.reshape(E, N, D))
+        out["episodes"] = eps
         return out
 
 
-def _worker(conn, cfg: dict, n_envs: int, seed: int, threads: int) -> None:
-    # one thread per worker: numba's parallel launch costs ~1 ms per kernel at the batch
-    # sizes training uses (measured: 8x slower rollouts with 2 threads than with 1), and
-    # BLAS threads beside it oversubscribe the cores
-    os.environ["NUMBA_NUM_THREADS"] = str(threads)
+def _worker(conn, cfg: dict, n_envs: int, seed: int) -> None:
+    # one thread per worker: numba's parallel launch costs more than it gains at these batch
+    # sizes, and BLAS threads beside it oversubscribe the cores
+    os.environ["NUMBA_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    try:
-        os.nice(int(cfg.get("nice", 0)))
-    except OSError:
-        pass
     s = Sampler(cfg, n_envs, seed)
-    conn.send(("ready", s.env.state_dim))
+    conn.send(("ready", s.state_dim))
     while True:
         msg = conn.recv()
         if msg is None:
@@ -99,53 +124,52 @@ def _worker(conn, cfg: dict, n_envs: int, seed: int, threads: int) -> None:
     conn.close()
 
 
-class Samplers:
+def _concat(parts: list[dict]) -> dict:
+    out = {}
+    for k in parts[0]:
+        if k == "episodes":
+            out[k] = [e for p in parts for e in p[k]]
+        else:
+            out[k] = np.concatenate([p[k] for p in parts], axis=1)
+    return out
+
+
+def cfg_of(args) -> dict:
+    return {"scenario": args.scenario, "n_agents": args.n_agents, "dr": args.dr,
+            "n_steps": args.n_steps}
+
+
+class LocalSamplers:
     """``workers`` sampler processes (or one in-process sampler for 0) behind one
-    ``collect(weights)`` that returns their rollouts concatenated along the env axis."""
+    ``collect`` that returns their rollouts concatenated along the env axis."""
 
     def __init__(self, args):
-        from learn.twin import TwinSpec
-        cfg = {"scenario": args.scenario, "n_agents": args.n_agents, "horizon": args.horizon,
-               "dr": args.dr, "gamma": args.gamma, "n_steps": args.n_steps}
-        self.spec = TwinSpec.from_scenario(args.scenario, n_agents=args.n_agents,
-                                           horizon=args.horizon)
+        cfg = cfg_of(args)
         p = args.workers
         self.local = None
-        self.conns = []
-        self.procs = []
+        self.conns, self.procs = [], []
         if p <= 0:
             import numba
             numba.set_num_threads(1)
             self.local = Sampler(cfg, args.n_envs, args.seed)
-            self.state_dim = self.local.env.state_dim
+            self.state_dim = self.local.state_dim
             return
-        if args.n_envs % p:
-            raise SystemExit(f"--n-envs {args.n_envs} must split evenly over {p} workers")
         ctx = mp.get_context("spawn")
-        threads = 1
         for w in range(p):
             a, b = ctx.Pipe()
             proc = ctx.Process(target=_worker, args=(b, cfg, args.n_envs // p,
-                                                     args.seed * 1000 + w, threads), daemon=True)
+                                                     args.seed * 1000 + w), daemon=True)
             proc.start()
             self.conns.append(a)
             self.procs.append(proc)
-        dims = [c.recv()[1] for c in self.conns]
-        self.state_dim = dims[0]
+        self.state_dim = [c.recv()[1] for c in self.conns][0]
 
-    def collect(self, arrays: dict, teacher: float = 0.0) -> dict:
+    def collect(self, arrays: dict, mode: str = "policy", beta: float = 0.0) -> dict:
         if self.local is not None:
-            return self.local.collect(arrays, teacher)
+            return self.local.collect(arrays, mode, beta)
         for c in self.conns:
-            c.send((arrays, teacher))
-        parts = [c.recv() for c in self.conns]
-        out = {}
-        for k in parts[0]:
-            if k == "episodes":
-                out[k] = [e for p in parts for e in p[k]]
-            else:
-                out[k] = np.concatenate([p[k] for p in parts], axis=1)
-        return out
+            c.send((arrays, mode, beta))
+        return _concat([c.recv() for c in self.conns])
 
     def close(self) -> None:
         for c in self.conns:
@@ -157,3 +181,54 @@ class Samplers:
             p.join(timeout=5)
             if p.is_alive():
                 p.terminate()
+
+
+class RaySamplers:
+    """The same samplers as Ray actors (one CPU each), on a local Ray or the cluster at
+    ``args.ray_address``; the weights go out once per iteration through the object store."""
+
+    def __init__(self, args):
+        try:
+            import ray
+        except ImportError:
+            raise SystemExit("--backend ray needs ray: pip install 'ray'") from None
+        self.ray = ray
+        if not ray.is_initialized():
+            kw = {"address": args.ray_address} if args.ray_address else {
+                "num_cpus": max(1, args.workers), "include_dashboard": False,
+                "object_store_memory": 200 * 1024 * 1024}
+            ray.init(log_to_driver=False, **kw)
+        remote = ray.remote(num_cpus=1)(_RayWorker)
+        p = max(1, args.workers)
+        cfg = cfg_of(args)
+        self.actors = [remote.remote(cfg, args.n_envs // p, args.seed * 1000 + w)
+                       for w in range(p)]
+        self.state_dim = ray.get([a.state_dim.remote() for a in self.actors])[0]
+
+    def collect(self, arrays: dict, mode: str = "policy", beta: float = 0.0) -> dict:
+        ref = self.ray.put(arrays)
+        parts = self.ray.get([a.collect.remote(ref, mode, beta) for a in self.actors])
+        # Ray hands back read-only arrays: copy what the learner edits
+        return _concat([{k: (np.array(v) if isinstance(v, np.ndarray) else v)
+                         for k, v in p.items()} for p in parts])
+
+    def close(self) -> None:
+        for a in self.actors:
+            self.ray.kill(a)
+
+
+class _RayWorker:
+    def __init__(self, cfg: dict, n_envs: int, seed: int):
+        os.environ["NUMBA_NUM_THREADS"] = "1"
+        self.s = Sampler(cfg, n_envs, seed)
+
+    def state_dim(self) -> int:
+        return self.s.state_dim
+
+    def collect(self, arrays: dict, mode: str, beta: float) -> dict:
+        return self.s.collect(arrays, mode, beta)
+
+
+def make_samplers(args):
+    """The rollout workers of ``args.backend`` (``local`` or ``ray``)."""
+    return RaySamplers(args) if args.backend == "ray" else LocalSamplers(args)
