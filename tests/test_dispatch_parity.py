@@ -1,0 +1,102 @@
+"""The learned dispatcher decides alike in the twin and in an agent process (pure): from the
+same beliefs, the twin's batched inputs and the agent behaviour's own (agent/dispatch.py)
+are the same observation, mask and targets, and the actor and the teacher make the same
+choice. The twin's beliefs come from flying a few seconds of the dispatch mission."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.conftest import need
+
+need("numba")
+
+from agent import macro  # noqa: E402
+from agent.behaviour import View  # noqa: E402
+from agent.coverage import CoverageGrid  # noqa: E402
+from agent.dispatch import DispatchMode, MacroActor  # noqa: E402
+from agent.neighbours import Neighbour, NeighbourTable  # noqa: E402
+
+SCENARIO = "learn/scenarios/dispatch.toml"
+
+
+@pytest.fixture(scope="module")
+def flown():
+    from learn.dispatch_twin import DispatchTwin
+    tw = DispatchTwin(SCENARIO, n_envs=2, seed=3)
+    tw.reset()
+    for _ in range(60):                       # 30 s of the teacher: tasks known, cells swept
+        inp = tw.decide_inputs()
+        tw.step(inp, macro.teacher(inp).reshape(tw.E, tw.N))
+    return tw
+
+
+def mission(i: int, mode: str = "dispatch"):
+    from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
+    from world.core import WorldCore
+    sc = Scenario.load(SCENARIO)
+    sc.mode = mode
+    core = WorldCore(RunConfig(agents=12, seed=1), sc, PhysicsConfig(),
+                     RadioConfig(range=sc.radio_range))
+    return core.mission_for(i)
+
+
+def agent_view(tw, e: int, i: int):
+    """Agent i of env e as a DispatchMode with the twin's beliefs, and its View."""
+    now = float(tw.now()[e])
+    a = DispatchMode(i, np.random.default_rng(0))
+    m = mission(i)
+    a.grid = CoverageGrid(tuple(m.arena), a.params(m, macro_cover()).cell)
+    a.grid.seen[:] = tw.seen[e, i]
+    for j in np.nonzero(tw.known[e, i])[0]:
+        a.known[int(j)] = (float(tw.task_xy[e, j, 0]), float(tw.task_xy[e, j, 1]),
+                           float(tw.service[e, j]), float(tw.expire[e, j]))
+    a.done = {int(j) for j in np.nonzero(tw.done[e, i])[0]}
+    nt = NeighbourTable(i)
+    for j in range(tw.N):
+        if j != i and tw.nb_tick[e, i, j] >= 0 and tw.alive[e, i]:
+            tg = tw.nb_tgt[e, i, j]
+            nt.table[j] = Neighbour(j, 1, float(tw.nb_sent[e, i, j]), now,
+                                    float(tw.nb_pos[e, i, j, 0]), float(tw.nb_pos[e, i, j, 1]),
+                                    0.0, 0.0, 0.0, {"dsp": {"tgt": [float(tg[0]), float(tg[1]),
+                                                                    -1]}})
+    v = View(i, now, float(tw.fix[e, i, 0]), float(tw.fix[e, i, 1]), float(tw.fix_v[e, i, 0]),
+             float(tw.fix_v[e, i, 1]), [4.0] * 8, 4.0, nt, m, np.random.default_rng(0),
+             sensed={"mission_t": now})
+    return a, v, now
+
+
+def macro_cover():
+    from mesh.params import CoverParams
+    return CoverParams
+
+
+def test_same_beliefs_same_observation_and_same_choice(flown):
+    tw = flown
+    inp = tw.decide_inputs()
+    rng = np.random.default_rng(5)
+    arrays = {"l0.w": rng.normal(0, 0.3, (macro.OBS_DIM, 32)), "l0.b": np.zeros(32),
+              "l1.w": rng.normal(0, 0.3, (32, 32)), "l1.b": np.zeros(32),
+              "l2.w": rng.normal(0, 0.3, (32, macro.N_ACTIONS)), "l2.b": np.zeros(macro.N_ACTIONS)}
+    actor = MacroActor(arrays, {"obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS})
+    checked = 0
+    for e in range(tw.E):
+        for i in range(tw.N):
+            if not tw.alive[e, i]:
+                continue
+            b = e * tw.N + i
+            a, v, now = agent_view(tw, e, i)
+            mine = a.inputs(v, now)
+            assert np.allclose(mine.obs[0], inp.obs[b], atol=1e-5), (e, i)
+            assert (mine.mask[0] == inp.mask[b]).all(), (e, i)
+            ok = mine.mask[0]
+            assert np.allclose(mine.target[0][ok], inp.target[b][ok], atol=1e-9), (e, i)
+            assert (mine.task_id[0][ok] == inp.task_id[b][ok]).all(), (e, i)
+            assert macro.teacher(mine)[0] == macro.teacher(inp)[b]
+            assert actor.choose(mine.obs, mine.mask)[0] == actor.choose(inp.obs[b:b + 1],
+                                                                        inp.mask[b:b + 1])[0]
+            checked += 1
+    assert checked >= 20
+    # the comparison is not empty: agents know tasks, have heard teammates, swept cells
+    assert tw.known.any() and (tw.nb_tick >= 0).any() and np.isfinite(tw.seen).any()
