@@ -1,9 +1,10 @@
-"""``python -m learn train|eval|bench``: train the MAPPO policy in the twin, evaluate it
-against the scripted swarm (twin and real mesh), measure the twin.
+"""``python -m learn train|eval|bench``: train the learned dispatcher (MAPPO, CTDE) in the
+dispatch twin, evaluate it against the scripted swarm (twin and real mesh, with statistics),
+measure the twin.
 
-    nice -n 19 python -m learn train                      # the committed policy (see README)
-    nice -n 19 python -m learn eval --policy learn/policies/service.npz
-    nice -n 19 python -m learn bench
+    python -m learn train                      # the committed learn/policies/dispatch.npz
+    python -m learn eval                       # learn/eval/dispatch.{json,md}
+    python -m learn bench                      # twin vs VMAS at equal work, medians
 """
 
 from __future__ import annotations
@@ -49,31 +50,35 @@ def main(argv=None) -> int:
     cli.version_action(p)
     sub = p.add_subparsers(dest="cmd", required=True)
     from learn.mappo import Args
-    pt = sub.add_parser("train", help="train MAPPO in the twin and export the actor")
+    pt = sub.add_parser("train", help="train the dispatcher in the twin (DAgger, then MAPPO) "
+                                      "and export the actor")
     add_dataclass_args(pt, Args)
     from learn.evaluate import EvalArgs
-    pe = sub.add_parser("eval", help="scripted vs learned (no DR) vs learned (DR), twin and mesh")
+    pe = sub.add_parser("eval", help="scripted vs teacher vs learned (DR, no DR), twin and mesh, "
+                                     "with bootstrap CIs")
     add_dataclass_args(pe, EvalArgs)
     pb = sub.add_parser("bench", help="twin throughput (and VMAS beside it)")
-    pb.add_argument("--envs", type=int, nargs="*", default=[1024, 4096])
-    pb.add_argument("--seconds", type=float, default=3.0)
+    pb.add_argument("--envs", type=cli.positive_int, nargs="*", default=[1024])
+    pb.add_argument("--dispatch-envs", type=cli.positive_int, nargs="*", default=[64])
+    pb.add_argument("--seconds", type=cli.positive_float, default=3.0)
+    pb.add_argument("--repeats", type=cli.positive_int, default=5)
     pb.add_argument("--vmas", action=argparse.BooleanOptionalAction, default=True)
     pb.add_argument("--out", default=None, help="write the figures as JSON here")
     args = p.parse_args(argv)
     if args.cmd == "train":
-        from learn.mappo import main_train
+        from learn.mappo import check_args, main_train
         a = Args(**{f.name: getattr(args, f.name) for f in dataclasses.fields(Args)})
+        check_args(a)
         print(json.dumps(main_train(a), indent=1))
     elif args.cmd == "eval":
         from learn.evaluate import run_eval
+        from learn.evaluate import check_args as check_eval
         a = EvalArgs(**{f.name: getattr(args, f.name) for f in dataclasses.fields(EvalArgs)})
-        for flag, path in (("--policy", a.policy), ("--policy-nodr", a.policy_nodr)):
-            if path:
-                cli.npz_file(path, flag)
+        check_eval(a)
         run_eval(a)
     else:
         from learn.bench import run_bench
-        out = run_bench(args.envs, args.seconds, args.vmas)
+        out = run_bench(args.envs, args.seconds, args.repeats, args.vmas, args.dispatch_envs)
         print(json.dumps(out, indent=1))
         if args.out:
             with open(args.out, "w") as f:

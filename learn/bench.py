@@ -1,23 +1,35 @@
-"""Twin throughput, and VMAS navigation beside it in the same run (``python -m learn bench``).
+"""``python -m learn bench``: the twin's throughput against VMAS at equal work, and the
+dispatch twin's decisions per second; medians of repeats run back to back.
 
-Agent-steps/s = envs x agents x control steps per second of wall time. The twin figure is the
-full world tick (5 physics steps with contacts, 8 scan rays against walls, polygons and the
-other discs, radio masks with loss/delay, task sensor, beliefs, truth judge); ``with_obs``
-adds the observation builder (numpy) every ``DECIDE_EVERY`` ticks, as training runs it.
-VMAS navigation (12 agents, LIDAR on, zero actions, CPU, torch threads as set) is stepped the
-same number of seconds right after.
+Equal work: 12 agents in an arena with obstacles, each with range rays, stepped with
+observations built. The twin (``learn/twin.py``: 5 physics steps with contacts per control
+period, 8 world-frame rays against walls, polygons and the other discs, the radio's links
+with loss and delay, the task sensor and judge, and the velocity policy's observation every
+``obs_every`` control periods) on the service mission's arena (4 obstacles); VMAS
+``flocking`` with 12 agents, 4 obstacles, 8 lidar rays (its observations built every step, as
+VMAS does), zero actions, on the CPU. Figures per agent-step and per simulated second (a twin
+control period is 0.05 s of simulated time; a VMAS step 0.1 s). The dispatch twin
+(``learn/dispatch_twin.py``) is reported in agent-decisions/s (one decision = 0.5 s of flight)
+with the teacher choosing, as training samples it.
+
+Each figure is the median of ``repeats`` runs of ``seconds`` each; the twin and VMAS repeats
+alternate so that load on the machine hits both alike; every repeat is reported.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
 
+SERVICE = "learn/scenarios/service.toml"
+DISPATCH = "learn/scenarios/dispatch.toml"
 
-def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int = 0) -> dict:
+
+def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int = 4) -> dict:
     from learn.twin import Twin, TwinSpec
-    spec = TwinSpec.from_scenario("learn/scenarios/service.toml", n_agents=n_agents)
+    spec = TwinSpec.from_scenario(SERVICE, n_agents=n_agents)
     tw = Twin(spec, n_envs, seed=0)
     tw.reset()
     cmd = np.random.default_rng(0).uniform(-1, 1, (n_envs, n_agents, 2))
@@ -31,16 +43,16 @@ def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int =
             tw.observe()
         steps += 1
     dt = time.perf_counter() - t0
-    return {"envs": n_envs, "agents": n_agents, "steps": steps,
-            "agent_steps_per_s": round(n_envs * n_agents * steps / dt),
-            "with_obs_every": obs_every}
+    sps = n_envs * n_agents * steps / dt
+    return {"envs": n_envs, "agent_steps_per_s": round(sps),
+            "sim_s_per_s": round(n_envs * steps * spec.period / dt, 1)}
 
 
 def bench_vmas(n_envs: int, seconds: float, n_agents: int = 12) -> dict:
     import torch
     import vmas
-    env = vmas.make_env("navigation", num_envs=n_envs, device="cpu", continuous_actions=True,
-                        n_agents=n_agents, seed=0)
+    env = vmas.make_env("flocking", num_envs=n_envs, device="cpu", continuous_actions=True,
+                        n_agents=n_agents, n_obstacles=4, n_lidar_rays=8, seed=0)
     env.reset()
     acts = [torch.zeros(n_envs, 2) for _ in range(n_agents)]
     env.step(acts)
@@ -49,30 +61,66 @@ def bench_vmas(n_envs: int, seconds: float, n_agents: int = 12) -> dict:
         env.step(acts)
         steps += 1
     dt = time.perf_counter() - t0
-    return {"envs": n_envs, "agents": n_agents, "steps": steps,
-            "agent_steps_per_s": round(n_envs * n_agents * steps / dt),
+    return {"envs": n_envs, "agent_steps_per_s": round(n_envs * n_agents * steps / dt),
+            "sim_s_per_s": round(n_envs * steps * 0.1 / dt, 1),
             "torch_threads": torch.get_num_threads()}
 
 
-def run_bench(envs=(1024, 4096), seconds: float = 3.0, vmas: bool = True) -> dict:
-    import os
+def bench_dispatch(n_envs: int, seconds: float, n_agents: int = 12) -> dict:
+    from agent import macro
+    from learn.dispatch_twin import DispatchTwin
+    tw = DispatchTwin(DISPATCH, n_envs, n_agents, seed=0)
+    tw.reset()
+    inp = tw.decide_inputs()
+    tw.step(inp, macro.teacher(inp).reshape(tw.E, tw.N))
+    steps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        inp = tw.decide_inputs()
+        tw.step(inp, macro.teacher(inp).reshape(tw.E, tw.N))
+        steps += 1
+    dt = time.perf_counter() - t0
+    return {"envs": n_envs, "decisions_per_s": round(n_envs * n_agents * steps / dt),
+            "agent_steps_per_s": round(n_envs * n_agents * steps * tw.decide_every / dt),
+            "sim_s_per_s": round(n_envs * steps * tw.decide_every * tw.spec.period / dt, 1)}
+
+
+def median_of(runs: list[dict], key: str) -> float:
+    return float(np.median([r[key] for r in runs]))
+
+
+def run_bench(envs=(1024,), seconds: float = 3.0, repeats: int = 5, vmas: bool = True,
+              dispatch_envs=(64,)) -> dict:
     import numba
-    out = {"cpus": os.cpu_count(), "numba_threads": numba.get_num_threads(), "twin": [],
-           "twin_with_obs": [], "vmas": []}
-    for e in envs:
-        out["twin"].append(bench_twin(e, seconds))
-    for e in envs:
-        out["twin_with_obs"].append(bench_twin(e, seconds, obs_every=4))
-    if vmas:
-        try:
-            for e in envs:
-                out["vmas"].append(bench_vmas(e, seconds))
-        except ImportError as ex:
-            out["vmas_error"] = repr(ex)
-    best_t = max(r["agent_steps_per_s"] for r in out["twin"])
-    out["twin_best"] = best_t
-    if out["vmas"]:
-        best_v = max(r["agent_steps_per_s"] for r in out["vmas"])
-        out["vmas_best"] = best_v
-        out["twin_over_vmas"] = round(best_t / best_v, 2)
+    out = {"cpus": os.cpu_count(), "numba_threads": numba.get_num_threads(),
+           "repeats": repeats, "seconds": seconds, "rows": []}
+    try:
+        out["load_avg_before"] = os.getloadavg()
+    except OSError:
+        pass
+    for n in envs:
+        twin, vm = [], []
+        for _ in range(repeats):
+            twin.append(bench_twin(n, seconds))
+            if vmas:
+                vm.append(bench_vmas(n, seconds))
+        row = {"envs": n, "twin": twin, "twin_median": median_of(twin, "agent_steps_per_s"),
+               "twin_sim_s_median": median_of(twin, "sim_s_per_s")}
+        if vm:
+            row.update(vmas=vm, vmas_median=median_of(vm, "agent_steps_per_s"),
+                       vmas_sim_s_median=median_of(vm, "sim_s_per_s"),
+                       ratio_agent_steps=round(row["twin_median"] / median_of(
+                           vm, "agent_steps_per_s"), 2),
+                       ratio_sim_s=round(row["twin_sim_s_median"] / median_of(
+                           vm, "sim_s_per_s"), 2))
+        out["rows"].append(row)
+    out["dispatch"] = []
+    for n in dispatch_envs:
+        runs = [bench_dispatch(n, seconds) for _ in range(repeats)]
+        out["dispatch"].append({"envs": n, "runs": runs,
+                                "decisions_median": median_of(runs, "decisions_per_s"),
+                                "agent_steps_median": median_of(runs, "agent_steps_per_s")})
+    try:
+        out["load_avg_after"] = os.getloadavg()
+    except OSError:
+        pass
     return out

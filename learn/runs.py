@@ -105,6 +105,35 @@ def extract(summary: dict) -> dict:
     return out
 
 
+def decision_times(recording: str) -> dict | None:
+    """The dispatcher's decision wall time per agent (its Status reports: observation +
+    numpy actor or the teacher rule), p50 and p99 over the 1 s reports of a recording."""
+    from mesh.codec import CodecError, decode
+    from mesh.messages import Status
+    from recorder.play import messages
+    p50, p99 = [], []
+    try:
+        for _, key, data in messages(recording):
+            if "status" not in key or not isinstance(data, bytes):
+                continue
+            try:
+                s = decode(data, expect=Status)
+            except CodecError:
+                continue
+            rep = s.ext.get("dispatch") if isinstance(s.ext, dict) else None
+            if isinstance(rep, dict) and rep.get("n_ms"):
+                p50.append(rep["ms_p50"])
+                p99.append(rep["ms_p99"])
+    except (OSError, ValueError) as e:
+        return {"error": repr(e)}
+    if not p50:
+        return None
+    p50.sort()
+    p99.sort()
+    return {"p50_ms": p50[len(p50) // 2], "p99_ms_median": p99[len(p99) // 2],
+            "p99_ms_worst": p99[-1], "reports": len(p50)}
+
+
 def run_one(spec: RunSpec, run_dir: str) -> dict:
     """Fly it; the extracted figures plus the run's wall time (``error`` if it failed: a
     failed run is a result, counted as a failure, never dropped)."""
@@ -138,9 +167,13 @@ def run_one(spec: RunSpec, run_dir: str) -> dict:
     finally:
         if scenario != spec.scenario:
             os.unlink(scenario)
-    return extract(summary) | {"wall_s": round(time.time() - t0, 1),
-                               "recording": str(Path(run_dir) / f"{spec.key()}.mcap")
-                               if spec.where == "mesh" else None}
+    out = extract(summary) | {"wall_s": round(time.time() - t0, 1)}
+    if spec.where == "mesh":
+        rec = str(Path(run_dir) / f"{spec.key()}.mcap")
+        out["recording"] = rec
+        if spec.controller != "scripted":
+            out["decision"] = decision_times(rec)
+    return out
 
 
 class Cache:
