@@ -1,6 +1,10 @@
-"""The trainer end to end on a trivial task: it must learn within a minute."""
+"""The dispatcher's trainer end to end on a small budget (learn/mappo.py): DAgger rounds, a
+critic-only warm-up, PPO with the annealed pull to the teacher, the export the agent loads;
+and the rollout workers as processes."""
 
+import csv
 import json
+import math
 
 import pytest
 
@@ -9,32 +13,43 @@ from tests.conftest import need
 need("torch")
 need("numba")
 
+from agent.dispatch import MacroActor  # noqa: E402
 from learn.mappo import Args, train  # noqa: E402
 
 
-@pytest.mark.timeout(240)
-def test_trainer_learns_the_tiny_task(tmp_path):
-    args = Args(scenario="learn/scenarios/tiny.toml", n_agents=2, horizon=8.0, n_envs=32,
-                bc_samples=0, lr=5e-4, log_std_init=-0.5,
-                n_steps=40, total_agent_steps=150_000, workers=0, dr=False,
-                out=str(tmp_path / "tiny.npz"), run_dir=str(tmp_path / "runs"),
-                progress=False, time_limit=60.0, seed=1)
-    s = train(args)
-    rows = (tmp_path / "runs").glob("*/scalars.csv")
-    csv = next(rows).read_text().splitlines()
-    assert len(csv) > 10
-    first = [r for r in csv[1:] if r.split(",")[6] != "nan"][0].split(",")
-    assert float(s["final"]["completion"]) > float(first[6]) + 0.15, (first, s["final"])
-    assert s["wall_s"] < 75
-    assert (tmp_path / "tiny.npz").exists()
+def small(tmp_path, **kw) -> Args:
+    # the budget counts every decision collected: 2 DAgger rounds of 2 rollouts (960 each,
+    # no deaths without DR), then 3 PPO iterations
+    base = dict(n_envs=4, n_steps=20, workers=0, dagger_rounds=2, dagger_decisions=1500,
+                dagger_epochs=3, total_decisions=(4 + 3) * 4 * 20 * 12, critic_warmup=1,
+                kl_anneal=2, dr=False, time_limit=0.0, seed=1, progress=False,
+                out=str(tmp_path / "d.npz"), run_dir=str(tmp_path / "runs"))
+    return Args(**{**base, **kw})
+
+
+@pytest.mark.timeout(300)
+def test_dagger_then_ppo_exports_an_actor_the_agent_flies(tmp_path):
+    s = train(small(tmp_path))
     run = next((tmp_path / "runs").iterdir())
+    rows = list(csv.DictReader(open(run / "scalars.csv")))
+    assert [int(r["iter"]) for r in rows] == [1, 2, 3]
+    assert rows[0]["critic_only"] == "True" and rows[1]["critic_only"] == "False"
+    for r in rows:
+        for k in ("loss/policy", "loss/value", "loss/entropy", "approx_kl"):
+            assert math.isfinite(float(r[k])), (k, r)
+        assert float(r["loss/entropy"]) > 0            # an entropy over the valid actions
+    dag = json.loads((run / "dagger.json").read_text())["rounds"]
+    assert [r["beta"] for r in dag] == [1.0, 0.5]
+    # the student imitates the teacher on the states the mixture visited
+    assert dag[-1]["agreement"] > 0.6, dag
+    actor = MacroActor.load(s["out"])
+    h = actor.header
+    assert h["decide_s"] == 0.5 and h["deadline_scale_s"] > 0 and "python -m learn train" in h["command"]
     assert (run / "curve.png").exists() and (run / "checkpoint.pt").exists()
-    assert json.loads((run / "summary.json").read_text())["frames"] > 0
+    assert s["frames"] == (4 + 3) * 4 * 20 * 12
 
 
-def test_workers_processes_collect_the_same_shapes(tmp_path):
-    args = Args(n_envs=4, n_steps=8, total_agent_steps=4 * 8 * 12 * 2, workers=2, bc_samples=0,
-                bc_epochs=1,
-                out=str(tmp_path / "p.npz"), run_dir=str(tmp_path / "runs"), progress=False)
-    s = train(args)
-    assert s["iters"] == 2 and s["frames"] == 768
+@pytest.mark.timeout(300)
+def test_worker_processes_collect_the_same_rollouts_shape(tmp_path):
+    s = train(small(tmp_path, workers=2, dagger_rounds=0, total_decisions=2 * 4 * 20 * 12))
+    assert s["iters"] == 2 and s["frames"] == 2 * 4 * 20 * 12
