@@ -58,16 +58,18 @@ class MacroActor:
             raise ValueError(f"policy is for obs {header.get('obs_dim')} / actions "
                              f"{header.get('n_actions')}, this agent builds {macro.OBS_DIM} / "
                              f"{macro.N_ACTIONS}: retrain or update agent/macro.py")
+        # float32 throughout, the trainer's precision (the twin and the agent run this same
+        # code, so they choose alike to the last bit)
         self.layers = []
         k = 0
         while f"l{k}.w" in arrays:
-            self.layers.append((np.asarray(arrays[f"l{k}.w"], dtype=np.float64),
-                                np.asarray(arrays[f"l{k}.b"], dtype=np.float64)))
+            self.layers.append((np.asarray(arrays[f"l{k}.w"], dtype=np.float32),
+                                np.asarray(arrays[f"l{k}.b"], dtype=np.float32)))
             k += 1
         if not self.layers:
             raise ValueError("actor arrays hold no layer l0")
-        self.mean = np.asarray(arrays.get("obs_mean", np.zeros(macro.OBS_DIM)), dtype=np.float64)
-        self.std = np.asarray(arrays.get("obs_std", np.ones(macro.OBS_DIM)), dtype=np.float64)
+        self.mean = np.asarray(arrays.get("obs_mean", np.zeros(macro.OBS_DIM)), dtype=np.float32)
+        self.std = np.asarray(arrays.get("obs_std", np.ones(macro.OBS_DIM)), dtype=np.float32)
 
     @classmethod
     def load(cls, path: str) -> "MacroActor":
@@ -79,7 +81,7 @@ class MacroActor:
         return cls(arrays, header)
 
     def logits(self, obs: np.ndarray) -> np.ndarray:
-        h = np.clip((np.asarray(obs, dtype=np.float64) - self.mean) / self.std, -5.0, 5.0)
+        h = np.clip((np.asarray(obs, dtype=np.float32) - self.mean) / self.std, -5.0, 5.0)
         for n, (w, b) in enumerate(self.layers):
             h = h @ w + b
             if n < len(self.layers) - 1:

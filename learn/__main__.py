@@ -91,4 +91,7 @@ if __name__ == "__main__":
     # before main imports torch, and only in the process itself (main driven in-process, as
     # the tests do, leaves its caller's environment alone)
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    # the numpy actor's small matrix products run faster on one BLAS thread than on several
+    # that contend with the twin's kernels and the learner (set before numpy loads)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     sys.exit(cli.run_main(main))
