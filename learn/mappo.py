@@ -65,7 +65,7 @@ class Args:
     """Ray cluster to join ('' = start a local Ray)"""
     workers: int = 1
     """rollout workers beside the learner (0 = sample in the learner's process)"""
-    lr_actor: float = 3e-4
+    lr_actor: float = 5e-4
     """actor Adam learning rate"""
     lr_critic: float = 5e-4
     """critic Adam learning rate"""
@@ -79,7 +79,7 @@ class Args:
     """PPO epochs per rollout"""
     minibatches: int = 2
     """minibatches per epoch"""
-    ent_coef: float = 0.01
+    ent_coef: float = 0.02
     """entropy bonus weight (valid actions only)"""
     huber_delta: float = 10.0
     """Huber delta of the value loss (on normalized returns)"""
@@ -89,15 +89,15 @@ class Args:
     """actor hidden width (two tanh layers)"""
     critic_hidden: int = 256
     """critic hidden width"""
-    dagger_rounds: int = 4
+    dagger_rounds: int = 3
     """imitation rounds before PPO (0 = start from scratch)"""
-    dagger_decisions: int = 300_000
+    dagger_decisions: int = 100_000
     """agent-decisions collected per DAgger round"""
     dagger_epochs: int = 4
     """passes over the aggregated imitation data per round"""
-    kl_teacher: float = 0.5
+    kl_teacher: float = 0.1
     """initial weight of the cross-entropy to the teacher's choice during PPO"""
-    kl_anneal: int = 40
+    kl_anneal: int = 20
     """PPO iterations over which that weight falls linearly to 0"""
     critic_warmup: int = 5
     """PPO iterations after imitation that train the critic only"""
@@ -209,7 +209,7 @@ def dagger(actor: ActorNet, critic: CriticNet, onorm: RunningMeanStd, vnorm: Val
         while got < args.dagger_decisions:
             ro = samplers.collect(actor.arrays(), mode="dagger", beta=beta)
             T, E, N = ro["reward"].shape
-            live = ro["alive"][:T].reshape(-1)
+            live = (ro["alive"][:T] & ro["acting"]).reshape(-1)   # who chose: labelled
             B = E * N
             _, ret = gae(ro["reward"].reshape(T, B), np.zeros((T, B)), np.zeros(B),
                          np.broadcast_to(ro["done"][..., None], (T, E, N)).reshape(T, B),
@@ -275,7 +275,8 @@ def update(actor, critic, opt_a, opt_c, vnorm: ValueNorm, ro: dict, args: Args,
     done = np.broadcast_to(ro["done"][..., None], (T, E, N)).reshape(T, B).astype(np.float64)
     adv, ret = gae(ro["reward"].reshape(T, B), v_den[:T], v_den[T], done, alive[:T],
                    alive[1:], args.gamma, args.gae_lambda)
-    w = alive[:T]
+    w = alive[:T]                                   # the value loss: every live step
+    wp = w * ro["acting"].reshape(T, B)             # the policy's: the steps it chose in
     live = w > 0
     vnorm.update(ret[live])
     ret_n = vnorm.normalize(ret)
@@ -287,6 +288,7 @@ def update(actor, critic, opt_a, opt_c, vnorm: ValueNorm, ro: dict, args: Args,
     teach = torch.as_tensor(ro["teacher"], dtype=torch.long).reshape(-1)
     logp_old, adv_t, ret_t, w_t, vold = (f32(ro["logp"]), f32(adv), f32(ret_n), f32(w),
                                          f32(v_all[:T]))
+    wp_t = f32(wp)
     st_t = st[:T].reshape(T * B, -1)
     n = T * B
     mb = max(1, n // args.minibatches)
@@ -306,10 +308,11 @@ def update(actor, critic, opt_a, opt_c, vnorm: ValueNorm, ro: dict, args: Args,
             opt_c.step()
             lg, ent = categorical(actor(obs[idx]), mask[idx])
             logp = lg.gather(1, act[idx, None]).squeeze(1)
-            pl, cf, kl = policy_loss(logp, logp_old[idx], adv_t[idx], wi, args.clip)
-            nw = wi.sum().clamp(min=1.0)
-            ent_m = (ent * wi).sum() / nw
-            tl = -(lg.gather(1, teach[idx, None]).squeeze(1) * wi).sum() / nw
+            wpi = wp_t[idx]
+            pl, cf, kl = policy_loss(logp, logp_old[idx], adv_t[idx], wpi, args.clip)
+            nw = wpi.sum().clamp(min=1.0)
+            ent_m = (ent * wpi).sum() / nw
+            tl = -(lg.gather(1, teach[idx, None]).squeeze(1) * wpi).sum() / nw
             if actor_on:
                 loss = pl - args.ent_coef * ent_m + kl_w * tl
                 opt_a.zero_grad()

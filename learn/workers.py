@@ -98,7 +98,9 @@ class Sampler:
             out["acting"][t] = tw.acting()
             out["state"][t] = tw.state(obs)
             res = tw.step(inp, a)
-            out["reward"][t] = res["reward"][:, None]
+            # each agent's own services in time, plus its share of the team's: the team's
+            # total is what J counts; the own part says whose choice it was
+            out["reward"][t] = res["own"] + res["reward"][:, None] / N
             out["done"][t] = res["done"]
             eps += res["episodes"]
             inp = tw.decide_inputs()
