@@ -1,9 +1,9 @@
-"""Export the trained actor to plain arrays: an ``.npz`` with a small JSON header.
+"""Export the trained dispatcher to plain arrays: an ``.npz`` with a small JSON header.
 
 The file holds the actor's layers as ``<layer>.w`` (in x out, applied as ``x @ w + b``) and
-``<layer>.b``, the log std, and ``header``: a UTF-8 JSON object (format, observation size,
-the scenario and training settings, the command that reproduces it). ``agent.policy.Actor``
-loads it with numpy alone.
+``<layer>.b``, the observation normalizer (``obs_mean``, ``obs_std``), and ``header``: a
+UTF-8 JSON object (format, observation and action sizes, the scenario and training settings,
+the command that reproduces it). ``agent.dispatch.MacroActor`` loads it with numpy alone.
 """
 
 from __future__ import annotations
@@ -12,9 +12,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-
-from agent.policy import FORMAT, Actor
-from agent.policy_obs import K_NBR, K_TASK, NBR_DIM, OBS_DIM, SELF_DIM
 
 
 def export_macro(actor, path, header: dict | None = None) -> dict:
@@ -31,16 +28,4 @@ def export_macro(actor, path, header: dict | None = None) -> dict:
     p.parent.mkdir(parents=True, exist_ok=True)
     np.savez(p, header=np.frombuffer(json.dumps(h).encode(), dtype=np.uint8), **arrays)
     MacroActor.load(str(p))            # the agent side must accept what we wrote
-    return h
-
-
-def export_actor(actor, path: str, header: dict | None = None) -> dict:
-    """Write ``actor`` (``learn.mappo.ActorNet``) to ``path``; returns the header."""
-    arrays = actor.arrays()
-    h = {"format": FORMAT, "obs_dim": OBS_DIM, "self_dim": SELF_DIM, "k_nbr": K_NBR,
-         "nbr_dim": NBR_DIM, "k_task": K_TASK, **(header or {})}
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(p, header=np.frombuffer(json.dumps(h).encode(), dtype=np.uint8), **arrays)
-    Actor.load(str(p))                 # the agent side must accept what we wrote
     return h
