@@ -1,15 +1,14 @@
-"""Twin throughput beside VMAS navigation, one run: agent-steps/s with
-rays and radio masks, 12 agents, at 1,024 and 4,096 envs.
+"""Twin throughput beside VMAS flocking (learn/bench.py: equal work, observations built):
+agent-steps/s, 12 agents, at 1,024 and 4,096 envs.
 
     nice -n 19 python bench/twin_throughput.py [--seconds 3] [--repeat 3]
 
-Prints one line per measurement and the best twin / best VMAS ratio of each repeat (the
-machine is shared: the median over repeats is the figure to quote).
+Prints the median over alternating repeats per env count (the figure to quote on a shared
+machine) and every repeat's twin figure.
 """
 
 import argparse
 import json
-import statistics
 import sys
 from pathlib import Path
 
@@ -24,17 +23,14 @@ def main() -> int:
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--out", default=None)
     a = p.parse_args()
-    runs = []
-    for k in range(a.repeat):
-        r = run_bench((1024, 4096), a.seconds, True)
-        runs.append(r)
-        print(f"repeat {k}: twin {r['twin_best']:,} agent-steps/s (with obs every 4 ticks "
-              f"{max(x['agent_steps_per_s'] for x in r['twin_with_obs']):,}), VMAS navigation "
-              f"{r.get('vmas_best', 0):,}, ratio {r.get('twin_over_vmas')}")
-    print(f"median twin {statistics.median(r['twin_best'] for r in runs):,.0f}, median ratio "
-          f"{statistics.median(r.get('twin_over_vmas') or 0 for r in runs):.2f}")
+    r = run_bench((1024, 4096), a.seconds, a.repeat, dispatch_envs=())
+    for row in r["rows"]:
+        print(f"{row['envs']} envs: twin {row['twin_median']:,.0f} agent-steps/s (observations "
+              f"every control period), VMAS flocking {row.get('vmas_median', 0):,.0f}, ratio "
+              f"{row.get('ratio_agent_steps')}; per repeat "
+              f"{[x['agent_steps_per_s'] for x in row['twin']]}")
     if a.out:
-        Path(a.out).write_text(json.dumps(runs, indent=1))
+        Path(a.out).write_text(json.dumps(r, indent=1))
     return 0
 
 

@@ -4,13 +4,18 @@ dispatch twin's decisions per second; medians of repeats run back to back.
 Equal work: 12 agents in an arena with obstacles, each with range rays, stepped with
 observations built. The twin (``learn/twin.py``: 5 physics steps with contacts per control
 period, 8 world-frame rays against walls, polygons and the other discs, the radio's links
-with loss and delay, the task sensor and judge, and the velocity policy's observation every
-``obs_every`` control periods) on the service mission's arena (4 obstacles); VMAS
-``flocking`` with 12 agents, 4 obstacles, 8 lidar rays (its observations built every step, as
-VMAS does), zero actions, on the CPU. Figures per agent-step and per simulated second (a twin
-control period is 0.05 s of simulated time; a VMAS step 0.1 s). The dispatch twin
-(``learn/dispatch_twin.py``) is reported in agent-decisions/s (one decision = 0.5 s of flight)
-with the teacher choosing, as training samples it.
+with loss and delay, the task sensor and judge) on the service mission's arena (4
+obstacles), with an observation built every ``obs_every`` control periods (1: every one, as
+VMAS builds one every step) by ``observe`` below from the twin's state: per agent its own
+GPS fix and velocity estimate (4), its 8 rays (8) and, for its ``K_NBR`` = 6 nearest
+teammates in its neighbour table (nearest by the heard position; empty slots zero), their
+positions relative to its fix, their heard velocities and the heartbeats' ages (6 x 5):
+42 floats, in m, m/s and s, unnormalized. VMAS ``flocking`` with 12 agents, 4 obstacles, 8
+lidar rays (its observation, built every step: own position and velocity, the offset to
+the flock's target, the 8 rays), zero actions, on the CPU. Figures per agent-step and per
+simulated second (a twin control period is 0.05 s of simulated time; a VMAS step 0.1 s).
+The dispatch twin (``learn/dispatch_twin.py``) is reported in agent-decisions/s (one
+decision = 0.5 s of flight) with the teacher choosing, as training samples it.
 
 Each figure is the median of ``repeats`` runs of ``seconds`` each; the twin and VMAS repeats
 alternate so that load on the machine hits both alike; every repeat is reported.
@@ -27,7 +32,30 @@ SERVICE = "learn/scenarios/service.toml"
 DISPATCH = "learn/scenarios/dispatch.toml"
 
 
-def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int = 4) -> dict:
+K_NBR = 6             # neighbour slots of the bench's observation
+
+
+def observe(tw, k: int = K_NBR) -> np.ndarray:
+    """(E, N, 4 + rays + 5 k) float32: each agent's fix and velocity estimate, its rays, and
+    its ``k`` nearest heard teammates' relative positions, velocities and message ages (the
+    neighbour table as ``Twin`` keeps it); dead agents' rows are zero."""
+    E, N = tw.E, tw.N
+    age, held = tw.neighbour_ages()                         # (E, N(recv), N(send))
+    rel = tw.nb_pos - tw.fix[:, :, None, :]
+    d2 = np.where(held, (rel * rel).sum(-1), np.inf)
+    k = min(k, N - 1)
+    idx = np.argsort(d2, axis=-1, kind="stable")[..., :k]   # nearest first
+    ok = np.take_along_axis(held, idx, axis=2)[..., None]
+    nbr = np.concatenate([np.take_along_axis(rel, idx[..., None], axis=2),
+                          np.take_along_axis(tw.nb_vel, idx[..., None], axis=2),
+                          np.take_along_axis(age, idx, axis=2)[..., None]], axis=-1)
+    obs = np.concatenate([tw.fix, tw.fix_v, tw.scan_out,
+                          np.where(ok, nbr, 0.0).reshape(E, N, -1)], axis=-1).astype(np.float32)
+    obs[~tw.alive] = 0.0
+    return obs
+
+
+def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int = 1) -> dict:
     from learn.twin import Twin, TwinSpec
     spec = TwinSpec.from_scenario(SERVICE, n_agents=n_agents)
     tw = Twin(spec, n_envs, seed=0)
@@ -35,12 +63,12 @@ def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int =
     cmd = np.random.default_rng(0).uniform(-1, 1, (n_envs, n_agents, 2))
     tw.step(cmd)
     if obs_every:
-        tw.observe()
+        observe(tw)
     steps, t0 = 0, time.perf_counter()
     while time.perf_counter() - t0 < seconds:
         tw.step(cmd)
         if obs_every and steps % obs_every == 0:
-            tw.observe()
+            observe(tw)
         steps += 1
     dt = time.perf_counter() - t0
     sps = n_envs * n_agents * steps / dt

@@ -5,7 +5,8 @@ draws them.
 The same calls in the same order as the world: the layout (world/layouts.py) on an arena with
 no agent in it yet, the agents' discs added at their starts (each of its class's size), then
 ``world.model.placement.run_tasks`` on that arena's free ground (the coordination plugin's
-placement). The twin draws every env episode this way; ``learn.evaluate.world_layout`` too.
+placement). The twins (learn/twin.py, learn/dispatch_twin.py) draw every env episode this way,
+the evaluation's held-out seeds included.
 """
 
 from __future__ import annotations

@@ -23,15 +23,18 @@ agent, from the same scenario file, the same typed parameters (``world.config``,
   deadlines), and each episode's starts and tasks (``learn.layout.WorldDraws``: the world's
   layout and ``world.model.placement.run_tasks`` for the env's seed);
 - the radio's timing as ticks: delays rounded down to ticks, asynchronous tick phases
-  (message age), the neighbour table's 0.6 s expiry; and the agents' own beliefs, the same
-  rules as ``agent/policy.py``: known tasks (own sensor + gossip), tasks believed done (own
-  dwell + gossip) and visited coverage cells (own + gossip), OR-merged over the radio.
+  (message age), the neighbour table's 0.6 s expiry: what each agent's neighbour table holds
+  of its teammates' heartbeats (their fixes and velocities, and how old they are).
+
+``Twin`` is this world model stepped with velocity commands: what tests/test_model_parity.py
+checks against the world core event by event and tests/test_learn_twin.py against pymunk,
+and what ``python -m learn bench`` measures. The learned dispatcher's twin
+(``learn/dispatch_twin.py``) builds on the same kernels and ``TwinSpec``.
 
 Domain randomization (``learn/dr.py``) gives each env its own mass, drag, motor lag,
 actuation delay, sensor noise, radio range / loss / delay / jitter and force kicks.
-The hot loops are numba kernels over envs (``prange``); the observation is built by the
-same numpy function the agent process calls (``agent.policy_obs.build_obs``). Fault effects
-of the radio (partitions, burst loss) are the world's only: the twin has none.
+The hot loops are numba kernels over envs (``prange``). Fault effects of the radio
+(partitions, burst loss) are the world's only: the twin has none.
 """
 
 from __future__ import annotations
@@ -43,7 +46,6 @@ from dataclasses import dataclass, field
 import numba as nb
 import numpy as np
 
-from agent.policy_obs import GRID, VISIT_R, build_obs
 from learn.jit import compiled, kernel
 from learn.layout import WorldDraws
 from mesh.geometry import ccw, orient, segment_closest
@@ -58,9 +60,7 @@ from world.model.scan import scan_envs
 from world.params import TaskParams
 
 NEIGHBOUR_TIMEOUT = 0.6  # s (agent/node.py AgentConfig.neighbour_timeout)
-DONE_MARGIN = 0.3      # s beyond the service time before an agent believes a task done
 MAX_LAG = 8            # ring slots of the radio (delays up to MAX_LAG - 2 ticks)
-MAX_TASKS = 62         # task sets are 64-bit masks
 
 
 def arrival_slots(tp: TaskParams, horizon: float) -> int:
@@ -84,7 +84,7 @@ class TwinSpec:
     n_tasks: int = 12                  # task slots: the static tasks and room for arrivals
     rate: float = 20.0                 # Hz, control / sensor rate
     horizon: float = 60.0              # s, episode length
-    speed: float = 1.0                 # m/s, the scenario's cruise speed (policy vmax)
+    speed: float = 1.0                 # m/s, the scenario's cruise speed
     tasks: TaskParams = field(default_factory=TaskParams)
     phys: PhysicsConfig = field(default_factory=PhysicsConfig)
     radio: RadioConfig = field(default_factory=RadioConfig)
@@ -140,7 +140,7 @@ class TwinSpec:
             params.update(tasks=self.n_tasks, tasks_anywhere=True)
         return Scenario(name="twin", arena=tuple(self.arena), spawn=tuple(self.spawn),
                         obstacles=self.obstacles, speed=self.speed, radio_range=self.radio.range,
-                        mode="policy", duration=self.horizon, params=params)
+                        mode="dispatch", duration=self.horizon, params=params)
 
     def team(self):
         """The roster (who has which class), the scenario's own or one class of ``phys``."""
@@ -368,11 +368,11 @@ link = compiled(route_link)                      # one radio link (world/model/r
 
 
 @kernel(parallel=True)
-def radio_deliver(k, alive, lagq, hb_tick, nb_tick, nb_heard, hb_pos, hb_vel, hb_known,
-                  hb_done, hb_vis, nb_pos, nb_vel, known, done, visited, timeout_ticks):
+def radio_deliver(k, alive, lagq, hb_tick, nb_tick, nb_heard, hb_pos, hb_vel, nb_pos, nb_vel,
+                  timeout_ticks):
     """Deliveries arriving at tick k: the newest packet of each sender whose scheduled lag
-    has run out updates the receiver's neighbour table and OR-merges its gossip; silent
-    neighbours expire (``NeighbourTable.expire``)."""
+    has run out updates the receiver's neighbour table (the sender's fix and velocity);
+    silent neighbours expire (``NeighbourTable.expire``)."""
     E, N = alive.shape
     L = lagq.shape[0]
     for e in nb.prange(E):
@@ -392,9 +392,6 @@ def radio_deliver(k, alive, lagq, hb_tick, nb_tick, nb_heard, hb_pos, hb_vel, hb
                             nb_pos[e, j, i, 1] = hb_pos[s, e, i, 1]
                             nb_vel[e, j, i, 0] = hb_vel[s, e, i, 0]
                             nb_vel[e, j, i, 1] = hb_vel[s, e, i, 1]
-                            known[e, j] |= hb_known[s, e, i]
-                            done[e, j] |= hb_done[s, e, i]
-                            visited[e, j] |= hb_vis[s, e, i]
                         break
                 if nb_tick[e, j, i] >= 0 and k - nb_heard[e, j, i] > timeout_ticks:
                     nb_tick[e, j, i] = -1
@@ -437,71 +434,25 @@ def radio_send(k, alive, pos, prm, ranges, range_ref, period, rkey, seq, lagq, h
                     lagq[s, e, i, j] = min(int(delay_ms / 1000.0 / period), L - 2)
 
 
-@kernel(parallel=True)
-def beliefs(now_e, alive, fix, task_xy, service, n_tasks, seen, tol, known, done,
-            visited, dw_task, dw_since, W, H, grid, new_cell, visit_r):
-    """The agent-side rules of ``agent/policy.py`` per agent: the tasks its sensor sees
-    (``seen``, the world's task sensor) become known; the own coverage cell (from the fix)
-    is visited once within ``VISIT_R`` of its centre; the dwell tracker believes a task done
-    after its service time + ``DONE_MARGIN`` s within ``0.6 * tol`` .. ``tol`` of it (by
-    the fix)."""
-    E, N = alive.shape
-    for e in nb.prange(E):
-        now = now_e[e]
-        for i in range(N):
-            if not alive[e, i]:
-                continue
-            known[e, i] |= seen[e, i]
-            fx, fy = fix[e, i, 0], fix[e, i, 1]
-            cx = min(grid - 1, max(0, int(fx / W * grid)))
-            cy = min(grid - 1, max(0, int(fy / H * grid)))
-            ccx, ccy = (cx + 0.5) * W / grid, (cy + 0.5) * H / grid
-            new_cell[e, i] = False
-            if (fx - ccx) ** 2 + (fy - ccy) ** 2 <= visit_r * visit_r:
-                bit = np.int64(1) << (cy * grid + cx)
-                new_cell[e, i] = (visited[e, i] & bit) == 0
-                visited[e, i] |= bit
-            open_ = known[e, i] & ~done[e, i]
-            t = dw_task[e, i]
-            if t >= 0:
-                d = math.hypot(task_xy[e, t, 0] - fx, task_xy[e, t, 1] - fy)
-                if d > tol or not (open_ >> t) & 1:
-                    dw_task[e, i] = -1
-                elif now - dw_since[e, i] >= service[e, t] + DONE_MARGIN - 1e-9:
-                    done[e, i] |= np.int64(1) << t
-                    dw_task[e, i] = -1
-            if dw_task[e, i] < 0:
-                best, bm = 0.6 * tol, -1
-                for m in range(n_tasks):
-                    if (open_ >> m) & 1:
-                        d = math.hypot(task_xy[e, m, 0] - fx, task_xy[e, m, 1] - fy)
-                        if d < best:
-                            best, bm = d, m
-                if bm >= 0:
-                    dw_task[e, i] = bm
-                    dw_since[e, i] = now
-
-
 # --------------------------------------------------------------------------------- twin
 class Twin:
-    """E envs x N agents of the service task. ``reset()`` then ``observe()`` / ``step(cmd)``.
+    """E envs x N agents of the world model: ``reset()`` then ``step(cmd)``.
 
     ``step`` takes velocity commands (E, N, 2) in m/s (what an agent publishes in ``Cmd``)
-    and advances one control period; ``observe`` returns the policy observations (E, N, D)
-    built by ``agent.policy_obs.build_obs`` from each agent's local view. Episodes end at
-    the horizon or when every task is serviced (or expired, with none still to arrive);
-    ``step`` resets those envs itself (the returned ``done`` says which did) when
-    ``auto_reset`` is on. Each env episode is a world run of its own seed (``env_seed``):
-    its starts, tasks and radio draws are that run's.
+    and advances one control period: the radio carries this tick's heartbeats, the physics
+    moves the bodies, the judge scores the tasks; then the neighbour tables take the
+    deliveries due and the sensors read the new state (``fix``/``fix_v``, ``scan_out``,
+    ``seen``; ``nb_pos``/``nb_vel``/``neighbour_ages``). Episodes end at the horizon or when
+    every task is serviced (or expired, with none still to arrive); ``step`` resets those
+    envs itself (the returned ``done`` says which did) when ``auto_reset`` is on. Each env
+    episode is a world run of its own seed (``env_seed``): its starts, tasks and radio
+    draws are that run's.
     """
 
     def __init__(self, spec: TwinSpec, n_envs: int, seed: int = 0, params: np.ndarray | None = None,
                  dr=None, auto_reset: bool = True):
         self.spec = spec
         self.E, self.N, self.M = n_envs, spec.n_agents, spec.n_tasks
-        if self.M > MAX_TASKS:
-            raise ValueError(f"the twin keeps task sets as 64-bit masks: at most {MAX_TASKS} "
-                             f"tasks (this spec has {self.M} slots)")
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.dr = dr
@@ -549,13 +500,7 @@ class Twin:
         self.new_serviced = np.zeros(E, dtype=np.int64)
         self.serv_i = np.zeros((E, N), dtype=np.int64)      # services by each agent, this tick
         self.hit_i = np.zeros((E, N), dtype=np.int64)       # contact events of each agent
-        self.new_cell = np.zeros((E, N), dtype=np.bool_)    # entered a cell it knew unvisited
-        self.seen = np.zeros((E, N), dtype=np.int64)        # the task sensor's, this tick
-        self.known = np.zeros((E, N), dtype=np.int64)
-        self.done = np.zeros((E, N), dtype=np.int64)
-        self.visited = np.zeros((E, N), dtype=np.int64)
-        self.dw_task = np.full((E, N), -1, dtype=np.int64)
-        self.dw_since = np.zeros((E, N))
+        self.seen = np.zeros((E, N, M), dtype=np.bool_)     # the task sensor's, this tick
         L = MAX_LAG
         self.env_seed = np.zeros(E, dtype=np.int64)         # the world run each env plays
         self.rkey = np.zeros(E, dtype=np.uint64)            # its radio key
@@ -564,9 +509,6 @@ class Twin:
         self.hb_tick = np.full((L, E, N), -10, dtype=np.int64)
         self.hb_pos = np.zeros((L, E, N, 2))
         self.hb_vel = np.zeros((L, E, N, 2))
-        self.hb_known = np.zeros((L, E, N), dtype=np.int64)
-        self.hb_done = np.zeros((L, E, N), dtype=np.int64)
-        self.hb_vis = np.zeros((L, E, N), dtype=np.int64)
         self.nb_tick = np.full((E, N, N), -1, dtype=np.int64)
         self.nb_heard = np.zeros((E, N, N), dtype=np.int64)
         self.nb_pos = np.zeros((E, N, N, 2))
@@ -579,9 +521,6 @@ class Twin:
         self.k0 = np.zeros(E, dtype=np.int64)     # tick the episode started at (stagger)
         self.kg = 0                               # global tick (radio ring position)
         self.episodes = 0
-        self._ids = np.arange(N)[None, :] / N * np.ones((E, 1))
-        self._bits_m = np.int64(1) << np.arange(M, dtype=np.int64)
-        self._bits_c = np.int64(1) << np.arange(GRID * GRID, dtype=np.int64)
         self.finished: list[dict] = []            # per finished episode: its scores
         self.ended = np.zeros(E, dtype=np.bool_)  # without auto_reset: episode over
 
@@ -617,10 +556,6 @@ class Twin:
         self.serviced_t[envs] = -1.0
         self.serviced_by[envs] = -1
         self.violated[envs] = False
-        self.known[envs] = 0
-        self.done[envs] = 0
-        self.visited[envs] = 0
-        self.dw_task[envs] = -1
         self.nb_tick[envs] = -1
         self.lagq[:, envs] = -1
         self.hb_tick[:, envs] = -10
@@ -661,11 +596,8 @@ class Twin:
         self._placed(e)
 
     def _placed(self, e: int) -> None:
-        """Env e was given a new layout: at rest, nothing known yet."""
+        """Env e was given a new layout: at rest, its sensors re-read."""
         self.vel[e] = 0.0
-        self.known[e] = 0
-        self.visited[e] = 0
-        self.dw_task[e] = -1
         self._sense(deliver=False)
 
     def stagger(self) -> None:
@@ -686,7 +618,7 @@ class Twin:
 
     # -- per tick
     def refresh(self) -> None:
-        """Re-read sensors and beliefs after positions were set by hand (tests, layouts)."""
+        """Re-read the sensors after positions were set by hand (tests, layouts)."""
         self._sense(deliver=False)
 
     def now(self, ahead: int = 0) -> np.ndarray:
@@ -696,38 +628,31 @@ class Twin:
 
     def sense(self) -> None:
         """The world's sensors at the current state: every agent's scan (``scan_out``) and
-        task sensor (``seen``: bit m = open task m within its sensor radius)."""
-        spec, ph = self.spec, self.spec.phys
+        task sensor (``seen[e, i, m]``: open task m within agent i's sensor radius)."""
+        ph = self.spec.phys
         scan(self.pos, self.alive, self.radius, ph.scan_range, self.dirs, *self.geometry,
              self.scan_out)
         sense_tasks(self.now(), self.alive, self.pos, self.task_xy, self.task_arrive,
                     self.task_expire, self.M, self.sense_r, self.seen)
 
     def _sense(self, deliver: bool = True) -> None:
-        """Radio arrivals (``deliver``), sensors and beliefs at the current tick, before the
-        agents decide. Re-running it within a tick (after a reset) only redraws the noise."""
-        spec = self.spec
+        """Radio arrivals (``deliver``) and sensors at the current tick, before the agents
+        decide. Re-running it within a tick (after a reset) only redraws the noise."""
         E, N = self.E, self.N
         if deliver:
             radio_deliver(self.kg, self.alive, self.lagq, self.hb_tick, self.nb_tick,
-                          self.nb_heard, self.hb_pos, self.hb_vel, self.hb_known, self.hb_done,
-                          self.hb_vis, self.nb_pos, self.nb_vel, self.known, self.done,
-                          self.visited, self.timeout_ticks)
+                          self.nb_heard, self.hb_pos, self.hb_vel, self.nb_pos, self.nb_vel,
+                          self.timeout_ticks)
         noise = self.rng.standard_normal((E, N, 4), dtype=np.float32)
         self.fix = self.pos + noise[..., :2] * self.prm[:, None, P["gps_sigma"], None]
         self.fix_v = self.vel + noise[..., 2:] * self.prm[:, None, P["vel_sigma"], None]
         self.sense()
-        beliefs(self.now(), self.alive, self.fix, self.task_xy, self.task_service, self.M,
-                self.seen, spec.tasks.service_tol, self.known, self.done, self.visited,
-                self.dw_task, self.dw_since, spec.arena[0], spec.arena[1], GRID, self.new_cell,
-                VISIT_R)
 
     def sensed(self, e: int, i: int) -> list[list]:
         """Agent i's task sensor reading of env e as the world sends it (``Obs.ext["tasks"]``:
         ``[id, x, y, service(, cap, weight)]``)."""
-        bits = int(self.seen[e, i])
         return [[j, *(float(v) for v in t[:3]), *t[3:5]]
-                for j, t in enumerate(self.task_list[e]) if (bits >> j) & 1]
+                for j, t in enumerate(self.task_list[e]) if self.seen[e, i, j]]
 
     def route(self) -> None:
         """Broadcast this tick's heartbeats through the world's radio (``radio_send``)."""
@@ -741,51 +666,19 @@ class Twin:
                     self.spec.tasks.service_tol, self.dwell, self.serviced_t, self.serviced_by,
                     self.new_serviced, self.serv_i, self.violated)
 
-    def views(self) -> dict:
-        """Each agent's local view as arrays (what ``build_obs`` takes), plus ``alive``."""
-        spec = self.spec
-        P_ = spec.period
-        heard = self.nb_tick >= 0                                   # (E, N(recv), N(send))
-        age = ((self.kg - self.nb_tick) - self.phase[:, None, :]) * P_
-        age = np.where(heard, np.maximum(age, 0.0), 0.0)
-        open_ = (self.known & ~self.done)[..., None] & self._bits_m != 0
-        vis = (self.visited[..., None] & self._bits_c) != 0
-        return dict(xy=self.fix, v=self.fix_v, id_frac=self._ids, scan=self.scan_out,
-                    nbr_rel=self.nb_pos - self.fix[:, :, None, :], nbr_vel=self.nb_vel,
-                    nbr_age=age, nbr_valid=heard & self.alive[:, :, None],
-                    task_xy=np.broadcast_to(self.task_xy[:, None], (self.E, self.N, self.M, 2)),
-                    task_open=open_, visited=vis)
-
-    def observe(self) -> np.ndarray:
-        """(E, N, OBS_DIM) float32 observations; dead agents' rows are zero."""
-        spec = self.spec
-        obs = build_obs(**self.views(), arena=spec.arena, vmax=spec.speed,
-                        radio_range=spec.radio.range, scan_range=spec.phys.scan_range)
-        obs[~self.alive] = 0.0
-        return obs
-
-    def own_potential(self, cap: float = 5.0) -> np.ndarray:
-        """(E, N): -(distance from each agent's true position to the nearest task it
-        believes open, capped at ``cap``) / cap; -1 when it knows of none. The per-agent
-        shaping term: discovering a task raises it, servicing one drops it to the next."""
-        d = np.hypot(self.task_xy[:, None, :, 0] - self.pos[:, :, None, 0],
-                     self.task_xy[:, None, :, 1] - self.pos[:, :, None, 1])
-        open_ = ((self.known & ~self.done)[..., None] & self._bits_m) != 0
-        d = np.where(open_, np.minimum(d, cap), cap).min(-1) if self.M else np.full((self.E, self.N), cap)
-        return np.where(self.alive, -d / cap, 0.0)
+    def neighbour_ages(self) -> tuple[np.ndarray, np.ndarray]:
+        """What each agent's neighbour table holds: (E, N(recv), N(send)) ages (s) of the
+        newest heartbeat it has from each teammate (the sender's tick phase counted, as the
+        agent's clock sees it) and whether it holds one (a live receiver, not expired); the
+        heartbeats' fixes and velocities are ``nb_pos`` / ``nb_vel``."""
+        heard = (self.nb_tick >= 0) & self.alive[:, :, None]
+        age = ((self.kg - self.nb_tick) - self.phase[:, None, :]) * self.spec.period
+        return np.where(heard, np.maximum(age, 0.0), 0.0), heard
 
     def open_tasks(self) -> np.ndarray:
         """(E, M): tasks that exist now (arrived, not expired) and are not serviced."""
         return task_open(self.task_arrive, self.task_expire, self.now()[:, None]) \
             & (self.serviced_t < 0)
-
-    def potential(self) -> np.ndarray:
-        """-(mean over open unserviced tasks of the nearest live agent's distance, m), per
-        env: the simple_spread-like shaping term."""
-        d = np.hypot(self.task_xy[:, :, None, 0] - self.pos[:, None, :, 0],
-                     self.task_xy[:, :, None, 1] - self.pos[:, None, :, 1])
-        d = np.where(self.alive[:, None, :], d, 1e3).min(-1)
-        return -(np.minimum(d, 10.0) * self.open_tasks()).sum(-1) / self.M
 
     def step(self, cmd: np.ndarray) -> dict:
         """Apply velocity commands (E, N, 2) for one control period. Returns per-env
@@ -794,13 +687,10 @@ class Twin:
         spec, ph = self.spec, self.spec.phys
         E, N = self.E, self.N
         cmd = np.where(self.alive[..., None], np.asarray(cmd, dtype=np.float64), 0.0)
-        # broadcast this tick's heartbeats (fix, gossip), schedule their deliveries
+        # broadcast this tick's heartbeats (fix, velocity), schedule their deliveries
         s = self.kg % MAX_LAG
         self.hb_pos[s] = self.fix
         self.hb_vel[s] = self.fix_v
-        self.hb_known[s] = self.known
-        self.hb_done[s] = self.done
-        self.hb_vis[s] = self.visited
         self.route()
         # motors: the command queue (actuation delay), force kicks
         self.cmd_q = np.roll(self.cmd_q, 1, axis=0)
@@ -847,22 +737,4 @@ class Twin:
         if self.auto_reset and len(envs):
             self.reset(envs)
         self._sense()
-        out["new_cell"] = self.new_cell & self.alive      # cells entered by this move
         return out
-
-    def state(self) -> np.ndarray:
-        """Global state for the centralized critic, per env (E, S): every agent's true
-        position / arena and velocity / vmax and alive flag (by id), every task's position /
-        arena and serviced flag, and the episode time fraction."""
-        spec = self.spec
-        w, h = spec.arena
-        a = np.concatenate([self.pos[..., 0:1] / w * 2 - 1, self.pos[..., 1:2] / h * 2 - 1,
-                            self.vel / spec.speed, self.alive[..., None]], axis=-1)
-        t = np.concatenate([self.task_xy[..., 0:1] / w * 2 - 1, self.task_xy[..., 1:2] / h * 2 - 1,
-                            (self.serviced_t >= 0)[..., None]], axis=-1)
-        return np.concatenate([a.reshape(self.E, -1), t.reshape(self.E, -1),
-                               (self.k / spec.ticks)[:, None]], axis=-1).astype(np.float32)
-
-    @staticmethod
-    def state_dim(spec: TwinSpec) -> int:
-        return spec.n_agents * 5 + spec.n_tasks * 3 + 1

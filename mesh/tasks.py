@@ -466,19 +466,17 @@ def by_class(board: TaskBoard, claims: dict, class_of, names) -> dict:
 # on small inputs they are the reference): the same rules as TaskBoard, agents in id order
 @batched
 def sense_envs(now_e, alive, pos, task_xy, arrive, expire, n_tasks, sense_r, out):
-    """``out[e, i]``: bit m set where agent i's task sensor (radius ``sense_r[i]``, true
-    position) sees open task m of env e at ``now_e[e]``."""
+    """``out[e, i, m]``: agent i's task sensor (radius ``sense_r[i]``, true position) sees
+    open task m of env e at ``now_e[e]``."""
     for e in prange(alive.shape[0]):
         now = now_e[e]
         for i in range(alive.shape[1]):
-            bits = 0
-            if alive[e, i]:
-                for m in range(n_tasks):
-                    if task_open(arrive[e, m], expire[e, m], now) and \
-                            within(task_xy[e, m, 0] - pos[e, i, 0], task_xy[e, m, 1] - pos[e, i, 1],
-                                   sense_r[i]):
-                        bits |= 1 << m
-            out[e, i] = bits
+            for m in range(n_tasks):
+                out[e, i, m] = False
+                if alive[e, i] and task_open(arrive[e, m], expire[e, m], now) and \
+                        within(task_xy[e, m, 0] - pos[e, i, 0], task_xy[e, m, 1] - pos[e, i, 1],
+                               sense_r[i]):
+                    out[e, i, m] = True
 
 
 @batched

@@ -117,5 +117,7 @@ def test_delay_in_ticks_and_message_age():
         tw.step(np.zeros((1, 2, 2)))
         ticks += 1
     assert ticks == 1 + int(0.120 / spec.period)          # 120 ms = 2 ticks, +1 for the next tick
-    age = tw.views()["nbr_age"][0, 1, 0]
+    age, held = tw.neighbour_ages()
+    assert held[0, 1, 0] and not held[0, 0, 0]
+    age = age[0, 1, 0]
     assert spec.period * 2 <= age <= spec.period * 3

@@ -107,7 +107,7 @@ def test_world_and_twin_agree_event_by_event(name, n, seed):
         for i in range(n):
             r = core.roster.of(i).task_sense_r if core.roster.declared else None
             want = [row[0] for row in board.sensed(snap.pos[i], r, t)]
-            got = [j for j in range(tw.M) if (int(tw.seen[0, i]) >> j) & 1]
+            got = np.flatnonzero(tw.seen[0, i]).tolist()
             assert got == want, (tick, i)
             sensed += len(want)
         # heartbeats: every agent sends its tick-th; the broker's model routes them against
@@ -151,14 +151,18 @@ def test_world_and_twin_agree_event_by_event(name, n, seed):
         assert any(len(x) == 5 for x in ts.tasks)               # lift tasks at the depot
 
 
-def test_evaluate_layout_is_the_worlds_placement_with_lift_tasks():
-    from learn.evaluate import world_layout
-    sc = Scenario.load("hetero")
+def test_evaluation_draws_are_the_worlds_placement_with_lift_tasks():
+    """The evaluation's twin episodes are the world runs of their seeds (``set_seed``:
+    ``learn.layout.WorldDraws`` with the scenario's roster), lift tasks included."""
+    from world.classes import roster_for
+    sc, phys = Scenario.load("hetero"), PhysicsConfig()
+    wd = WorldDraws(sc, phys, 12, roster_for(sc, phys, 12))
     for seed in (0, 3):
         _, core, ts, *_ = world_run("hetero", 12, seed)
-        starts, tasks = world_layout(sc, 12, seed)
+        starts, got = wd.draw(seed)
         assert np.array_equal(starts, np.asarray(core.spawn))
-        assert np.array_equal(tasks, ts.xy) and len(tasks) == 12
+        assert got.tasks == ts.tasks and np.array_equal(got.xy, ts.xy) and len(got.xy) == 12
+        assert any(len(x) == 5 for x in got.tasks)              # lift tasks at the depot
 
 
 def test_world_draws_are_the_world_cores_for_every_layout():

@@ -2,11 +2,11 @@
 depot, and the tasks that arrive over the run, all from the run's seed.
 
 The coordination plugin (world/coordination.py) places a run's tasks with ``run_tasks``;
-``learn.evaluate.world_layout`` and the twin (learn/twin.py, per env episode) call the same
-function with the same seed, so a twin env of seed s has the tasks of ``python -m world
---seed s``. The placement primitives (``place_tasks``, ``arrival_times``) are in mesh/tasks.py
-beside the judge, so a recording can be re-scored from its config. Pure: ``free_at`` (the
-arena's free ground) is passed in.
+the twins (learn/twin.py, learn/dispatch_twin.py: per env episode, through learn/layout.py)
+call the same function with the same seed, so a twin env of seed s has the tasks of
+``python -m world --seed s``. The placement primitives (``place_tasks``, ``arrival_times``)
+are in mesh/tasks.py beside the judge, so a recording can be re-scored from its config.
+Pure: ``free_at`` (the arena's free ground) is passed in.
 """
 
 from __future__ import annotations
