@@ -44,9 +44,8 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--byzantine-value", type=cli.finite_float, default=None,
                    help="chaos: the heading colluders push (rad)")
     p.add_argument("--policy", default=None, metavar="FILE",
-                   help="fly the learned actor in FILE (.npz from python -m learn train): "
-                        "a learned dispatcher flies mode dispatch, a velocity actor mode policy; numpy "
-                        "inference")
+                   help="fly the learned dispatcher in FILE (.npz from python -m learn train) "
+                        "in mode dispatch with controller policy; numpy inference")
     p.add_argument("-v", "--verbose", action="store_true")
     add_transport_args(p, role="client")
     return p
@@ -62,10 +61,9 @@ def config_from_args(args):
                                             ("noise", args.noise)) if v is not None}
     if args.policy:
         import os
-        cfg.mode = cli.policy_mode(args.policy)     # a learned dispatcher, or a velocity actor
+        cfg.mode = cli.policy_mode(args.policy)     # a learned dispatcher: mode dispatch
         params["policy"] = os.path.abspath(args.policy)
-        if cfg.mode == "dispatch":
-            params["controller"] = "policy"
+        params["controller"] = "policy"
     cfg.params = params
     cfg.rejoin = args.rejoin
     cfg.byzantine, cfg.byzantine_value = args.byzantine, args.byzantine_value

@@ -10,7 +10,6 @@ from agent.dispatch import DispatchMode
 from agent.flocking import Flock
 from agent.missions import Allocate, Cover, MapBuild, MissionMode
 from agent.navigation import GoTo, Idle
-from agent.policy import PolicyMode
 
 MODES = {
     "flock": Flock,             # Vicsek alignment (stage 1)
@@ -23,6 +22,5 @@ MODES = {
     "orca": OrcaMode,           # ORCA to the goal (stage 5)
     "direct": Direct,           # the no-avoidance baseline
     "central": CentralTrack,    # the centralized planner's drone (baseline)
-    "policy": PolicyMode,       # a learned actor, numpy inference (stage 6)
     "dispatch": DispatchMode,   # targets picked by a learned actor or its teacher (stage 6)
 }

@@ -144,9 +144,9 @@ MACRO_FORMAT = "swarm-mesh-macro/1"      # a learned dispatcher (mode dispatch)
 
 
 def policy_mode(path: str, what: str = "--policy") -> str:
-    """The behaviour that flies the exported actor at ``path``: ``dispatch`` for a learned
-    dispatcher (its header says ``MACRO_FORMAT``), else ``policy`` (a velocity actor). Reads
-    the header's JSON without numpy; raises BadInput."""
+    """The behaviour that flies the exported actor at ``path``: ``dispatch``, for a learned
+    dispatcher (its header says ``MACRO_FORMAT``); any other file is refused. Reads the
+    header's JSON without numpy; raises BadInput."""
     import json
     npz_file(path, what)
     try:
@@ -161,7 +161,10 @@ def policy_mode(path: str, what: str = "--policy") -> str:
             raise ValueError("the header is not a JSON object")
     except (zipfile.BadZipFile, OSError, ValueError, UnicodeDecodeError, IndexError) as e:
         raise BadInput(f"{what} {path}: unreadable header ({e})") from None
-    return "dispatch" if header.get("format") == MACRO_FORMAT else "policy"
+    if header.get("format") != MACRO_FORMAT:
+        raise BadInput(f"{what} {path}: not a learned dispatcher (format "
+                       f"{header.get('format')!r}, not {MACRO_FORMAT!r})")
+    return "dispatch"
 
 
 # ------------------------------------------------------------------ running a main

@@ -51,11 +51,6 @@ HEARTBEAT_EXT = _keys({
         "k": _l(GOSSIP_TASK, maxlen=64),                    # [id, x, y, service(, due)]
         "d": _l(_i(0, 2**31), maxlen=64),                   # tasks believed done
     }),
-    "pol": _keys({                      # a learned policy's gossip (agent/policy.py)
-        "k": _l(_tup(_i(0, 2**31), F, F, _f(0.0, 1e6))),    # known tasks [id, x, y, service]
-        "d": _l(_i(0, 2**31)),                              # tasks believed done
-        "v": _i(0, 2**62),                                  # visited cells, a bit mask
-    }),
 })
 OBS_EXT = _keys({
     "tasks": _l(SENSED_TASK),          # sensed [id, x, y, service(, capability, weight(, due))]
@@ -89,9 +84,6 @@ STATUS_EXT = _keys({
     "dispatch": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "serviced",
                                           "bad")}
                       | {k: _f(0.0, 1e7) for k in ("ms_p50", "ms_p99", "ms_max")}),
-    "policy": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "bad")}
-                    | {k: _f(0.0, 1e7) for k in ("tick_cpu_ms", "ms_p50", "ms_p99", "ms_max",
-                                                 "cpu_p50", "cpu_p99")}),
 })
 
 

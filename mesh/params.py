@@ -244,14 +244,6 @@ class OrcaParams:
     orca_bias: float = param(0.1, "m/s", "keep-right symmetry breaker", lo=0.0, hi=2.0)
 
 
-@group('policy')
-class PolicyParams:
-    """A learned actor (``policy``): the exported file and the task rules it was trained on."""
-    policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
-    service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
-    task_service: float = param(1.0, "s", "time to stay on a task", lo=0.0)
-
-
 @group("dispatch")
 class DispatchParams:
     """A swarm that picks targets (``dispatch``): a learned actor or the scripted rule on
@@ -286,7 +278,6 @@ MODE_PARAMS: dict[str, tuple] = {
     "orca": (OrcaParams,),
     "direct": (),
     "central": (),
-    "policy": (PolicyParams,),
     "dispatch": (CoverParams, MapParams, MissionParams, OrcaParams, DispatchParams),
 }
 
@@ -390,7 +381,7 @@ class LatticeLayout:
 
 
 BEHAVIOUR_GROUPS: tuple = (FlockParams, AllocateParams, CoverParams, MapParams, MissionParams,
-                           OrcaParams, PolicyParams, DispatchParams)
+                           OrcaParams, DispatchParams)
 WORLD_GROUPS: tuple = (TaskParams, CoverageParams, MapScoreParams, ConsensusScoreParams,
                        JudgeParams, DensityLayout, AntipodalLayout, CrossingLayout, DenseLayout,
                        LatticeLayout)

@@ -97,7 +97,7 @@ def files(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("bad")
     f = {"bad_toml": d / "bad.toml", "big": d / "big.toml", "typo": d / "typo.toml",
          "empty": d / "empty.cred", "not_npz": d / "p.npz", "zip_npz": d / "z.npz",
-         "bad_plan": d / "plan.toml", "not_mcap": d / "a.mcap"}
+         "bad_plan": d / "plan.toml", "not_mcap": d / "a.mcap", "velocity_npz": d / "v.npz"}
     f["bad_toml"].write_text('name = "x"\narena = [40, 40\nmode = "flock"\n')
     f["big"].write_text('name = "x"\narena = "big"\n')
     f["typo"].write_text('name = "x"\nmode = "flock"\n[params]\netaa = 0.1\n')
@@ -108,6 +108,12 @@ def files(tmp_path_factory) -> dict[str, Path]:
         z.writestr("other.npy", b"")
     f["bad_plan"].write_text('[[fault]]\nkind = "crash"\nat = "soon"\n')
     f["not_mcap"].write_text("hello")
+    import json
+    import numpy as np
+    # a velocity actor's export (the learned control before the dispatcher): not flown any more
+    head = json.dumps({"format": "swarm-mesh-actor/1", "obs_dim": 66}).encode()
+    np.savez(f["velocity_npz"], header=np.frombuffer(head, dtype=np.uint8),
+             **{"l0.w": np.zeros((66, 4))})
     return f
 
 
@@ -165,6 +171,7 @@ def test_mode_names_in_mesh_are_the_agent_registry():
     ("--policy", None, ("--policy", "no such file")),
     ("--policy", "not_npz", ("--policy", "not an .npz")),
     ("--policy", "zip_npz", ("--policy", "not an exported policy")),
+    ("--policy", "velocity_npz", ("--policy", "not a learned dispatcher", "swarm-mesh-actor/1")),
     ("--chaos", None, ("--chaos", "no such file")),
     ("--chaos", "bad_plan", ("--chaos", "bad plan", "at")),
     ("--credentials", None, ("--credentials", "no such credentials file")),
@@ -229,6 +236,11 @@ def test_agent_negative_id(call):
 ])
 def test_agent_bad_args(call, args, words):
     assert_refused(call("agent", "--id", "0", *args), *words)
+
+
+def test_agent_refuses_a_file_that_is_not_a_learned_dispatcher(call, files):
+    assert_refused(call("agent", "--id", "0", "--policy", files["velocity_npz"]), "--policy",
+                   "not a learned dispatcher", "swarm-mesh-actor/1")
 
 
 def test_agent_without_router_says_so_once_then_ends_cleanly_on_ctrl_c():

@@ -1,5 +1,10 @@
-"""The committed learned policy flown by 12 real agent processes (world + Zenoh + radio):
-agents fly it, none of them has torch loaded, and it services tasks."""
+"""The committed learned dispatcher flown by 12 real agent processes (world + Zenoh + radio):
+agents fly it (mode dispatch, controller policy), none of them has torch loaded, and it
+services tasks.
+
+A skeleton until ``learn/policies/dispatch.npz`` is committed (skipped without it): the
+completion floor is to be measured on the committed file and put in place of the
+``serviced_in_time > 0`` check."""
 
 import threading
 import time
@@ -15,16 +20,17 @@ from mesh.transport import Credentials, client
 from tests.conftest import (assert_no_orphans, cmdline, load_summary, requires,
                             wait_agent_children)
 
-POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "service.npz"
-FLOOR = 7 / 12      # task completion the committed policy must reach in one real run
+POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "dispatch.npz"
+SCENARIO = "learn/scenarios/dispatch.toml"
 DECISIONS = 10      # actor decisions every agent reports before its mapped files are read
 
 
 def wait_policy_decisions(port: int, run: str, cred: Path, n_agents: int, decisions: int,
                           world, timeout: float) -> dict[int, int]:
     """Listen to the agents' Status reports (as the observer) until every one of the
-    ``n_agents`` says its policy behaviour has made at least ``decisions`` actor decisions:
-    each has then loaded the exported actor and is flying it. Returns the counts seen."""
+    ``n_agents`` says its dispatch behaviour has made at least ``decisions`` decisions
+    (``Status.ext["dispatch"]["decisions"]``): each has then loaded the exported actor and is
+    flying it. Returns the counts seen."""
     keys = Keys(run)
     seen: dict[int, int] = {}
     lock, done = threading.Lock(), threading.Event()
@@ -34,7 +40,7 @@ def wait_policy_decisions(port: int, run: str, cred: Path, n_agents: int, decisi
             st = decode(sample.payload.to_bytes(), expect=Status)
         except CodecError:
             return
-        d = (st.ext.get("policy") or {}).get("decisions", 0)
+        d = (st.ext.get("dispatch") or {}).get("decisions", 0)
         with lock:
             seen[st.id] = max(d, seen.get(st.id, 0))
             if len(seen) >= n_agents and min(seen.values()) >= decisions:
@@ -46,9 +52,9 @@ def wait_policy_decisions(port: int, run: str, cred: Path, n_agents: int, decisi
         sub = session.declare_subscriber(keys.status("*"), on_status)
         deadline = time.monotonic() + timeout
         while not done.wait(0.2):
-            assert world.poll() is None, "the world ended before every agent flew the policy"
+            assert world.poll() is None, "the world ended before every agent flew the actor"
             with lock:
-                assert time.monotonic() < deadline, f"policy decisions per agent: {seen}"
+                assert time.monotonic() < deadline, f"dispatch decisions per agent: {seen}"
         sub.undeclare()
     finally:
         session.close()
@@ -65,30 +71,22 @@ def _maps(pid):
 
 
 @pytest.mark.slow
-@requires(POLICY.exists(), f"no committed policy at {POLICY}")
-def test_twelve_agents_fly_the_committed_policy_without_torch(procs):
-    """Every agent reports actor decisions before its mapped files are read (a condition,
-    not a sleep); then no agent maps torch or numba, and the run services tasks.
-
-    The completion floor, measured (seed 9001, the project's 2-CPU AMD EPYC VM, 23 GB, alone
-    under the heavy-job lock): serviced 9, 9, 9 of 12 tasks on 3 runs with the rest of the
-    machine near idle (<= 0.02 cores on two of them, 0.73 on one), and 8, 9, 9 of 12 on 3
-    runs beside other sessions' unlocked work (load average 9-18); RTF 1.00 on all six.
-    The floor is the worst case, 8 of 12, less one task: 7 of 12 (0.58), against the
-    learned policy's milestone completion in the mesh of 0.78 (3 seeds, docs/MILESTONES.md),
-    which this seed's 0.67-0.75 falls short of."""
-    world, summary_path, port, run = procs.world("--agents", "12", "--scenario",
-                                                 "learn/scenarios/service.toml", "--seed",
-                                                 "9001", "--policy", str(POLICY), "--no-record")
+@requires(POLICY.exists(), f"no committed dispatcher at {POLICY}")
+def test_twelve_agents_fly_the_committed_dispatcher_without_torch(procs):
+    """Every agent reports decisions before its mapped files are read (a condition, not a
+    sleep); then no agent maps torch or numba, and the run services tasks in time."""
+    world, summary_path, port, run = procs.world("--agents", "12", "--scenario", SCENARIO,
+                                                 "--seed", "9001", "--policy", str(POLICY),
+                                                 "--no-record")
     kids = wait_agent_children(world.pid, 12)
     assert len(kids) == 12
     assert all("--policy" in cmdline(p) for p in kids)
     wait_policy_decisions(port, run, procs.cred(world, "observer"), 12, DECISIONS, world, 60.0)
     loaded = [p for p in kids if "torch" in _maps(p) or "numba" in _maps(p)]
     assert not loaded, "agent processes with torch/numba mapped"
-    assert procs.wait(world, 200) == 0, procs.log(world)
+    assert procs.wait(world, 300) == 0, procs.log(world)
     s = load_summary(summary_path)
-    al = s["allocation"]
-    assert al["serviced"] / al["tasks"] >= FLOOR, al
+    t = s["tasks"]
+    assert t["serviced_in_time"] > 0, t          # to become the measured completion floor
     assert s["rejected_messages"] == 0
     assert_no_orphans(s["agent_pids"])

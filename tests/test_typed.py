@@ -76,7 +76,7 @@ def test_mission_carries_the_resolved_groups_of_its_mode_typed():
     assert b.params(back, P.FlockParams).eta == sc.eta
     assert b.params(back, P.CoverParams).sensor_r == sc.params["sensor_r"]
     assert b.params(back, P.OrcaParams) == P.parse(P.OrcaParams, sc.params)
-    assert b.params(back, P.PolicyParams) == P.PolicyParams()      # not of this mode
+    assert b.params(back, P.DispatchParams) == P.DispatchParams()  # not of this mode
     with pytest.raises(P.NotResolved):                 # a flat map is a caller's bug
         Behaviour(0, None).params(Mission(id=0, mode="flock", arena=[1.0, 1.0], obstacles=[],
                                           goal=None, radius=0.2, vmax=1.0,
@@ -237,7 +237,7 @@ def test_one_meaning_per_parameter_name():
 
 def test_renamed_keys_are_errors_that_name_the_known_ones(tmp_path):
     p = tmp_path / "s.toml"
-    p.write_text('name = "s"\nmode = "policy"\n[params]\ncapacity = 2\n')
+    p.write_text('name = "s"\nmode = "dispatch"\n[params]\ncapacity = 2\n')
     with pytest.raises(SystemExit) as e:
         Scenario.load(str(p))
     assert "unknown parameter 'capacity'" in str(e.value) and "optimum_capacity" in str(e.value)

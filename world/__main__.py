@@ -50,9 +50,9 @@ def build_parser() -> cli.ArgumentParser:
                         "prioritized planner baseline: the world plans, agents only track); one of "
                         + ", ".join(MODES))
     p.add_argument("--policy", default=None, metavar="FILE",
-                   help="spawned agents fly the learned actor in FILE (python -m learn train): "
-                        "a learned dispatcher in mode dispatch, a velocity actor in mode policy; "
-                        "numpy inference in the agent processes")
+                   help="spawned agents fly the learned dispatcher in FILE (python -m learn "
+                        "train) in mode dispatch with controller policy; numpy inference in the "
+                        "agent processes")
     p.add_argument("--rate", type=cli.positive_float, default=20.0,
                    help="agent control / sensor rate in Hz")
     p.add_argument("--run", default="main", help="run id (namespaces every key)")
@@ -116,7 +116,7 @@ def build_configs(args) -> tuple[RunConfig, Scenario, PhysicsConfig, RadioConfig
         sc.mode = args.mode
     if args.policy is not None:
         import os
-        sc.mode = cli.policy_mode(args.policy)      # a learned dispatcher, or a velocity actor
+        sc.mode = cli.policy_mode(args.policy)      # a learned dispatcher: mode dispatch
         args.agent_arg = [*args.agent_arg, "--policy", os.path.abspath(args.policy)]
     radio = RadioConfig(range=args.radio_range if args.radio_range is not None else sc.radio_range,
                         model=args.radio)

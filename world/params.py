@@ -15,7 +15,7 @@ from mesh.params import (MODE_PARAMS, AntipodalLayout, ConsensusScoreParams,  # 
 LAYOUT_PARAMS = {"random": (), "density": (DensityLayout,), "antipodal": (AntipodalLayout,),
                  "crossing": (CrossingLayout,), "dense": (DenseLayout,),
                  "lattice": (LatticeLayout,)}
-TASK_MODES = {"allocate", "mission", "policy", "dispatch"}
+TASK_MODES = {"allocate", "mission", "dispatch"}
 COVER_MODES = {"cover", "map", "mission", "dispatch"}
 MAP_MODES = {"map", "mission", "dispatch"}
 
