@@ -1,7 +1,7 @@
 """The trainer's math as pure functions: GAE with per-agent death, the masked categorical
 policy's log-probabilities and entropy, the PPO losses, value normalization.
 
-Why separate: each is checked on its own against its definition (tests/test_learn_math.py),
+Why separate: each is checked on its own against its definition (tests/test_learn_ppo_math.py),
 without an environment, and the trainer (``learn/mappo.py``) reads top to bottom around them.
 What differs from a textbook PPO, after Yu et al. 2022 (MAPPO) and Huang & Ontanon 2020
 (invalid-action masking):

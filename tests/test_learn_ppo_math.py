@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from learn.ppo_math import categorical, gae, policy_loss, value_loss, ValueNorm
+from learn.ppo_math import ValueNorm, categorical, gae, huber, policy_loss, value_loss
 
 
 def gae_reference(r, v, last, done, alive, alive_next, gamma, lam):
@@ -68,13 +68,32 @@ def test_policy_and_value_losses_clip_and_weight():
     ln = torch.log(torch.tensor([1.5, 0.5, 1.0, 3.0]))
     adv = torch.tensor([1.0, -1.0, 2.0, 100.0])
     w = torch.tensor([1.0, 1.0, 1.0, 0.0])           # the last agent is dead: ignored
-    loss, clipfrac, _ = policy_loss(ln, lo, adv, w, 0.2)
+    loss, clipfrac, kl = policy_loss(ln, lo, adv, w, 0.2)
     assert float(loss) == pytest.approx(-(1.2 - 0.8 + 2.0) / 3)
     assert float(clipfrac) == pytest.approx(2 / 3)
+    assert float(kl) >= 0
     vl = value_loss(torch.tensor([1.0, 0.0]), torch.tensor([0.0, 0.0]),
                     torch.tensor([1.0, 0.0]), torch.tensor([1.0, 1.0]), 0.2, 10.0)
     # the clipped estimate 0.2 is off by 0.8: max(0, 0.5 * 0.64) / 2
     assert float(vl) == pytest.approx(0.5 * 0.64 / 2)
+
+
+def test_gae_lambda_one_is_the_discounted_return_minus_the_value():
+    r = np.array([[1.0], [2.0], [3.0]])
+    v = np.array([[0.5], [0.1], [0.2]])
+    ones = np.ones((3, 1))
+    adv, ret = gae(r, v, np.array([10.0]), np.zeros((3, 1)), ones, ones, 0.5, 1.0)
+    assert ret[0, 0] == pytest.approx(1 + 0.5 * 2 + 0.25 * 3 + 0.125 * 10)
+    assert adv[2, 0] == pytest.approx(3 + 0.5 * 10 - 0.2)
+
+
+def test_value_loss_takes_the_larger_error_and_huber_goes_linear():
+    vl = value_loss(torch.tensor([1.0, 0.1]), torch.tensor([0.0, 0.0]),
+                    torch.tensor([1.0, 1.0]), torch.ones(2), 0.2, 10.0)
+    # first: unclipped error 0, clipped (0.2) error 0.8; second: 0.9 either way
+    assert float(vl) == pytest.approx((0.5 * 0.8 ** 2 + 0.5 * 0.9 ** 2) / 2)
+    assert float(huber(torch.tensor(20.0), 10.0)) == pytest.approx(10 * (20 - 5))
+    assert float(huber(torch.tensor(-3.0), 10.0)) == pytest.approx(0.5 * 9)
 
 
 def test_value_norm_tracks_mean_and_std():
@@ -86,3 +105,4 @@ def test_value_norm_tracks_mean_and_std():
     assert abs(m - 5.0) < 0.2 and abs(s - 2.0) < 0.2
     x = np.array([1.0, 9.0])
     assert np.allclose(vn.denormalize(vn.normalize(x)), x)
+    assert math.isfinite(ValueNorm().stats()[1])       # before any update
