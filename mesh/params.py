@@ -244,14 +244,6 @@ class OrcaParams:
     orca_bias: float = param(0.1, "m/s", "keep-right symmetry breaker", lo=0.0, hi=2.0)
 
 
-@group('policy')
-class PolicyParams:
-    """A learned actor (``policy``): the exported file and the task rules it was trained on."""
-    policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
-    service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
-    task_service: float = param(1.0, "s", "time to stay on a task", lo=0.0)
-
-
 @group("dispatch")
 class DispatchParams:
     """A swarm that picks targets (``dispatch``): a learned actor or the scripted rule on
@@ -260,14 +252,16 @@ class DispatchParams:
                             "params policy, or the scripted rule on its observation",
                             choices=("policy", "teacher"))
     policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
-    decide_s: float = param(1.0, "s", "time between target decisions", lo=0.05, hi=60.0)
+    decide_s: float = param(0.5, "s", "time between target decisions (a learned actor brings "
+                            "its own)", lo=0.05, hi=60.0)
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
-    horizon_s: float = param(120.0, "s", "the mission's length (scales the observed time)",
-                             lo=1.0)
-    deadline_scale_s: float = param(30.0, "s", "scale of the observed time left (a task's "
-                                    "deadline after it arrives)", lo=0.1)
+    horizon_s: float = param(150.0, "s", "the mission's length (scales the observed time; a "
+                             "learned actor brings its own)", lo=1.0)
+    deadline_scale_s: float = param(20.0, "s", "scale of the observed time left (a task's "
+                                    "deadline after it arrives; a learned actor brings its "
+                                    "own)", lo=0.1)
     mate_range_m: float = param(6.0, "m", "scale of the observed teammate offsets (the "
-                                "radio's range)", lo=0.1)
+                                "radio's range; a learned actor brings its own)", lo=0.1)
     avoid: bool = param(True, "", "fly every command through ORCA")
 
 
@@ -284,7 +278,6 @@ MODE_PARAMS: dict[str, tuple] = {
     "orca": (OrcaParams,),
     "direct": (),
     "central": (),
-    "policy": (PolicyParams,),
     "dispatch": (CoverParams, MapParams, MissionParams, OrcaParams, DispatchParams),
 }
 
@@ -388,7 +381,7 @@ class LatticeLayout:
 
 
 BEHAVIOUR_GROUPS: tuple = (FlockParams, AllocateParams, CoverParams, MapParams, MissionParams,
-                           OrcaParams, PolicyParams, DispatchParams)
+                           OrcaParams, DispatchParams)
 WORLD_GROUPS: tuple = (TaskParams, CoverageParams, MapScoreParams, ConsensusScoreParams,
                        JudgeParams, DensityLayout, AntipodalLayout, CrossingLayout, DenseLayout,
                        LatticeLayout)
