@@ -111,6 +111,10 @@ class Args:
     """scalars.csv, curve.png and checkpoints go to run_dir/<run name>"""
     checkpoint_every: int = 10
     """iterations between checkpoints"""
+    eval_every: int = 10
+    """iterations between evaluations of the deterministic actor in the twin (0 = none)"""
+    eval_seeds: str = "1001-1008"
+    """validation seeds of those evaluations (the teacher flies them once for reference)"""
     progress: bool = True
     """show a progress bar"""
     torch_threads: int = 1
@@ -126,6 +130,7 @@ RANGES = {  # what each numeric setting may be (python -m learn train refuses th
     "hidden": (4, 4096), "critic_hidden": (4, 4096), "dagger_rounds": (0, 100),
     "dagger_decisions": (1, 10**9), "dagger_epochs": (1, 100), "kl_teacher": (0.0, 100.0),
     "kl_anneal": (0, 10**6), "critic_warmup": (0, 10**6), "checkpoint_every": (1, 10**6),
+    "eval_every": (0, 10**6),
     "torch_threads": (1, 256)}
 
 
@@ -278,9 +283,10 @@ def update(actor, critic, opt_a, opt_c, vnorm: ValueNorm, ro: dict, args: Args,
     w = alive[:T]                                   # the value loss: every live step
     wp = w * ro["acting"].reshape(T, B)             # the policy's: the steps it chose in
     live = w > 0
+    chose = wp > 0
     vnorm.update(ret[live])
     ret_n = vnorm.normalize(ret)
-    adv = (adv - adv[live].mean()) / (adv[live].std() + 1e-8)
+    adv = (adv - adv[chose].mean()) / (adv[chose].std() + 1e-8)
     f32 = lambda a: torch.as_tensor(np.ascontiguousarray(a).reshape(-1), dtype=torch.float32)  # noqa: E731
     obs = torch.as_tensor(ro["obs"]).reshape(T * B, OBS_DIM)
     mask = torch.as_tensor(ro["mask"]).reshape(T * B, N_ACTIONS)
@@ -327,6 +333,33 @@ def update(actor, critic, opt_a, opt_c, vnorm: ValueNorm, ro: dict, args: Args,
 
 
 # ---------------------------------------------------------------------------- the run
+class Validation:
+    """The deterministic actor (as deployed: masked argmax) on fixed validation seeds in the
+    twin, nominal physics, beside the teacher on the same seeds: the learning curve that
+    says whether the RL improves on its start (training-time J is of the sampled policy)."""
+
+    def __init__(self, args: Args):
+        from learn.evaluate import seed_list, summarize, twin_rows
+        self.args, self.seeds = args, seed_list(args.eval_seeds)
+        self._rows, self._summ = twin_rows, summarize
+        t = summarize(twin_rows(args.scenario, self.seeds, {}, args.n_agents)["teacher"])
+        self.teacher, self.teacher_per_seed = t["J"], t["per_seed"]
+
+    def run(self, actor: ActorNet) -> dict:
+        from agent import macro
+        from agent.dispatch import MacroActor
+        a = MacroActor(actor.arrays(), {"obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS})
+        r = self._summ(self._rows(self.args.scenario, self.seeds, {"learned": a},
+                                  self.args.n_agents, teacher=False)["learned"])
+        return {"val_J": r["J"]["mean"], "val_teacher_J": self.teacher["mean"],
+                "val_diff": paired_diff(r["per_seed"], self.teacher_per_seed)}
+
+
+def paired_diff(a: dict, b: dict) -> float:
+    common = [s for s in a if s in b]
+    return round(float(np.mean([a[s] - b[s] for s in common])), 4) if common else float("nan")
+
+
 class Log:
     """Finished episodes (their J), the scalars file and the progress line."""
 
@@ -381,6 +414,9 @@ def train(args: Args) -> dict:
     vnorm, onorm = ValueNorm(), RunningMeanStd((OBS_DIM,))
     frames = 0
     teacher_j = None
+    val = Validation(args) if args.eval_every else None
+    if val is not None:
+        log.note(f"teacher on the validation seeds: J {val.teacher['mean']}")
     try:
         if args.dagger_rounds > 0:
             bc = dagger(actor, critic, onorm, vnorm, samplers, args, log)
@@ -411,6 +447,8 @@ def train(args: Args) -> dict:
                    "reward_per_decision": float(ro["reward"].mean()),
                    "completion": log.completion(), "kl_teacher_w": round(kl_w, 4),
                    "critic_only": warm, **stats}
+            if val is not None and it % args.eval_every == 0:
+                row.update(val.run(actor))
             log.row(row)
             log.note(f"iter {it}: {frames / 1e6:.2f} M decisions, J {row['completion']:.3f}, "
                      f"pl {stats['loss/policy']:.3f} vl {stats['loss/value']:.3f} "
