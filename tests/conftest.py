@@ -10,13 +10,18 @@ it, never a silent skip; elsewhere such a test is skipped with the reason.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import functools
 import importlib
 import json
 import os
+import pickle
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from pathlib import Path
@@ -183,3 +188,154 @@ def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:
             break
         time.sleep(0.2)
     return kids
+
+
+# ------------------------------------------------------------------ the suite on two workers
+# `python -m pytest -q` runs on two pytest-xdist workers (pyproject.toml: addopts). Pure and
+# in-process tests run side by side; a test that runs real processes (marked slow, chaos,
+# root or real, or using the procs or compose fixture) runs alone: it waits until the other
+# worker is between tests and keeps it waiting until it is done, so its radio latencies,
+# real-time factor and detection times are measured on a quiet machine. Those tests form one
+# xdist group (--dist loadgroup): one worker runs them back to back, holding the lock across
+# them, while the other worker waits; then both share the rest.
+
+ALONE_MARKS = ("real", "slow", "chaos", "root")
+ALONE_FIXTURES = ("procs", "compose")
+
+
+def runs_alone(item) -> bool:
+    """Whether ``item`` runs alone (see above)."""
+    return (any(item.get_closest_marker(m) for m in ALONE_MARKS)
+            or any(f in getattr(item, "fixturenames", ()) for f in ALONE_FIXTURES))
+
+
+class SuiteLock:
+    """A readers-writer lock over one test session's workers (``fcntl.flock`` on two files in
+    the session's directory): held exclusively while a test runs alone, shared by every other
+    test. The gate, taken briefly on the way in by both kinds, keeps a waiting exclusive
+    holder from being starved: while it waits for the shared holders to leave, no new one
+    gets in. Locks are taken in one order (gate, then lock), so no two workers deadlock."""
+
+    def __init__(self, directory: str):
+        self.file = open(os.path.join(directory, "suite.lock"), "a+")
+        self.gate = open(os.path.join(directory, "suite.gate"), "a+")
+        self.mode: str | None = None            # None, "shared", "alone"
+
+    def take(self, mode: str) -> None:
+        if self.mode == mode:
+            return
+        self.drop()
+        fcntl.flock(self.gate, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(self.file, fcntl.LOCK_EX if mode == "alone" else fcntl.LOCK_SH)
+        finally:
+            fcntl.flock(self.gate, fcntl.LOCK_UN)
+        self.mode = mode
+
+    def drop(self) -> None:
+        if self.mode is not None:
+            fcntl.flock(self.file, fcntl.LOCK_UN)
+            self.mode = None
+
+    @contextlib.contextmanager
+    def alone(self):
+        """Run a block alone from within a test that holds the lock shared (a shared run's
+        build, below); back to the test's own mode afterwards."""
+        before = self.mode
+        self.take("alone")
+        try:
+            yield
+        finally:
+            if before != "alone":
+                self.drop()
+                if before is not None:
+                    self.take(before)
+
+
+class Suite:
+    """What a session's workers share: a directory and the lock in it."""
+
+    def __init__(self, directory: str):
+        self.dir = Path(directory)
+        self.lock = SuiteLock(directory)
+
+
+SUITE = pytest.StashKey[Suite]()
+
+
+def pytest_configure(config):
+    workerinput = getattr(config, "workerinput", None)
+    if workerinput is not None:                    # an xdist worker: the controller's dir
+        directory = workerinput["swarm_suite_dir"]
+    else:
+        directory = tempfile.mkdtemp(prefix="swarm-suite-")
+        config.stash[SUITE_OWNED] = directory
+    config.stash[SUITE] = Suite(directory)
+
+
+SUITE_OWNED = pytest.StashKey[str]()
+
+
+def pytest_unconfigure(config):
+    directory = config.stash.get(SUITE_OWNED, None)
+    if directory is not None:
+        shutil.rmtree(directory, ignore_errors=True)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node):
+    node.workerinput["swarm_suite_dir"] = node.config.stash[SUITE].dir.as_posix()
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if runs_alone(item):
+            item.add_marker(pytest.mark.xdist_group("alone"))
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Outside pytest-timeout's timer: a test's time limit starts once it holds the lock."""
+    lock = item.config.stash[SUITE].lock
+    alone = runs_alone(item)
+    lock.take("alone" if alone else "shared")
+    try:
+        yield
+    finally:
+        if not (alone and nextitem is not None and runs_alone(nextitem)):
+            lock.drop()                            # kept across back-to-back alone tests
+
+
+def shared_run(request, name: str, build):
+    """``build(directory)`` once per test session, by whichever worker asks first, run alone
+    (it starts real processes); every test that asks gets its value (picklable; files it
+    wrote under ``directory`` stay there for the session). A failed build fails every test
+    that asks, with the first error."""
+    suite = request.config.stash[SUITE]
+    d = suite.dir / name
+    done = d / "value.pickle"
+    if not done.exists():
+        with suite.lock.alone():
+            if not done.exists():
+                d.mkdir(exist_ok=True)
+                try:
+                    value = ("ok", build(d))
+                except (Exception, pytest.fail.Exception, pytest.skip.Exception) as e:
+                    kind = "skip" if isinstance(e, pytest.skip.Exception) else "error"
+                    _write_atomic(done, (kind, f"{type(e).__name__}: {e}"))
+                    raise
+                _write_atomic(done, value)
+                return value[1]
+    kind, value = pickle.loads(done.read_bytes())
+    if kind == "skip":
+        pytest.skip(value)
+    if kind == "error":
+        pytest.fail(f"the shared run {name!r} failed where it was built: {value}",
+                    pytrace=False)
+    return value
+
+
+def _write_atomic(path: Path, value) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_bytes(pickle.dumps(value))
+    os.replace(tmp, path)
