@@ -1,13 +1,18 @@
-"""Chaos suite: real world, real agent processes, the real chaos process, Zenoh over
-TCP, on the secure bus. Each run combines several faults and asserts the mission figure."""
+"""Chaos suite. Each run combines several faults and asserts the mission figure.
+
+The mixed plan for real (world, agent processes, the chaos process, Zenoh over TCP, the
+secure bus): impostors at the router, a fuzz flood at the receivers' codecs, crashes and a
+hang detected by liveliness. Liars against consensus are an algorithm check: in-process
+(inproc/: the world core, the broker core and every agent's own core; the faults runner's
+own firing logic respawns the liars with the same flags)."""
 
 from __future__ import annotations
 
 import pytest
 
+from inproc.cli import run as inproc
 from tests.conftest import ROOT, assert_no_orphans, load_summary
 
-pytestmark = pytest.mark.chaos
 OPEN = str(ROOT / "examples" / "chaos" / "scenarios" / "open.toml")
 PLANS = ROOT / "examples" / "chaos"
 
@@ -28,10 +33,17 @@ def chaos_run(procs, plan, duration: float, method: str, F: int, agents: int = 1
     return s
 
 
+def chaos_inproc(plan, duration: float, method: str, F: int, agents: int = 12) -> dict:
+    """As ``chaos_run``, the swarm in-process."""
+    return inproc(["--agents", agents, "--scenario", OPEN, "--duration", duration,
+                   "--chaos", plan, *consensus(method, F)])
+
+
 def series_between(series, t0, t1):
     return [v for t, v in series if t0 <= t <= t1]
 
 
+@pytest.mark.chaos
 def test_partition_impostor_crash_hang_restart_fuzz(procs):
     """examples/chaos/mixed.toml on 12 agents with W-MSR F=1."""
     s = chaos_run(procs, PLANS / "mixed.toml", 16.0, "wmsr", 1)
@@ -83,17 +95,19 @@ def test_partition_impostor_crash_hang_restart_fuzz(procs):
     assert counted == f["fuzz_sent"], rej
 
 
-def test_byzantine_wmsr_holds_where_the_mean_fails(procs, tmp_path):
+@pytest.mark.timeout(120)
+def test_byzantine_wmsr_holds_where_the_mean_fails(tmp_path):
     """examples/chaos/byzantine.toml (2 liars: fixed, collude) on 12 agents: W-MSR with F=2
     keeps the honest agents' heading; the plain mean is dragged by the same plan. And one
-    stubborn liar against W-MSR with F=1."""
+    stubborn liar against W-MSR with F=1. In-process (the consensus rules and the liars are
+    the agents' own code; the process boundary is the mixed plan's test above)."""
     plan = PLANS / "byzantine.toml"
-    w = chaos_run(procs, plan, 16.0, "wmsr", 2)
-    m = chaos_run(procs, plan, 16.0, "mean", 2)
+    w = chaos_inproc(plan, 16.0, "wmsr", 2)
+    m = chaos_inproc(plan, 16.0, "mean", 2)
     one = tmp_path / "one.toml"
     one.write_text('seed = 11\n[[fault]]\nkind = "byzantine"\nat = 3.0\nagents = [3]\n'
                    'strategy = "fixed"\n')
-    w1 = chaos_run(procs, one, 14.0, "wmsr", 1)
+    w1 = chaos_inproc(one, 14.0, "wmsr", 1)
     assert w1["byzantine"]["agents"] == {"3": "fixed"} and 3 not in w1["honest_agents"]
     assert w1["honest_order_parameter"]["final"] >= 0.95
     assert w1["byzantine"]["heading_shift_rad"] < 0.1, w1["byzantine"]
