@@ -1,11 +1,14 @@
-"""Collision avoidance for real: a world process, 8 ORCA agent processes, Zenoh over TCP,
-a lossy delayed radio, and the fcl judge counting. One small antipodal swap."""
+"""Collision avoidance: 8 ORCA agents, a lossy delayed radio, and the fcl judge counting.
+One small antipodal swap, in-process (inproc/: the world core with the judge, the broker
+core and every agent's own ORCA core on a simulated clock). Avoidance under real scheduling
+(agent processes, Zenoh) is the README's mission (tests/test_coordination_real.py) and the
+crowd beside CPU hogs (tests/test_scale.py)."""
 
 from __future__ import annotations
 
 import pytest
 
-from tests.conftest import assert_no_orphans, load_summary
+from inproc.cli import run as inproc
 
 SCENARIO = """
 # the antipodal swap, shrunk for a test: 8 agents on a 4 m circle in a 12 x 12 m arena
@@ -23,15 +26,12 @@ circle_radius = 4.0
 """
 
 
-@pytest.mark.slow
-def test_eight_agents_swap_sides_with_no_collision(procs, tmp_path):
+@pytest.mark.timeout(120)
+def test_eight_agents_swap_sides_with_no_collision(tmp_path):
     sc = tmp_path / "antipodal_test.toml"
     sc.write_text(SCENARIO)
-    p, summary, _, _ = procs.world("--agents", "8", "--scenario", str(sc), "--seed", "1",
-                                   "--radio-loss", "0.1", "--radio-delay-ms", "50",
-                                   "--no-record", "--insecure")
-    assert procs.wait(p, 150) == 0, procs.log(p)[-3000:]
-    s = load_summary(summary)
+    s = inproc(["--agents", "8", "--scenario", str(sc), "--seed", "1",
+                "--radio-loss", "0.1", "--radio-delay-ms", "50"])
     a, c = s["avoidance"], s["collisions"]
     assert a["mode"] == "orca"
     assert a["completed"], a
@@ -48,4 +48,3 @@ def test_eight_agents_swap_sides_with_no_collision(procs, tmp_path):
     dm = a["decision_ms"]
     assert dm["decisions"] > 8 * 20 * 5 and dm["reports"] > 0 and dm["p50_ms"] > 0
     assert dm["max_neighbours"] >= 1
-    assert_no_orphans(s["agent_pids"])

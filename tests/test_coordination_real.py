@@ -11,7 +11,7 @@ import math
 
 import pytest
 
-from conftest import assert_no_orphans, load_summary
+from conftest import assert_no_orphans, load_summary, wait_agent_children
 from inproc.cli import run as inproc
 from mesh.tasks import claims_from_packets, score_claims
 
@@ -85,11 +85,16 @@ def test_main_job_mission_every_stage_and_no_drone_collides(procs, tmp_path):
     Bounds from runs on the 2-CPU box: order 0.994-1.000, 0 agent-agent and 0-2 judged
     agent-obstacle contacts per run with ORCA (52 in a run without it). The recording
     backs the claims: the last path each agent broadcast, read from its ``/radio/tx``
-    channel, scores as the summary's tap did."""
+    channel, scores as the summary's tap did. Twelve distinct agent processes, children of
+    the world, fly it, and nobody's message is rejected on the secure bus."""
     mcap = tmp_path / "mission.mcap"
     p, summary, _, _ = procs.world("--agents", "12", "--record", str(mcap))
+    kids = wait_agent_children(p.pid, 12)          # while it runs
+    assert len(set(kids)) == 12, kids
     assert procs.wait(p, 240) == 0, procs.log(p)[-3000:]
     s = load_summary(summary)
+    assert sorted(s["agent_pids"]) == sorted(kids) and p.pid not in s["agent_pids"]
+    assert s["rejected_messages"] == 0, s["rejected"]
     assert s["scenario"] == "mission"
     assert s["duration_s"] < 120.0, "the mission did not finish (all serviced, 95 % covered)"
     assert s["consensus"]["order_parameter"] >= 0.95

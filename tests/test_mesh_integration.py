@@ -1,4 +1,9 @@
-"""The process mesh, for real: a world process, agent processes, Zenoh over TCP."""
+"""The process mesh, for real: a world process, agent processes, Zenoh over TCP: a kill
+noticed by liveliness and the neighbours, malformed messages at the process boundary, an
+agent outliving its world. The alignment and the single-agent baseline are the agents' own
+algorithms: in-process (inproc/: the world core, the broker core and every agent's own
+core on a simulated clock); the twelve agent processes of a real run, children of the
+world, are checked in the README's mission (tests/test_coordination_real.py)."""
 
 from __future__ import annotations
 
@@ -11,12 +16,12 @@ import msgpack
 import pytest
 import zenoh
 
+from inproc.cli import run as inproc
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import Heartbeat, Status
 from mesh.transport import Credentials, client
-from tests.conftest import (assert_no_orphans, children, cmdline, free_port, load_summary,
-                            wait_agent_children)
+from tests.conftest import assert_no_orphans, children, cmdline, free_port, load_summary
 
 
 class Watcher:
@@ -78,16 +83,9 @@ def watcher_factory():
         w.close()
 
 
-def test_twelve_agent_processes_align_with_no_leader(procs):
-    world, summary_path, port, run = procs.world("--agents", "12", "--duration", "25",
-                                                 "--seed", "1", "--scenario", "flock")
-    # while it runs: twelve distinct agent processes, children of the world
-    kids = wait_agent_children(world.pid, 12)
-    assert len(set(kids)) == 12
-    assert procs.wait(world, 150) == 0, procs.log(world)
-    s = load_summary(summary_path)
-    assert sorted(s["agent_pids"]) == sorted(kids)
-    assert world.pid not in s["agent_pids"]
+@pytest.mark.timeout(120)
+def test_twelve_agents_align_with_no_leader():
+    s = inproc(["--agents", "12", "--duration", "25", "--seed", "1", "--scenario", "flock"])
     assert s["agents_alive_end"] == 12
     # milestone: eta 0.3 rad, range 6 m, 12 agents, from local radio rules only
     assert s["params"]["eta"] == 0.3
@@ -100,7 +98,6 @@ def test_twelve_agent_processes_align_with_no_leader(procs):
     assert 0.6 * r["n_times_degree"] <= r["deliveries_per_round"] <= 1.05 * r["n_times_degree"]
     assert r["latency_ms"]["p50"] is not None
     assert s["rejected_messages"] == 0
-    assert_no_orphans(s["agent_pids"])
 
 
 def test_killed_agent_detected_and_dropped_by_neighbours(procs, watcher_factory):
@@ -202,11 +199,9 @@ def test_agent_waits_for_world_survives_its_restart_and_exits_on_sigterm(procs):
     assert procs.wait(agent, 10) == 0
 
 
-def test_single_agent_baseline_reaches_goal_near_shortest_path(procs):
-    world, summary_path, _, _ = procs.world("--agents", "1", "--scenario", "baseline",
-                                            "--no-record", "--duration", "60")
-    assert procs.wait(world, 150) == 0, procs.log(world)
-    g = load_summary(summary_path)["goal"]
+@pytest.mark.timeout(120)
+def test_single_agent_baseline_reaches_goal_near_shortest_path():
+    g = inproc(["--agents", "1", "--scenario", "baseline", "--duration", "60"])["goal"]
     assert g["reached"], g
     assert g["shortest_length"] > 20            # the map makes it go around obstacles
     assert g["path_length"] <= 1.05 * g["shortest_length"], g
