@@ -293,12 +293,29 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group("alone"))
 
 
+_THREADS: dict[str, int] = {}
+
+
+def cores_for(alone: bool) -> None:
+    """The kernels' thread pools (numba's, torch's, where loaded) use every core for a test
+    that runs alone and one for a test that shares the machine with the other worker: two
+    workers' pools competing for two cores cost far more than they give (a twin step then
+    waits on a descheduled thread; the PettingZoo API test took 19 s instead of 0.3 s)."""
+    numba, torch = sys.modules.get("numba"), sys.modules.get("torch")
+    if numba is not None:
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS if alone else 1)
+    if torch is not None:
+        n = _THREADS.setdefault("torch", torch.get_num_threads())
+        torch.set_num_threads(n if alone else 1)
+
+
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)
 def pytest_runtest_protocol(item, nextitem):
     """Outside pytest-timeout's timer: a test's time limit starts once it holds the lock."""
     lock = item.config.stash[SUITE].lock
     alone = runs_alone(item)
     lock.take("alone" if alone else "shared")
+    cores_for(alone)
     try:
         yield
     finally:

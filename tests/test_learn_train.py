@@ -12,6 +12,7 @@ need("numba")
 from learn.mappo import Args, train  # noqa: E402
 
 
+@pytest.mark.real          # learns within a wall-clock minute: alone, on every core
 @pytest.mark.timeout(240)
 def test_trainer_learns_the_tiny_task(tmp_path):
     args = Args(scenario="learn/scenarios/tiny.toml", n_agents=2, horizon=8.0, n_envs=32,
