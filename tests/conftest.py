@@ -192,14 +192,16 @@ def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:
 
 # ------------------------------------------------------------------ the suite on two workers
 # `python -m pytest -q` runs on two pytest-xdist workers (pyproject.toml: addopts). Pure and
-# in-process tests run side by side; a test that runs real processes (marked slow, chaos,
-# root or real, or using the procs or compose fixture) runs alone: it waits until the other
+# in-process tests run side by side. A test that runs real processes (it uses the procs or
+# compose fixture, or is marked real, chaos or root) runs alone: it waits until the other
 # worker is between tests and keeps it waiting until it is done, so its radio latencies,
-# real-time factor and detection times are measured on a quiet machine. Those tests form one
-# xdist group (--dist loadgroup): one worker runs them back to back, holding the lock across
-# them, while the other worker waits; then both share the rest.
+# real-time factor, detection times and collision counts are measured on a quiet machine, as
+# their bounds were. Those tests form one xdist group (--dist loadgroup): one worker runs
+# them back to back, holding the lock across them, while the other waits; then both share
+# the rest. A real run that several tests read is built once per session, alone
+# (``shared_run``), and read by tests that need not run alone themselves.
 
-ALONE_MARKS = ("real", "slow", "chaos", "root")
+ALONE_MARKS = ("real", "chaos", "root")
 ALONE_FIXTURES = ("procs", "compose")
 
 
@@ -323,33 +325,37 @@ def pytest_runtest_protocol(item, nextitem):
             lock.drop()                            # kept across back-to-back alone tests
 
 
-def shared_run(request, name: str, build):
-    """``build(directory)`` once per test session, by whichever worker asks first, run alone
-    (it starts real processes); every test that asks gets its value (picklable; files it
-    wrote under ``directory`` stay there for the session). A failed build fails every test
-    that asks, with the first error."""
+@pytest.fixture(scope="session")
+def shared_run(request):
+    """``shared_run(name, build)``: ``build(directory)`` once per test session, by whichever
+    worker asks first, run alone (it starts real processes); every test that asks gets its
+    value (picklable; the files it wrote under ``directory`` stay there for the session). A
+    failed build fails every test that asks, with the first error."""
     suite = request.config.stash[SUITE]
-    d = suite.dir / name
-    done = d / "value.pickle"
-    if not done.exists():
-        with suite.lock.alone():
-            if not done.exists():
-                d.mkdir(exist_ok=True)
-                try:
-                    value = ("ok", build(d))
-                except (Exception, pytest.fail.Exception, pytest.skip.Exception) as e:
-                    kind = "skip" if isinstance(e, pytest.skip.Exception) else "error"
-                    _write_atomic(done, (kind, f"{type(e).__name__}: {e}"))
-                    raise
-                _write_atomic(done, value)
-                return value[1]
-    kind, value = pickle.loads(done.read_bytes())
-    if kind == "skip":
-        pytest.skip(value)
-    if kind == "error":
-        pytest.fail(f"the shared run {name!r} failed where it was built: {value}",
-                    pytrace=False)
-    return value
+
+    def get(name: str, build):
+        d = suite.dir / name
+        done = d / "value.pickle"
+        if not done.exists():
+            with suite.lock.alone():
+                if not done.exists():
+                    d.mkdir(exist_ok=True)
+                    try:
+                        value = build(d)
+                    except (Exception, pytest.fail.Exception, pytest.skip.Exception) as e:
+                        kind = "skip" if isinstance(e, pytest.skip.Exception) else "error"
+                        _write_atomic(done, (kind, f"{type(e).__name__}: {e}"))
+                        raise
+                    _write_atomic(done, ("ok", value))
+                    return value
+        kind, value = pickle.loads(done.read_bytes())
+        if kind == "skip":
+            pytest.skip(value)
+        if kind == "error":
+            pytest.fail(f"the shared run {name!r} failed where it was built: {value}",
+                        pytrace=False)
+        return value
+    return get
 
 
 def _write_atomic(path: Path, value) -> None:

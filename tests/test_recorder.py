@@ -99,10 +99,14 @@ def _truths(path) -> int:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def run(shared_run):
     """One recorded run (default path under runs/ of the world's cwd), and a second recorder
-    on the same run that is SIGKILLed about 3 s into it."""
-    tmp = tmp_path_factory.mktemp("recorder")
+    on the same run that is SIGKILLed about 3 s into it. Built once per test session, alone
+    (tests/conftest.py: shared_run); the tests that read it share the machine."""
+    return shared_run("recorder-run", _record_run)
+
+
+def _record_run(tmp):
     procs = Procs(tmp)
     port = free_port()
     rid = f"rec{os.getpid() % 100000}"
@@ -134,17 +138,21 @@ def run(tmp_path_factory):
         m = re.search(r"recording to (\S+\.mcap)", out)
         assert m, out
         path = tmp / m.group(1)
-        yield {"tmp": tmp, "path": path, "rel": m.group(1), "out": out, "run": rid,
-               "summary": load_summary(summary), "killed": killed, "before": before,
-               "kill_ns": kill_ns}
+        return {"tmp": tmp, "path": path, "rel": m.group(1), "out": out, "run": rid,
+                "summary": load_summary(summary), "killed": killed, "before": before,
+                "kill_ns": kill_ns}
     finally:
         procs.cleanup()
 
 
 @pytest.fixture(scope="module")
-def stages(tmp_path_factory):
-    """The short mission above, recorded (14 s of sim time, 6 agents, secure bus)."""
-    tmp = tmp_path_factory.mktemp("stages")
+def stages(shared_run):
+    """The short mission above, recorded (14 s of sim time, 6 agents, secure bus); built
+    once per test session, alone."""
+    return shared_run("recorder-stages", _record_stages)
+
+
+def _record_stages(tmp):
     procs = Procs(tmp)
     (tmp / "mission_short.toml").write_text(MISSION)
     (tmp / "plan.toml").write_text(PLAN)
@@ -154,7 +162,7 @@ def stages(tmp_path_factory):
             "--agents", "6", "--scenario", str(tmp / "mission_short.toml"), "--duration", "14",
             "--seed", "2", "--chaos", str(tmp / "plan.toml"), "--record", str(mcap))
         assert procs.wait(world, 180) == 0, procs.log(world)[-3000:]
-        yield {"path": mcap, "summary": load_summary(summary)}
+        return {"path": mcap, "summary": load_summary(summary)}
     finally:
         procs.cleanup()
 
@@ -421,6 +429,7 @@ def test_replay_agent_reports_first_divergence(run):
 
 
 @pytest.mark.slow
+@pytest.mark.real          # message timing against the recording's: alone
 def test_play_is_seen_live_with_original_timing(run):
     """A plain Zenoh router + subscriber; ``play`` connects and republishes truth and
     liveliness under a new run id at four times the speed."""
