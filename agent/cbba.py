@@ -22,6 +22,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from mesh.codec import CodecError
+from mesh.messages import CbbaPayload
 from mesh.roster import Roster, TeamClass
 
 NONE = -1           # "no winner"
@@ -419,46 +421,26 @@ def encode_msg(m: CbbaMsg, bundle: list[int] | None = None, done=()) -> dict:
             "tasks": m.tasks, "b": list(bundle or []), "done": sorted(done)}
 
 
-def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> CbbaMsg | None:
-    """Validate the wire form from a neighbour; None if anything is wrong (caller counts it)."""
-    try:
-        ids, y, z, sa, stt = d["ids"], d["y"], d["z"], d["sa"], d["st"]
-        tasks, path = d.get("tasks", []), d.get("b", [])
-        if not (len(ids) == len(y) == len(z) <= max_tasks and len(sa) == len(stt) <= max_id
-                and isinstance(path, list) and len(path) <= max_tasks
-                and all(isinstance(j, int) and 0 <= j for j in path)):
+def decode_msg(sender: int, d) -> CbbaMsg | None:
+    """The wire form from a neighbour as a ``CbbaMsg``; None if it is malformed (the caller
+    counts it). A payload the codec checked (``CbbaPayload``, what ``Heartbeat.ext["cbba"]``
+    holds) is taken as it is; any other map is checked against the same declaration
+    (mesh/messages.py ``CbbaWire``: one check per payload, whichever way it came)."""
+    if not isinstance(d, CbbaPayload):
+        try:
+            d = CbbaPayload.validate(d)
+        except CodecError:
             return None
-        out_y, out_z, out_s = {}, {}, {}
-        for j, yy, zz in zip(ids, y, z):
-            if not (isinstance(j, int) and isinstance(zz, int) and isinstance(yy, (int, float))):
-                return None
-            if not (NONE <= zz < max_id and math.isfinite(yy) and 0 <= j):
-                return None
-            out_y[j], out_z[j] = float(yy), zz
-        for a, t in zip(sa, stt):
-            if not (isinstance(a, int) and 0 <= a < max_id and isinstance(t, (int, float))
-                    and math.isfinite(t)):
-                return None
-            out_s[a] = float(t)
-        clean = []
-        for t in tasks[:max_tasks]:
-            if not (len(t) in (4, 6, 7) and isinstance(t[0], int) and
-                    all(isinstance(v, (int, float)) and math.isfinite(v) for v in t[1:4])):
-                return None
-            task = [int(t[0]), float(t[1]), float(t[2]), max(0.0, float(t[3]))]
-            if len(t) >= 6:
-                cap, w = t[4], t[5]
-                if not (isinstance(cap, str) and len(cap) <= MAX_CAP_LEN
-                        and isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
-                    return None
-                task += [cap, float(w)]
-            if len(t) == 7:
-                due = t[6]
-                if not (isinstance(due, (int, float)) and not isinstance(due, bool)
-                        and math.isfinite(due)):
-                    return None
-                task.append(float(due))
-            clean.append(task)
-        return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path))
-    except (KeyError, TypeError, ValueError):
-        return None
+    ids, y, z, sa, stt = d["ids"], d["y"], d["z"], d["sa"], d["st"]
+    out_y = dict(zip(ids, map(float, y)))
+    out_z = dict(zip(ids, z))
+    out_s = dict(zip(sa, map(float, stt)))
+    clean = []
+    for t in d.get("tasks", ()):
+        task = [t[0], float(t[1]), float(t[2]), float(t[3])]
+        if len(t) >= 6:
+            task += [t[4], float(t[5])]
+        if len(t) == 7:
+            task.append(float(t[6]))
+        clean.append(task)
+    return CbbaMsg(sender, out_y, out_z, out_s, clean, list(d.get("b", ())))

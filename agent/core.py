@@ -7,12 +7,14 @@ keep the clocks; everything an agent decides and reports is here.
 
 Per tick, fixed order: take the newest mission (command-line parameters over it; a new mode
 builds its behaviour, a compromised agent's behaviour lies), take every queued sensor reading
-(each validated, the newest kept), drain every radio batch that arrived (validated; a packet
-older than its channel delay plus two control periods is dropped ``late``; only the newest
-packet per sender is kept, the others ``superseded``), expire silent neighbours, rejoin after
-a restart or a stall (hold still and silent until the neighbours were heard, then start
-from their median heading), decide, the Byzantine lie when told to, Cmd + Heartbeat out, and
-Status every ``status_every`` s (or when the replay says so).
+(each validated, the newest kept), drain every radio batch that arrived (each batch validated;
+then from each packet's header, which the broker wrote when it validated the packet, a packet
+older than its channel delay plus two control periods is dropped ``late`` and only the newest
+packet per sender is kept, the others ``superseded``, before any packet is decoded; only the
+kept ones are), expire silent neighbours, rejoin after a restart or a stall (hold still and
+silent until the neighbours were heard, then start from their median heading), decide, the
+Byzantine lie when told to, Cmd + Heartbeat out, and Status every ``status_every`` s (or when
+the replay says so).
 """
 
 from __future__ import annotations
@@ -143,52 +145,59 @@ class AgentCore:
                 self.behaviour.compromise(self.adversary)
 
     def drain_rx(self, now: float, batches: Iterable[tuple[float, bytes]]) -> None:
-        """Every batch that arrived since the last tick ((arrival time, bytes)): validate,
-        drop late packets, keep the newest packet per sender, then update the neighbour
-        table with those."""
-        period = 1.0 / self.cfg.rate
+        """Every batch that arrived since the last tick ((arrival time, bytes)): from each
+        packet's header alone (the broker's, who validated the packet; only the broker may
+        publish a batch) drop the late ones and keep the newest per sender; decode only
+        those, then update the neighbour table with them."""
+        period2 = 2.0 / self.cfg.rate
         acc = self.rx_account
-        newest: dict[int, tuple] = {}
-        delay: dict[int, float] = {}
+        me = self.cfg.id
+        newest: dict[int, list] = {}      # sender -> [seq, t, packet, delay s, arrival]
         for t_recv, raw in batches:
             b = take(raw, RadioBatch, self.rejections, "rx", max_id=self.max_id,
-                     sender=self.cfg.id, field="to")
+                     sender=me, field="to")
             if b is None:
                 continue
-            if len(b.delay) != len(b.pk):
-                self.rejections.add("schema", f"batch of {len(b.pk)} packets, "
-                                              f"{len(b.delay)} delays", "rx")
+            pk, src = b.pk, b.src
+            n = len(pk)
+            if not len(b.delay) == len(src) == len(b.sseq) == len(b.sent) == n:
+                self.rejections.add("schema", f"batch of {n} packets, {len(b.delay)} delays, "
+                                              f"{len(src)} headers", "rx")
                 continue
             acc["batches"] += 1
             if self._batch_seq and b.seq > self._batch_seq + 1:
                 acc["batch_gaps"] += b.seq - self._batch_seq - 1
             if b.seq > self._batch_seq or b.seq == 1:       # 1: a restarted broker
                 self._batch_seq = b.seq
-            self.rx_taken += len(b.pk)
-            acc["packets"] += len(b.pk)
-            for data, delay_ms in zip(b.pk, b.delay):
-                try:
-                    hb = decode(data, expect=Heartbeat, max_id=self.max_id)
-                except CodecError as e:
-                    self.rejections.reject(e, "rx")
-                    continue
-                if hb.id == self.cfg.id:
+            self.rx_taken += n
+            acc["packets"] += n
+            for i, q, t, data, delay_ms in zip(src, b.sseq, b.sent, pk, b.delay):
+                if i == me:
                     self.rejections.add("spoofed", "packet claims our own id", "rx")
                     continue
-                if now - hb.t > delay_ms / 1000.0 + 2 * period:
+                delay = delay_ms / 1000.0
+                if now - t > delay + period2:
                     acc["late"] += 1
                     continue
-                old = newest.get(hb.id)
+                old = newest.get(i)
                 if old is not None:
                     acc["superseded"] += 1
-                    if (old[0].seq, old[0].t) >= (hb.seq, hb.t):
+                    if (old[0], old[1]) >= (q, t):
                         continue
-                newest[hb.id] = (hb, t_recv)
-                delay[hb.id] = delay_ms / 1000.0
+                newest[i] = [q, t, data, delay, t_recv]
         for i in sorted(newest):
-            hb, t_recv = newest[i]
+            q, t, data, delay, t_recv = newest[i]
+            try:
+                hb = decode(data, expect=Heartbeat, max_id=self.max_id)
+            except CodecError as e:
+                self.rejections.reject(e, "rx")
+                continue
+            if (hb.id, hb.seq, hb.t) != (i, q, t):    # the broker read it otherwise: a forgery
+                self.rejections.add("spoofed", f"packet of {hb.id} under the header of {i}",
+                                    "rx")
+                continue
             # heard at the tick that takes it: one clock per tick keeps decisions replayable
-            if self.neighbours.update(hb, now, delay[i]) and len(self.lat_ms) < 2000:
+            if self.neighbours.update(hb, now, delay) and len(self.lat_ms) < 2000:
                 self.lat_ms.append(max(0.0, t_recv - hb.t) * 1000.0)
 
     def relisten(self) -> None:

@@ -4,4 +4,4 @@ Every process (world, agent, faults, recorder, compose) imports this package and
 each other; if two processes need to agree on something, it lives here.
 """
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4

@@ -1,20 +1,36 @@
 """A validating msgpack codec: bytes off the bus become typed messages, or a counted rejection.
 
-Nothing from the network is trusted. ``decode`` checks size, version, kind, field names and
-types, finiteness, ranges and sender ids before a message is built; every failure is a
-``CodecError`` carrying a short ``reason`` that callers count (``Rejections``) and log. It never
-raises anything else, whatever the bytes.
+Nothing from the network is trusted. Every message kind is a compiled typed struct
+(``msgspec.Struct``, mesh/messages.py): field names, types, bounds (``msgspec.Meta`` ge/le,
+lengths, patterns) and sender ids are checked by msgspec's decoder in C as the bytes are read,
+so a packet is decoded and validated in one pass (a few microseconds; a bare msgpack unpack
+of the same bytes costs about as much). Parts that keep the shape their readers use (maps
+and lists: mechanism payloads, parameter groups, the roster, the config, the summary) are
+``Checked`` types: decoded as plain data, then checked against their own typed schema in the
+same call. Every failure is a ``CodecError`` carrying a short ``reason`` that callers count
+(``Rejections``) and log. It never raises anything else, whatever the bytes.
+
+The fast path only says *that* a message is bad. The reason is worked out on the slow path,
+which runs only for rejected messages: msgpack itself (``malformed``), the top level, the
+protocol version (``version``), the kind (``kind``), then msgspec's error, whose path names
+the failing field, mapped to the same reasons as ever (an undeclared or missing field
+``schema``, a wrong type ``type``, NaN or infinity ``nonfinite``, a value, length or size out
+of bounds ``range``).
+
+The wire: a msgpack map ``{"k": kind, <fields by name>, "v": protocol}``; positional parts
+(points, tasks, pairs) are arrays.
 """
 
-from __future__ import annotations
-
-import dataclasses
 import logging
 import math
+import re
+import sys
 import threading
-from typing import Any, Callable
+from typing import Annotated, Any, Literal, Union
 
 import msgpack
+import msgspec
+from msgspec import Meta, Struct, UnsetType, UNSET, ValidationError
 
 from mesh import PROTOCOL_VERSION
 
@@ -31,6 +47,10 @@ REASONS = ("oversize", "malformed", "version", "kind", "schema", "type", "nonfin
 
 log = logging.getLogger("mesh.codec")
 
+__all__ = ["CodecError", "Rejections", "encode", "decode", "take", "to_dict", "kinds",
+           "Message", "Record", "Checked", "Free", "num", "integer", "text", "blob", "array",
+           "choice", "keyed", "table", "optional_keys", "UNSET", "UnsetType"]
+
 
 class CodecError(ValueError):
     """A rejected message. ``reason`` is one of ``REASONS``; ``detail`` says what was wrong."""
@@ -41,333 +61,283 @@ class CodecError(ValueError):
         self.detail = detail
 
 
-# --- field validators: each takes (name, value) and returns the value or raises ----------
-
-def _f(lo: float = -1e9, hi: float = 1e9) -> Callable[[str, Any], float]:
-    fast = math.isfinite(lo) and math.isfinite(hi)   # then NaN and inf fail the range test
-
-    def check(name: str, v: Any) -> float:
-        if fast and v.__class__ is float and lo <= v <= hi:
-            return v
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise CodecError("type", f"{name} must be a number, got {type(v).__name__}")
-        v = float(v)
-        if not math.isfinite(v):
-            raise CodecError("nonfinite", f"{name} is {v}")
-        if not lo <= v <= hi:
-            raise CodecError("range", f"{name}={v} outside [{lo}, {hi}]")
-        return v
-    check.shape = ("f", lo, hi) if fast else ("call",)
-    return check
+# ------------------------------------------------------------------ typed values
+_BIG = sys.float_info.max          # a bound that keeps out infinity (and NaN, as any bound)
 
 
-def _i(lo: int = 0, hi: int = 2**53) -> Callable[[str, Any], int]:
-    def check(name: str, v: Any) -> int:
-        if v.__class__ is int and lo <= v <= hi:
-            return v
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise CodecError("type", f"{name} must be an int, got {type(v).__name__}")
-        if not lo <= v <= hi:
-            raise CodecError("range", f"{name}={v} outside [{lo}, {hi}]")
-        return v
-    check.shape = ("i", lo, hi)
-    return check
+def num(lo: float = -1e9, hi: float = 1e9):
+    """A finite float in [lo, hi] (an int on the wire reads as a float)."""
+    return Annotated[float, Meta(ge=max(float(lo), -_BIG), le=min(float(hi), _BIG))]
 
 
-def _s(maxlen: int = MAX_STR) -> Callable[[str, Any], str]:
-    def check(name: str, v: Any) -> str:
-        if not isinstance(v, str):
-            raise CodecError("type", f"{name} must be a string, got {type(v).__name__}")
-        if len(v) > maxlen:
-            raise CodecError("range", f"{name} longer than {maxlen}")
-        return v
-    check.shape = ("s", maxlen)
-    return check
+def integer(lo: int = 0, hi: int = 2**53):
+    """An int in [lo, hi] (never a bool, never a float; within int64)."""
+    return Annotated[int, Meta(ge=max(lo, -2**63), le=min(hi, 2**63 - 1))]
 
 
-def _b(maxlen: int = MAX_EXT_BYTES) -> Callable[[str, Any], bytes]:
-    def check(name: str, v: Any) -> bytes:
-        if not isinstance(v, (bytes, bytearray)):
-            raise CodecError("type", f"{name} must be bytes, got {type(v).__name__}")
-        if len(v) > maxlen:
-            raise CodecError("range", f"{name} longer than {maxlen} bytes")
-        return bytes(v)
-    check.shape = ("b", maxlen)
-    return check
+def text(maxlen: int = MAX_STR, pattern: str | None = None):
+    """A string of at most ``maxlen`` characters (matching ``pattern`` if given)."""
+    if pattern is None:
+        return Annotated[str, Meta(max_length=maxlen)]
+    return Annotated[str, Meta(max_length=maxlen, pattern=pattern)]
 
 
-def _l(item: Callable[[str, Any], Any], maxlen: int = MAX_LIST, minlen: int = 0):
-    def check(name: str, v: Any) -> list:
-        if not isinstance(v, (list, tuple)):
-            raise CodecError("type", f"{name} must be a list, got {type(v).__name__}")
-        if not minlen <= len(v) <= maxlen:
-            raise CodecError("range", f"{name} has {len(v)} items, expected {minlen}..{maxlen}")
-        return [item(name, x) for x in v]
-    check.shape = ("l", item, minlen, maxlen)
-    return check
+def blob(maxlen: int = MAX_EXT_BYTES):
+    """Bytes (msgpack bin) of at most ``maxlen``."""
+    return Annotated[bytes, Meta(max_length=maxlen)]
 
 
-def _bool(name: str, v: Any) -> bool:
-    if not isinstance(v, bool):
-        raise CodecError("type", f"{name} must be true or false, got {type(v).__name__}")
-    return v
+def array(item, maxlen: int = MAX_LIST, minlen: int = 0):
+    """A list of ``item`` with ``minlen`` to ``maxlen`` entries."""
+    return Annotated[list[item], Meta(min_length=minlen, max_length=maxlen)]
 
 
-def _tup(*items: Callable[[str, Any], Any]):
-    """A fixed-length list whose k-th element has the k-th validator."""
-    def check(name: str, v: Any) -> list:
-        if not isinstance(v, (list, tuple)) or len(v) != len(items):
-            raise CodecError("type", f"{name} must be a list of {len(items)}")
-        return [c(name, x) for c, x in zip(items, v)]
-    check.shape = ("call",)
-    return check
-
-
-def _keys(schema: dict[str, Callable[[str, Any], Any]]):
-    """A map whose keys are declared, each with its validator: an undeclared key or a
-    value of the wrong type is a rejection (a typed ``ext``)."""
-    def check(name: str, v: Any) -> dict:
-        if not isinstance(v, dict):
-            raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
-        out = {}
-        for k, x in v.items():
-            c = schema.get(k) if isinstance(k, str) else None
-            if c is None:
-                raise CodecError("schema", f"{name} has an undeclared key {k!r}")
-            out[k] = c(f"{name}.{k}", x)
-        return out
-    check.shape = ("call",)
-    return check
-
-
-def _opt(inner: Callable[[str, Any], Any]):
-    def check(name: str, v: Any):
-        return None if v is None else inner(name, v)
-    check.shape = ("call",)
-    return check
-
-
-def _choice(*choices: str):
+def choice(*names: str):
     """One of a fixed set of strings (anything else is out of range)."""
-    allowed = frozenset(choices)
-
-    def check(name: str, v: Any) -> str:
-        if not isinstance(v, str):
-            raise CodecError("type", f"{name} must be a string, got {type(v).__name__}")
-        if v not in allowed:
-            raise CodecError("range", f"{name}={v[:40]!r} not one of {sorted(allowed)}")
-        return v
-    check.shape = ("call",)
-    return check
+    return Literal.__getitem__(tuple(names))
 
 
-def _map(key: Callable[[str, Any], Any], value: Callable[[str, Any], Any],
-         maxlen: int = MAX_LIST):
-    """A map of names to values of one type (``key`` checks each name, ``value`` each value):
-    a class table by class name, per-agent figures by id."""
-    def check(name: str, v: Any) -> dict:
-        if not isinstance(v, dict):
-            raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
-        if len(v) > maxlen:
-            raise CodecError("range", f"{name} has {len(v)} entries, expected at most {maxlen}")
-        out = {}
-        for k, x in v.items():
-            k = key(f"{name} key", k)
-            out[k] = value(f"{name}.{k}", x)
-        return out
-    check.shape = ("call",)
-    return check
+def keyed(names, value):
+    """A map whose keys are declared (any of ``names``, none required), values of one type."""
+    return dict[Literal.__getitem__(tuple(names)), value]
 
 
-def struct(**spec: Callable[[str, Any], Any]):
-    """Class decorator: a nested typed record (a map inside a message with declared fields,
-    each with its validator), declared like a ``message`` and converted the same way.
-
-    The decorated class becomes a frozen dataclass whose fields are ``spec``'s; a field with a
-    default may be absent on the wire, one without must be there. ``cls.check`` is the field
-    validator (use it in a message's or another struct's spec): it returns the map as a plain
-    dict of checked values (what msgpack and a recording's JSON carry), rejects an undeclared
-    or missing key (``schema``) and anything a field's validator rejects. ``cls.parse(d)``
-    checks and builds an instance (nested structs stay dicts unless the class parses them);
-    ``inst.wire()`` is the dict again, absent optional fields (None) left out."""
-    def wrap(cls):
-        cls = dataclasses.dataclass(frozen=True)(cls)
-        fields = dataclasses.fields(cls)
-        names = [f.name for f in fields]
-        differ = set(names) ^ set(spec)
-        if differ:
-            raise TypeError(f"{cls.__name__}: spec and fields differ on {sorted(differ)}")
-        required = frozenset(f.name for f in fields if f.default is dataclasses.MISSING
-                             and f.default_factory is dataclasses.MISSING)
-
-        def check(name: str, v: Any) -> dict:
-            if not isinstance(v, dict):
-                raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
-            out = {}
-            for k, x in v.items():
-                c = spec.get(k) if isinstance(k, str) else None
-                if c is None:
-                    raise CodecError("schema", f"{name} has an undeclared key {str(k)[:40]!r}")
-                out[k] = c(f"{name}.{k}", x)
-            absent = required - out.keys()
-            if absent:
-                raise CodecError("schema", f"{name} lacks {sorted(absent)}")
-            return out
-        check.shape = ("call",)
-
-        def parse(c, d: Any, name: str = ""):
-            return c(**check(name or c.__name__, d))
-
-        def wire(self) -> dict:
-            out = {}
-            for n in names:
-                x = getattr(self, n)
-                if x is None and n not in required:
-                    continue
-                out[n] = x.wire() if hasattr(x, "wire") else x
-            return out
-        cls.SPEC = spec
-        cls.FIELDS = tuple(names)
-        cls.REQUIRED = required
-        cls.check = staticmethod(check)
-        if "parse" not in cls.__dict__:         # a class may parse its nested structs itself
-            cls.parse = classmethod(parse)
-        if "wire" not in cls.__dict__:
-            cls.wire = wire
-        return cls
-    return wrap
+def table(key, value, maxlen: int = MAX_LIST):
+    """A map of names to values of one type: a class table by class name, figures by id."""
+    return Annotated[dict[key, value], Meta(max_length=maxlen)]
 
 
-def _ext(name: str, v: Any) -> dict:
-    """A bounded free-form map for mechanism payloads (bids, map deltas, ...)."""
-    if not isinstance(v, dict):
-        raise CodecError("type", f"{name} must be a map, got {type(v).__name__}")
-    if not v:
-        return v
+def optional_keys(name: str, **fields) -> type:
+    """A map of declared keys, each optional, each with its type (an undeclared key is a
+    ``schema`` rejection): a typed ext sub-schema."""
+    return msgspec.defstruct(name, [(k, t | UnsetType, UNSET) for k, t in fields.items()],
+                             forbid_unknown_fields=True, gc=False,
+                             module=_caller_module())
+
+
+F = num()
+ANGLE = num(-1e3, 1e3)
+TIME = num(0.0, 1e11)
+SEQ = integer(0, 2**53)
+AGENT_ID = integer(0, MAX_ID)
+
+
+# ------------------------------------------------------------------ checked parts
+class Checked:
+    """A part of a message that keeps the plain shape its readers use (a map or a list) and
+    is checked against its typed ``SCHEMA`` as it is decoded. Subclasses mix in ``dict`` or
+    ``list``; ``validate`` returns the value as sent, as an instance of the subclass (what
+    msgspec's decoder requires of a custom type), or raises ``CodecError``. ``check``
+    overrides add what a schema cannot say (cross-field rules)."""
+
+    SCHEMA: Any = None
+
+    @classmethod
+    def validate(cls, obj):
+        if cls.SCHEMA is not None:
+            convert(obj, cls.SCHEMA)
+        cls.check(obj)
+        return cls(obj)
+
+    @classmethod
+    def check(cls, obj) -> None:
+        """Rules beyond the schema (raise CodecError)."""
+
+
+def checked_map(schema, name: str, doc: str = "") -> type:
+    """A ``Checked`` dict type with ``schema``."""
+    return type(name, (dict, Checked), {"SCHEMA": schema, "__doc__": doc or None,
+                                        "__module__": _caller_module()})
+
+
+def checked_list(schema, name: str, doc: str = "") -> type:
+    """A ``Checked`` list type with ``schema``."""
+    return type(name, (list, Checked), {"SCHEMA": schema, "__doc__": doc or None,
+                                        "__module__": _caller_module()})
+
+
+def _caller_module(depth: int = 2) -> str:
+    return sys._getframe(depth).f_globals.get("__name__", __name__)
+
+
+class Free(dict, Checked):
+    """A bounded free-form map for payloads of no fixed schema (counters, event records,
+    control arguments): string keys of at most 64 characters, at most ``MAX_EXT_ITEMS``
+    items ``MAX_EXT_DEPTH`` deep, finite numbers, integers within 2**53, bounded strings and
+    bytes."""
+
+    @classmethod
+    def validate(cls, obj):
+        if not isinstance(obj, dict):
+            raise CodecError("type", f"must be a map, got {_typename(obj)}")
+        if obj:
+            _walk_free(obj)
+        return cls(obj)
+
+
+def _walk_free(v: dict) -> None:
     budget = [MAX_EXT_ITEMS]
 
-    def walk(x: Any, depth: int, path: str) -> Any:
+    def walk(x: Any, depth: int, path: str) -> None:
         budget[0] -= 1
         if budget[0] < 0:
-            raise CodecError("range", f"{name} has more than {MAX_EXT_ITEMS} items")
+            raise CodecError("range", f"more than {MAX_EXT_ITEMS} items")
         if depth > MAX_EXT_DEPTH:
-            raise CodecError("range", f"{path} nested deeper than {MAX_EXT_DEPTH}")
-        if x is None or isinstance(x, bool):
-            return x
-        if isinstance(x, int):
+            raise CodecError("range", f"{path or '$'} nested deeper than {MAX_EXT_DEPTH}")
+        if x is None or x is True or x is False:
+            return
+        t = x.__class__
+        if t is int:
             if abs(x) > 2**53:
                 raise CodecError("range", f"{path} integer too large")
-            return x
-        if isinstance(x, float):
+        elif t is float:
             if not math.isfinite(x):
                 raise CodecError("nonfinite", f"{path} is {x}")
-            return x
-        if isinstance(x, str):
+        elif t is str:
             if len(x) > MAX_STR * 16:
                 raise CodecError("range", f"{path} string too long")
-            return x
-        if isinstance(x, (bytes, bytearray)):
+        elif t is bytes:
             if len(x) > MAX_EXT_BYTES:
                 raise CodecError("range", f"{path} bytes too long")
-            return bytes(x)
-        if isinstance(x, (list, tuple)):
-            return [walk(e, depth + 1, path) for e in x]
-        if isinstance(x, dict):
-            out = {}
+        elif t is list:
+            for e in x:
+                walk(e, depth + 1, path)
+        elif t is dict:
             for k, e in x.items():
-                if not isinstance(k, str) or len(k) > 64:
+                if k.__class__ is not str or len(k) > 64:
                     raise CodecError("type", f"{path} has a non-string or long key")
-                out[k] = walk(e, depth + 1, f"{path}.{k}")
-            return out
-        raise CodecError("type", f"{path} has unsupported type {type(x).__name__}")
+                walk(e, depth + 1, f"{path}.{k}")
+        else:
+            raise CodecError("type", f"{path} has unsupported type {_typename(x)}")
 
-    return walk(v, 0, name)
+    walk(v, 0, "")
 
 
-F = _f()
-ANGLE = _f(-1e3, 1e3)
-TIME = _f(0.0, 1e11)
-SEQ = _i(0, 2**53)
-AGENT_ID = _i(0, MAX_ID)
+def _dec_hook(typ, obj):
+    if isinstance(typ, type) and issubclass(typ, Checked):
+        return typ.validate(obj)
+    raise NotImplementedError(f"no decoder for {typ!r}")
+
+
+_NATIVE = (bytes, bytearray)     # msgpack carries bytes: never read a string as base64
+
+
+def convert(obj, schema):
+    """Check plain data ``obj`` against a typed ``schema`` (msgspec, compiled); returns
+    msgspec's typed value, raises ``CodecError`` with the reason."""
+    try:
+        return msgspec.convert(obj, schema, dec_hook=_dec_hook, builtin_types=_NATIVE)
+    except ValidationError as e:      # the detail keeps msgspec's paths (an outer check
+        text_ = str(e)                # adds its own): ``_strip`` makes it one
+        raise CodecError(_classify(text_, obj), text_) from None
+
+
+# ------------------------------------------------------------------ messages and records
+class _Fields:
+    """``cls.FIELDS``: the field names in order (without the protocol's ``v``)."""
+
+    def __get__(self, obj, cls):
+        return tuple(f for f in cls.__struct_fields__ if f != "v")
+
+
+class _Required:
+    """``cls.REQUIRED``: the fields without a default (they must be on the wire)."""
+
+    def __get__(self, obj, cls):
+        return frozenset(f.name for f in msgspec.structs.fields(cls)
+                         if f.default is msgspec.NODEFAULT
+                         and f.default_factory is msgspec.NODEFAULT)
+
+
+class Record(Struct, frozen=True, forbid_unknown_fields=True, gc=False):
+    """A nested typed record (a map with declared fields inside a message): its fields
+    with their types; a field with a default may be absent on the wire, one without must be
+    there. ``check(name, v)`` validates its wire form (returns it as sent); ``parse(d)``
+    builds the typed instance; ``wire()`` is the dict again, absent optional fields (None)
+    left out."""
+
+    FIELDS = _Fields()
+    REQUIRED = _Required()
+
+    @classmethod
+    def check(cls, name: str, v: Any):
+        try:
+            convert(v, cls)
+        except CodecError as e:
+            raise CodecError(e.reason, f"{name}: {_strip(e.detail)}") from None
+        return v
+
+    @classmethod
+    def parse(cls, d: Any, name: str = ""):
+        try:
+            return convert(d, cls)
+        except CodecError as e:
+            raise CodecError(e.reason, f"{name or cls.__name__}: {_strip(e.detail)}") from None
+
+    @classmethod
+    def field_value(cls, name: str, v: Any, where: str = ""):
+        """One field's value checked against its declared type."""
+        typ = next(f.type for f in msgspec.structs.fields(cls) if f.name == name)
+        try:
+            return convert(v, typ)
+        except CodecError as e:
+            raise CodecError(e.reason, f"{where or name}: {_strip(e.detail)}") from None
+
+    def wire(self) -> dict:
+        out = {}
+        req = type(self).REQUIRED
+        for n in type(self).FIELDS:
+            x = getattr(self, n)
+            if x is None and n not in req:
+                continue
+            out[n] = x.wire() if hasattr(x, "wire") else x
+        return out
+
+
+class Message(Struct, kw_only=True, tag_field="k", forbid_unknown_fields=True, gc=False):
+    """A wire message kind (``class Heartbeat(Message, tag="hb")`` + ``@message``): its
+    fields as declared, ``k`` its kind, ``v`` the protocol (written last)."""
+    v: Literal[PROTOCOL_VERSION] = PROTOCOL_VERSION
+
+    FIELDS = _Fields()
+    REQUIRED = _Required()
 
 _REGISTRY: dict[str, type] = {}
+_DECODERS: dict = {}
 
 
-def message(_kind: str, **spec: Callable[[str, Any], Any]):
-    """Class decorator: register a dataclass as wire message ``kind`` with per-field checks."""
-    def wrap(cls):
-        cls = dataclasses.dataclass(cls)
-        names = [f.name for f in dataclasses.fields(cls)]
-        missing = set(names) ^ set(spec)
-        if missing:
-            raise TypeError(f"{cls.__name__}: spec and fields differ on {sorted(missing)}")
-        required = {f.name for f in dataclasses.fields(cls)
-                    if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING}
-        cls.KIND = _kind
-        cls.SPEC = spec
-        cls.FIELDS = tuple(names)
-        cls.REQUIRED = frozenset(required)
-        cls.FAST = _compile_fast(cls, names, spec)
-        if _kind in _REGISTRY:
-            raise TypeError(f"message kind {_kind!r} registered twice")
-        _REGISTRY[_kind] = cls
-        return cls
-    return wrap
-
-
-def _compile_fast(cls, names, spec):
-    """A fast path for the common case, generated once per message class: every field
-    present, each of exactly the expected type and in range, checked inline. It accepts a
-    subset of what the per-field checks accept (never more) and returns None for anything
-    else, which ``decode`` then runs through the precise checks for the exact reason."""
-    env: dict = {"cls": cls, "CodecError": CodecError}
-    body = [f"    if len(d) != {len(names)}: return None", "    try:"]
-    body += [f"        v{k} = d[{n!r}]" for k, n in enumerate(names)]
-    body += ["    except KeyError:", "        return None"]
-    for k, n in enumerate(names):
-        shape = getattr(spec[n], "shape", ("call",))
-        v = f"v{k}"
-        if shape[0] == "f":
-            body.append(f"    if {v}.__class__ is not float or not ({shape[1]!r} <= {v} <= "
-                        f"{shape[2]!r}): return None")
-        elif shape[0] == "i":
-            body.append(f"    if {v}.__class__ is not int or not ({shape[1]!r} <= {v} <= "
-                        f"{shape[2]!r}): return None")
-        elif shape[0] == "l" and getattr(shape[1], "shape", ("call",))[0] in ("f", "i", "b"):
-            item = shape[1].shape
-            body.append(f"    if {v}.__class__ is not list or not ({shape[2]} <= len({v}) <= "
-                        f"{shape[3]}): return None")
-            if item[0] == "b":
-                body.append(f"    for e in {v}:")
-                body.append(f"        if e.__class__ is not bytes or len(e) > {item[1]}: "
-                            "return None")
-            else:
-                typ = "float" if item[0] == "f" else "int"
-                body.append(f"    for e in {v}:")
-                body.append(f"        if e.__class__ is not {typ} or not ({item[1]!r} <= e <= "
-                            f"{item[2]!r}): return None")
-        else:                             # maps, strings, optionals: the field's own check
-            env[f"C{k}"] = spec[n]
-            body.append("    try:")
-            body.append(f"        {v} = C{k}({n!r}, {v})")
-            body.append("    except CodecError:")
-            body.append("        return None")
-    body.append(f"    return cls({', '.join(f'v{k}' for k in range(len(names)))})")
-    src = "def fast(d):\n" + "\n".join(body) + "\n"
-    exec(compile(src, f"<fast decode {cls.__name__}>", "exec"), env)
-    return env["fast"]
+def message(cls):
+    """Class decorator: register a ``Message`` subclass as its wire kind (its ``tag``)."""
+    kind = cls.__struct_config__.tag
+    if not isinstance(kind, str):
+        raise TypeError(f"{cls.__name__}: a message needs a tag (its kind)")
+    if kind in _REGISTRY:
+        raise TypeError(f"message kind {kind!r} registered twice")
+    cls.KIND = kind
+    cls.ID_FIELDS = tuple(getattr(cls, "ID_FIELDS", ()))
+    _REGISTRY[kind] = cls
+    _DECODERS.clear()
+    return cls
 
 
 def kinds() -> dict[str, type]:
     return dict(_REGISTRY)
 
 
+def _decoder():
+    d = _DECODERS.get(None)
+    if d is None:
+        d = _DECODERS[None] = msgspec.msgpack.Decoder(Union[tuple(_REGISTRY.values())],
+                                                      dec_hook=_dec_hook)
+    return d
+
+
+_ENCODER = msgspec.msgpack.Encoder()
+
+
 def encode(msg: Any) -> bytes:
-    """Message -> msgpack bytes (a map with ``v`` version and ``k`` kind)."""
-    d = {"v": PROTOCOL_VERSION, "k": msg.KIND}
-    for name in msg.FIELDS:
-        d[name] = getattr(msg, name)
-    return msgpack.packb(d, use_bin_type=True)
+    """Message -> msgpack bytes (a map with ``k`` kind, the fields and ``v`` version)."""
+    return _ENCODER.encode(msg)
 
 
 def to_dict(msg: Any) -> dict:
@@ -385,54 +355,30 @@ def decode(data: Any, expect: type | tuple[type, ...] | None = None,
     ``expect`` restricts the kind(s) accepted on this topic; ``max_id`` (exclusive) bounds
     every agent id field to the ids this run knows.
     """
+    if data.__class__ is not bytes:
+        if not isinstance(data, (bytearray, memoryview)):
+            raise CodecError("type", f"payload must be bytes, got {_typename(data)}")
+        data = bytes(data)
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise CodecError("oversize", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
     try:
-        if not isinstance(data, (bytes, bytearray, memoryview)):
-            raise CodecError("type", f"payload must be bytes, got {type(data).__name__}")
-        if len(data) > MAX_MESSAGE_BYTES:
-            raise CodecError("oversize", f"{len(data)} bytes > {MAX_MESSAGE_BYTES}")
-        try:
-            d = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True,
-                                max_str_len=MAX_MESSAGE_BYTES, max_bin_len=MAX_MESSAGE_BYTES,
-                                max_array_len=MAX_EXT_ITEMS * 4, max_map_len=MAX_EXT_ITEMS)
-        except Exception as e:  # msgpack raises many kinds of errors
-            raise CodecError("malformed", f"not msgpack: {type(e).__name__}") from None
-        if not isinstance(d, dict):
-            raise CodecError("malformed", f"top level must be a map, got {type(d).__name__}")
-        version = d.pop("v", None)
-        if version != PROTOCOL_VERSION:
-            raise CodecError("version", f"version {version!r} != {PROTOCOL_VERSION}")
-        kind = d.pop("k", None)
-        cls = _REGISTRY.get(kind) if isinstance(kind, str) else None
-        if cls is None:
-            raise CodecError("kind", f"unknown kind {kind!r}")
-        if expect is not None:
-            allowed = expect if isinstance(expect, tuple) else (expect,)
-            if cls not in allowed:
-                raise CodecError("kind", f"kind {kind!r} not accepted here")
-        msg = cls.FAST(d)
-        if msg is None:                 # something unusual: the precise checks say what
-            fields = {}
-            spec = cls.SPEC
-            for name, value in d.items():
-                check = spec.get(name) if isinstance(name, str) else None
-                if check is None:
-                    raise CodecError("schema", f"unknown field {name!r} in {kind}")
-                fields[name] = check(name, value)
-            absent = cls.REQUIRED - fields.keys()
-            if absent:
-                raise CodecError("schema", f"{kind} lacks {sorted(absent)}")
-            msg = cls(**fields)
-        if max_id is not None:
-            for name in getattr(cls, "ID_FIELDS", ()):
-                ids = getattr(msg, name)
-                for i in (ids if isinstance(ids, list) else [ids]):
-                    if i is not None and i >= max_id:
-                        raise CodecError("unknown_id", f"{name}={i} not in this run (< {max_id})")
-        return msg
-    except CodecError:
-        raise
-    except Exception as e:  # last line of defence: never let odd input escape as a crash
-        raise CodecError("malformed", f"{type(e).__name__}: {e}") from None
+        msg = _decoder().decode(data)
+    except Exception as e:      # msgspec's errors, a hook's, or anything odd: say why
+        raise _diagnose(data, expect, e) from None
+    cls = msg.__class__
+    if expect is not None and cls is not expect and (
+            not isinstance(expect, tuple) or cls not in expect):
+        raise CodecError("kind", f"kind {cls.KIND!r} not accepted here")
+    if max_id is not None:
+        for name in cls.ID_FIELDS:
+            ids = getattr(msg, name)
+            if ids.__class__ is list:
+                if ids and max(ids) >= max_id:
+                    raise CodecError("unknown_id", f"{name} has {max(ids)}, not in this run "
+                                                   f"(< {max_id})")
+            elif ids is not None and ids >= max_id:
+                raise CodecError("unknown_id", f"{name}={ids} not in this run (< {max_id})")
+    return msg
 
 
 def take(data: Any, cls, rejections: "Rejections", source: str, *, max_id: int | None = None,
@@ -451,6 +397,127 @@ def take(data: Any, cls, rejections: "Rejections", source: str, *, max_id: int |
     return m
 
 
+# ------------------------------------------------------------------ the slow path: why
+def _diagnose(data: bytes, expect, err: Exception) -> CodecError:
+    """The reason a message the fast path refused is bad, checked in the order a reader
+    would: msgpack, the top level, the protocol version, the kind, then the field msgspec
+    named."""
+    try:
+        d = msgpack.unpackb(data, raw=False, strict_map_key=True,
+                            max_str_len=MAX_MESSAGE_BYTES, max_bin_len=MAX_MESSAGE_BYTES,
+                            max_array_len=MAX_EXT_ITEMS * 4, max_map_len=MAX_EXT_ITEMS)
+    except Exception as e:  # msgpack raises many kinds of errors
+        return CodecError("malformed", f"not msgpack: {type(e).__name__}")
+    if not isinstance(d, dict):
+        return CodecError("malformed", f"top level must be a map, got {_typename(d)}")
+    version = d.get("v", PROTOCOL_VERSION)
+    if version.__class__ is not int or version != PROTOCOL_VERSION:
+        return CodecError("version", f"version {str(version)[:40]!r} != {PROTOCOL_VERSION}")
+    kind = d.get("k")
+    cls = _REGISTRY.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        return CodecError("kind", f"unknown kind {str(kind)[:40]!r}")
+    if expect is not None:
+        allowed = expect if isinstance(expect, tuple) else (expect,)
+        if cls not in allowed:
+            return CodecError("kind", f"kind {kind!r} not accepted here")
+    if isinstance(err, CodecError):
+        return err
+    if not isinstance(err, ValidationError):
+        return CodecError("malformed", f"{type(err).__name__}: {str(err)[:200]}")
+    text_ = str(err)
+    return CodecError(_classify(text_, d), f"{kind}: {_strip(text_)}")
+
+
+_REASON_SET = frozenset(REASONS)
+_PATH_TOKEN = re.compile(r"\.([^.\[\]]+)|\[(\d+|\.\.\.)\]")
+
+
+def _split(text_: str) -> tuple[str, list[tuple[str, bool]]]:
+    """msgspec's message: its head and its paths (innermost first), each with whether it
+    names a map key rather than a value."""
+    parts = text_.split(" - at `")
+    paths = []
+    for p in parts[1:]:
+        key = p.startswith("key` in `")
+        if key:
+            p = p[len("key` in `"):]
+        paths.append((p[:-1] if p.endswith("`") else p, key))
+    return parts[0], paths
+
+
+def _joined(paths: list[tuple[str, bool]]) -> str:
+    """One path from the segments (innermost first): ``$.ext`` + ``$.tasks[0]`` ->
+    ``$.ext.tasks[0]``."""
+    out = "$"
+    for p, _ in reversed(paths):
+        out += p[1:] if p.startswith("$") else p
+    return out
+
+
+def _strip(text_: str) -> str:
+    """msgspec's message as a detail: reason prefixes of nested checks dropped, one path."""
+    head, paths = _split(text_)
+    while True:
+        r, sep, rest = head.partition(": ")
+        if sep and r in _REASON_SET:
+            head = rest
+        else:
+            break
+    if not paths:
+        return head
+    key = any(k for _, k in paths[:1])
+    return f"{head} at {'a key in ' if key else ''}{_joined(paths)}"
+
+
+def _classify(text_: str, root: Any) -> str:
+    """The reason for msgspec's message ``text_`` about ``root`` (the plain data checked)."""
+    head, paths = _split(text_)
+    r, sep, _ = head.partition(": ")
+    if sep and r in _REASON_SET:                 # a nested check said why already
+        return r
+    key = bool(paths) and paths[0][1]
+    if head.startswith(("Object missing required field", "Object contains unknown field")):
+        return "schema"
+    if head.startswith("Invalid enum value"):
+        return "schema" if key else "range"      # an undeclared key; a value not allowed
+    if head.startswith("Invalid value"):         # a message's kind tag
+        return "kind"
+    if "of at least length" in head or "of at most length" in head:
+        return "type"                            # a positional record of another length
+    if " of length " in head or "matching regex" in head or "out of range" in head:
+        return "range"
+    if re.match(r"Expected `[^`]*` [<>]=? ", head):
+        return "nonfinite" if any(isinstance(x, float) and not math.isfinite(x)
+                                  for x in _at(root, _joined(paths))) else "range"
+    if head.startswith("Expected `"):
+        return "type"
+    return "malformed"
+
+
+def _at(root: Any, path: str) -> list:
+    """The values at a msgspec path (``[...]``: every value of a map)."""
+    cur = [root]
+    for name, idx in _PATH_TOKEN.findall(path[1:] if path.startswith("$") else path):
+        nxt = []
+        for c in cur:
+            if name:
+                if isinstance(c, dict) and name in c:
+                    nxt.append(c[name])
+            elif idx == "...":
+                if isinstance(c, dict):
+                    nxt.extend(c.values())
+            elif isinstance(c, (list, tuple)) and int(idx) < len(c):
+                nxt.append(c[int(idx)])
+        cur = nxt
+    return cur
+
+
+def _typename(x: Any) -> str:
+    return type(x).__name__
+
+
+# ------------------------------------------------------------------ counting
 class Rejections:
     """Thread-safe counts of rejected messages by reason, with rate-limited logging."""
 

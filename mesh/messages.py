@@ -1,222 +1,335 @@
-"""Wire message types. One dataclass per kind; each field has a validator in its spec.
+"""Wire message types. One typed struct per kind (``msgspec.Struct``, checked as it is
+decoded: mesh/codec.py); each field's type says what it may hold.
 
 Times: ``t`` is the sender's clock in seconds (wall clock for agents, Unix epoch; sim time
 is ``sim_t``). Positions in metres, velocities in m/s, angles in radians.
+
+The mechanism payloads in ``Heartbeat.ext``, ``Obs.ext`` and ``Status.ext`` are declared here
+too, each once: ``HeartbeatExt``, ``ObsExt``, ``StatusExt`` (the keys a mechanism may put, each
+with its type). A payload is checked by that declaration and by nothing else: the CBBA payload
+arrives as a ``CbbaPayload`` (a map the codec checked), which agent/cbba.py takes as it is.
 """
 
-from __future__ import annotations
+import msgspec
+from msgspec import Struct
 
-from dataclasses import field
-
-from mesh.codec import (REASONS, AGENT_ID, ANGLE, F, MAX_LIST, MAX_MESSAGE_BYTES, SEQ, TIME, _b, _bool,
-                        _ext, _f, _i, _keys, _l, _opt, _s, _tup, message)
+from mesh.codec import (AGENT_ID, ANGLE, F, MAX_ID, MAX_LIST, MAX_MESSAGE_BYTES, REASONS, SEQ,
+                        TIME, UNSET, Checked, CodecError, Free, Message, array, blob, checked_list,
+                        checked_map, convert, integer, keyed, message, num, optional_keys, text)
 from mesh.params import MISSION_PARAMS
 from mesh.roster import ROSTER
 from mesh.runconfig import RUN_CONFIG
 from mesh.summary import SUMMARY
 
-POINT = _l(F, maxlen=2, minlen=2)
-POLYGON = _l(POINT, maxlen=64, minlen=3)
-COUNT = _i(0, 2**53)
-
-_TASK4 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6))
-_TASK6 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), _s(32), _f(0.0, 1e6))
-_TASK7 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), _s(32), _f(0.0, 1e6), TIME)
-
-
-def SENSED_TASK(name, v):
-    """A sensed task: ``[id, x m, y m, service s]``, or with what it needs, ``[id, x, y,
-    service, capability, weight]`` (a team of classes), or with its deadline on the mission
-    clock as well, ``[id, x, y, service, capability, weight, due s]`` (tasks that expire)."""
-    n = len(v) if isinstance(v, (list, tuple)) else 0
-    return (_TASK7 if n == 7 else _TASK6 if n == 6 else _TASK4)(name, v)
+POINT = array(F, maxlen=2, minlen=2)
+POLYGON = array(POINT, maxlen=64, minlen=3)
+COUNT = integer(0, 2**53)
+FINITE = num(-float("inf"), float("inf"))
+TASK_ID = integer(0, 2**31)
+SERVICE = num(0.0, 1e6)
+MAX_TASKS = 1024
 
 
-_TASK5 = _tup(_i(0, 2**31), F, F, _f(0.0, 1e6), TIME)
+# -- tasks: positional records ([id, x, y, service, ...])
+class Task4(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+    """``[id, x m, y m, service s]``."""
+    id: TASK_ID
+    x: F
+    y: F
+    service: SERVICE
 
 
-def GOSSIP_TASK(name, v):
-    """A gossiped task: ``[id, x m, y m, service s]``, or with its deadline on the mission
-    clock, ``[id, x, y, service, due s]``."""
-    return _TASK5(name, v) if isinstance(v, (list, tuple)) and len(v) == 5 else _TASK4(name, v)
+class Task5(Task4, array_like=True, forbid_unknown_fields=True, gc=False):
+    """``[id, x, y, service, due s]``: a gossiped task with its deadline (mission clock)."""
+    due: TIME
+
+
+class Task6(Task4, array_like=True, forbid_unknown_fields=True, gc=False):
+    """``[id, x, y, service, capability, weight]``: what a team of classes needs."""
+    cap: text(32)
+    weight: SERVICE
+
+
+class Task7(Task6, array_like=True, forbid_unknown_fields=True, gc=False):
+    """``[id, x, y, service, capability, weight, due s]``: a task that expires."""
+    due: TIME
+
+
+def _by_length(name: str, shapes: dict, doc: str) -> type:
+    """A ``Checked`` list holding one positional record whose length says which."""
+    def validate(cls, obj):
+        shape = shapes.get(len(obj)) if obj.__class__ is list else None
+        if shape is None:
+            raise CodecError("type", f"{name} must be {doc}")
+        convert(obj, shape)
+        return cls(obj)
+    return type(name, (list, Checked), {"validate": classmethod(validate), "__doc__": doc,
+                                        "__module__": __name__})
+
+
+SensedTask = _by_length("SensedTask", {4: Task4, 6: Task6, 7: Task7},
+                        "[id, x, y, service(, capability, weight(, due))]")
+GossipTask = _by_length("GossipTask", {4: Task4, 5: Task5}, "[id, x, y, service(, due)]")
+
+
+# -- the CBBA payload (agent/cbba.py encode_msg): checked here, taken as it is by decode_msg
+class CbbaWire(Struct, forbid_unknown_fields=True, gc=False):
+    """CBBA's broadcast state: task ids sorted, with the sender's bids ``y`` and winners
+    ``z`` (-1: none) aligned with them; the agents it has news of (``sa``) with the news'
+    stamps (``st``); the tasks it knows (``tasks``, sent now and then), its path ``b`` and
+    the tasks it believes done."""
+    ids: array(TASK_ID, MAX_TASKS)
+    y: array(FINITE, MAX_TASKS)
+    z: array(integer(-1, MAX_ID), MAX_TASKS)
+    sa: array(AGENT_ID, MAX_ID + 1)
+    st: array(FINITE, MAX_ID + 1)
+    tasks: array(SensedTask, MAX_TASKS) = []
+    b: array(TASK_ID, MAX_TASKS) = []
+    done: array(TASK_ID, MAX_TASKS) = []
+
+
+class CbbaPayload(dict, Checked):
+    """``Heartbeat.ext["cbba"]`` as the codec checked it (``CbbaWire``, and the aligned
+    lists of equal length): agent/cbba.py decode_msg takes such a map without checking it
+    again, and checks any other map against the same declaration."""
+    SCHEMA = CbbaWire
+
+    @classmethod
+    def check(cls, d) -> None:
+        if not len(d["ids"]) == len(d["y"]) == len(d["z"]):
+            raise CodecError("schema", "cbba: ids, y and z differ in length")
+        if len(d["sa"]) != len(d["st"]):
+            raise CodecError("schema", "cbba: sa and st differ in length")
+
+
+class DspTarget(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+    """``[x, y, task]``: where a dispatcher flies, the task or -1."""
+    x: F
+    y: F
+    task: integer(-1, 2**31)
 
 
 # -- typed ext sub-schemas: what mechanisms put into Heartbeat.ext, Obs.ext, Status.ext
-HEARTBEAT_EXT = _keys({
-    "cbba": _ext,                       # CBBA bids, winners, timestamps (agent/cbba.py checks)
-    "cov": _b(),                        # coverage bitmap (agent/coverage.py)
-    "map": _b(),                        # map tiles (agent/fusion.py)
-    "dsp": _keys({                      # a dispatcher's target and gossip (agent/dispatch.py)
-        "tgt": _tup(F, F, _i(-1, 2**31)),                   # where it flies, the task or -1
-        "k": _l(GOSSIP_TASK, maxlen=64),                    # [id, x, y, service(, due)]
-        "d": _l(_i(0, 2**31), maxlen=64),                   # tasks believed done
-    }),
-    "pol": _keys({                      # a learned policy's gossip (agent/policy.py)
-        "k": _l(_tup(_i(0, 2**31), F, F, _f(0.0, 1e6))),    # known tasks [id, x, y, service]
-        "d": _l(_i(0, 2**31)),                              # tasks believed done
-        "v": _i(0, 2**62),                                  # visited cells, a bit mask
-    }),
-})
-OBS_EXT = _keys({
-    "tasks": _l(SENSED_TASK),          # sensed [id, x, y, service(, capability, weight(, due))]
-    "mission_t": TIME,                  # s, the mission clock
-    "central": _l(F, maxlen=4, minlen=4),   # the centralized plan's reference x, y, vx, vy
-})
-STATUS_EXT = _keys({
-    "gaps": COUNT, "sent": COUNT, "stalls": COUNT,          # the shell's own account
-    "byzantine": _s(32),                # the lie it was told to tell (chaos)
-    "dropped": _l(_tup(AGENT_ID, TIME), maxlen=64),         # neighbours dropped: (id, t)
-    "robust": _keys({"consensus": _s(16), "noise": _s(16), "degree": COUNT, "F": COUNT,
-                     "trimmed": COUNT, "ok": _bool, "f_max": COUNT}),
-    "orca": _keys({k: COUNT for k in ("decisions", "infeasible", "guarded", "max_neighbours",
-                                      "n_ms", "n_k")}
-                  | {k: _f(0.0, 1e7) for k in ("ms_p50", "ms_p99", "ms_max", "cpu_p50",
-                                               "cpu_p99", "k_ms_p50", "k_ms_p99")}),
-    "map": _keys({"nx": COUNT, "ny": COUNT, "cell": _f(0.0, 1e3), "q": F, "fused": _b(),
-                  "self": _b(), "bytes_sent": COUNT, "received": COUNT, "duplicates": COUNT,
-                  "rejected": COUNT, "sources": COUNT,
-                  # robust fusion: the weight it gives each source, [[id, weight], ...]
-                  "source_weights": _l(_tup(AGENT_ID, _f(0.0, 1.0)))}),
+_HeartbeatExt = optional_keys(
+    "HeartbeatExt",
+    cbba=CbbaPayload,                   # CBBA bids, winners, timestamps (agent/cbba.py)
+    cov=blob(),                         # coverage bitmap (agent/coverage.py)
+    map=blob(),                         # map tiles (agent/fusion.py)
+    dsp=optional_keys("DispatchGossip",  # a dispatcher's target and gossip (agent/dispatch.py)
+                      tgt=DspTarget,
+                      k=array(GossipTask, 64),              # [id, x, y, service(, due)]
+                      d=array(TASK_ID, 64)),                # tasks believed done
+    pol=optional_keys("PolicyGossip",   # a learned policy's gossip (agent/policy.py)
+                      k=array(Task4),                       # known tasks [id, x, y, service]
+                      d=array(TASK_ID),                     # tasks believed done
+                      v=integer(0, 2**62)))                 # visited cells, a bit mask
+
+
+class HeartbeatExt(dict, Checked):
+    """``Heartbeat.ext``: mechanism payloads by mechanism name (``_HeartbeatExt``)."""
+
+    @classmethod
+    def validate(cls, obj):
+        s = convert(obj, _HeartbeatExt)
+        if s.cbba is not UNSET:
+            obj["cbba"] = s.cbba        # the checked CBBA payload, for decode_msg
+        return cls(obj)
+
+
+ObsExt = checked_map(optional_keys(
+    "ObsExt",
+    tasks=array(SensedTask),            # sensed [id, x, y, service(, capability, weight(, due))]
+    mission_t=TIME,                     # s, the mission clock
+    central=array(F, maxlen=4, minlen=4)),  # the centralized plan's reference x, y, vx, vy
+    "ObsExt", "``Obs.ext``: extra sensors.")
+
+
+class Dropped(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+    id: AGENT_ID
+    t: TIME
+
+
+class SourceWeight(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+    id: AGENT_ID
+    weight: num(0.0, 1.0)
+
+
+def _counts(*names):
+    return {k: COUNT for k in names}
+
+
+def _floats(*names, hi=1e7):
+    return {k: num(0.0, hi) for k in names}
+
+
+StatusExt = checked_map(optional_keys(
+    "StatusExt",
+    gaps=COUNT, sent=COUNT, stalls=COUNT,                   # the shell's own account
+    byzantine=text(32),                 # the lie it was told to tell (chaos)
+    dropped=array(Dropped, 64),         # neighbours dropped: (id, t)
+    robust=optional_keys("Robust", consensus=text(16), noise=text(16), degree=COUNT, F=COUNT,
+                         trimmed=COUNT, ok=bool, f_max=COUNT),
+    orca=optional_keys("OrcaReport", **_counts("decisions", "infeasible", "guarded",
+                                               "max_neighbours", "n_ms", "n_k"),
+                       **_floats("ms_p50", "ms_p99", "ms_max", "cpu_p50", "cpu_p99",
+                                 "k_ms_p50", "k_ms_p99")),
+    map=optional_keys("MapReport", nx=COUNT, ny=COUNT, cell=num(0.0, 1e3), q=F, fused=blob(),
+                      self=blob(), bytes_sent=COUNT, received=COUNT, duplicates=COUNT,
+                      rejected=COUNT, sources=COUNT,
+                      # robust fusion: the weight it gives each source, [[id, weight], ...]
+                      source_weights=array(SourceWeight)),
     # the claim checks' switches and counts (agent/claim_guard.py), when hardened
-    "guard": _keys({k: _bool for k in ("progress", "damping", "plausible")}
-                   | {k: COUNT for k in ("bans", "damped", "caught", "released", "lapsed",
-                                         "implausible_bid", "implausible_lock", "capability",
-                                         "future_stamp")}),
-    "central": _keys({"missing_reference": COUNT}),
-    "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
-    "phase": _s(32),                    # the mission's phase: flock, sweep, service
-    "detour": _keys({"plans": COUNT, "failed": COUNT}),     # paths planned round obstacles
-    "dispatch": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "serviced",
-                                          "bad")}
-                      | {k: _f(0.0, 1e7) for k in ("ms_p50", "ms_p99", "ms_max")}),
-    "policy": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "bad")}
-                    | {k: _f(0.0, 1e7) for k in ("tick_cpu_ms", "ms_p50", "ms_p99", "ms_max",
-                                                 "cpu_p50", "cpu_p99")}),
-})
+    guard=optional_keys("GuardReport", **{k: bool for k in ("progress", "damping", "plausible")},
+                        **_counts("bans", "damped", "caught", "released", "lapsed",
+                                  "implausible_bid", "implausible_lock", "capability",
+                                  "future_stamp")),
+    central=optional_keys("CentralReport", missing_reference=COUNT),
+    cbba_bad=COUNT, cov_known=num(0.0, 1.0), cov_bad=COUNT,
+    phase=text(32),                     # the mission's phase: flock, sweep, service
+    detour=optional_keys("DetourReport", plans=COUNT, failed=COUNT),   # paths round obstacles
+    dispatch=optional_keys("DispatchReport", **_counts("decisions", "n_ms", "known", "done",
+                                                       "serviced", "bad"),
+                           **_floats("ms_p50", "ms_p99", "ms_max")),
+    policy=optional_keys("PolicyReport", **_counts("decisions", "n_ms", "known", "done", "bad"),
+                         **_floats("tick_cpu_ms", "ms_p50", "ms_p99", "ms_max", "cpu_p50",
+                                   "cpu_p99"))),
+    "StatusExt", "``Status.ext``: what the shell and the behaviour report.")
 
 
-@message("hb", id=AGENT_ID, seq=SEQ, t=TIME, x=F, y=F, vx=F, vy=F, heading=ANGLE,
-         ext=HEARTBEAT_EXT)
-class Heartbeat:
+class TaskKind(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+    cap: text(32)
+    weight: SERVICE
+
+
+TaskKinds = checked_list(array(TaskKind), "TaskKinds",
+                         "``ArenaInfo.task_kinds``: ``[capability, weight]`` per task.")
+
+_BYTES = blob(MAX_MESSAGE_BYTES)
+REJECTED = keyed(REASONS + ("overflow",), COUNT)                   # counts by reason
+RX_ACCOUNT = keyed(("batches", "packets", "late", "superseded", "batch_gaps"), COUNT)
+
+
+@message
+class Heartbeat(Message, tag="hb"):
     """One radio packet per agent per tick: liveness + the estimates neighbours need.
 
-    ``ext`` carries mechanism payloads keyed by mechanism name (``HEARTBEAT_EXT``).
+    ``ext`` carries mechanism payloads keyed by mechanism name (``HeartbeatExt``).
     """
-    id: int
-    seq: int
-    t: float
-    x: float
-    y: float
-    vx: float
-    vy: float
-    heading: float
-    ext: dict = field(default_factory=dict)
+    id: AGENT_ID
+    seq: SEQ
+    t: TIME
+    x: F
+    y: F
+    vx: F
+    vy: F
+    heading: ANGLE
+    ext: HeartbeatExt = msgspec.field(default_factory=dict)
 
     ID_FIELDS = ("id",)
 
 
-@message("rxb", seq=SEQ, t=TIME, to=AGENT_ID, pk=_l(_b(MAX_MESSAGE_BYTES), maxlen=MAX_LIST),
-         delay=_l(_f(0.0, 1e6), maxlen=MAX_LIST))
-class RadioBatch:
+@message
+class RadioBatch(Message, tag="rxb"):
     """What one receiver hears in one broker flush: ``pk[k]`` is a packet exactly as its
     sender broadcast it (Heartbeat bytes), ``delay[k]`` the channel delay in ms the radio
-    gave it. One message per receiver per flush, so the bus carries n messages where a
-    per-packet radio carried n x degree. ``seq`` counts batches per receiver (a gap is a
-    batch lost between the broker and the receiver). The receiver drops a packet older than
-    its delay plus one control period (``late``): stale data is worse than none."""
-    seq: int
-    t: float
-    to: int
-    pk: list
-    delay: list
+    gave it, and its header as the broker read it when it validated the packet: sender
+    ``src[k]``, the sender's sequence number ``sseq[k]`` and its send stamp ``sent[k]`` (the
+    Heartbeat's ``t``). One message per receiver per flush, so the bus carries n messages
+    where a per-packet radio carried n x degree. ``seq`` counts batches per receiver (a gap
+    is a batch lost between the broker and the receiver). Only the broker may publish a
+    batch (the router's ACL), so the receiver drops a packet older than its delay plus two
+    control periods (``late``) and all but the newest of each sender (``superseded``) from
+    the header alone, and decodes only the packets it uses."""
+    seq: SEQ
+    t: TIME
+    to: AGENT_ID
+    pk: array(_BYTES, MAX_LIST)
+    delay: array(num(0.0, 1e6), MAX_LIST)
+    src: array(AGENT_ID, MAX_LIST) = msgspec.field(default_factory=list)
+    sseq: array(SEQ, MAX_LIST) = msgspec.field(default_factory=list)
+    sent: array(TIME, MAX_LIST) = msgspec.field(default_factory=list)
 
-    ID_FIELDS = ("to",)
+    ID_FIELDS = ("to", "src")
 
 
-@message("radiostats", seq=SEQ, t=TIME, sim_t=TIME, final=_i(0, 1), counters=_ext,
-         latency_ms=_ext, recent_ms=_ext, routed_upto=_ext, ext=_ext)
-class RadioStats:
+@message
+class RadioStats(Message, tag="radiostats"):
     """The radio broker's running account (about 1 Hz, and once with ``final=1`` after the
     world froze it): per-packet counters (sent, delivered, dropped by range / loss / fault,
     late at the broker), the latency sender stamp -> broker publish over the run
     (``latency_ms``: p50/p99/max/n) and over the last second (``recent_ms``), and the last
     routed sequence number per sender (``routed_upto``, final only)."""
-    seq: int
-    t: float
-    sim_t: float
-    final: int
-    counters: dict
-    latency_ms: dict
-    recent_ms: dict
-    routed_upto: dict
-    ext: dict = field(default_factory=dict)
+    seq: SEQ
+    t: TIME
+    sim_t: TIME
+    final: integer(0, 1)
+    counters: Free
+    latency_ms: Free
+    recent_ms: Free
+    routed_upto: Free
+    ext: Free = msgspec.field(default_factory=dict)
 
 
-@message("radiolog", seq=SEQ, t=TIME, src=_l(AGENT_ID), sseq=_l(SEQ), dst=_l(AGENT_ID),
-         bseq=_l(SEQ), delay=_l(_f(0.0, 1e6)))
-class RadioLog:
+@message
+class RadioLog(Message, tag="radiolog"):
     """Which packet the broker delivered to whom, in delivery order: entry k says packet
     ``sseq[k]`` of sender ``src[k]`` went to ``dst[k]`` in that receiver's batch ``bseq[k]``.
     Published every ~0.1 s (or every 4096 deliveries) for recorders: with the broadcasts on
     ``radio/tx`` it rebuilds every receiver's exact input, without a second copy of each
     packet per receiver on the bus. ``delay[k]`` is the channel delay (ms) it was given."""
-    seq: int
-    t: float
-    src: list
-    sseq: list
-    dst: list
-    bseq: list
-    delay: list
+    seq: SEQ
+    t: TIME
+    src: array(AGENT_ID)
+    sseq: array(SEQ)
+    dst: array(AGENT_ID)
+    bseq: array(SEQ)
+    delay: array(num(0.0, 1e6))
 
 
-@message("obs", id=AGENT_ID, seq=SEQ, t=TIME, sim_t=TIME, x=F, y=F, vx=F, vy=F,
-         scan=_l(_f(0.0, 1e6), maxlen=360), scan_range=_f(0.0, 1e6), n=_i(0, 4096),
-         ext=OBS_EXT)
-class Obs:
+@message
+class Obs(Message, tag="obs"):
     """Sensor reading for one agent (noisy GPS-like pose and velocity, range scan).
 
     ``scan[k]`` is the free distance along world-frame angle ``2*pi*k/len(scan)``, capped at
     ``scan_range``. ``n`` is the number of agent slots in the run (ids are ``0..n-1``).
-    ``ext``: extra sensors (``OBS_EXT``).
+    ``ext``: extra sensors (``ObsExt``).
     """
-    id: int
-    seq: int
-    t: float
-    sim_t: float
-    x: float
-    y: float
-    vx: float
-    vy: float
-    scan: list
-    scan_range: float
-    n: int
-    ext: dict = field(default_factory=dict)
+    id: AGENT_ID
+    seq: SEQ
+    t: TIME
+    sim_t: TIME
+    x: F
+    y: F
+    vx: F
+    vy: F
+    scan: array(num(0.0, 1e6), 360)
+    scan_range: num(0.0, 1e6)
+    n: integer(0, 4096)
+    ext: ObsExt = msgspec.field(default_factory=dict)
 
     ID_FIELDS = ("id",)
 
 
-@message("cmd", id=AGENT_ID, seq=SEQ, t=TIME, vx=F, vy=F, obs_seq=SEQ, rx_n=SEQ)
-class Cmd:
+@message
+class Cmd(Message, tag="cmd"):
     """The velocity an agent wants; the world turns it into bounded forces.
 
     ``obs_seq`` (the sensor reading this decision used) and ``rx_n`` (radio packets taken
     from the inbox so far) say what the decision was based on, so a recording can feed the
     same inputs to a fresh agent tick by tick (``python -m recorder replay-agent``)."""
-    id: int
-    seq: int
-    t: float
-    vx: float
-    vy: float
-    obs_seq: int = 0
-    rx_n: int = 0
+    id: AGENT_ID
+    seq: SEQ
+    t: TIME
+    vx: F
+    vy: F
+    obs_seq: SEQ = 0
+    rx_n: SEQ = 0
 
     ID_FIELDS = ("id",)
 
 
-@message("mission", id=AGENT_ID, mode=_s(32), arena=POINT, obstacles=_l(POLYGON, maxlen=256),
-         goal=_opt(POINT), radius=_f(0.0, 100.0), vmax=_f(0.0, 1e3), params=MISSION_PARAMS,
-         roster=ROSTER)
-class Mission:
+@message
+class Mission(Message, tag="mission"):
     """What the world tells an agent about its task. ``mode`` names the behaviour
     (``flock``, ``goto`` ...). ``obstacles`` is only filled when the scenario grants the map
     (the single-agent baseline); swarm agents get an empty list and must sense. ``radius``
@@ -227,177 +340,164 @@ class Mission:
     group present and checked against its declared type and range. ``roster``: the team of
     classes (``mesh.roster``: class name -> its agents, speeds, body, payload,
     capabilities), empty without one."""
-    id: int
-    mode: str
-    arena: list
-    obstacles: list
-    goal: list | None
-    radius: float
-    vmax: float
-    params: dict = field(default_factory=dict)
-    roster: dict = field(default_factory=dict)
+    id: AGENT_ID
+    mode: text(32)
+    arena: POINT
+    obstacles: array(POLYGON, 256)
+    goal: POINT | None
+    radius: num(0.0, 100.0)
+    vmax: num(0.0, 1e3)
+    params: MISSION_PARAMS = msgspec.field(default_factory=dict)
+    roster: ROSTER = msgspec.field(default_factory=dict)
 
     ID_FIELDS = ("id",)
 
 
-@message("status", id=AGENT_ID, seq=SEQ, t=TIME, neighbours=_l(AGENT_ID, maxlen=4096),
-         rejected=_keys({r: COUNT for r in REASONS + ("overflow",)}),
-         lat_ms=_l(_f(0.0, 1e7), maxlen=4096), heading=ANGLE, ext=STATUS_EXT,
-         rx=_keys({k: COUNT for k in ("batches", "packets", "late", "superseded",
-                                      "batch_gaps")}))
-class Status:
+@message
+class Status(Message, tag="status"):
     """An agent's periodic self-report (about 1 Hz): neighbour table, rejected-input counts,
     radio latencies it measured since the last report (sender stamp -> taken, of the packets
     it used), its consensus heading, and its radio inbox account ``rx`` (totals since start:
     ``packets`` taken, ``late`` dropped as too old, ``superseded`` by a newer packet of the
     same sender in the same tick, ``batch_gaps`` batches that never arrived); ``ext``: what the
-    shell and the behaviour report (``STATUS_EXT``)."""
-    id: int
-    seq: int
-    t: float
-    neighbours: list
-    rejected: dict
-    lat_ms: list
-    heading: float
-    ext: dict = field(default_factory=dict)
-    rx: dict = field(default_factory=dict)
+    shell and the behaviour report (``StatusExt``)."""
+    id: AGENT_ID
+    seq: SEQ
+    t: TIME
+    neighbours: array(AGENT_ID, 4096)
+    rejected: REJECTED
+    lat_ms: array(num(0.0, 1e7), 4096)
+    heading: ANGLE
+    ext: StatusExt = msgspec.field(default_factory=dict)
+    rx: RX_ACCOUNT = msgspec.field(default_factory=dict)
 
     ID_FIELDS = ("id",)
 
 
-@message("truth", seq=SEQ, t=TIME, sim_t=TIME, ids=_l(AGENT_ID), x=_l(F), y=_l(F),
-         vx=_l(F), vy=_l(F), hits_aa=_i(0, 2**53), hits_ao=_i(0, 2**53))
-class Truth:
+@message
+class Truth(Message, tag="truth"):
     """Ground truth of every live body. Published by the world for recorders and judges only.
 
     ``hits_aa`` / ``hits_ao``: agent-agent / agent-obstacle contacts that began since the
     previous Truth, so collisions can be recounted from a recording."""
-    seq: int
-    t: float
-    sim_t: float
-    ids: list
-    x: list
-    y: list
-    vx: list
-    vy: list
-    hits_aa: int = 0
-    hits_ao: int = 0
+    seq: SEQ
+    t: TIME
+    sim_t: TIME
+    ids: array(AGENT_ID)
+    x: array(F)
+    y: array(F)
+    vx: array(F)
+    vy: array(F)
+    hits_aa: COUNT = 0
+    hits_ao: COUNT = 0
 
 
-@message("telemetry", seq=SEQ, t=TIME, sim_t=TIME, order=_f(0.0, 1.0), degree=_f(0.0, 1e4),
-         deliveries=_i(0, 2**53), alive=_i(0, 4096), rtf=_f(0.0, 1e6), ext=_ext)
-class Telemetry:
+@message
+class Telemetry(Message, tag="telemetry"):
     """World metrics at a low rate (order parameter, mean degree, deliveries this tick, ...)."""
-    seq: int
-    t: float
-    sim_t: float
-    order: float
-    degree: float
-    deliveries: int
-    alive: int
-    rtf: float
-    ext: dict = field(default_factory=dict)
+    seq: SEQ
+    t: TIME
+    sim_t: TIME
+    order: num(0.0, 1.0)
+    degree: num(0.0, 1e4)
+    deliveries: COUNT
+    alive: integer(0, 4096)
+    rtf: num(0.0, 1e6)
+    ext: Free = msgspec.field(default_factory=dict)
 
 
-@message("control", seq=SEQ, t=TIME, op=_s(32), agents=_l(AGENT_ID, maxlen=4096),
-         args=_ext, origin=_s(64))
-class Control:
+@message
+class Control(Message, tag="control"):
     """A request to a supervisor or the radio model (kill, stop, cont, respawn, radio ...)."""
-    seq: int
-    t: float
-    op: str
-    agents: list
-    args: dict
-    origin: str
+    seq: SEQ
+    t: TIME
+    op: text(32)
+    agents: array(AGENT_ID, 4096)
+    args: Free
+    origin: text(64)
 
     ID_FIELDS = ("agents",)
 
 
-@message("fault", seq=SEQ, t=TIME, kind=_s(32), agents=_l(AGENT_ID, maxlen=4096), args=_ext,
-         phase=_s(16))
-class FaultEvent:
+@message
+class FaultEvent(Message, tag="fault"):
     """A fault that was injected (``phase`` = ``start`` or ``end``), for the record."""
-    seq: int
-    t: float
-    kind: str
-    agents: list
-    args: dict
-    phase: str
+    seq: SEQ
+    t: TIME
+    kind: text(32)
+    agents: array(AGENT_ID, 4096)
+    args: Free
+    phase: text(16)
 
     ID_FIELDS = ("agents",)
 
 
-@message("summary", t=TIME, data=SUMMARY)
-class Summary:
+@message
+class Summary(Message, tag="summary"):
     """The run's final summary JSON, published once when the world ends: its sections as
     declared in mesh/summary.py (names, types, ranges), what ``--summary PATH`` writes."""
-    t: float
-    data: dict
+    t: TIME
+    data: SUMMARY
 
 
-@message("arena", t=TIME, size=POINT, obstacles=_l(POLYGON, maxlen=256), radio_range=_f(0.0, 1e6),
-         radius=_f(0.0, 100.0), config=RUN_CONFIG, starts=_l(POINT), goals=_l(_opt(POINT)),
-         tasks=_l(_l(F, maxlen=3, minlen=3)), task_kinds=_l(_tup(_s(32), _f(0.0, 1e6))))
-class ArenaInfo:
+@message
+class ArenaInfo(Message, tag="arena"):
     """The arena (walled rectangle ``size``, convex obstacle polygons), the run's resolved
     config (``mesh.runconfig.RunConfig``: run, scenario, physics and radio settings, every
     parameter group resolved, the roster) and its layout (``starts[i]``, ``goals[i]``
     (None: no goal) of agent i, the tasks placed as ``[x, y, service s]``), published by the
     world about once per second on ``world/arena`` for recorders and viewers (agents never
-    read it: swarm agents must sense obstacles and tasks). The layout is what a recording is re-scored against.
-    ``task_kinds[j]``: ``[capability, weight]`` of task j, where some task needs one (a team
-    of classes; empty otherwise)."""
-    t: float
-    size: list
-    obstacles: list
-    radio_range: float
-    radius: float
-    config: dict
-    starts: list = field(default_factory=list)
-    goals: list = field(default_factory=list)
-    tasks: list = field(default_factory=list)
-    task_kinds: list = field(default_factory=list)
+    read it: swarm agents must sense obstacles and tasks). The layout is what a recording is
+    re-scored against. ``task_kinds[j]``: ``[capability, weight]`` of task j, where some task
+    needs one (a team of classes; empty otherwise)."""
+    t: TIME
+    size: POINT
+    obstacles: array(POLYGON, 256)
+    radio_range: num(0.0, 1e6)
+    radius: num(0.0, 100.0)
+    config: RUN_CONFIG
+    starts: array(POINT) = msgspec.field(default_factory=list)
+    goals: array(POINT | None) = msgspec.field(default_factory=list)
+    tasks: array(array(F, maxlen=3, minlen=3)) = msgspec.field(default_factory=list)
+    task_kinds: TaskKinds = msgspec.field(default_factory=list)
 
 
-@message("recstats", seq=SEQ, t=TIME, path=_s(4096), messages=_i(0, 2**62), bytes=_i(0, 2**62),
-         gaps=_i(0, 2**62), lost=_i(0, 2**62), rejected=_i(0, 2**62), final=_i(0, 1), ext=_ext)
-class RecorderStats:
+@message
+class RecorderStats(Message, tag="recstats"):
     """The recorder's running account (about 1 Hz, and once with ``final=1`` when the file is
     complete): messages and bytes written, sequence gaps seen per sender (summed in ``gaps``,
     per stream in ``ext``), messages it could not keep (``lost``) and undecodable ones kept raw
     (``rejected``)."""
-    seq: int
-    t: float
-    path: str
-    messages: int
-    bytes: int
-    gaps: int
-    lost: int
-    rejected: int
-    final: int = 0
-    ext: dict = field(default_factory=dict)
+    seq: SEQ
+    t: TIME
+    path: text(4096)
+    messages: integer(0, 2**62)
+    bytes: integer(0, 2**62)
+    gaps: integer(0, 2**62)
+    lost: integer(0, 2**62)
+    rejected: integer(0, 2**62)
+    final: integer(0, 1) = 0
+    ext: Free = msgspec.field(default_factory=dict)
 
 
-@message("step", seq=SEQ, now=TIME, obs=_opt(_b(MAX_MESSAGE_BYTES)),
-         mission=_opt(_b(MAX_MESSAGE_BYTES)), rx=_l(_b(MAX_MESSAGE_BYTES), maxlen=MAX_LIST),
-         status=_i(0, 1))
-class ReplayStep:
+@message
+class ReplayStep(Message, tag="step"):
     """One control tick for an agent in lockstep (replay) mode: the tick's clock ``now`` and
     the raw inputs it takes in that tick (a new sensor reading and mission, if any, and the
-    radio batches, ``RadioBatch`` bytes), exactly as they crossed the bus; ``status`` = 1 when the recorded agent
-    also published its Status in that tick."""
-    seq: int
-    now: float
-    obs: bytes | None
-    mission: bytes | None
-    rx: list
-    status: int = 0
+    radio batches, ``RadioBatch`` bytes), exactly as they crossed the bus; ``status`` = 1 when
+    the recorded agent also published its Status in that tick."""
+    seq: SEQ
+    now: TIME
+    obs: _BYTES | None
+    mission: _BYTES | None
+    rx: array(_BYTES, MAX_LIST)
+    status: integer(0, 1) = 0
 
 
-@message("stepout", seq=SEQ, cmd=_opt(_b(MAX_MESSAGE_BYTES)), tx=_opt(_b(MAX_MESSAGE_BYTES)))
-class ReplayOut:
+@message
+class ReplayOut(Message, tag="stepout"):
     """What a lockstep agent produced for one ``ReplayStep``: its Cmd and radio Heartbeat
     bytes (None when it held still without deciding)."""
-    seq: int
-    cmd: bytes | None
-    tx: bytes | None
+    seq: SEQ
+    cmd: _BYTES | None
+    tx: _BYTES | None

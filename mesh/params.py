@@ -26,7 +26,9 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-from mesh.codec import CodecError, _bool, _choice, _f, _i, _keys, _s
+import msgspec
+
+from mesh.codec import UNSET, UnsetType, checked_map, choice, integer, num, text
 
 
 class ParamError(ValueError):
@@ -396,44 +398,40 @@ GROUPS: dict[str, type] = {g.GROUP: g for g in BEHAVIOUR_GROUPS + WORLD_GROUPS}
 
 
 # ------------------------------------------------------------------ resolved, on the wire
-def field_check(f):
-    """The codec validator of one parameter field, from its declared type and range."""
+def field_type(f):
+    """The wire type of one parameter field (msgspec, compiled), from its declared type
+    and range."""
     md, typ = f.metadata, _type(f)
     if typ == "bool":
-        return _bool
+        return bool
     if typ == "str":
-        return _choice(*md["choices"]) if md["choices"] else _s(4096)
+        return choice(*md["choices"]) if md["choices"] else text(4096)
     lo, hi = md["lo"], md["hi"]
     if typ == "int":
-        return _i(-2**53 if lo is None else int(math.ceil(lo)),
-                  2**53 if hi is None else int(math.floor(hi)))
-    return _f(-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi))
+        return integer(-2**53 if lo is None else int(math.ceil(lo)),
+                       2**53 if hi is None else int(math.floor(hi)))
+    return num(-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi))
 
 
-def group_check(cls):
-    """The codec validator of a resolved group: every field present, each of its declared
-    type and in its range (an undeclared or missing field is a ``schema`` rejection)."""
-    spec = {f.name: field_check(f) for f in dataclasses.fields(cls)}
-    inner = _keys(spec)
-    need = frozenset(spec)
-
-    def check(name: str, v):
-        out = inner(name, v)
-        if out.keys() != need:
-            raise CodecError("schema", f"{name} lacks {sorted(need - out.keys())}")
-        return out
-    check.shape = ("call",)
-    return check
+def group_type(cls):
+    """The wire type of a resolved group: every field present, each of its declared type and
+    in its range (an undeclared or missing field is a ``schema`` rejection)."""
+    return msgspec.defstruct(f"{cls.__name__}Wire",
+                             [(f.name, field_type(f)) for f in dataclasses.fields(cls)],
+                             forbid_unknown_fields=True, gc=False, module=__name__)
 
 
-def groups_check(groups):
-    """A map of resolved groups by wire name, each checked by its ``group_check``; a group
-    may be absent (its readers then have none to read)."""
-    return _keys({g.GROUP: group_check(g) for g in groups})
+def groups_check(groups, name: str = "ResolvedGroups") -> type:
+    """The codec type of a map of resolved groups by wire name, each checked by its
+    ``group_type``; a group may be absent (its readers then have none to read)."""
+    schema = msgspec.defstruct(f"{name}Wire",
+                               [(g.GROUP, group_type(g) | UnsetType, UNSET) for g in groups],
+                               forbid_unknown_fields=True, gc=False, module=__name__)
+    return checked_map(schema, name, "Resolved parameter groups by wire name.")
 
 
-MISSION_PARAMS = groups_check(BEHAVIOUR_GROUPS)     # Mission.params: the behaviours' groups
-RESOLVED_PARAMS = groups_check(GROUPS.values())     # ArenaInfo.config.params: every group
+MISSION_PARAMS = groups_check(BEHAVIOUR_GROUPS, "MissionParamsMap")   # Mission.params
+RESOLVED_PARAMS = groups_check(GROUPS.values(), "ResolvedParamsMap")  # ArenaInfo.config.params
 
 
 def resolve(groups, params: dict) -> dict:

@@ -11,14 +11,13 @@ range, payload and capabilities); the codec checks it (``ROSTER``) and every rea
 metrics) gets the same ``Roster`` from ``Roster.parse``.
 """
 
-from __future__ import annotations
-
 import math
 import re
 from dataclasses import dataclass
 from typing import Any
 
-from mesh.codec import MAX_ID, AGENT_ID, CodecError, _f, _l, _map, _opt, _s, struct
+from mesh.codec import (AGENT_ID, MAX_ID, Checked, CodecError, Record, array, num, table,
+                        text)
 
 MAX_CLASSES = 64
 MAX_CAPABILITIES = 64
@@ -26,39 +25,25 @@ NAME_LEN = 32                    # characters of a class or capability name
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]{0,31}$")
 _COLOUR = re.compile(r"^#[0-9a-fA-F]{6}$")
 
-
-def _pattern(regex: re.Pattern, what: str, maxlen: int):
-    def check(name: str, v: Any) -> str:
-        v = _s(maxlen)(name, v)
-        if not regex.match(v):
-            raise CodecError("range", f"{name}={v[:40]!r} is not {what}")
-        return v
-    check.shape = ("call",)
-    return check
+CLASS_NAME = text(NAME_LEN, _NAME.pattern)   # 1-32 letters, digits, _ or -
+COLOUR = text(7, _COLOUR.pattern)            # #rrggbb
+SPEED = num(1e-6, 1e3)           # m/s: a class that cannot move bids nothing
+BODY = num(1e-6, 99.0)           # m: a body disc (ORCA and the judge divide by nothing else)
 
 
-CLASS_NAME = _pattern(_NAME, "a class name (1-32 letters, digits, _ or -)", NAME_LEN)
-COLOUR = _pattern(_COLOUR, "a colour #rrggbb", 7)
-SPEED = _f(1e-6, 1e3)            # m/s: a class that cannot move bids nothing
-BODY = _f(1e-6, 99.0)            # m: a body disc (ORCA and the judge divide by nothing else)
-
-
-@struct(agents=_l(AGENT_ID, maxlen=MAX_ID + 1), colour=COLOUR, speed=SPEED, max_speed=SPEED,
-        radius=BODY, radio_range=_f(0.0, 1e6), payload=_opt(_f(0.0, 1e9)),
-        capabilities=_opt(_l(_s(NAME_LEN), maxlen=MAX_CAPABILITIES)))
-class TeamClass:
+class TeamClass(Record):
     """One class of the team and its agents. ``speed`` is the cruise speed it flies and bids
     with, ``max_speed`` its motor's top speed (>= speed), ``payload`` the heaviest task
     weight it can take (None: any), ``capabilities`` what it can do (None: everything, the
     single generalist class)."""
-    agents: tuple
-    colour: str
-    speed: float
-    max_speed: float
-    radius: float
-    radio_range: float
-    payload: float | None
-    capabilities: tuple | None
+    agents: array(AGENT_ID, maxlen=MAX_ID + 1)
+    colour: COLOUR
+    speed: SPEED
+    max_speed: SPEED
+    radius: BODY
+    radio_range: num(0.0, 1e6)
+    payload: num(0.0, 1e9) | None
+    capabilities: array(text(NAME_LEN), maxlen=MAX_CAPABILITIES) | None
 
     @property
     def payload_limit(self) -> float:
@@ -72,24 +57,33 @@ class TeamClass:
                 "capabilities": None if self.capabilities is None else list(self.capabilities)}
 
 
-def _roster(name: str, v: Any) -> dict:
-    """The codec validator of a roster: class name -> ``TeamClass``, each agent id in at
-    most one class, a top speed no slower than the cruise speed."""
-    out = _map(CLASS_NAME, TeamClass.check, MAX_CLASSES)(name, v)
-    seen: set[int] = set()
-    for cname, c in out.items():
-        if c["max_speed"] < c["speed"]:
-            raise CodecError("range", f"{name}.{cname}: max_speed {c['max_speed']} below its "
-                                      f"speed {c['speed']}")
-        for a in c["agents"]:
-            if a in seen:
-                raise CodecError("range", f"{name}: agent {a} is in two classes")
-            seen.add(a)
-    return out
+class RosterMap(dict, Checked):
+    """The codec type of a roster's wire form: class name -> ``TeamClass``, each agent id in
+    at most one class, a top speed no slower than the cruise speed."""
+    SCHEMA = table(CLASS_NAME, TeamClass, MAX_CLASSES)
+
+    @classmethod
+    def check(cls, v) -> None:
+        seen: set[int] = set()
+        for cname, c in v.items():
+            if c["max_speed"] < c["speed"]:
+                raise CodecError("range", f"{cname}: max_speed {c['max_speed']} below its "
+                                          f"speed {c['speed']}")
+            for a in c["agents"]:
+                if a in seen:
+                    raise CodecError("range", f"agent {a} is in two classes")
+                seen.add(a)
 
 
-_roster.shape = ("call",)
-ROSTER = _roster
+ROSTER = RosterMap
+
+
+def check_roster(d: Any, name: str = "roster") -> dict:
+    """A roster's wire form checked (CodecError naming what is wrong), as sent."""
+    try:
+        return dict(RosterMap.validate(d))
+    except CodecError as e:
+        raise CodecError(e.reason, f"{name}: {e.detail}") from None
 
 
 @dataclass(frozen=True)
@@ -104,7 +98,7 @@ class Roster:
         None or an empty map is the empty roster."""
         if d is None:
             return cls()
-        checked = ROSTER(name, d)
+        checked = d if isinstance(d, RosterMap) else check_roster(d, name)   # checked once
         return cls(tuple((n, TeamClass(agents=tuple(c["agents"]), colour=c["colour"],
                                        speed=c["speed"], max_speed=c["max_speed"],
                                        radius=c["radius"], radio_range=c["radio_range"],

@@ -62,7 +62,7 @@ def _section(cls, d, name: str):
     d = d if isinstance(d, dict) else {}
     vals = {}
     for f in cls.FIELDS:
-        vals[f] = cls.SPEC[f](f"config.{name}.{f}", d[f]) if f in d else None
+        vals[f] = cls.field_value(f, d[f], f"config.{name}.{f}") if f in d else None
     return cls(**vals)
 
 

@@ -8,7 +8,8 @@ order, that packet ``sseq`` of sender ``src`` went to ``dst`` in that receiver's
 ``(src, sseq)``, re-encoded exactly (``wire.to_wire``). A batch's entries are contiguous in
 the log (the broker builds batches receiver by receiver), so a batch is complete once an
 entry of another batch follows it. Every field of the rebuilt ``RadioBatch`` is the one the
-receiver got except ``t``, the broker's flush stamp, which no recorded message carries: it
+receiver got (each packet's header too: sender and sequence number from the log, the send
+stamp from the broadcast) except ``t``, the broker's flush stamp, which no recorded message carries: it
 is estimated as the moment the last of its packets was due (sender stamp + delay, never
 before the broadcast reached the recorder, never before the receiver's previous batch, never
 after the log entry), which receivers do not use.
@@ -41,6 +42,7 @@ class Batch:
     sseq: list = field(default_factory=list)
     delay: list = field(default_factory=list)
     pk: list = field(default_factory=list)      # packet bytes, None where not recorded
+    sent: list = field(default_factory=list)    # each packet's send stamp (its ``t``)
     due: float = 0.0                            # wall s: the estimated flush time
     log_ns: int = 0                             # receive time of the log message closing it
     uncertain: bool = False                     # next to a missing radio/log message
@@ -60,7 +62,8 @@ class Batch:
         if any(p is None for p in self.pk):
             return None
         return encode(RadioBatch(seq=self.seq, t=self.due, to=self.to, pk=list(self.pk),
-                                 delay=list(self.delay)))
+                                 delay=list(self.delay), src=list(self.src),
+                                 sseq=list(self.sseq), sent=list(self.sent)))
 
 
 class RadioRebuild:
@@ -161,6 +164,7 @@ class RadioRebuild:
             b.sseq.append(sseq)
             b.delay.append(delay)
             b.pk.append(None)
+            b.sent.append(None)
             b.log_ns = log_ns
             p = self.packet(src, sseq)
             if p is None:
@@ -171,6 +175,7 @@ class RadioRebuild:
     @staticmethod
     def _fill(b: Batch, k: int, p) -> None:
         b.pk[k] = p[0]
+        b.sent[k] = p[1]
         b.due = max(b.due, p[1] + b.delay[k] / 1000.0, p[2] / 1e9)
 
     def _close(self) -> None:

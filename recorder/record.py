@@ -135,7 +135,7 @@ class McapLog:
                 if cls in VALUES_CHECKED:   # what readers read back typed: its values too
                     decode(data)            # (kept as sent; a bad one goes to /raw, counted)
             if ident is not None:
-                if "id" not in cls.SPEC:
+                if "id" not in cls.FIELDS:
                     extra = {"agent": ident}
                 elif f.get("id") != ident:
                     extra = {"key_id": ident}       # says another id than its key
@@ -149,7 +149,7 @@ class McapLog:
             return
         ch = self._channels.get((topic, cls.KIND))
         if ch is None:
-            spec = ({"agent": {"type": "integer"}} if ident is not None and "id" not in cls.SPEC
+            spec = ({"agent": {"type": "integer"}} if ident is not None and "id" not in cls.FIELDS
                     else {"key_id": {"type": "integer"}} if ident is not None else None)
             ch = self._channel(topic, cls.KIND, f"swarm.{cls.__name__}", json_schema(cls, spec))
         sent_t = f.get("t", f.get("now"))

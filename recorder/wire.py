@@ -12,16 +12,18 @@ exactly as ``mesh.codec.encode`` produced it.
 from __future__ import annotations
 
 import base64
-import dataclasses
 import json
+import typing
 
 import msgpack
+import msgspec
 
 import mesh.messages  # noqa: F401  (registers every message kind with the codec)
 from mesh import PROTOCOL_VERSION
-from mesh.codec import MAX_MESSAGE_BYTES, CodecError, encode, kinds
+from mesh.codec import MAX_MESSAGE_BYTES, Checked, CodecError, encode, kinds
 
 _KINDS = kinds()
+_FIELDS = {k: frozenset(c.FIELDS) for k, c in _KINDS.items()}
 
 RAW_TOPIC = "/raw"          # undecodable messages, kept byte for byte
 ALIVE_TOPIC = "/alive"      # liveliness changes (agent up / down)
@@ -91,7 +93,7 @@ def structural_decode(data: bytes) -> tuple[type, dict]:
     cls = _KINDS.get(kind) if isinstance(kind, str) else None
     if cls is None:
         raise CodecError("kind", f"unknown kind {str(kind)[:40]!r}")
-    spec = cls.SPEC
+    spec = _FIELDS[kind]
     for name in d:
         if name not in spec:
             raise CodecError("schema", f"unknown field {str(name)[:40]!r} in {kind}")
@@ -162,25 +164,42 @@ def to_wire(d: dict) -> bytes | None:
     return encode(cls(**fields))
 
 
-_TYPES = {"float": {"type": "number"}, "int": {"type": "integer"}, "str": {"type": "string"},
-          "bool": {"type": "boolean"}, "list": {"type": "array"}, "dict": {"type": "object"}}
+_BASE64 = {"type": "object", "properties": {"base64": {"type": "string",
+                                                     "contentEncoding": "base64"}}}
+_SCALARS = {float: {"type": "number"}, int: {"type": "integer"}, str: {"type": "string"},
+            bool: {"type": "boolean"}, bytes: _BASE64}
+
+
+def _json_type(t) -> dict:
+    """The JSON Schema of a message field's type (as its JSON in a recording holds it)."""
+    if typing.get_origin(t) is typing.Annotated:
+        t = typing.get_args(t)[0]
+    origin = typing.get_origin(t)
+    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+        opts = [a for a in typing.get_args(t) if a is not type(None)]
+        base = _json_type(opts[0]) if len(opts) == 1 else {}
+        return {"anyOf": [base, {"type": "null"}]} if len(opts) < len(typing.get_args(t)) \
+            else base
+    if origin is typing.Literal:
+        vals = typing.get_args(t)
+        return {"type": "integer" if all(isinstance(v, int) for v in vals) else "string"}
+    if t in _SCALARS:
+        return dict(_SCALARS[t])
+    if origin in (list, tuple) or (isinstance(t, type) and issubclass(t, list)):
+        return {"type": "array"}
+    if origin is dict or (isinstance(t, type) and (issubclass(t, (dict, msgspec.Struct))
+                                                   or issubclass(t, Checked))):
+        return {"type": "object"}
+    return {}
 
 
 def json_schema(cls, extra: dict | None = None) -> bytes:
-    """A JSON Schema for message class ``cls`` from its dataclass annotations."""
+    """A JSON Schema for message class ``cls`` from its declared field types."""
     props = {"k": {"type": "string", "const": cls.KIND}}
-    for f in dataclasses.fields(cls):
-        ann = str(f.type).replace(" ", "")
-        opts = [a for a in ann.split("|") if a != "None"]
-        base = opts[0] if opts else "object"
-        if base == "bytes":
-            spec = {"type": "object", "properties": {"base64": {"type": "string",
-                                                                 "contentEncoding": "base64"}}}
-        else:
-            spec = dict(_TYPES.get(base, {}))
-        if "None" in ann.split("|"):
-            spec = {"anyOf": [spec, {"type": "null"}]}
-        props[f.name] = spec
+    for f in msgspec.structs.fields(cls):
+        if f.name == "v":
+            continue
+        props[f.name] = _json_type(f.type)
     for name, spec in (extra or {}).items():
         props[name] = spec
     schema = {"title": f"swarm.{cls.__name__}", "description": (cls.__doc__ or "").strip(),

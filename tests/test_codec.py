@@ -7,13 +7,18 @@ import pytest
 
 from mesh import PROTOCOL_VERSION
 from mesh.codec import MAX_MESSAGE_BYTES, CodecError, Rejections, decode, encode, to_dict
-from mesh.messages import Cmd, Heartbeat, Mission, Obs, Status, Truth
+from mesh.messages import Cmd, Heartbeat, Mission, Obs, Status, Telemetry, Truth
 
 
 def hb(**kw):
     base = dict(id=3, seq=7, t=1700000000.5, x=1.0, y=2.0, vx=0.1, vy=-0.2, heading=0.3)
     base.update(kw)
     return Heartbeat(**base)
+
+
+CBBA = {"ids": [0, 4], "y": [91.5, 2.0], "z": [3, -1], "sa": [1, 3], "st": [1.7e9, 1.7e9 + 1],
+        "tasks": [[0, 1.0, 2.0, 1.0], [4, 3.0, 1.0, 0.5, "lift", 2.0, 40.0]], "b": [0],
+        "done": []}
 
 
 def raw(d):
@@ -26,7 +31,7 @@ def good_dict():
 
 
 def test_round_trip_every_kind():
-    msgs = [hb(ext={"cbba": {"bids": [1.5, 2.0], "w": [1, 2]}, "map": b"\x00\x01"}),
+    msgs = [hb(ext={"cbba": CBBA, "map": b"\x00\x01"}),
             Obs(id=1, seq=2, t=3.0, sim_t=0.5, x=1, y=2, vx=0, vy=0, scan=[1.0] * 8,
                 scan_range=4.0, n=12),
             Cmd(id=1, seq=2, t=3.0, vx=0.5, vy=0.0),
@@ -59,8 +64,17 @@ def test_round_trip_every_kind():
     (raw({**good_dict(), "x": 1e300}), "range"),
     (raw({**good_dict(), "id": -1}), "range"),
     (raw({**good_dict(), "seq": 2**63}), "range"),
-    (raw({**good_dict(), "ext": {"cbba": {"a": float("nan")}}}), "nonfinite"),
-    (raw({**good_dict(), "ext": {"cbba": {"a": [[[[[[[1]]]]]]]}}}), "range"),
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "y": [1.0, float("nan")]}}}), "nonfinite"),
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "st": [1.0, float("-inf")]}}}), "nonfinite"),
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "z": [3, 5000]}}}), "range"),
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "y": [1.0]}}}), "schema"),   # not aligned
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "a": 1}}}), "schema"),
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "tasks": [[1, 2]]}}}), "type"),
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "tasks": [[1, 2.0, 3.0, 1.0, "x"]]}}}),
+     "type"),
+    (raw({**good_dict(), "ext": {"cbba": {**CBBA, "b": ["x"]}}}), "type"),
+    (raw({**good_dict(), "ext": {"dsp": {"tgt": [1.0, 2.0]}}}), "type"),     # [x, y, task]
+    (raw({**good_dict(), "ext": {"dsp": {"k": [[1, 2.0, 3.0, 1.0, math.inf]]}}}), "nonfinite"),
     (raw({**good_dict(), "ext": {"blob": b"\x00"}}), "schema"),     # ext keys are declared
     (raw({**good_dict(), "ext": {"map": 3}}), "type"),
     (raw({**good_dict(), "ext": {1: 2}}), "malformed"),   # non-string map key
@@ -71,6 +85,56 @@ def test_rejects_bad_input(data, reason):
     with pytest.raises(CodecError) as e:
         decode(data)
     assert e.value.reason == reason
+
+
+def tel(**ext):
+    return encode(Telemetry(seq=1, t=1.0, sim_t=0.5, order=0.9, degree=3.0, deliveries=4,
+                            alive=3, rtf=1.0, ext=ext))
+
+
+def obs(**ext):
+    return encode(Obs(id=1, seq=2, t=3.0, sim_t=0.5, x=1, y=2, vx=0, vy=0, scan=[1.0] * 8,
+                      scan_range=4.0, n=12, ext=ext))
+
+
+def status(**ext):
+    return encode(Status(id=2, seq=1, t=1.0, neighbours=[1, 3], rejected={"malformed": 2},
+                         lat_ms=[0.5], heading=0.1, ext=ext))
+
+
+@pytest.mark.parametrize("data,reason", [
+    (tel(a=[[[[[[[1]]]]]]]), "range"),                       # free maps: bounded depth
+    (tel(a={"b": float("nan")}), "nonfinite"),
+    (tel(a=2**60), "range"),
+    (tel(a="x" * 5000), "range"),
+    (tel(**{"k" * 65: 1}), "type"),
+    (obs(tasks=[[0, 1.0, 2.0, 1.0, "lift"]]), "type"),       # a capability needs its weight
+    (obs(tasks=[[0, 1.0, 2.0, 1.0, "lift", -1.0]]), "range"),
+    (obs(tasks=[[0, 1.0, 2.0, 1.0, "", 0.0, math.nan]]), "nonfinite"),
+    (obs(tasks=[[0, 1.0, 2.0, 1.0, None, None]]), "type"),
+    (obs(central=[1.0, 2.0]), "range"),
+    (obs(extra=1), "schema"),
+    (status(orca={"decisions": 1.5}), "type"),
+    (status(orca={"bogus": 1}), "schema"),
+    (status(map={"self": "not bytes"}), "type"),
+    (status(dropped=[[1, 2.0, 3]]), "type"),
+    (status(phase=None), "type"),
+])
+def test_rejects_bad_payloads_by_the_field_that_is_wrong(data, reason):
+    with pytest.raises(CodecError) as e:
+        decode(data)
+    assert e.value.reason == reason, e.value.detail
+
+
+def test_payloads_keep_the_shape_their_readers_use():
+    """Checked parts come back as sent: maps and lists (a task of each length as it was)."""
+    tasks = [[0, 1.0, 2.0, 1.0], [1, 1, 2, 1, "lift", 2], [2, 1.0, 2.0, 1.0, "", 0.0, 9.5]]
+    o = decode(obs(tasks=tasks, mission_t=3.5))
+    assert o.ext == {"tasks": tasks, "mission_t": 3.5} and isinstance(o.ext, dict)
+    assert all(type(t) is not tuple and isinstance(t, list) for t in o.ext["tasks"])
+    h = decode(encode(hb(ext={"cbba": CBBA, "dsp": {"tgt": [1.0, 2.0, -1], "d": [3]}})))
+    assert h.ext == {"cbba": CBBA, "dsp": {"tgt": [1.0, 2.0, -1], "d": [3]}}
+    assert isinstance(h.ext["cbba"], dict) and isinstance(h.ext["dsp"], dict)
 
 
 def test_unknown_sender_id_and_kind_restriction():
@@ -87,7 +151,7 @@ def test_unknown_sender_id_and_kind_restriction():
 def test_random_bytes_never_escape_as_other_errors():
     import random
     rnd = random.Random(1)
-    good = encode(hb(ext={"cbba": {"k": [1, 2, 3]}}))
+    good = encode(hb(ext={"cbba": CBBA}))
     for _ in range(5000):
         b = bytearray(good)
         for _ in range(rnd.randint(1, 6)):

@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+import msgspec
 import pytest
 import zenoh
 
@@ -664,7 +665,7 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
     """Drive the broker core itself (loss, delay, jitter, split batches, log messages split
     mid-batch) and rebuild its batches from its broadcasts and its log, fed in the order a
     recording holds them (some broadcasts written after the log entry naming them): every
-    batch is exact but its flush stamp; a broadcast never recorded is named."""
+    batch is exact (each packet's header too) but its flush stamp; a broadcast never recorded is named."""
     import numpy as np
 
     import world.broker.core as wb
@@ -718,6 +719,7 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
             continue
         r = decode(g.data(), expect=RadioBatch)
         assert (r.to, r.seq, r.pk, r.delay) == (b.to, b.seq, b.pk, b.delay)
+        assert (r.src, r.sseq, r.sent) == (b.src, b.sseq, b.sent) and len(b.src) == len(b.pk)
         if not written_late:                             # the estimated flush stamp
             assert abs(r.t - b.t) < 0.02
             stamped += 1
@@ -819,7 +821,7 @@ def test_mcap_log_keeps_messages_exactly_and_rejects_raw(tmp_path):
     m.write(3_000, "swarm/u1/agent/2/cmd", b"\x93garbage")
     m.write(4_000, "swarm/u1/agent/2/cmd", encode(nan))
     m.write(5_000, "swarm/u1/world/truth", encode(truth))
-    m.write(6_000, "swarm/u1/radio/tx/3", encode(Heartbeat(**{**vars(hb), "seq": 4})))
+    m.write(6_000, "swarm/u1/radio/tx/3", encode(msgspec.structs.replace(hb, seq=4)))
     acc = m.finish(lost=0)
     assert acc["rejected_by_reason"] == {"malformed": 1, "nonfinite": 1}
     assert acc["gaps"] == 2 and acc["streams"]["/radio/tx"]["gaps"] == 2

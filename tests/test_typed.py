@@ -18,7 +18,7 @@ import pytest
 
 from mesh import PROTOCOL_VERSION
 from mesh import params as P
-from mesh.codec import CodecError, Rejections, _f, _i, _opt, decode, encode, struct, take
+from mesh.codec import CodecError, Record, Rejections, decode, encode, integer, num, take
 from mesh.messages import ArenaInfo, Mission, Summary
 from mesh.roster import Roster
 from mesh.runconfig import SECTIONS, RunConfig
@@ -41,11 +41,10 @@ def forged(msg, edit) -> bytes:
     return msgpack.packb(d, use_bin_type=True)
 
 
-# ------------------------------------------------------------------ the struct helper
-@struct(a=_f(0.0, 1.0), b=_opt(_i(0, 9)))
-class _Rec:
-    a: float
-    b: int | None = None
+# ------------------------------------------------------------------ the record helper
+class _Rec(Record):
+    a: num(0.0, 1.0)
+    b: integer(0, 9) | None = None
 
 
 def test_struct_checks_fields_and_round_trips():

@@ -3,7 +3,9 @@
 Every broadcast is validated (malformed, unknown or spoofed senders are rejected and
 counted), what arrived since the last flush is routed as one batch through the radio model
 against the latest truth snapshot, delayed deliveries are held until due, and each flush
-gives, per receiver, one ``RadioBatch`` with every packet due for it. No queue on this path
+gives, per receiver, one ``RadioBatch`` with every packet due for it and each packet's header
+as this validation read it (sender, sequence number, send stamp): receivers decide late and
+superseded packets from it without decoding them. No queue on this path
 turns overload into stale data: a packet older than its channel delay plus one control
 period (when it reaches the broker, or when it is due) is dropped and counted ``late``,
 never delivered. Clocks are passed in, so tests and in-process runs drive it without a
@@ -23,6 +25,8 @@ BATCH_BYTES = 192 * 1024          # a batch is split before it nears the message
 LATENCY_KEEP = 4_000_000          # latency samples kept for the run's percentiles
 HOLD_S = 0.002                    # due packets wait at most this long to share a batch
 LOG_MAX = 4096                    # deliveries per RadioLog message
+HEADER_BYTES = 40                 # a packet's share of a batch beside its bytes (bin header,
+                                  # delay, sender, sequence number, send stamp)
 
 
 def lat_summary(a: np.ndarray) -> dict:
@@ -144,12 +148,14 @@ class BrokerCore:
         late = age > delay + self.period
         self.late_out += int(late.sum())
         ok = ~late
-        rec, pkt, delay, src, sseq, age = (a[ok] for a in (rec, pkt, delay, src, sseq, age))
+        rec, pkt, delay, src, sseq, sent_t, age = (a[ok] for a in (rec, pkt, delay, src, sseq,
+                                                                   sent_t, age))
         if not len(rec):
             self._drop_published()
             return []
         order = np.lexsort((sseq, src, rec))               # by receiver, sender, seq
-        rec, pkt, delay, src, sseq, age = (a[order] for a in (rec, pkt, delay, src, sseq, age))
+        rec, pkt, delay, src, sseq, sent_t, age = (a[order] for a in (rec, pkt, delay, src,
+                                                                      sseq, sent_t, age))
         bounds = np.flatnonzero(np.diff(rec)) + 1
         starts = np.concatenate(([0], bounds))
         ends = np.concatenate((bounds, [len(rec)]))
@@ -157,22 +163,25 @@ class BrokerCore:
         delay_ms = np.round(delay * 1000.0, 3)
         bseq = np.empty(len(rec), dtype=np.int64)
         out: list[tuple[int, bytes]] = []
+        heads = (src.tolist(), sseq.tolist(), sent_t.tolist())     # each packet's header
         for a, b, r in zip(starts.tolist(), ends.tolist(), rec[starts].tolist()):
             pks = [data[k - base] for k in pkt[a:b].tolist()]
             dl = delay_ms[a:b].tolist()
-            size = sum(map(len, pks)) + 16 * len(pks)
+            size = sum(map(len, pks)) + HEADER_BYTES * len(pks)
             if size <= self.batch_bytes and len(pks) <= MAX_LIST:
-                out.append(self._batch(r, pks, dl, now))
+                out.append(self._batch(r, pks, dl, now, [h[a:b] for h in heads]))
                 bseq[a:b] = self._batch_seq[r]
                 continue
             lo, acc = 0, 0                                 # split below the size limit
             for k, p in enumerate(pks):
-                if k > lo and (acc + len(p) + 16 > self.batch_bytes or k - lo >= MAX_LIST):
-                    out.append(self._batch(r, pks[lo:k], dl[lo:k], now))
+                if k > lo and (acc + len(p) + HEADER_BYTES > self.batch_bytes
+                               or k - lo >= MAX_LIST):
+                    out.append(self._batch(r, pks[lo:k], dl[lo:k], now,
+                                           [h[a + lo:a + k] for h in heads]))
                     bseq[a + lo:a + k] = self._batch_seq[r]
                     lo, acc = k, 0
-                acc += len(p) + 16
-            out.append(self._batch(r, pks[lo:], dl[lo:], now))
+                acc += len(p) + HEADER_BYTES
+            out.append(self._batch(r, pks[lo:], dl[lo:], now, [h[a + lo:b] for h in heads]))
             bseq[a + lo:b] = self._batch_seq[r]
         self._record((age * 1000.0).astype(np.float32))
         self._log.append(np.column_stack([src, sseq, rec, bseq]).astype(np.float64))
@@ -194,10 +203,13 @@ class BrokerCore:
             self._meta = [meta] if len(meta) else []
             self._base = lowest
 
-    def _batch(self, r: int, pks: list, delays: list, now: float) -> tuple[int, bytes]:
+    def _batch(self, r: int, pks: list, delays: list, now: float,
+               head: list) -> tuple[int, bytes]:
         self._batch_seq[r] += 1
         self.batches += 1
-        data = encode(RadioBatch(seq=int(self._batch_seq[r]), t=now, to=r, pk=pks, delay=delays))
+        src, sseq, sent = head
+        data = encode(RadioBatch(seq=int(self._batch_seq[r]), t=now, to=r, pk=pks, delay=delays,
+                                 src=src, sseq=sseq, sent=sent))
         if len(data) > MAX_MESSAGE_BYTES:          # cannot happen with batch_bytes < limit
             raise ValueError(f"batch of {len(data)} bytes")
         self.bytes_out += len(data)
