@@ -221,3 +221,71 @@ def test_broker_routes_nothing_before_a_snapshot_or_after_freeze():
     c.snapshot = line_snapshot([1.0])
     c.freeze()
     assert not c.accept(0, hb(0, 2, 1.0), 1.0) and c.unrouted == 2
+
+
+def test_broker_batches_carry_each_packets_header_as_validated():
+    """Every batch says, per packet, the sender, its sequence number and its send stamp, as
+    the broker read them when it validated the packet (the receivers act on them)."""
+    core = BrokerCore(RadioModel(RadioConfig(range=50.0, base_loss=0.0, edge_loss=0.0),
+                                 seed=0), 4, 0.05)
+    core.snapshot = random_snapshot(4, 10.0)
+    now = 1000.0
+    for i in range(4):
+        for q in (1, 2):
+            core.accept(i, encode(Heartbeat(id=i, seq=q, t=now + 0.001 * q + 0.0001 * i,
+                                            x=0.0, y=0.0, vx=0.0, vy=0.0, heading=0.0)),
+                        now + 0.003)
+    out = [decode(d, expect=RadioBatch) for _, d in core.flush(now + 0.004)]
+    assert len(out) == 4
+    for b in out:
+        assert len(b.src) == len(b.sseq) == len(b.sent) == len(b.pk) == 6
+        for i, q, t, p in zip(b.src, b.sseq, b.sent, b.pk):
+            hb = decode(p, expect=Heartbeat)
+            assert (hb.id, hb.seq, hb.t) == (i, q, t) and i != b.to
+
+
+def _hb(i, q, t):
+    return encode(Heartbeat(id=i, seq=q, t=t, x=float(i), y=1.0, vx=0.0, vy=0.0,
+                            heading=0.1 * i))
+
+
+def _batch(seq, to, packets):
+    """A RadioBatch of (sender, seq, stamp, bytes, delay ms) entries."""
+    cols = list(zip(*packets))
+    return encode(RadioBatch(seq=seq, t=1000.0, to=to, src=list(cols[0]), sseq=list(cols[1]),
+                             sent=list(cols[2]), pk=list(cols[3]), delay=list(cols[4])))
+
+
+def test_the_agent_drops_late_and_superseded_packets_from_the_header_without_decoding():
+    """Late and superseded packets are dropped on the batch header alone: their bytes here
+    are not even msgpack, and no rejection is counted, so none was decoded. Only the newest
+    packet of each sender is decoded and heard; a packet under another sender's header and
+    one claiming the receiver's own id are refused."""
+    from agent.core import AgentConfig, AgentCore
+    core = AgentCore(AgentConfig(id=0, rate=20.0))
+    core.max_id = 8
+    now = 1000.0
+    junk = b"\xc1 never decoded"
+    first = _batch(1, 0, [
+        (1, 5, now - 1.0, junk, 0.0),             # late: older than delay + 2 periods
+        (2, 2, now - 0.03, junk, 0.0),            # superseded by seq 3 below
+        (2, 3, now - 0.02, _hb(2, 3, now - 0.02), 0.0),
+        (3, 7, now - 0.50, junk, 450.0),          # old, but within its channel delay: kept
+        (0, 4, now - 0.01, junk, 0.0),            # says it is us
+    ])
+    second = _batch(2, 0, [
+        (2, 1, now - 0.04, junk, 0.0),            # older than what the first batch had
+        (3, 8, now - 0.01, _hb(3, 8, now - 0.01), 0.0),   # newer than seq 7: 7 never decoded
+        (4, 1, now - 0.01, _hb(5, 1, now - 0.01), 0.0),   # the bytes are another sender's
+    ])
+    core.drain_rx(now, [(now - 0.005, first), (now - 0.002, second)])
+    assert core.rejections.snapshot() == {"spoofed": 2}
+    acc = core.rx_account
+    assert (acc["batches"], acc["packets"], acc["late"], acc["superseded"]) == (2, 8, 1, 3)
+    assert {i: n.seq for i, n in core.neighbours.table.items()} == {2: 3, 3: 8}
+    assert core.neighbours.table[3].delay == 0.0 and core.rx_taken == 8
+    # a batch without the header (or with one of another length) is refused whole
+    bare = encode(RadioBatch(seq=3, t=now, to=0, pk=[_hb(6, 1, now)], delay=[0.0]))
+    core.drain_rx(now, [(now, bare)])
+    assert core.rejections.snapshot() == {"spoofed": 2, "schema": 1}
+    assert 6 not in core.neighbours.table and acc["batches"] == 2

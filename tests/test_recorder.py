@@ -661,6 +661,59 @@ def test_recorded_keys_cover_every_key_but_the_radio_copies():
     assert all(len(why) > 20 for why in k.unrecorded.values())
 
 
+P3 = ROOT / "tests" / "data" / "protocol3_mission.mcap"       # see tests/data/README.md
+
+
+def test_a_protocol_3_recording_is_read_by_info_metrics_and_replay():
+    """A recording made with protocol 3 (the wire before the compiled structs and the radio
+    batch's header): info reads it, every metric re-derived from it matches its live
+    summary, and its agents' inputs, rebuilt as today's wire, make a fresh agent core (the
+    code replay-agent's lockstep agent runs) decide exactly what was recorded."""
+    from agent.__main__ import config_from_argv
+    from agent.core import AgentCore
+    from mesh.messages import ReplayOut
+    from recorder.info import info
+    from recorder.metrics import metrics_from_log
+    from recorder.replay import agent_argv, build_steps, compare_step, load_inputs
+    rep = info(str(P3), scan=True)
+    assert rep["complete"] and rep["agents"] == 3 and rep["messages"] == 1882
+    res = metrics_from_log(str(P3))
+    res["comparison"] = compare(res["metrics"], res["summary"], res["rules"], res["deps"],
+                                res["missing"])
+    rows = _agree_or_named(res)
+    assert res["missing_total"] == 0 and all(c["match"] for c in rows.values())
+    for key in ("allocation.serviced", "allocation.claimed", "coverage.fraction",
+                "mapping.error", "consensus.order_parameter", "radio.delivered"):
+        assert key in rows, key
+    assert rows["allocation.serviced"]["log"] == 2
+    for agent in range(3):
+        inp = load_inputs(str(P3), agent)
+        assert inp["config"].protocol == 3
+        steps = build_steps(inp)
+        assert len(steps) >= 160 and not any(s["missing"] for s in steps)
+        cfg = config_from_argv(agent_argv(inp, agent, "tcp/127.0.0.1:9")[2:])
+        core = AgentCore(cfg, wall=lambda: 0.0)        # the heartbeat's t is not compared
+        for s in steps:
+            st = s["step"]
+            assert all(len(decode(b, expect=RadioBatch).src) > 0 for b in st.rx)
+            out = core.tick(st.now, [st.obs] if st.obs is not None else [],
+                            [st.mission] if st.mission is not None else [],
+                            [(st.now, raw) for raw in st.rx], status=bool(st.status))
+            bad = compare_step(s, ReplayOut(seq=st.seq, cmd=out.cmd, tx=out.tx))
+            assert bad is None, (agent, st.seq, bad)
+        assert core.rejections.total == 0
+
+
+@pytest.mark.slow
+def test_replay_agent_of_a_protocol_3_recording():
+    """The same through the command line: a fresh agent process in lockstep."""
+    r = _rec("replay-agent", P3, "--id", 2, "--json")
+    rep = json.loads(r.stdout)
+    assert r.returncode == 0 and rep["identical"] and rep["missing_inputs"] == 0, rep
+    assert rep["steps"] == rep["identical_steps"] >= 160
+    assert _rec("info", P3).returncode == 0 and _rec("metrics", P3).returncode == 0
+
+
 def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
     """Drive the broker core itself (loss, delay, jitter, split batches, log messages split
     mid-batch) and rebuild its batches from its broadcasts and its log, fed in the order a
