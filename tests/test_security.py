@@ -14,7 +14,7 @@ import pytest
 
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
-from mesh.messages import Heartbeat, Status, Truth
+from mesh.messages import Heartbeat, RadioBatch, Status, Truth
 from mesh.security import INSECURE_WARNING, ROLES, acl, agent_user, generate
 from mesh.transport import Credentials, Transport
 from tests.conftest import assert_no_orphans, load_summary
@@ -142,4 +142,58 @@ def test_router_refuses_impostors_and_confines_a_compromised_agent(procs, tmp_pa
     s = load_summary(summary)
     assert s["rejected"]["broker"].get("spoofed", 0) >= 10     # the broker caught the forgeries
     assert s["rejected"]["spoofed"] >= 10
+    assert_no_orphans(s["agent_pids"])
+
+
+def test_only_the_broker_speaks_on_radio_rx(procs, tmp_path):
+    """Receivers take what arrives on ``radio/rx`` as the broker's batches (they drop late
+    and superseded packets on its header without decoding them), which holds because the
+    router lets no agent publish there: a compromised agent's real credentials cannot put a
+    batch for another agent, nor for itself. The broker's batches flow beside them (the
+    positive control), and the agents' radio account shows none of the forgeries."""
+    cdir = tmp_path / "creds"
+    p, summary, port, run = procs.world("--agents", "3", "--duration", "7", "--no-record",
+                                        "--scenario", "flock", "--credentials-dir", str(cdir))
+    ep = [f"tcp/127.0.0.1:{port}"]
+    keys = Keys(run)
+    deadline = time.time() + 30
+    while not (cdir / "observer.cred").exists():
+        assert time.time() < deadline and p.poll() is None, procs.log(p)
+        time.sleep(0.05)
+    obs_s = Transport(mode="client", connect=ep,
+                      credentials=Credentials.load(cdir / "observer.cred")).open(retry_s=30)
+    try:
+        rx_obs = Listener(obs_s, keys.radio_rx("*"))
+        while not rx_obs.decoded(RadioBatch):
+            assert time.time() < deadline and p.poll() is None, "observer heard no batch"
+            time.sleep(0.05)
+        a0 = Transport(mode="client", connect=ep,
+                       credentials=Credentials.load(cdir / "agent-0.cred")).open(retry_s=5)
+        try:
+            own_rx = Listener(a0, keys.radio_rx(0))
+            for k in range(10):
+                t = time.time()
+                for to in (1, 0):
+                    forged = Heartbeat(id=2, seq=MARK + k, t=t, x=1.0, y=1.0, vx=0.0,
+                                       vy=0.0, heading=3.0)
+                    a0.put(keys.radio_rx(to), encode(RadioBatch(
+                        seq=MARK + k, t=t, to=to, pk=[encode(forged)], delay=[0.0], src=[2],
+                        sseq=[MARK + k], sent=[t])))
+                time.sleep(0.1)
+            time.sleep(0.5)
+            # (its own session hands its puts to its own subscriber: that is not the bus)
+            assert [b for b in own_rx.decoded(RadioBatch) if b.seq < MARK], \
+                "agent 0's credentials hear no batch of the broker's for it"
+        finally:
+            a0.close()
+        heard = rx_obs.decoded(RadioBatch)
+        assert len([b for b in heard if b.seq < MARK]) >= 10      # the broker's, all along
+        assert not [b for b in heard if b.seq >= MARK], "a forged batch got through"
+    finally:
+        obs_s.close()
+    assert procs.wait(p, timeout=60) == 0, procs.log(p)[-2000:]
+    s = load_summary(summary)
+    rx = s["radio"]["agents_rx"]
+    assert rx["batches"] > 0 and rx["batch_gaps"] < MARK    # no agent took a forged batch
+    assert s["rejected"]["agents"] == {}
     assert_no_orphans(s["agent_pids"])
