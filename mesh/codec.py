@@ -26,6 +26,8 @@ import math
 import re
 import sys
 import threading
+import types
+import typing
 from typing import Annotated, Any, Literal, Union
 
 import msgpack
@@ -49,7 +51,7 @@ log = logging.getLogger("mesh.codec")
 
 __all__ = ["CodecError", "Rejections", "encode", "decode", "take", "to_dict", "kinds",
            "Message", "Record", "Checked", "Free", "num", "integer", "text", "blob", "array",
-           "choice", "keyed", "table", "optional_keys", "UNSET", "UnsetType"]
+           "choice", "keyed", "table", "optional_keys", "Positional", "plain", "UNSET", "UnsetType"]
 
 
 class CodecError(ValueError):
@@ -213,6 +215,121 @@ def _walk_free(v: dict) -> None:
     walk(v, 0, "")
 
 
+# ------------------------------------------------------------------ payloads decoded as structs
+# The hot payloads (a heartbeat's, a sensor reading's) are decoded straight into their
+# structs, with no Python in the loop, then turned into the maps and lists their readers use
+# by a converter generated once per struct (``plain``). A struct may say what a schema
+# cannot: ``PLAIN_CHECK(plain value)`` raises CodecError, ``PLAIN_AS`` is the map type it
+# becomes (a marker that says "checked", e.g. the CBBA payload).
+class Positional(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+    """A positional record (``[id, x, y, ...]``): trailing fields that default to ``UNSET``
+    may be absent; it becomes a list of the fields present."""
+
+
+_PLAIN: dict = {}
+
+
+def plain(tp):
+    """The function that turns a decoded value of type ``tp`` into plain data (maps and
+    lists, as a reader of the wire uses them), or None where it is plain already."""
+    key = tp
+    if key in _PLAIN:
+        return _PLAIN[key]
+    _PLAIN[key] = None                  # (a recursive type reads as plain on the way)
+    f = _plain(tp)
+    _PLAIN[key] = f
+    return f
+
+
+def _plain(tp):
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return plain(typing.get_args(tp)[0])
+    if origin in (Union, types.UnionType):
+        inner = [a for a in typing.get_args(tp) if a not in (type(None), UnsetType)]
+        f = plain(inner[0]) if len(inner) == 1 else None
+        if f is None:
+            return None
+        return lambda v: v if v is None or v is UNSET else f(v)
+    if origin is list:
+        f = plain(typing.get_args(tp)[0])
+        return None if f is None else (lambda v: [f(x) for x in v])
+    if origin is dict:
+        f = plain(typing.get_args(tp)[1])
+        return None if f is None else (lambda v: {k: f(x) for k, x in v.items()})
+    if isinstance(tp, type) and issubclass(tp, Struct):
+        return _struct_plain(tp)
+    return None
+
+
+def _unwrap(tp):
+    """(the type inside Annotated and Optional / UNSET, whether None is allowed)."""
+    nullable = False
+    while True:
+        origin = typing.get_origin(tp)
+        if origin is typing.Annotated:
+            tp = typing.get_args(tp)[0]
+        elif origin in (Union, types.UnionType):
+            args = typing.get_args(tp)
+            inner = [a for a in args if a not in (type(None), UnsetType)]
+            nullable = nullable or type(None) in args
+            if len(inner) != 1:
+                return tp, nullable
+            tp = inner[0]
+        else:
+            return tp, nullable
+
+
+def _struct_plain(cls):
+    """Generated source: each field read once, converted where its type needs it (a list of
+    structs inline), absent (``UNSET``) fields left out."""
+    fields = msgspec.structs.fields(cls)
+    env = {"UNSET": UNSET, "CHECK": getattr(cls, "PLAIN_CHECK", None),
+           "AS": getattr(cls, "PLAIN_AS", dict)}
+    positional = cls.__struct_config__.array_like
+    required = [f for f in fields if f.default is msgspec.NODEFAULT
+                and f.default_factory is msgspec.NODEFAULT]
+    lines = ["def conv(s):"]
+    exprs = []
+    for k, f in enumerate(fields):
+        tp, nullable = _unwrap(f.type)
+        expr = f"v{k}"
+        if typing.get_origin(tp) is list:
+            c = plain(typing.get_args(tp)[0])
+            if c is not None:
+                env[f"c{k}"] = c
+                expr = f"[c{k}(x) for x in v{k}]"
+        else:
+            c = plain(tp)
+            if c is not None:
+                env[f"c{k}"] = c
+                expr = f"c{k}(v{k})"
+        if expr != f"v{k}" and nullable:
+            expr = f"(None if v{k} is None else {expr})"
+        exprs.append(expr)
+        lines.append(f"    v{k} = s.{f.name}")
+    if positional:
+        lines.append(f"    out = [{', '.join(exprs[:len(required)])}]")
+        for k in range(len(required), len(fields)):
+            lines.append(f"    if v{k} is UNSET:")
+            lines.append("        return out" if env["CHECK"] is None else
+                         "        CHECK(out)\n        return out")
+            lines.append(f"    out.append({exprs[k]})")
+    else:
+        lines.append("    out = AS()")
+        for k, f in enumerate(fields):
+            if f in required:
+                lines.append(f"    out[{f.encode_name!r}] = {exprs[k]}")
+            else:
+                lines.append(f"    if v{k} is not UNSET:")
+                lines.append(f"        out[{f.encode_name!r}] = {exprs[k]}")
+    if env["CHECK"] is not None:
+        lines.append("    CHECK(out)")
+    lines.append("    return out")
+    exec(compile("\n".join(lines) + "\n", f"<plain {cls.__name__}>", "exec"), env)
+    return env["conv"]
+
+
 def _dec_hook(typ, obj):
     if isinstance(typ, type) and issubclass(typ, Checked):
         return typ.validate(obj)
@@ -315,6 +432,8 @@ def message(cls):
         raise TypeError(f"message kind {kind!r} registered twice")
     cls.KIND = kind
     cls.ID_FIELDS = tuple(getattr(cls, "ID_FIELDS", ()))
+    cls.PLAIN = tuple((f.name, c) for f in msgspec.structs.fields(cls)
+                      if (c := plain(f.type)) is not None)
     _REGISTRY[kind] = cls
     _DECODERS.clear()
     return cls
@@ -369,6 +488,13 @@ def decode(data: Any, expect: type | tuple[type, ...] | None = None,
     if expect is not None and cls is not expect and (
             not isinstance(expect, tuple) or cls not in expect):
         raise CodecError("kind", f"kind {cls.KIND!r} not accepted here")
+    for name, conv in cls.PLAIN:          # payloads decoded as structs, as their maps
+        v = getattr(msg, name)
+        if v.__class__ is not dict:       # (an absent payload is its default, a map)
+            try:
+                setattr(msg, name, conv(v))
+            except CodecError as e:
+                raise CodecError(e.reason, f"{cls.KIND}: {e.detail} at $.{name}") from None
     if max_id is not None:
         for name in cls.ID_FIELDS:
             ids = getattr(msg, name)

@@ -8,14 +8,17 @@ The mechanism payloads in ``Heartbeat.ext``, ``Obs.ext`` and ``Status.ext`` are 
 too, each once: ``HeartbeatExt``, ``ObsExt``, ``StatusExt`` (the keys a mechanism may put, each
 with its type). A payload is checked by that declaration and by nothing else: the CBBA payload
 arrives as a ``CbbaPayload`` (a map the codec checked), which agent/cbba.py takes as it is.
+The payloads of the hot messages (a heartbeat's, a sensor reading's) are decoded straight
+into their structs, in compiled code, and turned into the maps and lists their readers use.
 """
 
 import msgspec
 from msgspec import Struct
 
 from mesh.codec import (AGENT_ID, ANGLE, F, MAX_ID, MAX_LIST, MAX_MESSAGE_BYTES, REASONS, SEQ,
-                        TIME, UNSET, Checked, CodecError, Free, Message, array, blob, checked_list,
-                        checked_map, convert, integer, keyed, message, num, optional_keys, text)
+                        TIME, UNSET, CodecError, Free, Message, Positional, UnsetType, array, blob,
+                        checked_list, checked_map, convert, integer, keyed, message, num,
+                        optional_keys, plain, text)
 from mesh.params import MISSION_PARAMS
 from mesh.roster import ROSTER
 from mesh.runconfig import RUN_CONFIG
@@ -31,7 +34,7 @@ MAX_TASKS = 1024
 
 
 # -- tasks: positional records ([id, x, y, service, ...])
-class Task4(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+class Task4(Positional):
     """``[id, x m, y m, service s]``."""
     id: TASK_ID
     x: F
@@ -39,40 +42,55 @@ class Task4(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
     service: SERVICE
 
 
-class Task5(Task4, array_like=True, forbid_unknown_fields=True, gc=False):
-    """``[id, x, y, service, due s]``: a gossiped task with its deadline (mission clock)."""
-    due: TIME
+def _with_weight(t: list) -> None:
+    if len(t) == 5:
+        raise CodecError("type", "a sensed task is [id, x, y, service(, capability, "
+                                 "weight(, due))]: a capability needs its weight")
 
 
-class Task6(Task4, array_like=True, forbid_unknown_fields=True, gc=False):
-    """``[id, x, y, service, capability, weight]``: what a team of classes needs."""
-    cap: text(32)
-    weight: SERVICE
+class SensedTask(Positional):
+    """``[id, x m, y m, service s]``, or with what it needs, ``[id, x, y, service,
+    capability, weight]`` (a team of classes), or with its deadline on the mission clock as
+    well, ``[id, x, y, service, capability, weight, due s]`` (tasks that expire)."""
+    id: TASK_ID
+    x: F
+    y: F
+    service: SERVICE
+    cap: text(32) | UnsetType = UNSET
+    weight: SERVICE | UnsetType = UNSET
+    due: TIME | UnsetType = UNSET
+
+    PLAIN_CHECK = staticmethod(_with_weight)
 
 
-class Task7(Task6, array_like=True, forbid_unknown_fields=True, gc=False):
-    """``[id, x, y, service, capability, weight, due s]``: a task that expires."""
-    due: TIME
-
-
-def _by_length(name: str, shapes: dict, doc: str) -> type:
-    """A ``Checked`` list holding one positional record whose length says which."""
-    def validate(cls, obj):
-        shape = shapes.get(len(obj)) if obj.__class__ is list else None
-        if shape is None:
-            raise CodecError("type", f"{name} must be {doc}")
-        convert(obj, shape)
-        return cls(obj)
-    return type(name, (list, Checked), {"validate": classmethod(validate), "__doc__": doc,
-                                        "__module__": __name__})
-
-
-SensedTask = _by_length("SensedTask", {4: Task4, 6: Task6, 7: Task7},
-                        "[id, x, y, service(, capability, weight(, due))]")
-GossipTask = _by_length("GossipTask", {4: Task4, 5: Task5}, "[id, x, y, service(, due)]")
+class GossipTask(Positional):
+    """A gossiped task: ``[id, x m, y m, service s]``, or with its deadline on the mission
+    clock, ``[id, x, y, service, due s]``."""
+    id: TASK_ID
+    x: F
+    y: F
+    service: SERVICE
+    due: TIME | UnsetType = UNSET
 
 
 # -- the CBBA payload (agent/cbba.py encode_msg): checked here, taken as it is by decode_msg
+def _aligned(d) -> None:
+    if not len(d["ids"]) == len(d["y"]) == len(d["z"]):
+        raise CodecError("schema", "cbba: ids, y and z differ in length")
+    if len(d["sa"]) != len(d["st"]):
+        raise CodecError("schema", "cbba: sa and st differ in length")
+
+
+class CbbaPayload(dict):
+    """``Heartbeat.ext["cbba"]`` as the codec checked it (``CbbaWire``, and the aligned
+    lists of equal length): agent/cbba.py decode_msg takes such a map without checking it
+    again, and checks any other map against the same declaration (``validate``)."""
+
+    @classmethod
+    def validate(cls, obj) -> "CbbaPayload":
+        return _CBBA_PLAIN(convert(obj, CbbaWire))
+
+
 class CbbaWire(Struct, forbid_unknown_fields=True, gc=False):
     """CBBA's broadcast state: task ids sorted, with the sender's bids ``y`` and winners
     ``z`` (-1: none) aligned with them; the agents it has news of (``sa``) with the news'
@@ -83,26 +101,18 @@ class CbbaWire(Struct, forbid_unknown_fields=True, gc=False):
     z: array(integer(-1, MAX_ID), MAX_TASKS)
     sa: array(AGENT_ID, MAX_ID + 1)
     st: array(FINITE, MAX_ID + 1)
-    tasks: array(SensedTask, MAX_TASKS) = []
-    b: array(TASK_ID, MAX_TASKS) = []
-    done: array(TASK_ID, MAX_TASKS) = []
+    tasks: array(SensedTask, MAX_TASKS) | UnsetType = UNSET
+    b: array(TASK_ID, MAX_TASKS) | UnsetType = UNSET
+    done: array(TASK_ID, MAX_TASKS) | UnsetType = UNSET
+
+    PLAIN_AS = CbbaPayload
+    PLAIN_CHECK = staticmethod(_aligned)
 
 
-class CbbaPayload(dict, Checked):
-    """``Heartbeat.ext["cbba"]`` as the codec checked it (``CbbaWire``, and the aligned
-    lists of equal length): agent/cbba.py decode_msg takes such a map without checking it
-    again, and checks any other map against the same declaration."""
-    SCHEMA = CbbaWire
-
-    @classmethod
-    def check(cls, d) -> None:
-        if not len(d["ids"]) == len(d["y"]) == len(d["z"]):
-            raise CodecError("schema", "cbba: ids, y and z differ in length")
-        if len(d["sa"]) != len(d["st"]):
-            raise CodecError("schema", "cbba: sa and st differ in length")
+_CBBA_PLAIN = plain(CbbaWire)
 
 
-class DspTarget(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+class DspTarget(Positional):
     """``[x, y, task]``: where a dispatcher flies, the task or -1."""
     x: F
     y: F
@@ -110,9 +120,10 @@ class DspTarget(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
 
 
 # -- typed ext sub-schemas: what mechanisms put into Heartbeat.ext, Obs.ext, Status.ext
-_HeartbeatExt = optional_keys(
+# (decoded straight into these structs and turned into maps: mesh/codec.py ``plain``)
+HeartbeatExt = optional_keys(
     "HeartbeatExt",
-    cbba=CbbaPayload,                   # CBBA bids, winners, timestamps (agent/cbba.py)
+    cbba=CbbaWire,                      # CBBA bids, winners, timestamps (agent/cbba.py)
     cov=blob(),                         # coverage bitmap (agent/coverage.py)
     map=blob(),                         # map tiles (agent/fusion.py)
     dsp=optional_keys("DispatchGossip",  # a dispatcher's target and gossip (agent/dispatch.py)
@@ -123,33 +134,19 @@ _HeartbeatExt = optional_keys(
                       k=array(Task4),                       # known tasks [id, x, y, service]
                       d=array(TASK_ID),                     # tasks believed done
                       v=integer(0, 2**62)))                 # visited cells, a bit mask
-
-
-class HeartbeatExt(dict, Checked):
-    """``Heartbeat.ext``: mechanism payloads by mechanism name (``_HeartbeatExt``)."""
-
-    @classmethod
-    def validate(cls, obj):
-        s = convert(obj, _HeartbeatExt)
-        if s.cbba is not UNSET:
-            obj["cbba"] = s.cbba        # the checked CBBA payload, for decode_msg
-        return cls(obj)
-
-
-ObsExt = checked_map(optional_keys(
+ObsExt = optional_keys(
     "ObsExt",
     tasks=array(SensedTask),            # sensed [id, x, y, service(, capability, weight(, due))]
     mission_t=TIME,                     # s, the mission clock
-    central=array(F, maxlen=4, minlen=4)),  # the centralized plan's reference x, y, vx, vy
-    "ObsExt", "``Obs.ext``: extra sensors.")
+    central=array(F, maxlen=4, minlen=4))   # the centralized plan's reference x, y, vx, vy
 
 
-class Dropped(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+class Dropped(Positional):
     id: AGENT_ID
     t: TIME
 
 
-class SourceWeight(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+class SourceWeight(Positional):
     id: AGENT_ID
     weight: num(0.0, 1.0)
 
@@ -196,7 +193,7 @@ StatusExt = checked_map(optional_keys(
     "StatusExt", "``Status.ext``: what the shell and the behaviour report.")
 
 
-class TaskKind(Struct, array_like=True, forbid_unknown_fields=True, gc=False):
+class TaskKind(Positional):
     cap: text(32)
     weight: SERVICE
 

@@ -127,10 +127,13 @@ def test_rejects_bad_payloads_by_the_field_that_is_wrong(data, reason):
 
 
 def test_payloads_keep_the_shape_their_readers_use():
-    """Checked parts come back as sent: maps and lists (a task of each length as it was)."""
+    """Payloads come back as the maps and lists that were sent, a task of each length as it
+    was (numbers as their declared type: an int where a float is declared reads as a
+    float)."""
     tasks = [[0, 1.0, 2.0, 1.0], [1, 1, 2, 1, "lift", 2], [2, 1.0, 2.0, 1.0, "", 0.0, 9.5]]
     o = decode(obs(tasks=tasks, mission_t=3.5))
     assert o.ext == {"tasks": tasks, "mission_t": 3.5} and isinstance(o.ext, dict)
+    assert [type(v) for v in o.ext["tasks"][1]] == [int, float, float, float, str, float]
     assert all(type(t) is not tuple and isinstance(t, list) for t in o.ext["tasks"])
     h = decode(encode(hb(ext={"cbba": CBBA, "dsp": {"tgt": [1.0, 2.0, -1], "d": [3]}})))
     assert h.ext == {"cbba": CBBA, "dsp": {"tgt": [1.0, 2.0, -1], "d": [3]}}
