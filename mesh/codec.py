@@ -451,7 +451,16 @@ def _decoder():
     return d
 
 
-_ENCODER = msgspec.msgpack.Encoder()
+def _enc_hook(obj):
+    """What msgpack always packed and msgspec does not by itself: subclasses of float, int
+    and str (a numpy float64 from an array, say) go out as their base type."""
+    for base in (float, int, str):
+        if isinstance(obj, base):
+            return base(obj)
+    raise TypeError(f"can not serialize a {_typename(obj)!r} object")
+
+
+_ENCODER = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
 
 
 def encode(msg: Any) -> bytes:

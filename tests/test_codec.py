@@ -177,3 +177,13 @@ def test_rejections_count_by_reason():
     r.add("spoofed")
     assert r.snapshot() == {"malformed": 2, "version": 1, "spoofed": 1}
     assert r.total == 4
+
+
+def test_encode_takes_the_number_types_msgpack_took():
+    """numpy's float64 (a float subclass, as arrays hand them out) goes out as a float, as
+    msgpack packed it; types msgpack refused are still refused (TypeError)."""
+    import numpy as np
+    m = decode(encode(Cmd(id=1, seq=2, t=np.float64(3.0), vx=np.float64(0.5), vy=0.0)))
+    assert (m.t, m.vx) == (3.0, 0.5) and type(m.vx) is float
+    with pytest.raises(TypeError):
+        encode(Cmd(id=np.int64(1), seq=2, t=3.0, vx=0.5, vy=0.0))
