@@ -8,9 +8,9 @@ when it loads (``check``: an unknown or mistyped key is an error that names the 
 known ones); the world resolves each group once (``resolve``) and sends the resolved groups:
 the agents' in their ``Mission.params`` (the groups of the mission's mode), every group in
 ``ArenaInfo.config.params`` (what the recorder and ``learn`` read back: the values the run
-used, never a default of their own). Each group has a wire name (``GROUP``) and a codec
-validator built from its declaration (``group_check``: every field present, of its type, in
-its range). The groups live in ``mesh`` because they are the contract between the world
+used, never a default of their own). Each group has a wire name (``GROUP``) and a wire
+type built from its declaration (``group_type``, a compiled struct: every field present, of
+its type, in its range). The groups live in ``mesh`` because they are the contract between the world
 (which resolves them), the agents (which fly by them) and the recorder (which re-scores with
 them); world/params.py says which of them a scenario may set.
 

@@ -1,6 +1,11 @@
 """Reading recordings made with protocol 2: the wire before the typed config, roster and
 mission parameters, turned into today's shapes at one place.
 
+(Protocol 3 recordings need nothing here: protocol 4 changed the wire, to compiled structs
+and a radio batch with its packets' header, not what a recording holds, which is each
+message's fields as JSON and never a radio batch: those are rebuilt from the broadcasts and
+the broker's log with today's header. ``SAME_AS_TODAY`` are the protocols read as they are.)
+
 Protocol 2's ``ArenaInfo.config`` carried the run's settings and the scenario's own
 ``[params]`` (only the keys the scenario set), its ``Mission.params`` the same flat map with
 the agent's class and the roster in another shape (``{"table": [...], "of": [...]}``). A
@@ -18,12 +23,14 @@ import dataclasses
 import logging
 import math
 
+from mesh import PROTOCOL_VERSION
 from mesh import params as P
 from mesh.codec import CodecError
 from mesh.roster import Roster
 from mesh.runconfig import SECTIONS, RunConfig
 
 OLD = 2                     # the protocol these readers translate
+SAME_AS_TODAY = (3, PROTOCOL_VERSION)       # recordings of these hold what today's do
 log = logging.getLogger("recorder.legacy")
 
 
@@ -57,8 +64,8 @@ def run_config(config) -> RunConfig:
 
 
 def _section(cls, d, name: str):
-    """A config section from what the recording has of it: present fields checked by the
-    struct's validators, absent ones None."""
+    """A config section from what the recording has of it: present fields checked against
+    their declared types, absent ones None."""
     d = d if isinstance(d, dict) else {}
     vals = {}
     for f in cls.FIELDS:

@@ -672,6 +672,7 @@ def test_a_protocol_3_recording_is_read_by_info_metrics_and_replay():
     from agent.__main__ import config_from_argv
     from agent.core import AgentCore
     from mesh.messages import ReplayOut
+    from recorder import legacy
     from recorder.info import info
     from recorder.metrics import metrics_from_log
     from recorder.replay import agent_argv, build_steps, compare_step, load_inputs
@@ -688,7 +689,7 @@ def test_a_protocol_3_recording_is_read_by_info_metrics_and_replay():
     assert rows["allocation.serviced"]["log"] == 2
     for agent in range(3):
         inp = load_inputs(str(P3), agent)
-        assert inp["config"].protocol == 3
+        assert inp["config"].protocol == 3 and 3 in legacy.SAME_AS_TODAY
         steps = build_steps(inp)
         assert len(steps) >= 160 and not any(s["missing"] for s in steps)
         cfg = config_from_argv(agent_argv(inp, agent, "tcp/127.0.0.1:9")[2:])
