@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+import msgspec
 import pytest
 import zenoh
 
@@ -669,11 +670,65 @@ def test_recorded_keys_cover_every_key_but_the_radio_copies():
     assert all(len(why) > 20 for why in k.unrecorded.values())
 
 
+P3 = ROOT / "tests" / "data" / "protocol3_mission.mcap"       # see tests/data/README.md
+
+
+def test_a_protocol_3_recording_is_read_by_info_metrics_and_replay():
+    """A recording made with protocol 3 (the wire before the compiled structs and the radio
+    batch's header): info reads it, every metric re-derived from it matches its live
+    summary, and its agents' inputs, rebuilt as today's wire, make a fresh agent core (the
+    code replay-agent's lockstep agent runs) decide exactly what was recorded."""
+    from agent.__main__ import config_from_argv
+    from agent.core import AgentCore
+    from mesh.messages import ReplayOut
+    from recorder import legacy
+    from recorder.info import info
+    from recorder.metrics import metrics_from_log
+    from recorder.replay import agent_argv, build_steps, compare_step, load_inputs
+    rep = info(str(P3), scan=True)
+    assert rep["complete"] and rep["agents"] == 3 and rep["messages"] == 1882
+    res = metrics_from_log(str(P3))
+    res["comparison"] = compare(res["metrics"], res["summary"], res["rules"], res["deps"],
+                                res["missing"])
+    rows = _agree_or_named(res)
+    assert res["missing_total"] == 0 and all(c["match"] for c in rows.values())
+    for key in ("allocation.serviced", "allocation.claimed", "coverage.fraction",
+                "mapping.error", "consensus.order_parameter", "radio.delivered"):
+        assert key in rows, key
+    assert rows["allocation.serviced"]["log"] == 2
+    for agent in range(3):
+        inp = load_inputs(str(P3), agent)
+        assert inp["config"].protocol == 3 and 3 in legacy.SAME_AS_TODAY
+        steps = build_steps(inp)
+        assert len(steps) >= 160 and not any(s["missing"] for s in steps)
+        cfg = config_from_argv(agent_argv(inp, agent, "tcp/127.0.0.1:9")[2:])
+        core = AgentCore(cfg, wall=lambda: 0.0)        # the heartbeat's t is not compared
+        for s in steps:
+            st = s["step"]
+            assert all(len(decode(b, expect=RadioBatch).src) > 0 for b in st.rx)
+            out = core.tick(st.now, [st.obs] if st.obs is not None else [],
+                            [st.mission] if st.mission is not None else [],
+                            [(st.now, raw) for raw in st.rx], status=bool(st.status))
+            bad = compare_step(s, ReplayOut(seq=st.seq, cmd=out.cmd, tx=out.tx))
+            assert bad is None, (agent, st.seq, bad)
+        assert core.rejections.total == 0
+
+
+@pytest.mark.slow
+def test_replay_agent_of_a_protocol_3_recording():
+    """The same through the command line: a fresh agent process in lockstep."""
+    r = _rec("replay-agent", P3, "--id", 2, "--json")
+    rep = json.loads(r.stdout)
+    assert r.returncode == 0 and rep["identical"] and rep["missing_inputs"] == 0, rep
+    assert rep["steps"] == rep["identical_steps"] >= 160
+    assert _rec("info", P3).returncode == 0 and _rec("metrics", P3).returncode == 0
+
+
 def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
     """Drive the broker core itself (loss, delay, jitter, split batches, log messages split
     mid-batch) and rebuild its batches from its broadcasts and its log, fed in the order a
     recording holds them (some broadcasts written after the log entry naming them): every
-    batch is exact but its flush stamp; a broadcast never recorded is named."""
+    batch is exact (each packet's header too) but its flush stamp; a broadcast never recorded is named."""
     import numpy as np
 
     import world.broker.core as wb
@@ -727,6 +782,7 @@ def test_radio_rebuild_equals_the_brokers_batches(monkeypatch):
             continue
         r = decode(g.data(), expect=RadioBatch)
         assert (r.to, r.seq, r.pk, r.delay) == (b.to, b.seq, b.pk, b.delay)
+        assert (r.src, r.sseq, r.sent) == (b.src, b.sseq, b.sent) and len(b.src) == len(b.pk)
         if not written_late:                             # the estimated flush stamp
             assert abs(r.t - b.t) < 0.02
             stamped += 1
@@ -828,7 +884,7 @@ def test_mcap_log_keeps_messages_exactly_and_rejects_raw(tmp_path):
     m.write(3_000, "swarm/u1/agent/2/cmd", b"\x93garbage")
     m.write(4_000, "swarm/u1/agent/2/cmd", encode(nan))
     m.write(5_000, "swarm/u1/world/truth", encode(truth))
-    m.write(6_000, "swarm/u1/radio/tx/3", encode(Heartbeat(**{**vars(hb), "seq": 4})))
+    m.write(6_000, "swarm/u1/radio/tx/3", encode(msgspec.structs.replace(hb, seq=4)))
     acc = m.finish(lost=0)
     assert acc["rejected_by_reason"] == {"malformed": 1, "nonfinite": 1}
     assert acc["gaps"] == 2 and acc["streams"]["/radio/tx"]["gaps"] == 2
