@@ -39,11 +39,26 @@ def is_legacy(config) -> bool:
     return isinstance(config, dict) and config.get("protocol") == OLD
 
 
+RETIRED = {3: ("policy",)}   # parameter groups a protocol had that today's behaviours lack
+
+
+def _without_retired(config):
+    """A protocol 3 config read as today's: the velocity policy's parameter group (its
+    behaviour is gone) is dropped, with a note in the log; nothing else changes."""
+    gone = RETIRED.get(config.get("protocol")) if isinstance(config, dict) else None
+    params = config.get("params") if gone else None
+    if not isinstance(params, dict) or not any(g in params for g in gone):
+        return config
+    log.info("protocol %s config: retired parameter groups dropped: %s",
+             config.get("protocol"), [g for g in gone if g in params])
+    return {**config, "params": {k: v for k, v in params.items() if k not in gone}}
+
+
 def run_config(config) -> RunConfig:
     """The typed config of a recording's ``ArenaInfo.config``, of today's protocol or of
     protocol 2; CodecError where it is neither."""
     if not is_legacy(config):
-        return RunConfig.parse(config)
+        return RunConfig.parse(_without_retired(config))
     if not isinstance(config.get("scenario"), dict):
         raise CodecError("schema", "a protocol 2 config without its scenario")
     sections = {k: _section(cls, config.get(k), k) for k, cls in SECTIONS.items()}
