@@ -13,6 +13,20 @@ payload), and it turns distance into time with its own speed, so a fast agent ou
 one on far tasks and only a capable one bids at all on special tasks. A task with no
 requirement and an agent with no capability list (the defaults) are today's plain CBBA.
 
+Failures: a winner that crashed never gives its claims back. Every agent keeps, per agent,
+the time of the newest information about it (``s``: direct contact, or a relay of newer
+news); a winner nobody has newer news of than ``lease_s`` is declared gone, and a shell's
+failure detector may declare one gone sooner (``declare_gone``: agent/failure_detector.py).
+A declaration is news like any other: it travels in the message (``gone``: agent -> the
+information time it was declared at) and is taken only by a receiver whose own newest news
+of that agent is as old (within ``grace_s``), and refuted by newer news of it (SWIM's
+suspicion refuted by a later incarnation, Das et al. 2002, with CBBA's information times as
+incarnations). The claims of a gone agent are reset, so the next rounds re-auction them
+(the reset rules of Choi et al. for outbid tasks serve dead winners too). With
+``open_capacity`` a serviced task no longer fills a bundle slot: an agent that has done its
+work may take more, but only tasks nobody holds (it never outbids a live claimant that is
+already on its way).
+
 Everything here is a pure function of the agent's local state and what it heard: no clocks,
 no sockets. The caller passes ``now`` (a timestamp) and the decoded neighbour messages.
 """
@@ -73,6 +87,9 @@ class CbbaParams:
     capabilities: frozenset[str] | None = None    # None: can do every task
     payload: float = math.inf                      # heaviest task weight it can take
     settle_on_bundle: bool = False    # step's "changed" = own bundle or path only (see step)
+    lease_s: float = math.inf         # s: a winner nobody has newer news of is declared gone
+    grace_s: float = 2.0              # s: a gone declaration holds against news this much newer
+    open_capacity: bool = False       # serviced tasks do not fill the bundle (see above)
 
 
 def class_from_wire(d) -> AgentClass | None:
@@ -154,6 +171,8 @@ class CbbaState:
     replan: bool = False      # a new task was learned: rebuild the bundle from scratch
     now_m: float = -math.inf  # mission clock (s) of the latest step: deadlines count from it
     expired: set[int] = field(default_factory=set)  # tasks past their deadline: gone for good
+    gone: dict[int, float] = field(default_factory=dict)   # agent -> declared gone at (info t)
+    released: int = 0         # claims of gone agents this agent reset (a count for reports)
 
     # -- tasks ---------------------------------------------------------------------------
     def learn(self, tasks) -> bool:
@@ -196,8 +215,12 @@ def path_score(p: CbbaParams, pos: tuple[float, float], path: list[Task],
 
 
 def best_insertion(st: CbbaState, pos, j: int) -> tuple[float, int]:
-    """Marginal score of inserting task ``j`` into the path at its best place: (gain, index)."""
-    tasks = [st.tasks[k] for k in st.path]
+    """Marginal score of inserting task ``j`` into the path at its best place: (gain, index
+    into ``st.path``). With ``open_capacity`` the path scored is the part still to fly (the
+    serviced tasks are behind the agent)."""
+    keep = [n for n, k in enumerate(st.path)
+            if not (st.params.open_capacity and k in st.done)]
+    tasks = [st.tasks[st.path[n]] for n in keep]
     base = path_score(st.params, pos, tasks, st.now_m)
     best, at = -math.inf, 0
     for n in range(len(tasks) + 1):
@@ -205,6 +228,7 @@ def best_insertion(st: CbbaState, pos, j: int) -> tuple[float, int]:
         gain = path_score(st.params, pos, cand, st.now_m) - base
         if gain > best + EPS:
             best, at = gain, n
+    at = keep[at] if at < len(keep) else len(st.path)
     return best, at
 
 
@@ -226,12 +250,21 @@ def build_bundle(st: CbbaState, pos: tuple[float, float]) -> bool:
     Bids are warped (never above the previous bid in the bundle) so the marginal gains are
     diminishing, which CBBA's convergence proof needs. Returns True if the bundle changed."""
     changed = False
-    while len(st.bundle) < st.params.capacity:
+    p = st.params
+
+    def room():
+        if not p.open_capacity:
+            return len(st.bundle) < p.capacity
+        return sum(1 for k in st.bundle if k not in st.done) < p.capacity
+
+    while room():
         best_j, best_c, best_at = None, -math.inf, 0
-        cap = min((st.y[k] for k in st.bundle), default=math.inf)
+        cap = min((st.y[k] for k in st.bundle if k not in st.done), default=math.inf)
         for j in sorted(st.tasks):
-            if j in st.bundle or not st.can_do(j):
+            if j in st.bundle or not st.can_do(j) or j in st.done:
                 continue
+            if p.open_capacity and st.done and st.z.get(j, NONE) not in (NONE, st.me):
+                continue          # done its work: only what nobody holds
             c, at = best_insertion(st, pos, j)
             c = min(c, cap)
             if c <= EPS:
@@ -260,11 +293,12 @@ class CbbaMsg:
     s: dict[int, float]
     tasks: list = field(default_factory=list)
     path: list[int] = field(default_factory=list)
+    gone: dict[int, float] = field(default_factory=dict)   # agent -> declared gone at
 
 
 def make_msg(st: CbbaState) -> CbbaMsg:
     return CbbaMsg(st.me, dict(st.y), dict(st.z), dict(st.s),
-                   [t.wire() for t in st.tasks.values()], list(st.path))
+                   [t.wire() for t in st.tasks.values()], list(st.path), dict(st.gone))
 
 
 def _update(st: CbbaState, j: int, m: CbbaMsg) -> None:
@@ -284,6 +318,17 @@ def receive(st: CbbaState, m: CbbaMsg, now: float) -> None:
     if k == i:
         return
     st.learn(m.tasks)
+    st.gone.pop(k, None)            # it speaks: alive after all
+    take_gone(st, m, now)
+    if st.gone:                     # a gone agent's claims, as the sender relays them: none
+        dead = [j for j, w in m.z.items() if w in st.gone and w != k
+                and m.y.get(j, 0.0) < LOCKED - EPS
+                and m.s.get(w, -math.inf) <= st.gone[w] + st.params.grace_s]
+        if dead:
+            y, z = dict(m.y), dict(m.z)
+            for j in dead:
+                y[j], z[j] = 0.0, NONE
+            m = CbbaMsg(m.sender, y, z, m.s, m.tasks, m.path, m.gone)
     for j in set(m.z) | set(st.z):
         if j not in st.tasks:
             continue
@@ -349,7 +394,61 @@ def receive(st: CbbaState, m: CbbaMsg, now: float) -> None:
     for a, t in m.s.items():
         if a != i and t > st.s.get(a, -math.inf):
             st.s[a] = t
+    refute_gone(st)
     release_outbid(st)
+
+
+# -- failures: gone winners ------------------------------------------------------------------
+
+def declare_gone(st: CbbaState, k: int, at: float | None = None) -> bool:
+    """Declare agent ``k`` gone as of information time ``at`` (default: our newest news of
+    it) and reset its claims that are not serviced; True if it was not gone already."""
+    if k == st.me or k in st.gone:
+        return False
+    st.gone[k] = st.s.get(k, -math.inf) if at is None else at
+    _release_gone(st, k)
+    return True
+
+
+def _release_gone(st: CbbaState, k: int) -> None:
+    for j, w in list(st.z.items()):
+        if w == k and st.y.get(j, 0.0) < LOCKED - EPS:
+            _reset(st, j)
+            st.released += 1
+
+
+def take_gone(st: CbbaState, m: CbbaMsg, now: float) -> None:
+    """Declarations the sender relays: taken where our own newest news of the agent is no
+    newer than the declaration allows and at least ``grace_s`` old (an agent we heard of a
+    moment ago is not gone, whoever says so)."""
+    g = st.params.grace_s
+    for a, t in m.gone.items():
+        if a == st.me or a == m.sender or a in st.gone:
+            continue
+        mine = st.s.get(a, -math.inf)
+        if mine <= t + g and now - mine >= g:
+            declare_gone(st, a, t)
+
+
+def refute_gone(st: CbbaState) -> list[int]:
+    """Agents declared gone of whom newer news has arrived since: alive after all."""
+    back = [a for a, t in st.gone.items() if st.s.get(a, -math.inf) > t + st.params.grace_s]
+    for a in back:
+        del st.gone[a]
+    return back
+
+
+def lapse(st: CbbaState, now: float) -> list[int]:
+    """The lease: winners nobody has newer news of than ``lease_s`` are declared gone."""
+    if not math.isfinite(st.params.lease_s):
+        return []
+    out = []
+    for w in {w for j, w in st.z.items() if w not in (NONE, st.me)
+              and st.y.get(j, 0.0) < LOCKED - EPS}:
+        if w not in st.gone and now - st.s.get(w, -math.inf) > st.params.lease_s:
+            declare_gone(st, w)
+            out.append(w)
+    return out
 
 
 def release_outbid(st: CbbaState) -> bool:
@@ -433,6 +532,7 @@ def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: floa
         expire(st, now_m)
     for m in msgs:
         receive(st, m, now)
+    lapse(st, now)
     if st.replan:
         release_all(st)
     build_bundle(st, pos)
@@ -443,12 +543,17 @@ def step(st: CbbaState, pos: tuple[float, float], msgs: list[CbbaMsg], now: floa
 # -- wire form (inside Heartbeat.ext["cbba"]) ------------------------------------------------
 
 def encode_msg(m: CbbaMsg, bundle: list[int] | None = None, done=()) -> dict:
-    """Compact wire form: task ids sorted, bids/winners aligned with them."""
+    """Compact wire form: task ids sorted, bids/winners aligned with them; the agents
+    declared gone (``ga``, ``gt``) only when there are any."""
     ids = sorted(m.z)
-    return {"ids": ids, "y": [round(m.y.get(j, 0.0), 6) for j in ids],
-            "z": [m.z.get(j, NONE) for j in ids],
-            "sa": sorted(m.s), "st": [m.s[a] for a in sorted(m.s)],
-            "tasks": m.tasks, "b": list(bundle or []), "done": sorted(done)}
+    out = {"ids": ids, "y": [round(m.y.get(j, 0.0), 6) for j in ids],
+           "z": [m.z.get(j, NONE) for j in ids],
+           "sa": sorted(m.s), "st": [m.s[a] for a in sorted(m.s)],
+           "tasks": m.tasks, "b": list(bundle or []), "done": sorted(done)}
+    if m.gone:
+        out["ga"] = sorted(m.gone)
+        out["gt"] = [m.gone[a] for a in out["ga"]]
+    return out
 
 
 def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> CbbaMsg | None:
@@ -491,6 +596,16 @@ def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> Cbb
                     return None
                 task.append(float(due))
             clean.append(task)
-        return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path))
+        ga, gt = d.get("ga", []), d.get("gt", [])
+        if not (isinstance(ga, list) and isinstance(gt, list) and len(ga) == len(gt) <= max_id):
+            return None
+        gone = {}
+        for a, t in zip(ga, gt):
+            if not (isinstance(a, int) and not isinstance(a, bool) and 0 <= a < max_id
+                    and isinstance(t, (int, float)) and not isinstance(t, bool)
+                    and math.isfinite(t)):
+                return None
+            gone[a] = float(t)
+        return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path), gone)
     except (KeyError, TypeError, ValueError):
         return None

@@ -117,6 +117,7 @@ class ClaimGuard:
     strikes: dict[int, int] = field(default_factory=dict)
     own_held: dict[int, float] = field(default_factory=dict)   # own claims: held since
     reached: set[tuple[int, int]] = field(default_factory=set)
+    banned_n: dict[int, int] = field(default_factory=dict)    # bans given per claimant
     counts: dict[str, int] = field(default_factory=lambda: {
         "bans": 0, "damped": 0, "caught": 0, "released": 0, "lapsed": 0, "implausible_bid": 0,
         "implausible_lock": 0, "capability": 0, "future_stamp": 0})
@@ -227,6 +228,7 @@ class ClaimGuard:
         """Release ``k``'s claims and ignore them for ``ban_s``, doubled at every repeat
         (a liar let back in would take the tasks again)."""
         n = self.strikes[k] = self.strikes.get(k, 0) + 1
+        self.banned_n[k] = n
         self.ban_until[k] = now + self.params.ban_s * 2 ** (n - 1)
         self.counts[why] += 1
         self.counts["released"] += len(claims)
@@ -388,4 +390,6 @@ class ClaimGuard:
     def report(self) -> dict:
         p = self.params
         return {"guard": {"progress": p.progress, "damping": p.damping,
-                          "plausible": p.plausible, **self.counts}}
+                          "plausible": p.plausible, **self.counts,
+                          # who was banned how often (the world judges which were honest)
+                          "banned": [[k, n] for k, n in sorted(self.banned_n.items())]}}

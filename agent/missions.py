@@ -18,6 +18,7 @@ from agent.behaviour import Behaviour, Decision, View
 from agent.claim_guard import ClaimGuard, GuardParams
 from agent.coverage import CoverageGrid, choose_target
 from agent.detour import Detour
+from agent.failure_detector import DetectorParams, SilenceDetector
 from agent.flocking import Flock
 from agent.fusion import MapFusion
 from agent.robust_fusion import RobustParams
@@ -68,7 +69,12 @@ class Allocate(Behaviour):
 
     Hardened (any ``guard_*`` param), a ``ClaimGuard`` filters what was heard before CBBA
     sees it, and "stable" means the own bundle and path only (``settle_on_bundle``, also a
-    switch of its own: a liar can keep the winner table changing for ever)."""
+    switch of its own: a liar can keep the winner table changing for ever).
+
+    Failures: a winner nobody has news of for ``lease_s``, or a neighbour silent for
+    ``silence_s`` where it must be within radio range (``agent/failure_detector.py``), is
+    declared gone and its claims are re-auctioned (``agent/cbba.py``); with
+    ``open_capacity`` an agent that has serviced its tasks takes those nobody holds."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
@@ -83,6 +89,7 @@ class Allocate(Behaviour):
         self.ticks = 0
         self.tasks_until = 0      # send the task list on every tick up to this one
         self.orca: OrcaMode | None = None     # with avoid_service
+        self.detector: SilenceDetector | None = None
 
     TASKS_EVERY = 10              # ticks between task-list refreshes once nothing is new
 
@@ -99,7 +106,11 @@ class Allocate(Behaviour):
             capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
             capabilities=mine.capabilities if mine else None,
             payload=mine.payload if mine else math.inf,
-            settle_on_bundle=gp.on or p.settle_on_bundle))
+            settle_on_bundle=gp.on or p.settle_on_bundle,
+            lease_s=p.lease_s if p.lease_s > 0 else math.inf,
+            grace_s=max(p.silence_s, 0.5), open_capacity=p.open_capacity))
+        if p.silence_s > 0:
+            self.detector = self._detector(v, p)
         if gp.on:
             t = v.sensed.get("mission_t") if isinstance(v.sensed, dict) else None
             t0 = v.now - t if isinstance(t, (int, float)) and math.isfinite(t) else v.now
@@ -110,6 +121,26 @@ class Allocate(Behaviour):
                                             + [c.speed for c in roster.values()]))
             self.guard = ClaimGuard(self.id, dataclasses.replace(gp, t_start=t0),
                                     self.st.params, classes=roster, default_class=top)
+
+    def _detector(self, v: View, p: AllocateParams) -> SilenceDetector | None:
+        """The silence detector, bounded by each sender's radio range and top speed (its
+        class's from the roster, else the mission's); None where the mission does not say
+        how far the radio reaches."""
+        mp = v.mission.params
+        reach, top = mp.get("link_range"), mp.get("top_speed")
+        if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
+                   and a > 0 for a in (reach, top)):
+            return None
+        def num(c, key, default):
+            x = c.get(key) if isinstance(c, dict) else None
+            ok = isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+            return float(x) if ok and x > 0 else default
+        ranges = cbba.roster_of(mp.get("classes"), lambda c: num(c, "radio_range", reach))
+        tops = cbba.roster_of(mp.get("classes"), lambda c: num(c, "max_speed", top))
+        top = max([float(top), v.mission.vmax] + list(tops.values()))
+        return SilenceDetector(self.id, lambda k: ranges.get(k, float(reach)),
+                               lambda k: tops.get(k, top),
+                               DetectorParams(silence_s=p.silence_s))
 
     def guard_from(self, t: float) -> None:
         """Claims must be earned by motion from wall time ``t`` on (the service phase)."""
@@ -138,6 +169,11 @@ class Allocate(Behaviour):
             msgs.append(msg)
             if self.guard is not None:
                 self.guard.observe(n.id, n.x, n.y, v.now)
+            if self.detector is not None:
+                self.detector.heard(n.id, n.x, n.y, v.now)
+        if self.detector is not None:
+            for k in self.detector.tick(v.now, v.x, v.y):
+                cbba.declare_gone(st, k)
         if self.guard is not None:
             msgs = self.guard.check(st, msgs, v.now)
         if st.replan:                 # news: gossip the task list on the next ticks
@@ -207,6 +243,8 @@ class Allocate(Behaviour):
 
     def report(self) -> dict:
         out = {"cbba_bad": self.bad}
+        if self.st is not None and (self.st.gone or self.st.released):
+            out["gone"] = {"agents": sorted(self.st.gone), "released": self.st.released}
         if self.guard is not None:
             out.update(self.guard.report())
         if self.orca is not None:

@@ -74,7 +74,11 @@ STATUS_EXT = _keys({
     "guard": _keys({k: _bool for k in ("progress", "damping", "plausible")}
                    | {k: COUNT for k in ("bans", "damped", "caught", "released", "lapsed",
                                          "implausible_bid", "implausible_lock", "capability",
-                                         "future_stamp")}),
+                                         "future_stamp")}
+                   # who it banned how often: [[id, bans], ...] (the world judges who lied)
+                   | {"banned": _l(_tup(AGENT_ID, COUNT), maxlen=4096)}),
+    # winners declared gone (crashed; agent/cbba.py) and the claims of theirs it reset
+    "gone": _keys({"agents": _l(AGENT_ID, maxlen=4096), "released": COUNT}),
     "central": _keys({"missing_reference": COUNT}),
     "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
     "phase": _s(32),                    # the mission's phase: flock, sweep, service

@@ -130,6 +130,14 @@ class AllocateParams:
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
     settle_on_bundle: bool = param(False, "", "move once the own bundle and path (not the whole "
                                    "winner table) were unchanged for settle_s")
+    # failures (agent/cbba.py, agent/failure_detector.py): a gone winner's claims are
+    # re-auctioned
+    lease_s: float = param(30.0, "s", "claims of a winner nobody has newer news of lapse "
+                           "after this (0 = never)", lo=0.0)
+    silence_s: float = param(1.5, "s", "a neighbour silent this long while it must be within "
+                             "radio range is declared gone (0 = off)", lo=0.0)
+    open_capacity: bool = param(True, "", "a serviced task frees its bundle slot: an agent "
+                                "that has done its work takes tasks nobody holds")
     # hardening against allocation liars (agent/claim_guard.py); any of them on also sets
     # settle_on_bundle (a liar can keep the winner table changing for ever)
     guard_progress: bool = param(False, "", "ignore claimants that do not fly to their claims "

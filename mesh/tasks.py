@@ -308,15 +308,21 @@ def score_claims(tasks, starts: dict, claims: dict, capacity: int) -> dict:
 
 def allocation_summary(board: TaskBoard, starts: list, tally: BroadcastTally, n: int,
                        capacity: int, rate: float, end: float, diameter: int | None,
-                       all_serviced_s: float | None) -> dict:
+                       all_serviced_s: float | None, alive=None) -> dict:
     """The ``allocation`` summary: claims (from the broadcasts) against the optimum, service
-    (from truth), convergence of the winner lists."""
-    s = score_claims(board.tasks, {i: tuple(p) for i, p in enumerate(starts)}, tally.claims,
+    (from truth), convergence of the winner lists. With ``alive`` (the agents alive at the
+    end) the claims and winner lists are those of the living: a crashed agent's last
+    broadcast claims nothing any more."""
+    claims, winners = tally.claims, tally.winners
+    if alive is not None:
+        claims = {a: p for a, p in claims.items() if a in alive}
+        winners = {a: w for a, w in winners.items() if a in alive}
+        n = len(alive)
+    s = score_claims(board.tasks, {i: tuple(p) for i, p in enumerate(starts)}, claims,
                      capacity)
     rounds = None
     if tally.first_bid is not None and tally.last_change is not None:
         rounds = int(round((tally.last_change - tally.first_bid) * rate))
-    claims = tally.claims
     return {
         "tasks": len(board.tasks), "claimed": s["claimed"],
         "double_assigned": s["double_assigned"], "rounds": rounds,
@@ -326,11 +332,11 @@ def allocation_summary(board: TaskBoard, starts: list, tally: BroadcastTally, n:
         "double_serviced": board.double_serviced(),
         "serviced": len(board.serviced),
         "serviced_by_claimant": sum(1 for j, (a, _) in board.serviced.items()
-                                    if j in claims.get(a, [])),
+                                    if j in tally.claims.get(a, [])),
         "all_serviced_s": all_serviced_s,
         "service_times_s": sorted(t for _, t in board.serviced.values()),
         "serviced_by": [[j, a, t] for j, (a, t) in sorted(board.serviced.items())],
-        "winner_lists_agree": len(set(tally.winners.values())) == 1 and len(tally.winners) == n,
+        "winner_lists_agree": len(set(winners.values())) == 1 and len(winners) == n,
         "converged_s": round(tally.last_change, 3) if tally.last_change else None,
         "network_diameter": diameter,
         "capacity": capacity,

@@ -361,9 +361,12 @@ def allocation(c: Ctx) -> dict:
     for sn in c.snaps:
         board.judge(sn, dt, sn.sim_t)
     diameter = hop_diameter(np.asarray(starts, dtype=float), c.range) if c.range else None
+    al = c.r.alive_at_summary if c.r.alive_at_summary is not None else c.r.alive
+    alive = {i for i in range(c.n) if al.get(i)}      # as the world: the living's claims
     out = allocation_summary(board, starts, tally(c), c.n, int(p.get("capacity", 1)), c.rate,
                              c.end, diameter,
-                             board.all_serviced_s if p.get("stop_when_serviced") else None)
+                             board.all_serviced_s if p.get("stop_when_serviced") else None,
+                             alive=alive if len(alive) < c.n else None)
     for echo in ("tasks", "capacity", "task_xy", "starts"):
         out.pop(echo)
     c.needs("allocation", "/radio/tx")            # claims, winners, their bytes

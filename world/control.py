@@ -304,7 +304,9 @@ class ChaosControl(Plugin):
                           "radio_effects": self.radio_effects, "detected": detected,
                           "requests": self.requests, "fuzz_sent": self.fuzz_sent,
                           "partition_cross_links": self.cross_links,
-                          "adversaries": self._adversaries()}}
+                          "adversaries": self._adversaries(),
+                          "crashed": sorted({ex["agent"] for ex in self.executed
+                                             if ex["op"] == "kill"})}}
         out["honest_agents"] = [i for i in range(self.ctx.info.n)
                                 if i not in self.malicious and i in end.alive]
         series = self.honest_series

@@ -23,6 +23,7 @@ from mesh.messages import FaultEvent, Heartbeat
 from mesh.metrics import consensus_summary
 from mesh.rng import stream
 from mesh.params import AllocateParams, MapParams, parse
+from mesh.progress import Reauction, StuckWatch
 from mesh.tasks import (BroadcastTally, TaskBoard, allocation_summary, honest_service,
                         hop_diameter, place_tasks, can_service, by_class)
 from world.params import (COVER_MODES, MAP_MODES, TASK_MODES, ConsensusScoreParams,
@@ -59,6 +60,9 @@ class Coordination(Plugin):
         self.cov_done: float | None = None
         self.ctx = None
         self.adversaries: dict[int, str] = {}    # id -> strategy, from the faults' events
+        self.reauction = Reauction()              # crashed claimants' tasks, claimed again
+        self.stuck_watch = StuckWatch()
+        self._clock = (0.0, 0.0)                  # (sim t, wall) of the latest tick
 
     @property
     def active(self) -> bool:
@@ -106,6 +110,13 @@ class Coordination(Plugin):
         if ev.kind == "byzantine" and ev.phase == "start" and isinstance(strategy, str):
             for i in ev.agents:
                 self.adversaries[i] = strategy[:32]
+        if ev.kind in ("crash", "hang") and ev.phase == "start":
+            # run time of the fault: the event's stamp against the latest tick's clock
+            sim, wall = self._clock
+            t = min(sim, max(0.0, sim + (ev.t - wall)))
+            for i in ev.agents:
+                if 0 <= i < self.ctx.info.n:
+                    self.reauction.fault(i, round(t, 3))
 
     def _guard_totals(self, statuses) -> dict:
         """The honest agents' claim-check counts, summed (what they caught and released)."""
@@ -118,6 +129,53 @@ class Coordination(Plugin):
                     if isinstance(v, int) and not isinstance(v, bool):
                         out[k] = out.get(k, 0) + v
         return out
+
+    def _lost(self, end: EndView) -> bool:
+        """Were agents down at the end (crashed)? Then the living's claims count."""
+        return bool(set(range(self.ctx.info.n)) - set(end.alive))
+
+    def _bans(self, statuses) -> dict:
+        """Bans by honest agents (watchdog, damping, caught lying), judged from truth: of
+        agents that were honest (false) and of the liars the faults named."""
+        false, true = 0, 0
+        for i, st in statuses.items():
+            g = st.ext.get("guard") if i not in self.adversaries and isinstance(st.ext, dict) \
+                else None
+            pairs = g.get("banned") if isinstance(g, dict) else None
+            for item in pairs if isinstance(pairs, list) else []:
+                if (isinstance(item, list) and len(item) == 2
+                        and all(isinstance(x, int) and not isinstance(x, bool) for x in item)):
+                    if item[0] in self.adversaries:
+                        true += item[1]
+                    else:
+                        false += item[1]
+        return {"false_bans": false, "liar_bans": true}
+
+    def _survivors(self, end: EndView) -> dict:
+        """Tasks the honest survivors could still get done (serviced already, or some
+        survivor's class may do it) and how many of those were serviced by an honest agent."""
+        b = self.board
+        alive = [i for i in range(self.ctx.info.n) if i in end.alive and i not in self.adversaries]
+        honest_done = {j for j, by in b.done_by.items() if by - set(self.adversaries)}
+        able = b.able
+        doable = [j for j, t in enumerate(b.tasks) if j in honest_done
+                  or (alive and (able is None or any(able(a, t) for a in alive)))]
+        return {"survivors": len(alive), "survivor_tasks": len(doable),
+                "survivor_serviced": sum(1 for j in doable if j in honest_done)}
+
+    def _stuck(self, end: EndView) -> dict:
+        """Agents alive at the end with an open claim (the first task of their last broadcast
+        path nobody has serviced) that got no closer to it over the last 20 s."""
+        b = self.board
+        targets = {}
+        for a, path in self.tally.claims.items():
+            if a in end.alive and a not in self.adversaries:
+                j = next((j for j in path if 0 <= j < len(b.tasks) and j not in b.serviced), None)
+                if j is not None:
+                    targets[a] = tuple(b.tasks[j][:2])
+        agents = self.stuck_watch.stuck(targets, end.sim_t, b.tol)
+        return {"count": len(agents), "agents": agents, "open_claims": len(targets),
+                "window_s": self.stuck_watch.window_s}
 
     def describe(self) -> dict:
         return {"tasks": self.tasks}
@@ -142,11 +200,17 @@ class Coordination(Plugin):
             if hb.id != keys.agent_id_from(key):
                 continue
             self.tally.take(hb.id, hb.seq, hb.ext, len(data), sim_t)
+            if self.reauction.orphans and isinstance(hb.ext.get("cbba"), dict):
+                self.reauction.claimed(hb.id, self.tally.claims.get(hb.id, ()), sim_t)
 
     def on_tick(self, tick: TickView) -> None:
+        self._clock = (tick.sim_t, self.ctx.wall())
         self._drain(tick.sim_t)
         snap, t = tick.snap, tick.sim_t
         if self.board is not None:
+            if self.reauction.pending:
+                self.reauction.resolve(self.tally.claims, self.board.serviced)
+            self.stuck_watch.sample(snap.ids, snap.pos, t)
             self.board.judge(snap, 1.0 / self.ctx.info.cfg.rate, t)
             if (self.tp.stop_when_serviced and self.board.all_serviced_s is not None
                     and self.all_serviced is None):
@@ -174,7 +238,8 @@ class Coordination(Plugin):
         if self.board is not None:
             out["allocation"] = allocation_summary(
                 self.board, info.spawn, tally, info.n, self.tp.capacity, info.cfg.rate,
-                end.sim_t, self.diameter, self.all_serviced)
+                end.sim_t, self.diameter, self.all_serviced,
+                alive=set(end.alive) if self._lost(end) else None)
             a = out["allocation"]
             a.update(honest_service(self.board, self.adversaries, range(info.n)))
             if self._classes:
@@ -189,6 +254,10 @@ class Coordination(Plugin):
             guard = self._guard_totals(end.statuses)
             if guard:
                 a["guard"] = guard
+            a.update(self._bans(end.statuses))
+            a.update(self.reauction.summary())
+            a.update(self._survivors(end))
+            out["stuck"] = self._stuck(end)
         if self.cov is not None:
             n_alive = len(end.snap.ids) if end.snap is not None else info.n
             out["coverage"] = self.cov.summary(n_alive, sc.speed)

@@ -182,8 +182,11 @@ class WorldCore:
         return Mission(id=i, mode=sc.mode, arena=list(sc.arena),
                        obstacles=[[list(p) for p in o] for o in sc.obstacles] if sc.grant_map else [],
                        goal=list(goal) if goal else None, radius=radius,
-                       vmax=speed, params={"eta": sc.eta, "speed": sc.speed, **sc.params,
-                                                **({"speed": speed, **extra} if extra else {})})
+                       vmax=speed, params={"eta": sc.eta, "speed": sc.speed,
+                                           # what a failure detector bounds a silence by
+                                           "link_range": self.radio.range,
+                                           "top_speed": self.phys.speed_max, **sc.params,
+                                           **({"speed": speed, **extra} if extra else {})})
 
     def end_view(self, wall_s: float, statuses=None, liveliness=()) -> EndView:
         return EndView(self.sim_t, wall_s, self.alive, MappingProxyType(dict(statuses or {})),
