@@ -7,7 +7,13 @@ shrinking and its own fused occupancy map shows an obstacle on the straight line
 slowed by its neighbours is not stuck), it plans a path on that map (A* on the map's cells,
 what the swarm has seen occupied grown by the drone's radius; unknown cells count as free,
 so the plan routes only round what is known) and follows the waypoints; stalled again, it
-plans again with what it has learnt since. Pure: a function of the agent's own map and pose.
+plans again with what it has learnt since. Drones can block the way as well as walls: the
+neighbours it hears standing still (parked, or stuck themselves) are discs on the planning
+grid too, so an approach stalled by agents plans round them (ORCA is local: a wall of
+parked drones between an agent and its task deadlocks it). The inflation by the radius is
+lifted around the start and the goal (a task near a wall lies in its map cells' inflated
+margin), what is seen occupied stays blocked. Pure: a function of the agent's own map, pose
+and the neighbours it hears.
 """
 
 from __future__ import annotations
@@ -27,16 +33,37 @@ REACHED = 0.35        # m, waypoint switch distance
 UPSAMPLE = 2          # planning cells per map cell a side
 
 
-def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float) -> GridMap:
+def _disc(shape, res: float, x: float, y: float, r: float) -> tuple:
+    """Index arrays of the planning cells (``[ix, iy]``) whose centres lie within ``r``."""
+    nx, ny = shape
+    i0, i1 = max(0, int((x - r) / res)), min(nx - 1, int((x + r) / res))
+    j0, j1 = max(0, int((y - r) / res)), min(ny - 1, int((y + r) / res))
+    if i0 > i1 or j0 > j1:
+        return (np.zeros(0, int), np.zeros(0, int))
+    ii, jj = np.mgrid[i0:i1 + 1, j0:j1 + 1]
+    near = (((ii + 0.5) * res - x) ** 2 + ((jj + 0.5) * res - y) ** 2) <= r * r
+    return ii[near], jj[near]
+
+
+def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float,
+               discs=()) -> GridMap:
     """The planning grid of the log-odds map ``L`` (rows = y, columns = x, cell size
-    ``cell``): occupied cells grown by ``radius + CLEARANCE``, start and goal kept free."""
+    ``cell``): occupied cells grown by ``radius + CLEARANCE``, and ``discs`` (x, y, r: the
+    drones standing in the way) grown the same; the growth lifted within that distance of
+    the start and the goal (what is seen occupied stays blocked there)."""
     occ = np.repeat(np.repeat(L > OCCUPIED_L, UPSAMPLE, 0), UPSAMPLE, 1).T   # [ix, iy]
     res = cell / UPSAMPLE
-    k = int(math.ceil((radius + CLEARANCE) / res))
+    grow = radius + CLEARANCE
+    k = int(math.ceil(grow / res))
     yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
-    blocked = binary_dilation(occ, structure=(xx * xx + yy * yy) <= k * k) if occ.any() else occ
+    blocked = binary_dilation(occ, structure=(xx * xx + yy * yy) <= k * k) if occ.any() \
+        else occ.copy()
+    for x, y, r in discs:
+        blocked[_disc(blocked.shape, res, x, y, r + grow)] = True
     grid = GridMap.from_blocked(blocked, res)
     for p in (start, goal):           # the drone is where it is; the task is where it is
+        near = _disc(blocked.shape, res, p[0], p[1], grow)
+        blocked[near] = occ[near]
         blocked[grid.cell(p)] = False
     return grid
 
@@ -64,6 +91,7 @@ class Detour:
         self.since = 0.0
         self.plans = 0
         self.failed = 0
+        self.round_agents = 0     # plans made because drones stood in the way
 
     def _progress(self, now: float, d: float) -> bool:
         """True while the distance ``d`` to the current target keeps shrinking."""
@@ -72,8 +100,9 @@ class Detour:
         return now - self.since < STALL_S
 
     def target(self, now: float, x: float, y: float, goal, fused, cell: float,
-               radius: float) -> tuple[float, float]:
-        """``fused()``: the agent's fused log-odds map, read only when a plan is needed."""
+               radius: float, others=()) -> tuple[float, float]:
+        """``fused()``: the agent's fused log-odds map, read only when a plan is needed;
+        ``others``: (x, y, radius) of the drones heard standing still."""
         goal = (float(goal[0]), float(goal[1]))
         if goal != self.goal:
             self.goal, self.path, self.best, self.since = goal, None, math.inf, now
@@ -87,10 +116,14 @@ class Detour:
         if not self._progress(now, math.dist((x, y), tgt)) and math.dist((x, y), goal) > REACHED:
             self.best, self.since = math.inf, now
             L = fused()
-            grid = grown_grid(L, cell, (x, y), goal, radius)
+            grid = grown_grid(L, cell, (x, y), goal, radius, others)
             if grid.free_line((x, y), tgt):
-                return tgt                # nothing known in the way: slowed by others, not stuck
+                return tgt                # nothing known in the way: slowed, not stuck
             path = plan_on_map(L, cell, (x, y), goal, radius, grid)
+            if (path is None or len(path) < 2) and others:     # hemmed in by drones: the
+                path = plan_on_map(L, cell, (x, y), goal, radius)   # map's way, as before
+            elif others and grown_grid(L, cell, (x, y), goal, radius).free_line((x, y), tgt):
+                self.round_agents += 1    # only drones were in the way
             self.plans += 1
             if path is None or len(path) < 2:
                 self.failed += 1
@@ -101,4 +134,5 @@ class Detour:
         return tgt
 
     def report(self) -> dict:
-        return {"detour": {"plans": self.plans, "failed": self.failed}}
+        return {"detour": {"plans": self.plans, "failed": self.failed,
+                           "round_agents": self.round_agents}}

@@ -13,18 +13,20 @@ import math
 import numpy as np
 
 from agent import cbba
-from agent.avoidance import OrcaMode
+from agent.avoidance import OrcaMode, class_bodies
 from agent.behaviour import Behaviour, Decision, View
 from agent.claim_guard import ClaimGuard, GuardParams
 from agent.coverage import CoverageGrid, choose_target
-from agent.detour import Detour
+from agent.detour import OCCUPIED_L, Detour
 from agent.failure_detector import DetectorParams, SilenceDetector
 from agent.flocking import Flock
 from agent.fusion import MapFusion
+from agent.parking import park_spot
 from agent.robust_fusion import RobustParams
 from agent.steering import clamp_speed, scan_repulsion
 from mesh.geometry import extrapolate
-from mesh.params import (AllocateParams, CoverParams, FlockParams, MapParams, MissionParams)
+from mesh.params import (AllocateParams, CoverParams, FlockParams, MapParams, MissionParams,
+                         OrcaParams)
 
 SAFE = 0.8            # m, scan distance that pushes an agent off walls and others
 PUSH = 1.2
@@ -45,6 +47,21 @@ def drive_to(v, tx: float, ty: float, speed: float, slow_within: float = 0.0):
         ux, uy = ux / n, uy / n
     vx, vy = clamp_speed(s * ux, s * uy, v.mission.vmax)
     return vx, vy, math.atan2(uy, ux)
+
+
+def keep_right(vx: float, vy: float, side: float, vmax: float) -> tuple[float, float]:
+    """``side`` m/s to the right of the direction of flight (a right-hand rule: two drones
+    meeting head on both turn right, so symmetric approaches do not lock), at most ``vmax``."""
+    s = math.hypot(vx, vy)
+    if s < 0.3 or side <= 0:
+        return vx, vy
+    return clamp_speed(vx + side * vy / s, vy - side * vx / s, vmax)
+
+
+def standing(v, radius_of, slow: float = 0.2) -> list[tuple[float, float, float]]:
+    """(x, y, radius) of the neighbours heard standing still (parked, or stuck)."""
+    return [(n.x, n.y, radius_of(n.id)) for n in v.neighbours.values()
+            if math.hypot(n.vx, n.vy) < slow]
 
 
 def _new_heard(last_seq: dict, v, key: str):
@@ -90,6 +107,12 @@ class Allocate(Behaviour):
         self.tasks_until = 0      # send the task list on every tick up to this one
         self.orca: OrcaMode | None = None     # with avoid_service
         self.detector: SilenceDetector | None = None
+        self.ways: dict[int, tuple] = {}      # neighbour -> (its position, its next task)
+        self.park_at: tuple | None = None     # where it waits with nothing to do
+        self.park_t = -math.inf
+        self.parks = 0
+        self.detour: Detour | None = None     # allocate with avoid_service: round drones
+        self._bodies_src, self._bodies = None, {}
 
     TASKS_EVERY = 10              # ticks between task-list refreshes once nothing is new
 
@@ -167,6 +190,10 @@ class Allocate(Behaviour):
                 self.bad += 1
                 continue
             msgs.append(msg)
+            nxt = next((j for j in msg.path if j in st.tasks and j not in st.done
+                        and st.y.get(j, 0.0) < cbba.LOCKED - cbba.EPS), None)
+            self.ways[n.id] = ((n.x, n.y), (st.tasks[nxt].x, st.tasks[nxt].y)) \
+                if nxt is not None else None
             if self.guard is not None:
                 self.guard.observe(n.id, n.x, n.y, v.now)
             if self.detector is not None:
@@ -224,10 +251,73 @@ class Allocate(Behaviour):
         tx, ty = (t.x, t.y) if via is None else via(v, t)
         return drive_to(v, tx, ty, speed, slow_within=1.0 if (tx, ty) == (t.x, t.y) else 0.0)
 
+    def idle(self) -> bool:
+        """Nothing left to do: no task of its own that is not serviced."""
+        st = self.st
+        return st is not None and not any(j not in st.done for j in st.path)
+
+    def radius_of(self, v: View, k: int) -> float:
+        m = v.mission
+        if m is not self._bodies_src:
+            self._bodies_src, self._bodies = m, class_bodies(m.params.get("classes"))
+        return self._bodies.get(k, (m.radius, 0.0))[0]
+
+    def park(self, v: View, speed: float, free=None):
+        """Idle: fly to a parking spot (``agent/parking.py``) and wait there; None while it
+        is not idle, parking is off, or no spot qualifies (it holds still). ``free()``
+        gives the own map's ``free(x, y)`` (None: an open arena), asked only when a spot is
+        chosen."""
+        p = self.params(v.mission, AllocateParams)
+        if not p.park or not self.idle() or (self.adversary is not None
+                                             and not self.adversary.services):
+            self.park_at = None
+            return None
+        st = self.st
+        open_xy = [(t.x, t.y) for j, t in st.tasks.items()
+                   if j not in st.done and st.y.get(j, 0.0) < cbba.LOCKED - cbba.EPS]
+        others = [(n.x, n.y) for n in v.neighbours.values()]
+        ways = [w for k, w in self.ways.items() if w is not None and k in v.neighbours.table]
+        if self.park_at is None or v.now - self.park_t >= 1.0:
+            self.park_t = v.now
+            spot = park_spot(self.id, (v.x, v.y), tuple(v.mission.arena), open_xy,
+                             others=[o for o in others
+                                     if self.park_at is None
+                                     or math.dist(o, self.park_at) > 0.3],
+                             ways=ways, free=free() if free is not None else None)
+            keep = self.park_at is not None and spot is not None and \
+                math.dist(spot, self.park_at) < 0.3
+            if spot is not None and not keep:
+                if self.park_at is None or math.dist(spot, (v.x, v.y)) > 0.05:
+                    self.parks += 1
+                self.park_at = spot
+            elif spot is None:
+                self.park_at = None
+        if self.park_at is None:
+            return None
+        return drive_to(v, *self.park_at, speed, slow_within=1.0)
+
+    def _via_agents(self, v: View, task) -> tuple[float, float]:
+        """Round the drones standing in the way (no map: an open arena)."""
+        if self.detour is None:
+            self.detour = Detour()
+        m = v.mission
+        arena = tuple(m.arena)
+        shape = (int(math.ceil(arena[1] / 0.5)), int(math.ceil(arena[0] / 0.5)))
+        return self.detour.target(v.now, v.x, v.y, (task.x, task.y),
+                                  lambda: np.zeros(shape), 0.5, m.radius,
+                                  standing(v, lambda k: self.radius_of(v, k)))
+
     def step(self, v: View) -> Decision:
         self.cbba_tick(v)
         p = self.params(v.mission, AllocateParams)
-        cmd = self.drive(v, p.speed)
+        via = self._via_agents if p.avoid_service and p.detour_agents else None
+        cmd = self.drive(v, p.speed, via=via)
+        if cmd is None:
+            cmd = self.park(v, p.speed)
+        elif p.avoid_service:
+            side = self.params(v.mission, OrcaParams).orca_bias
+            vx, vy = keep_right(cmd[0], cmd[1], side, v.mission.vmax)
+            cmd = (vx, vy, cmd[2])
         ext = {"cbba": self.allocation_ext()}
         vx, vy = 0.0, 0.0
         if cmd is not None:
@@ -249,6 +339,10 @@ class Allocate(Behaviour):
             out.update(self.guard.report())
         if self.orca is not None:
             out.update(self.orca.report())
+        if self.parks:
+            out["parks"] = self.parks
+        if self.detour is not None:
+            out.update(self.detour.report())
         return out
 
 
@@ -421,11 +515,19 @@ class MissionMode(MapBuild):
         ext.update(cext)
         known = self.grid.fraction()
         if (self.target is None or t >= p.service_after or known >= p.service_at_known):
-            cmd = self.alloc.drive(v, self.params(v.mission, AllocateParams).speed,
-                                   via=self._via if p.detour else None)
+            speed = self.params(v.mission, AllocateParams).speed
+            cmd = self.alloc.drive(v, speed, via=self._via if p.detour else None)
             self.phase = "service" if cmd is not None else "sweep"
             if cmd is not None:            # nothing to service (yet): keep sweeping
                 vx, vy, h = cmd
+                if p.avoid:
+                    vx, vy = keep_right(vx, vy, self.params(v.mission, OrcaParams).orca_bias,
+                                        v.mission.vmax)
+            elif self.target is None:      # nothing to sweep either: out of the way
+                park = self.alloc.park(v, speed, free=self._free)
+                if park is not None:
+                    vx, vy, h = park
+                    self.phase = "park"
         else:
             self.phase = "sweep"
         if p.avoid:
@@ -437,8 +539,23 @@ class MissionMode(MapBuild):
 
     def _via(self, v: View, task) -> tuple[float, float]:
         f = self.fusion
+        others = standing(v, lambda k: self.alloc.radius_of(v, k)) \
+            if self.params(v.mission, AllocateParams).detour_agents else ()
         return self.detour.target(v.now, v.x, v.y, (task.x, task.y), f.fused, f.own.cell,
-                                  v.mission.radius)
+                                  v.mission.radius, others)
+
+    def _free(self):
+        """``free(x, y)``: nothing seen occupied within 0.6 m of (x, y) on the own fused map
+        (read once per call of this)."""
+        f = self.fusion
+        occ, cell, r = f.fused() > OCCUPIED_L, f.own.cell, 0.6
+        ny, nx = occ.shape
+
+        def free(x: float, y: float) -> bool:
+            i0, i1 = max(0, int((x - r) / cell)), min(nx, int((x + r) / cell) + 1)
+            j0, j1 = max(0, int((y - r) / cell)), min(ny, int((y + r) / cell) + 1)
+            return not occ[j0:j1, i0:i1].any()
+        return free
 
     def report(self) -> dict:
         return {**super().report(), **self.alloc.report(), "phase": self.phase,

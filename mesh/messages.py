@@ -81,8 +81,10 @@ STATUS_EXT = _keys({
     "gone": _keys({"agents": _l(AGENT_ID, maxlen=4096), "released": COUNT}),
     "central": _keys({"missing_reference": COUNT}),
     "cbba_bad": COUNT, "cov_known": _f(0.0, 1.0), "cov_bad": COUNT,
-    "phase": _s(32),                    # the mission's phase: flock, sweep, service
-    "detour": _keys({"plans": COUNT, "failed": COUNT}),     # paths planned round obstacles
+    "phase": _s(32),                    # the mission's phase: flock, sweep, service, park
+    "parks": COUNT,                     # parking spots chosen with nothing left to do
+    "detour": _keys({"plans": COUNT, "failed": COUNT,      # paths planned round obstacles
+                     "round_agents": COUNT}),               # ... round drones in the way
     "dispatch": _keys({k: COUNT for k in ("decisions", "n_ms", "known", "done", "serviced",
                                           "bad")}
                       | {k: _f(0.0, 1e7) for k in ("ms_p50", "ms_p99", "ms_max")}),

@@ -138,6 +138,10 @@ class AllocateParams:
                              "radio range is declared gone (0 = off)", lo=0.0)
     open_capacity: bool = param(True, "", "a serviced task frees its bundle slot: an agent "
                                 "that has done its work takes tasks nobody holds")
+    park: bool = param(True, "", "an agent with nothing left to do flies to a spot away from "
+                       "open tasks and the others' ways to theirs (agent/parking.py)")
+    detour_agents: bool = param(True, "", "allocate with avoid_service: a stalled approach "
+                                "plans round the drones standing in the way (agent/detour.py)")
     # hardening against allocation liars (agent/claim_guard.py); any of them on also sets
     # settle_on_bundle (a liar can keep the winner table changing for ever)
     guard_progress: bool = param(False, "", "ignore claimants that do not fly to their claims "
