@@ -17,6 +17,12 @@ Allocation liars (they never service a task):
   the honest agents drop and rebuild their bundles, so they never settle and never move;
 - ``forge``: claims like ``grab`` and stamps its own information time ``skew_s`` in the
   future, so no honest news about it (a release of its claims) ever counts as newer.
+- ``ghost``: claims like ``grab`` and lies about where it is to fake progress: the position
+  in its heartbeats flies from where it really is to its first claimed task at its cruise
+  speed, dwells there, and flies on to the next (it says it is on its way, and its bids
+  are the best physics allows from the false position), while the drone itself stays where
+  it is; what catches it is the receivers' own scans and the radio's reach
+  (``agent/position_check.py``).
 
 Their bid (``bid``): ``max`` = unbeatable by any honest bid (above the reward, below the lock
 of a serviced task); ``plausible`` = the best bid an agent at its own position flying its
@@ -36,10 +42,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agent.cbba import LOCKED, NONE, CbbaMsg, CbbaState, encode_msg, make_msg
+from agent.cbba import LOCKED, NONE, CbbaMsg, CbbaState, encode_msg, make_msg, with_way
 from agent.fusion import HEADER, L_CLAMP, Q, MapFusion
 
-ALLOCATION = ("grab", "flip", "forge")
+ALLOCATION = ("grab", "flip", "forge", "ghost")
 MAPPING = ("invert",)
 STRATEGIES = ALLOCATION + MAPPING
 BIDS = ("max", "plausible", "lock")
@@ -64,6 +70,11 @@ class Adversary:
     bid: str = "max"
     skew_s: float = 1000.0        # s, forge: how far ahead its own information time is put
     rounds: int = 0
+    fake: tuple | None = None     # ghost: the position it says it is at, and when
+    fake_t: float | None = None
+    goal: int | None = None       # ghost: the task its false position flies to
+    dwell_until: float | None = None
+    visited: tuple = ()
 
     def __post_init__(self):
         if self.strategy not in STRATEGIES:
@@ -76,7 +87,47 @@ class Adversary:
         """Does this agent service the tasks it is given? Allocation liars never do."""
         return self.strategy not in ALLOCATION
 
+    @property
+    def fakes_position(self) -> bool:
+        return self.strategy == "ghost"
+
+    def pose(self, st: CbbaState, pos, now: float) -> tuple[float, float, float, float]:
+        """Ghost: the (x, y, vx, vy) its heartbeat says: a false position flying to the
+        claimed tasks in turn (nearest first) at the cruise speed, dwelling on each for its
+        service time. Any other strategy: where it is."""
+        if not self.fakes_position:
+            return pos[0], pos[1], 0.0, 0.0
+        if self.fake is None:
+            self.fake, self.fake_t = (float(pos[0]), float(pos[1])), now
+        dt, self.fake_t = max(0.0, now - self.fake_t), now
+        x, y = self.fake
+        todo = [j for j in st.tasks if j not in self.visited
+                and not (st.y.get(j, 0.0) >= LOCKED and st.z.get(j, NONE) != self.agent_id)]
+        if not todo:
+            return x, y, 0.0, 0.0
+        if self.goal not in todo:
+            self.goal = min(todo, key=lambda j: (math.hypot(st.tasks[j].x - x,
+                                                             st.tasks[j].y - y), j))
+            self.dwell_until = None
+        t = st.tasks[self.goal]
+        d = math.hypot(t.x - x, t.y - y)
+        v = st.params.speed
+        if d <= 0.05:
+            if self.dwell_until is None:
+                self.dwell_until = now + t.service + 0.3
+            elif now >= self.dwell_until:
+                self.visited += (self.goal,)
+                self.goal = None
+            return x, y, 0.0, 0.0
+        step = min(d, v * dt)
+        ux, uy = (t.x - x) / d, (t.y - y) / d
+        self.fake = (x + ux * step, y + uy * step)
+        return self.fake[0], self.fake[1], ux * v, uy * v
+
     def _bid(self, st: CbbaState, pos, task) -> float:
+        if self.strategy == "ghost":
+            p = st.params               # its progress must look real: a bid to match
+            return top_bid(p.reward, p.discount, p.speed, pos, task)
         if self.bid == "lock":
             return LOCKED
         if self.bid == "plausible":
@@ -89,6 +140,8 @@ class Adversary:
         honest = make_msg(st)
         if self.strategy not in ALLOCATION:
             return honest
+        if self.fakes_position and self.fake is not None:
+            pos = self.fake               # it bids from where it says it is
         self.rounds += 1
         claim = self.strategy != "flip" or self.rounds % 2 == 1
         y, z, s = dict(honest.y), dict(honest.z), dict(honest.s)
@@ -103,12 +156,17 @@ class Adversary:
                 y[j], z[j] = 0.0, NONE
         s[self.agent_id] = now + self.skew_s if self.strategy == "forge" else now
         mine.sort(key=lambda j: (math.hypot(st.tasks[j].x - pos[0], st.tasks[j].y - pos[1]), j))
-        return CbbaMsg(self.agent_id, y, z, s, honest.tasks, mine)
+        if self.fakes_position and self.goal in mine:      # its path leads where it "flies"
+            mine.remove(self.goal)
+            mine.insert(0, self.goal)
+        return CbbaMsg(self.agent_id, y, z, s, honest.tasks, mine,
+                       flying=True if self.fakes_position else None)
 
     def cbba_ext(self, st: CbbaState, pos, now: float) -> dict:
         """``Heartbeat.ext["cbba"]`` as the honest shell would encode it, with the lie in it."""
         m = self.cbba_msg(st, pos, now)
-        return encode_msg(m, m.path, ())
+        d = encode_msg(m, m.path, ())
+        return with_way(d, True) if m.flying else d
 
     def map_payload(self, fusion: MapFusion, now: float) -> bytes:
         """``Heartbeat.ext["map"]``: the honest records of this broadcast, own tiles inverted."""

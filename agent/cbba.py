@@ -34,7 +34,7 @@ no sockets. The caller passes ``now`` (a timestamp) and the decoded neighbour me
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 NONE = -1           # "no winner"
 EPS = 1e-9
@@ -294,6 +294,8 @@ class CbbaMsg:
     tasks: list = field(default_factory=list)
     path: list[int] = field(default_factory=list)
     gone: dict[int, float] = field(default_factory=dict)   # agent -> declared gone at
+    flying: bool | None = None    # on its way to its first task (None: it does not say)
+    wp: list = field(default_factory=list)   # its waypoints before that task [(x, y), ...]
 
 
 def make_msg(st: CbbaState) -> CbbaMsg:
@@ -328,7 +330,7 @@ def receive(st: CbbaState, m: CbbaMsg, now: float) -> None:
             y, z = dict(m.y), dict(m.z)
             for j in dead:
                 y[j], z[j] = 0.0, NONE
-            m = CbbaMsg(m.sender, y, z, m.s, m.tasks, m.path, m.gone)
+            m = replace(m, y=y, z=z)
     for j in set(m.z) | set(st.z):
         if j not in st.tasks:
             continue
@@ -556,6 +558,19 @@ def encode_msg(m: CbbaMsg, bundle: list[int] | None = None, done=()) -> dict:
     return out
 
 
+MAX_WP = 16     # waypoints a claimant may state
+
+
+def with_way(d: dict, flying: bool, wp=()) -> dict:
+    """The wire form ``d`` with the sender's phase (``ph``: 1 = on its way to its first
+    task, 0 = holding claims it does not fly to yet) and its waypoints before that task
+    (``wp``: x0, y0, x1, y1, ..., what the claim checks measure its progress along)."""
+    d["ph"] = 1 if flying else 0
+    if wp:
+        d["wp"] = [round(float(c), 3) for p in list(wp)[:MAX_WP] for c in p]
+    return d
+
+
 def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> CbbaMsg | None:
     """Validate the wire form from a neighbour; None if anything is wrong (caller counts it)."""
     try:
@@ -606,6 +621,14 @@ def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> Cbb
                     and math.isfinite(t)):
                 return None
             gone[a] = float(t)
-        return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path), gone)
+        ph, wp = d.get("ph"), d.get("wp", [])
+        if ph not in (None, 0, 1) or isinstance(ph, bool) or not (
+                isinstance(wp, list) and len(wp) <= 2 * MAX_WP and len(wp) % 2 == 0
+                and all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                        and math.isfinite(c) for c in wp)):
+            return None
+        return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path), gone,
+                       None if ph is None else bool(ph),
+                       [(float(wp[n]), float(wp[n + 1])) for n in range(0, len(wp), 2)])
     except (KeyError, TypeError, ValueError):
         return None

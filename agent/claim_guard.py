@@ -8,16 +8,24 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
 
 - ``progress`` (a watchdog in the sense of Marti et al., MobiCom 2000, "Mitigating routing
   misbehavior in mobile ad hoc networks": neighbours watch that a node does what it claims
-  and stop trusting one that does not): once a claimant heard first-hand has held the same
-  claims for ``settle_s`` (when an honest agent starts to fly), it must get
+  and stop trusting one that does not): once a claimant heard first-hand is due to fly (it
+  says it is on its way, ``CbbaMsg.flying``, or the service phase has begun for everyone,
+  ``active_from``) and has held the same claims for ``settle_s``, it must get
   ``min_progress_m`` closer to the task it claims (the first of its stated path it still
-  claims) within ``bound_s`` plus that task's service time. Otherwise the receiver releases
-  its claims and ignores it for ``ban_s`` (doubled at every repeat). Claims of an agent that
-  nobody has newer information about than ``lease_s`` lapse (a claimant nobody hears can show
-  no progress; a crashed one never gives its claims back). The honest shell must settle on
-  its own bundle (``CbbaParams.settle_on_bundle``): a liar whose claims lose can keep the
-  winner table changing for ever, and an honest agent that waits for a still table never
-  flies.
+  claims) within ``bound_s`` plus that task's service time, measured along the waypoints it
+  states (``CbbaMsg.wp``: its detour round an obstacle or a parked drone; a stated way
+  longer than ``detour_ratio`` times the straight line counts as the straight line), and
+  closer in a straight line within ``3 bound_s``; the reference distance starts afresh when
+  it becomes due and when it states a new way (the clock does not). A switch of target
+  while the old one is still claimed counts only towards a nearer task (a task put in
+  front on the way); a claimant touring its claims without servicing any keeps being
+  measured against the first. Otherwise the receiver releases its claims and ignores it
+  for ``ban_s`` (doubled at every repeat). Claims of an agent that nobody has newer
+  information about than ``lease_s`` lapse (a crashed one never gives its claims back;
+  CBBA's own lease and the failure detector, agent/cbba.py, do this for every shell). The
+  honest shell must settle on its own bundle (``CbbaParams.settle_on_bundle``): a liar whose
+  claims lose can keep the winner table changing for ever, and an honest agent that waits
+  for a still table never flies.
 - ``damping`` (route flap damping, RFC 2439): a message in which a claimant flaps its claims
   adds 1 to a penalty that halves every ``half_life_s``; at ``suppress`` it is released and
   ignored as above. An honest agent loses a claim only to a better bid that was not there
@@ -33,7 +41,12 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
   where its heard track leaves room for it to have stayed at the task for the service time;
   no claim on a task its class cannot do; no information time from the future (Lamport's
   clock condition: nothing is received before it was sent), clamped to ``now + skew_s``. A
-  sender whose own claims fail is caught lying about itself and ignored as above.
+  sender whose own claims fail is caught lying about itself and ignored as above. Heard
+  positions are checked by the shell against what the receiver can tell itself
+  (``agent/position_check.py``: a packet heard first-hand comes from within the sender's
+  radio range; a ray of the own scan that passed freely through where the sender says it
+  is saw nobody there); ``lie_n`` contradictions within ``lie_window_s`` (``position_lie``)
+  catch it for good: its track is dropped and it is never heard again as a claimant.
 
 An entry that fails is replaced by the receiver's own view of that task, which the receive
 table leaves as it is; an ignored sender's message keeps only its direct-contact time, so a
@@ -44,8 +57,7 @@ agents that cannot watch it would hold them against every release). With every s
 ``check`` returns the messages as they are (today's CBBA).
 
 Positions come from ``observe`` (what the claimant reports in its heartbeats, or what the
-receiver senses of it): a liar that also lies about its position can fake motion; checking
-reports against the own scan is the shell's part.
+receiver senses of it), after the shell's cross-check (``position_lie`` for one that failed).
 """
 
 from __future__ import annotations
@@ -68,7 +80,11 @@ class GuardParams:
     gap_s: float = 1.0            # s at most counted between two heard messages
     ban_s: float = 30.0           # s a released claimant's claims are ignored (doubling)
     lease_s: float = 10.0         # s without newer information after which claims lapse
-    active_from: float = -math.inf   # claims need motion only from this time (service phase)
+    active_from: float = -math.inf   # every claim needs motion from this time (service phase)
+    detour_ratio: float = 3.0     # a stated way longer than this x the straight line: ignored
+    lie_n: int = 2                # radio contradictions of a heard position that catch ...
+    lie_window_s: float = 5.0     # ... within this window
+    scan_n: int = 3               # scan misses with no hit between them that catch it
     half_life_s: float = 4.0      # damping: the flap penalty halves in this time
     suppress: float = 6.0         # damping: penalty at which a claimant is released
     excuse_s: float = 1.0         # damping: no flap against a holder this long without progress
@@ -93,8 +109,11 @@ class Watch:
     since: float = 0.0                    # its claim set unchanged since
     last_t: float | None = None           # time of its last message
     target: int | None = None
-    ref_d: float = math.inf
-    clock: float = 0.0                    # flying time without progress
+    ref_d: float = math.inf               # along its stated way
+    ref_line: float = math.inf            # in a straight line
+    way: tuple = ()                       # the way it stated last
+    clock: float = 0.0                    # flying time without progress along its way
+    long_clock: float = 0.0               # flying time without straight-line progress
     penalty: float = 0.0                  # damping, as of penalty_t
     penalty_t: float = 0.0
 
@@ -118,9 +137,13 @@ class ClaimGuard:
     own_held: dict[int, float] = field(default_factory=dict)   # own claims: held since
     reached: set[tuple[int, int]] = field(default_factory=set)
     banned_n: dict[int, int] = field(default_factory=dict)    # bans given per claimant
+    lies: dict[int, list[float]] = field(default_factory=dict)   # radio contradictions
+    misses: dict[int, list[float]] = field(default_factory=dict)  # scan misses
+    scan_hits: dict[int, float] = field(default_factory=dict)     # last scan hit
+    liars: set[int] = field(default_factory=set)    # caught lying about their position
     counts: dict[str, int] = field(default_factory=lambda: {
         "bans": 0, "damped": 0, "caught": 0, "released": 0, "lapsed": 0, "implausible_bid": 0,
-        "implausible_lock": 0, "capability": 0, "future_stamp": 0})
+        "implausible_lock": 0, "capability": 0, "future_stamp": 0, "position_lie": 0})
 
     def cls(self, k: int) -> AgentClass:
         return self.classes.get(k, self.default_class)
@@ -128,7 +151,7 @@ class ClaimGuard:
     # -- what the receiver knows of the claimant's motion ------------------------------------
     def observe(self, k: int, x: float, y: float, t: float) -> None:
         """A position of agent ``k`` at time ``t`` (its heartbeat, or what we sense of it)."""
-        if k == self.me or not (math.isfinite(x) and math.isfinite(y)):
+        if k == self.me or k in self.liars or not (math.isfinite(x) and math.isfinite(y)):
             return
         self.last[k] = (t, x, y)
         tr = self.track.setdefault(k, [])
@@ -141,6 +164,39 @@ class ClaimGuard:
     def banned(self, k: int, now: float) -> bool:
         return self.ban_until.get(k, -math.inf) > now
 
+    def position_lie(self, k: int, now: float, scan: bool | None = None) -> bool:
+        """The shell's cross-check of ``k``'s heard position: ``scan`` None = the radio's
+        reach contradicts it (``lie_n`` within ``lie_window_s`` catch it), True = a ray of
+        the own scan ran freely through it, False = a ray hit it there (``scan_n`` misses
+        with no hit within ``2 lie_window_s`` catch it). Caught, it is banned for good and
+        its track dropped. True when this call caught it."""
+        p = self.params
+        if k == self.me or k in self.liars:
+            return False
+        if scan is False:
+            self.scan_hits[k] = now
+            return False
+        self.counts["position_lie"] += 1
+        if scan is None:
+            ts = [t for t in self.lies.get(k, []) if now - t <= p.lie_window_s] + [now]
+            self.lies[k] = ts
+            caught = len(ts) >= p.lie_n
+        else:
+            hit = self.scan_hits.get(k, -math.inf)
+            ts = [t for t in self.misses.get(k, []) if now - t <= 2 * p.lie_window_s
+                  and t > hit] + [now]
+            self.misses[k] = ts
+            caught = len(ts) >= p.scan_n
+        if not caught:
+            return False
+        self.liars.add(k)
+        self.track.pop(k, None)
+        self.last.pop(k, None)
+        w = self.watch.get(k)
+        self._ban(k, now, list(w.claims) if w else [], "caught")
+        self.ban_until[k] = math.inf
+        return True
+
     def _could_have_serviced(self, k: int, task, now: float, strict: bool) -> bool:
         """Could ``k`` have stayed within ``reach_m`` of ``task`` for its service time, given
         its heard track and top speed? A kept track point near the task, or a stretch
@@ -148,6 +204,8 @@ class ClaimGuard:
         starts only a relay can vouch: a lock ``k`` itself tells us needs the evidence in our
         track (else a liar first met late could lock anything); unknown track: yes."""
         key = (k, task.id)
+        if k in self.liars:
+            return False
         if key in self.reached:
             return True
         tr = self.track.get(k)
@@ -238,8 +296,6 @@ class ClaimGuard:
         """Update the sender's record from its own message: damping first, then the
         watchdog's flying-time count (kept for damping too); ban on either."""
         p, k = self.params, m.sender
-        if now < p.active_from:
-            return
         claims = {j: m.y.get(j, 0.0) for j, w in m.z.items() if w == k and j in st.tasks
                   and m.y.get(j, 0.0) < LOCKED - EPS and st.y.get(j, 0.0) < LOCKED - EPS}
         w = self.watch.setdefault(k, Watch(since=now))
@@ -258,24 +314,53 @@ class ClaimGuard:
                 self._ban(k, now, lost or claims, "damped")
                 return
         w.table = {j: (m.z.get(j, NONE), m.y.get(j, 0.0)) for j in m.z}
-        if not (claims and k in self.last):
-            w.clock, w.target = 0.0, None
+        due = now >= p.active_from or m.flying is True
+        if not (claims and k in self.last and due):
+            w.clock, w.long_clock, w.target = 0.0, 0.0, None
             return
         _, x, y = self.last[k]
+
+        def line(j):
+            return math.hypot(st.tasks[j].x - x, st.tasks[j].y - y)
         target = next((j for j in m.path if j in claims), None)
         if target is None:
-            target = min(claims, key=lambda j: (math.hypot(st.tasks[j].x - x,
-                                                           st.tasks[j].y - y), j))
-        d = math.hypot(st.tasks[target].x - x, st.tasks[target].y - y)
+            target = min(claims, key=lambda j: (line(j), j))
+        if (w.target is not None and target != w.target and w.target in claims
+                and line(target) > line(w.target) + p.slack_m):
+            target = w.target             # touring its claims: still measured on the first
+        d_line = line(target)
+        way = tuple(m.wp) if m.path and m.path[0] == target else ()
+        d = self._along(st.tasks[target], x, y, way, d_line)
         if target != w.target:
-            w.target, w.ref_d = target, d
-        elif d <= w.ref_d - p.min_progress_m:
-            w.ref_d, w.clock = d, 0.0
-            return
+            w.target, w.ref_d, w.ref_line, w.way = target, d, d_line, way
+        else:
+            if way != w.way:              # a new way: progress is along it from here
+                w.way, w.ref_d = way, d
+            if d_line <= w.ref_line - p.min_progress_m:
+                w.ref_line, w.long_clock = d_line, 0.0
+            if d <= w.ref_d - p.min_progress_m:
+                w.ref_d, w.clock = d, 0.0
+                return
         if now - w.since >= p.settle_s:       # it has held its claims: it should be flying
             w.clock += dt
-        if p.progress and w.clock > p.bound_s + st.tasks[target].service:
+            w.long_clock += dt
+        service = st.tasks[target].service
+        if p.progress and (w.clock > p.bound_s + service
+                           or w.long_clock > 3 * p.bound_s + service):
             self._ban(k, now, claims, "bans")
+
+    def _along(self, task, x: float, y: float, way: tuple, d_line: float) -> float:
+        """The length of the claimant's stated way from (x, y) through its waypoints to the
+        task; the straight line when it states none or one longer than ``detour_ratio``
+        times it (a way round anything honest is not that long)."""
+        if not way:
+            return d_line
+        d, px, py = 0.0, x, y
+        for qx, qy in way:
+            d += math.hypot(qx - px, qy - py)
+            px, py = qx, qy
+        d += math.hypot(task.x - px, task.y - py)
+        return d if d <= self.params.detour_ratio * d_line + 2 * self.params.slack_m else d_line
 
     def _held_since(self, a: int, j: int) -> float:
         """Since when ``a`` (heard first-hand, or we ourselves) has claimed ``j`` unbroken;

@@ -22,6 +22,7 @@ from agent.failure_detector import DetectorParams, SilenceDetector
 from agent.flocking import Flock
 from agent.fusion import MapFusion
 from agent.parking import park_spot
+from agent.position_check import out_of_reach, scan_verdict
 from agent.robust_fusion import RobustParams
 from agent.steering import clamp_speed, scan_repulsion
 from mesh.geometry import extrapolate
@@ -56,6 +57,13 @@ def keep_right(vx: float, vy: float, side: float, vmax: float) -> tuple[float, f
     if s < 0.3 or side <= 0:
         return vx, vy
     return clamp_speed(vx + side * vy / s, vy - side * vx / s, vmax)
+
+
+def way_of(detour) -> list:
+    """The waypoints a detour still has to fly before its goal (none without a plan)."""
+    if detour is None or detour.path is None:
+        return []
+    return [tuple(q) for q in detour.path[detour.k:-1]]
 
 
 def standing(v, radius_of, slow: float = 0.2) -> list[tuple[float, float, float]]:
@@ -107,6 +115,10 @@ class Allocate(Behaviour):
         self.tasks_until = 0      # send the task list on every tick up to this one
         self.orca: OrcaMode | None = None     # with avoid_service
         self.detector: SilenceDetector | None = None
+        self.reach = None                     # sender -> radio range (position checks)
+        self.own_filter = None                # its own filtered pose (agent/estimator.py)
+        self.flying = False                   # on its way to its first task (on the wire)
+        self.waypoints: list = []             # its detour's waypoints before that task
         self.ways: dict[int, tuple] = {}      # neighbour -> (its position, its next task)
         self.park_at: tuple | None = None     # where it waits with nothing to do
         self.park_t = -math.inf
@@ -145,15 +157,16 @@ class Allocate(Behaviour):
             self.guard = ClaimGuard(self.id, dataclasses.replace(gp, t_start=t0),
                                     self.st.params, classes=roster, default_class=top)
 
-    def _detector(self, v: View, p: AllocateParams) -> SilenceDetector | None:
-        """The silence detector, bounded by each sender's radio range and top speed (its
-        class's from the roster, else the mission's); None where the mission does not say
-        how far the radio reaches."""
+    def _links(self, v: View):
+        """(range_of, speed_of): each sender's radio range and top speed (its class's from
+        the roster, else the mission's); None where the mission does not say how far the
+        radio reaches."""
         mp = v.mission.params
         reach, top = mp.get("link_range"), mp.get("top_speed")
         if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
                    and a > 0 for a in (reach, top)):
             return None
+
         def num(c, key, default):
             x = c.get(key) if isinstance(c, dict) else None
             ok = isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
@@ -161,9 +174,38 @@ class Allocate(Behaviour):
         ranges = cbba.roster_of(mp.get("classes"), lambda c: num(c, "radio_range", reach))
         tops = cbba.roster_of(mp.get("classes"), lambda c: num(c, "max_speed", top))
         top = max([float(top), v.mission.vmax] + list(tops.values()))
-        return SilenceDetector(self.id, lambda k: ranges.get(k, float(reach)),
-                               lambda k: tops.get(k, top),
-                               DetectorParams(silence_s=p.silence_s))
+        return (lambda k: ranges.get(k, float(reach))), (lambda k: tops.get(k, top))
+
+    def _detector(self, v: View, p: AllocateParams) -> SilenceDetector | None:
+        """The silence detector, bounded by each sender's radio range and top speed."""
+        links = self._links(v)
+        if links is None:
+            return None
+        return SilenceDetector(self.id, *links, DetectorParams(silence_s=p.silence_s))
+
+    def _position_ok(self, v: View, n, msg) -> bool:
+        """Is neighbour ``n``'s heard position possible (``agent/position_check.py``)? The
+        radio's reach always; the own scan for a sender on its way to a task (its heartbeat
+        carries its filtered estimate) when this agent keeps one of its own. The verdicts
+        go to the claim checks (it takes several to catch a sender)."""
+        if self.reach is None:
+            links = self._links(v)
+            self.reach = links[0] if links is not None else (lambda k: math.inf)
+        x, y = extrapolate(n.x, n.y, n.vx, n.vy, v.now - n.sent_t, 0.5)
+        if out_of_reach((v.x, v.y), (x, y), self.reach(n.id)):
+            self.guard.position_lie(n.id, v.now)
+            return False
+        f = self.own_filter
+        scan = getattr(v, "scan", None)
+        if msg.flying and scan and f is not None and f.state is not None:
+            ex, ey, evx, evy = f.state
+            dt = min(0.5, max(0.0, v.now - f.t))
+            verdict = scan_verdict((ex + evx * dt, ey + evy * dt), scan, v.scan_range, (x, y),
+                                   self.radius_of(v, n.id), v.mission.radius)
+            if verdict is not None:
+                self.guard.position_lie(n.id, v.now, scan=verdict)
+                return not verdict
+        return True
 
     def guard_from(self, t: float) -> None:
         """Claims must be earned by motion from wall time ``t`` on (the service phase)."""
@@ -194,7 +236,8 @@ class Allocate(Behaviour):
                         and st.y.get(j, 0.0) < cbba.LOCKED - cbba.EPS), None)
             self.ways[n.id] = ((n.x, n.y), (st.tasks[nxt].x, st.tasks[nxt].y)) \
                 if nxt is not None else None
-            if self.guard is not None:
+            if self.guard is not None and (not self.guard.params.plausible
+                                           or self._position_ok(v, n, msg)):
                 self.guard.observe(n.id, n.x, n.y, v.now)
             if self.detector is not None:
                 self.detector.heard(n.id, n.x, n.y, v.now)
@@ -221,7 +264,8 @@ class Allocate(Behaviour):
         if self.adversary is not None:
             d = self.adversary.cbba_ext(st, self.pos, self.now)
         else:
-            d = cbba.encode_msg(cbba.make_msg(st), st.path, st.done)
+            d = cbba.with_way(cbba.encode_msg(cbba.make_msg(st), st.path, st.done),
+                              self.flying, self.waypoints)
         if self.ticks > self.tasks_until and self.ticks % self.TASKS_EVERY != self.id % self.TASKS_EVERY:
             d["tasks"] = []
         return d
@@ -251,6 +295,14 @@ class Allocate(Behaviour):
         tx, ty = (t.x, t.y) if via is None else via(v, t)
         return drive_to(v, tx, ty, speed, slow_within=1.0 if (tx, ty) == (t.x, t.y) else 0.0)
 
+    def disguise(self, v: View, d: Decision) -> Decision:
+        """Chaos: a liar about its own position (``ghost``) puts its false pose into the
+        heartbeat instead of its estimate."""
+        a = self.adversary
+        if a is None or not a.fakes_position or self.st is None:
+            return d
+        return dataclasses.replace(d, est=a.pose(self.st, (v.x, v.y), v.now))
+
     def idle(self) -> bool:
         """Nothing left to do: no task of its own that is not serviced."""
         st = self.st
@@ -268,8 +320,9 @@ class Allocate(Behaviour):
         gives the own map's ``free(x, y)`` (None: an open arena), asked only when a spot is
         chosen."""
         p = self.params(v.mission, AllocateParams)
-        if not p.park or not self.idle() or (self.adversary is not None
-                                             and not self.adversary.services):
+        arena = getattr(v.mission, "arena", None)
+        if not p.park or not arena or not self.idle() or (self.adversary is not None
+                                                          and not self.adversary.services):
             self.park_at = None
             return None
         st = self.st
@@ -279,7 +332,7 @@ class Allocate(Behaviour):
         ways = [w for k, w in self.ways.items() if w is not None and k in v.neighbours.table]
         if self.park_at is None or v.now - self.park_t >= 1.0:
             self.park_t = v.now
-            spot = park_spot(self.id, (v.x, v.y), tuple(v.mission.arena), open_xy,
+            spot = park_spot(self.id, (v.x, v.y), tuple(arena), open_xy,
                              others=[o for o in others
                                      if self.park_at is None
                                      or math.dist(o, self.park_at) > 0.3],
@@ -312,6 +365,7 @@ class Allocate(Behaviour):
         p = self.params(v.mission, AllocateParams)
         via = self._via_agents if p.avoid_service and p.detour_agents else None
         cmd = self.drive(v, p.speed, via=via)
+        self.flying, self.waypoints = cmd is not None, way_of(self.detour)
         if cmd is None:
             cmd = self.park(v, p.speed)
         elif p.avoid_service:
@@ -327,9 +381,10 @@ class Allocate(Behaviour):
             # each neighbour at its own class's size in a team of classes
             if self.orca is None:
                 self.orca = OrcaMode(self.id)
+                self.own_filter = self.orca.filter
             vx, vy, est = self.orca.guard_velocity(v, vx, vy)
-            return Decision(vx, vy, self.heading, ext, est=est)
-        return Decision(vx, vy, self.heading, ext)
+            return self.disguise(v, Decision(vx, vy, self.heading, ext, est=est))
+        return self.disguise(v, Decision(vx, vy, self.heading, ext))
 
     def report(self) -> dict:
         out = {"cbba_bad": self.bad}
@@ -366,6 +421,8 @@ class Cover(Behaviour):
         self.last_seq: dict[int, int] = {}
         self.heading = float(rng.uniform(-math.pi, math.pi))
         self.bad = 0
+        self.pin = None           # (target, best distance, since): a target it cannot reach
+        self.given_up = 0
 
     def cover_mark(self, v: View) -> dict:
         """Update the coverage knowledge from the own sensor, heard positions and heard
@@ -394,16 +451,25 @@ class Cover(Behaviour):
         ext = self.cover_mark(v)
         p = self.params(v.mission, CoverParams)
         g, revisit = self.grid, p.revisit_s
+        if self.target is not None and self._pinned(v):
+            # a target it cannot get to (inside an obstacle, behind a wall): given up as if
+            # swept, else it pins the drone against the wall for good
+            g.mark_disc(*self.target, 0.75 * g.cell, v.now if revisit else None)
+            self.given_up += 1
+            self.target = None
         if (self.target is None or not g.is_due_point(*self.target, v.now, revisit)
                 or v.now - self.target_t > self.RETARGET_S):
             others = [(n.x, n.y) for n in v.neighbours.values()]
+            todo = g.due(v.now, revisit)
+            walls = self.unreachable(g)
+            if walls is not None:        # cells seen occupied: nobody can sweep them
+                todo = todo & ~walls
             if revisit:
                 age = np.minimum(v.now - g.seen, 3.0 * revisit)
                 self.target = choose_target(g, (v.x, v.y), others, self.heading,
-                                            todo=g.due(v.now, revisit), age=age,
-                                            stale_weight=p.stale_weight)
+                                            todo=todo, age=age, stale_weight=p.stale_weight)
             else:
-                self.target = choose_target(g, (v.x, v.y), others, self.heading)
+                self.target = choose_target(g, (v.x, v.y), others, self.heading, todo=todo)
             self.target_t = v.now
         speed = p.speed
         if self.target is None:
@@ -411,6 +477,21 @@ class Cover(Behaviour):
         vx, vy, h = drive_to(v, *self.target, speed)
         self.heading = h
         return (vx, vy, h), ext
+
+    def unreachable(self, g: CoverageGrid):
+        """Coverage cells no drone can get into (None: nothing known); ``MapBuild`` knows."""
+        return None
+
+    PIN_S = 2.5           # s without getting PIN_M closer to the sweep target: it is pinned
+    PIN_M = 0.3
+
+    def _pinned(self, v: View) -> bool:
+        """Has the drone got no closer to its sweep target for ``PIN_S``?"""
+        d = math.dist((v.x, v.y), self.target)
+        if self.pin is None or self.pin[0] != self.target or d < self.pin[1] - self.PIN_M:
+            self.pin = (self.target, d, v.now)
+            return False
+        return v.now - self.pin[2] > self.PIN_S
 
     def step(self, v: View) -> Decision:
         (vx, vy, h), ext = self.cover_tick(v)
@@ -456,6 +537,20 @@ class MapBuild(Cover):
                 return {"map": out}
         return {}
 
+    def unreachable(self, g: CoverageGrid):
+        """The coverage cells whose centre lies in a cell of the own fused map seen occupied:
+        a sweep target inside an obstacle pins a drone against its wall for good (it sat
+        0.1 m from a task next to one, and serviced it by accident)."""
+        f = self.fusion
+        if f is None:
+            return None
+        occ = f.fused() > OCCUPIED_L
+        c = f.own.cell
+        ny, nx = occ.shape
+        ix = np.minimum(nx - 1, (g.cx / c).astype(int))
+        iy = np.minimum(ny - 1, (g.cy / c).astype(int))
+        return occ[iy, ix]
+
     def step(self, v: View) -> Decision:
         (vx, vy, h), ext = self.cover_tick(v)
         ext.update(self.map_tick(v))
@@ -487,6 +582,7 @@ class MissionMode(MapBuild):
         self.alloc = Allocate(agent_id, rng)
         self.phase = "flock"
         self.guard = OrcaMode(agent_id)       # ORCA under the sweep and service phases
+        self.alloc.own_filter = self.guard.filter
         self.detour = Detour()                # round obstacles when an approach stalls
 
     def compromise(self, adversary) -> None:
@@ -498,8 +594,9 @@ class MissionMode(MapBuild):
         t = v.sensed.get("mission_t", 0.0) if isinstance(v.sensed, dict) else 0.0
         t = t if isinstance(t, (int, float)) else 0.0
         ext = self.map_tick(v)
-        if t >= p.service_after:
-            self.alloc.guard_from(v.now)       # claims must move from the service phase on
+        # every claim must move from the service phase on (before, only those whose
+        # claimants say they are on their way): the wall time the mission clock reaches it
+        self.alloc.guard_from(v.now + max(0.0, p.service_after - t))
         self.alloc.cbba_tick(v)
         ext["cbba"] = self.alloc.allocation_ext()
         if t < p.flock_s:
@@ -510,7 +607,7 @@ class MissionMode(MapBuild):
             self.heading = d.heading
             self.guard.estimate(v)                # keep the own-state filter warm
             self.guard.command = (d.vx, d.vy)
-            return Decision(d.vx, d.vy, d.heading, {**ext, **cext})
+            return self.alloc.disguise(v, Decision(d.vx, d.vy, d.heading, {**ext, **cext}))
         (vx, vy, h), cext = self.cover_tick(v)
         ext.update(cext)
         known = self.grid.fraction()
@@ -518,6 +615,7 @@ class MissionMode(MapBuild):
             speed = self.params(v.mission, AllocateParams).speed
             cmd = self.alloc.drive(v, speed, via=self._via if p.detour else None)
             self.phase = "service" if cmd is not None else "sweep"
+            self.alloc.flying, self.alloc.waypoints = cmd is not None, way_of(self.detour)
             if cmd is not None:            # nothing to service (yet): keep sweeping
                 vx, vy, h = cmd
                 if p.avoid:
@@ -534,8 +632,8 @@ class MissionMode(MapBuild):
             # the sweep and service targets are the preference; ORCA keeps the drones off each
             # other and off what the scan sees (the reactive scan push alone let them graze)
             vx, vy, est = self.guard.guard_velocity(v, vx, vy)
-            return Decision(vx, vy, h, ext, est=est)
-        return Decision(vx, vy, h, ext)
+            return self.alloc.disguise(v, Decision(vx, vy, h, ext, est=est))
+        return self.alloc.disguise(v, Decision(vx, vy, h, ext))
 
     def _via(self, v: View, task) -> tuple[float, float]:
         f = self.fusion

@@ -3,7 +3,8 @@
 Why: a chaos run must be reproducible and reviewable. A plan says what to break
 (``crash | hang | restart | byzantine | radio | fuzz | impostor``; a byzantine fault's
 ``strategy`` lies about headings, ``fixed | random | drift | collude | position``, about
-allocation, ``grab | flip | forge`` with ``bid = "max" | "plausible" | "lock"``, or about
+allocation, ``grab | flip | forge | ghost`` (``ghost`` also lies about its position to fake
+progress) with ``bid = "max" | "plausible" | "lock"``, or about
 the map, ``invert``), when (``at``: seconds of run
 time, the world's simulated clock), and whom (``agents = [..]`` or ``count`` random live
 agents, picked with the plan's seed). ``spread`` spreads a fault's victims over
@@ -29,7 +30,7 @@ from mesh.rng import stream
 
 KINDS = ("crash", "hang", "restart", "byzantine", "radio", "fuzz", "impostor")
 HEADING_STRATEGIES = ("fixed", "random", "drift", "collude", "position")   # agent/byzantine.py
-ALLOCATION_STRATEGIES = ("grab", "flip", "forge")          # agent/adversary.py: CBBA liars
+ALLOCATION_STRATEGIES = ("grab", "flip", "forge", "ghost")  # agent/adversary.py: CBBA liars
 MAP_STRATEGIES = ("invert",)                               # agent/adversary.py: map liar
 STRATEGIES = HEADING_STRATEGIES + ALLOCATION_STRATEGIES + MAP_STRATEGIES
 BIDS = ("max", "plausible", "lock")                        # an allocation liar's bid

@@ -74,7 +74,7 @@ STATUS_EXT = _keys({
     "guard": _keys({k: _bool for k in ("progress", "damping", "plausible")}
                    | {k: COUNT for k in ("bans", "damped", "caught", "released", "lapsed",
                                          "implausible_bid", "implausible_lock", "capability",
-                                         "future_stamp")}
+                                         "future_stamp", "position_lie")}
                    # who it banned how often: [[id, bans], ...] (the world judges who lied)
                    | {"banned": _l(_tup(AGENT_ID, COUNT), maxlen=4096)}),
     # winners declared gone (crashed; agent/cbba.py) and the claims of theirs it reset

@@ -152,7 +152,7 @@ class AllocateParams:
                                   "the claimant's heard track rule out")
     guard_bound_s: float = param(8.0, "s", "watchdog: flying time without progress (plus the "
                                  "task's service) before a claimant is ignored", lo=0.5)
-    guard_lease_s: float = param(10.0, "s", "watchdog: claims nobody has newer news of lapse "
+    guard_lease_s: float = param(30.0, "s", "watchdog: claims nobody has newer news of lapse "
                                  "after this (longer where the swarm splits up)", lo=0.5)
     guard_ban_s: float = param(30.0, "s", "watchdog and damping: how long a released "
                                "claimant's claims are ignored (doubling at each repeat)", lo=0.5)
