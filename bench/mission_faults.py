@@ -16,11 +16,16 @@ then the largest k at which every task was serviced on every seed.
     python bench/mission_faults.py --kind partition --ks 0..6 --seeds 1 2 3 4 5
     python bench/mission_faults.py --kind crash --scenario hetero --ks 0..4 --seeds 1 2 3
     python bench/mission_faults.py --kind crash --ks 3 --seeds 1 --set silence_s=0 --set lease_s=0
+    python bench/mission_faults.py --kind liars --strategy grab --bid plausible --ks 0..5 \
+        --scenario mission_hardened --seeds 1 2 3
 
 Faults (``--at``/``--spread`` override the window): ``crash`` = SIGKILL of k random live
 agents at uniform times in the window; ``hang`` = SIGSTOP of each for ``--hang-s``, then
 SIGCONT; ``partition`` = the radio cuts k random agents off from the rest for
-``--hang-s`` (one link cut splitting the swarm, from the window's start).
+``--hang-s`` (one link cut splitting the swarm, from the window's start); ``liars`` = agents
+3, 8, 1, 10, 5 (the first k) respawned at 0.5 s as liars of ``--strategy`` with ``--bid``
+(agent/adversary.py; the tasks counted are those an honest survivor can do, serviced by an
+honest agent).
 """
 
 from __future__ import annotations
@@ -53,10 +58,17 @@ def ks_of(text: list[str]) -> list[int]:
     return out
 
 
-def plan_text(kind: str, k: int, at: float, spread: float, hang_s: float, seed: int) -> str:
+LIARS = (3, 8, 1, 10, 5)
+
+
+def plan_text(kind: str, k: int, at: float, spread: float, hang_s: float, seed: int,
+              strategy: str = "grab", bid: str | None = None) -> str:
     text = f"seed = {seed}\n"
     if k == 0:
         return text
+    if kind == "liars":
+        return text + (f'[[fault]]\nkind = "byzantine"\nat = 0.5\nagents = {list(LIARS[:k])}\n'
+                       f'strategy = "{strategy}"\n' + (f'bid = "{bid}"\n' if bid else ""))
     if kind == "crash":
         return text + f'[[fault]]\nkind = "crash"\nat = {at}\ncount = {k}\nspread = {spread}\n'
     if kind == "hang":
@@ -102,6 +114,8 @@ def run(args, scenario: str, plan: Path, seed: int, tmp: Path) -> dict:
             "orphaned": a.get("orphaned"), "reauctioned": a.get("reauctioned"),
             "latency": (a.get("reauction_latency_s") or {}).get("values", []),
             "double_serviced": a.get("double_serviced"), "false_bans": a.get("false_bans"),
+            "liar_bans": a.get("liar_bans"),
+            "adversaries": [x["agent"] for x in s.get("faults", {}).get("adversaries", [])],
             "stuck": (s.get("stuck") or {}).get("count"),
             "collisions": (s.get("collisions") or {}).get("agent_agent"),
             "wall_s": round(time.monotonic() - t0, 1)}
@@ -121,7 +135,11 @@ def done(r) -> bool:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--kind", choices=("crash", "hang", "partition"), default="crash")
+    ap.add_argument("--kind", choices=("crash", "hang", "partition", "liars"), default="crash")
+    ap.add_argument("--strategy", default="grab", choices=("grab", "flip", "forge", "ghost"),
+                    help="liars: the allocation liars' strategy")
+    ap.add_argument("--bid", default=None, choices=("max", "plausible", "lock"),
+                    help="liars: their bid (default: the strategy's)")
     ap.add_argument("--ks", nargs="+", default=["0..6"], help="k values: 0 1 2 or 0..6")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     ap.add_argument("--scenario", default="mission")
@@ -144,20 +162,23 @@ def main() -> int:
     rows: dict[int, list[dict]] = {}
     for k in ks_of(args.ks):
         plan = tmp / f"plan-{args.kind}-{k}.toml"
-        plan.write_text(plan_text(args.kind, k, at, spread, args.hang_s, seed=100 + k))
+        plan.write_text(plan_text(args.kind, k, at, spread, args.hang_s, seed=100 + k,
+                                  strategy=args.strategy, bid=args.bid))
         for seed in args.seeds:
             r = run(args, scenario, plan, seed, tmp)
             r["k"] = k
             rows.setdefault(k, []).append(r)
             print(json.dumps(r), flush=True)
     where = "real processes" if args.real else "in-process"
-    print(f"\n{args.kind}, {args.scenario}, {args.agents} agents, {where}, seeds "
-          f"{args.seeds}, faults at {at}..{at + spread} s" + (f", set {args.set}" if args.set
-                                                              else ""))
+    what = (f"liars {args.strategy}" + (f" ({args.bid})" if args.bid else "")
+            + ", agents " + ", ".join(map(str, LIARS)) + " in that order from 0.5 s"
+            if args.kind == "liars" else f"{args.kind}, faults at {at}..{at + spread} s")
+    print(f"\n{what}, {args.scenario}, {args.agents} agents, {where}, seeds {args.seeds}"
+          + (f", set {args.set}" if args.set else ""))
     print("| k | serviced of survivors' tasks, per seed | all serviced | time to all "
           "serviced s, mean (min, max) | re-auction latency s p50 / p99 (n) | double "
-          "services | false bans | stuck |")
-    print("|---|---|---|---|---|---|---|---|")
+          "services | false bans | liar bans | stuck |")
+    print("|---|---|---|---|---|---|---|---|---|")
     best = None
     for k, rs in rows.items():
         ok = [r for r in rs if "error" not in r]
@@ -175,7 +196,8 @@ def main() -> int:
                  if times else "-") + " | "
               f"{pct(lat, 50)} / {pct(lat, 99)} ({len(lat)}) | "
               f"{sum(r['double_serviced'] or 0 for r in ok)} | "
-              f"{sum(r['false_bans'] or 0 for r in ok)} | {sum(r['stuck'] or 0 for r in ok)} |")
+              f"{sum(r['false_bans'] or 0 for r in ok)} | {sum(r['liar_bans'] or 0 for r in ok)} | "
+              f"{sum(r['stuck'] or 0 for r in ok)} |")
         if n_done == len(rs) and (best is None or k == best + 1):
             best = k
     print(f"\nlargest k with every task serviced on every seed (from k = 0 up): {best}")
