@@ -34,8 +34,9 @@ from scipy.spatial import cKDTree
 
 from mesh.geometry import dist_to_edges, dist_to_polygon
 from mesh.metrics import Arrivals
+from mesh.progress import StuckWatch
 from mesh.params import parse
-from world.params import JudgeParams
+from world.params import TASK_MODES, JudgeParams
 from world.plugin import EndView, Plugin, StepView, TickView
 
 log = logging.getLogger("world.judge")
@@ -559,6 +560,9 @@ class Watch(Plugin):
     def start(self, ctx) -> None:
         self.ctx = ctx
         self.arrivals = Arrivals(ctx.info.goals, ctx.info.n, GOAL_TOLERANCE)
+        # who is stuck at the end: a goal run's (a task run's is the coordination plugin's)
+        self.stuck_watch = StuckWatch() if (ctx.info.goals and any(
+            g is not None for g in ctx.info.goals) and self.sc.mode not in TASK_MODES) else None
         self.prev = (np.arange(ctx.info.n, dtype=np.int64),
                      np.asarray(ctx.info.spawn, dtype=float).reshape(-1, 2))
 
@@ -618,6 +622,8 @@ class Watch(Plugin):
 
     def on_tick(self, tick: TickView) -> None:
         self._collect_status(tick.statuses)
+        if self.stuck_watch is not None:
+            self.stuck_watch.sample(tick.snap.ids, tick.snap.pos, tick.sim_t)
         if self.arrivals.tick(tick.snap.ids, tick.snap.pos, tick.sim_t):
             log.info("every agent at its goal at %.2f s", tick.sim_t)
             if self.stop_on_complete:
@@ -638,7 +644,15 @@ class Watch(Plugin):
         # discs' area: one radius, or each agent's own where the judge was given radii
         covered = (n * math.pi * phys.radius ** 2 if not j.radii else
                    sum(math.pi * j.radius_of(i) ** 2 for i in range(n)))
-        return {"collisions": collisions, "avoidance": {
+        out = {}
+        if self.stuck_watch is not None:       # not at its goal, no closer for 20 s
+            goals = self.ctx.info.goals
+            targets = {i: tuple(goals[i]) for i in end.alive
+                       if 0 <= i < len(goals) and goals[i] is not None}
+            agents = self.stuck_watch.stuck(targets, end.sim_t, GOAL_TOLERANCE)
+            out["stuck"] = {"count": len(agents), "agents": agents,
+                            "window_s": self.stuck_watch.window_s}
+        return {**out, "collisions": collisions, "avoidance": {
             "mode": sc.mode,
             "completed": arr["completed"],
             "completion_time_s": arr["completion_time_s"],

@@ -1,0 +1,58 @@
+"""The mission survives: crashes mid-service (real processes: the crash is a SIGKILL, and
+nobody tells the survivors; they notice by silence), the hardened mission without liars
+bans nobody honest, and the 24-agent heterogeneous team leaves no task undone (no
+deadlock at the depot). The last two are about the algorithms, not the process boundary:
+they run the agents' real code in-process (``python -m inproc``, deterministic per seed)."""
+
+from __future__ import annotations
+
+import pytest
+
+from inproc.cli import run as inproc
+from tests.conftest import ROOT, assert_no_orphans, load_summary
+
+CRASH = ROOT / "examples" / "chaos" / "mission_crash.toml"
+
+
+@pytest.mark.slow
+@pytest.mark.chaos
+@pytest.mark.timeout(300)
+def test_a_mission_with_three_crashes_mid_service_services_every_task(procs):
+    """12 agents, 3 of them SIGKILLed at random times between 48 and 58 s (the service
+    phase): the survivors declare the silent claimants gone and re-auction their tasks."""
+    p, summary, _, _ = procs.world("--agents", "12", "--seed", "1", "--no-record",
+                                   "--chaos", str(CRASH))
+    assert procs.wait(p, timeout=240) == 0, procs.log(p)[-3000:]
+    s = load_summary(summary)
+    assert_no_orphans(s["agent_pids"])
+    assert len(s["faults"]["crashed"]) == 3 and s["agents_alive_end"] == 9, s["faults"]
+    a = s["allocation"]
+    assert a["survivor_tasks"] == a["tasks"] == 12 and a["survivor_serviced"] == 12, a
+    assert s["ended_by"] == "every task serviced", s["ended_by"]
+    assert a["reauctioned"] == a["orphaned"], a            # every orphan claimed again
+    assert all(x <= 30.0 + 10.0 for x in a["reauction_latency_s"]["values"]), a
+    assert a["double_assigned"] == 0 and a["winner_lists_agree"], a   # among the living
+    assert s["stuck"]["count"] == 0, s["stuck"]
+
+
+@pytest.mark.timeout(400)
+def test_the_hardened_mission_without_liars_bans_nobody():
+    """mission_hardened, every check on, no liar: nobody honest banned (judged from truth),
+    every task serviced once."""
+    s = inproc(["--agents", 12, "--scenario", "mission_hardened", "--seed", 2])
+    a = s["allocation"]
+    assert a["hardening"]["progress"] and a["hardening"]["plausible"]
+    assert a["serviced"] == a["tasks"] == 12 and a["double_serviced"] == 0, a
+    assert a["false_bans"] == 0 and a["liar_bans"] == 0, a.get("guard")
+    assert s["ended_by"] == "every task serviced"
+
+
+@pytest.mark.timeout(400)
+def test_hetero_at_24_leaves_no_task_undone():
+    """12 scouts and 12 lifters, 12 lifts at the depot: finished lifters park out of the
+    way, so no approach is walled off by parked drones."""
+    s = inproc(["--agents", 24, "--scenario", "hetero", "--seed", 1])
+    a = s["allocation"]
+    assert a["serviced"] == a["tasks"] == 24 and a["capability_violations"] == 0, a
+    assert s["stuck"]["count"] == 0 and s["ended_by"] == "every task serviced"
+    assert s["collisions"]["judge_agent_agent"] == 0
