@@ -36,6 +36,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from mesh.codec import CodecError
+from mesh.messages import MAX_WP, CbbaPayload
+from mesh.roster import Roster, TeamClass
+
 NONE = -1           # "no winner"
 EPS = 1e-9
 LOCKED = 1e6        # the bid of a task its winner has serviced: nobody outbids it
@@ -92,54 +96,20 @@ class CbbaParams:
     open_capacity: bool = False       # serviced tasks do not fill the bundle (see above)
 
 
-def class_from_wire(d) -> AgentClass | None:
-    """An agent's class as its Mission carries it (world/classes.py ``ResolvedClass.wire``):
-    name, cruise ``speed`` (the speed it bids with), ``capabilities`` (None: every one) and
-    ``payload`` (-1: any weight). None where it is malformed (a forged mission)."""
-    if not isinstance(d, dict):
-        return None
-    name, speed = d.get("name"), d.get("speed")
-    caps, payload = d.get("capabilities"), d.get("payload", -1.0)
-    if not (isinstance(name, str) and len(name) <= MAX_CAP_LEN
-            and isinstance(speed, (int, float)) and not isinstance(speed, bool)
-            and math.isfinite(speed) and speed > 0
-            and isinstance(payload, (int, float)) and not isinstance(payload, bool)
-            and math.isfinite(payload)):
-        return None
-    if caps is not None and not (isinstance(caps, list) and all(
-            isinstance(c, str) and len(c) <= MAX_CAP_LEN for c in caps)):
-        return None
-    top = d.get("max_speed", speed)
-    if not (isinstance(top, (int, float)) and not isinstance(top, bool) and math.isfinite(top)
-            and top >= speed):
-        top = speed
-    return AgentClass(name=name, speed=float(top) if d.get("top") else float(speed),
-                      capabilities=None if caps is None else frozenset(caps),
-                      payload=math.inf if payload < 0 else float(payload))
+def class_of(entry: TeamClass, name: str, top_speed: bool = False) -> AgentClass:
+    """An agent's class as allocation needs it, from its roster entry (``mesh.roster``, the
+    struct the Mission carries): its cruise speed (what it bids with; with ``top_speed`` its
+    motor's top speed, what a plausibility bound needs), capabilities and payload."""
+    return AgentClass(name=name, speed=entry.max_speed if top_speed else entry.speed,
+                      capabilities=None if entry.capabilities is None
+                      else frozenset(entry.capabilities),
+                      payload=entry.payload_limit)
 
 
-def roster_of(d, entry) -> dict:
-    """A Mission's team roster (``{"table": [class...], "of": [class index per id]}``) as
-    id -> ``entry(class dict)``; empty where it, or any entry (``entry`` returns None), is
-    malformed."""
-    if not isinstance(d, dict) or not isinstance(d.get("table"), list) \
-            or not isinstance(d.get("of"), list):
-        return {}
-    table = [entry(c) if isinstance(c, dict) else None for c in d["table"]]
-    if any(x is None for x in table):
-        return {}
-    out = {}
-    for i, k in enumerate(d["of"]):
-        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < len(table):
-            return {}
-        out[i] = table[k]
-    return out
-
-
-def roster_from_wire(d, top_speed: bool = True) -> dict[int, AgentClass]:
-    """The roster as id -> AgentClass; with ``top_speed`` each class's speed is its motor's
-    top speed (what a plausibility bound needs)."""
-    return roster_of(d, lambda c: class_from_wire({**c, "top": top_speed}))
+def team_classes(roster: Roster, top_speed: bool = True) -> dict[int, AgentClass]:
+    """The roster as id -> AgentClass (empty without a team of classes); with ``top_speed``
+    each class's speed is its motor's top speed."""
+    return {a: class_of(c, n, top_speed) for n, c in roster.classes for a in c.agents}
 
 
 def params_for(cls: AgentClass, **kw) -> CbbaParams:
@@ -558,9 +528,6 @@ def encode_msg(m: CbbaMsg, bundle: list[int] | None = None, done=()) -> dict:
     return out
 
 
-MAX_WP = 16     # waypoints a claimant may state
-
-
 def with_way(d: dict, flying: bool, wp=()) -> dict:
     """The wire form ``d`` with the sender's phase (``ph``: 1 = on its way to its first
     task, 0 = holding claims it does not fly to yet) and its waypoints before that task
@@ -571,64 +538,30 @@ def with_way(d: dict, flying: bool, wp=()) -> dict:
     return d
 
 
-def decode_msg(sender: int, d, max_id: int = 4096, max_tasks: int = 1024) -> CbbaMsg | None:
-    """Validate the wire form from a neighbour; None if anything is wrong (caller counts it)."""
-    try:
-        ids, y, z, sa, stt = d["ids"], d["y"], d["z"], d["sa"], d["st"]
-        tasks, path = d.get("tasks", []), d.get("b", [])
-        if not (len(ids) == len(y) == len(z) <= max_tasks and len(sa) == len(stt) <= max_id
-                and isinstance(path, list) and len(path) <= max_tasks
-                and all(isinstance(j, int) and 0 <= j for j in path)):
+def decode_msg(sender: int, d) -> CbbaMsg | None:
+    """The wire form from a neighbour as a ``CbbaMsg``; None if it is malformed (the caller
+    counts it). A payload the codec checked (``CbbaPayload``, what ``Heartbeat.ext["cbba"]``
+    holds) is taken as it is; any other map is checked against the same declaration
+    (mesh/messages.py ``CbbaWire``: one check per payload, whichever way it came)."""
+    if not isinstance(d, CbbaPayload):
+        try:
+            d = CbbaPayload.validate(d)
+        except CodecError:
             return None
-        out_y, out_z, out_s = {}, {}, {}
-        for j, yy, zz in zip(ids, y, z):
-            if not (isinstance(j, int) and isinstance(zz, int) and isinstance(yy, (int, float))):
-                return None
-            if not (NONE <= zz < max_id and math.isfinite(yy) and 0 <= j):
-                return None
-            out_y[j], out_z[j] = float(yy), zz
-        for a, t in zip(sa, stt):
-            if not (isinstance(a, int) and 0 <= a < max_id and isinstance(t, (int, float))
-                    and math.isfinite(t)):
-                return None
-            out_s[a] = float(t)
-        clean = []
-        for t in tasks[:max_tasks]:
-            if not (len(t) in (4, 6, 7) and isinstance(t[0], int) and
-                    all(isinstance(v, (int, float)) and math.isfinite(v) for v in t[1:4])):
-                return None
-            task = [int(t[0]), float(t[1]), float(t[2]), max(0.0, float(t[3]))]
-            if len(t) >= 6:
-                cap, w = t[4], t[5]
-                if not (isinstance(cap, str) and len(cap) <= MAX_CAP_LEN
-                        and isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
-                    return None
-                task += [cap, float(w)]
-            if len(t) == 7:
-                due = t[6]
-                if not (isinstance(due, (int, float)) and not isinstance(due, bool)
-                        and math.isfinite(due)):
-                    return None
-                task.append(float(due))
-            clean.append(task)
-        ga, gt = d.get("ga", []), d.get("gt", [])
-        if not (isinstance(ga, list) and isinstance(gt, list) and len(ga) == len(gt) <= max_id):
-            return None
-        gone = {}
-        for a, t in zip(ga, gt):
-            if not (isinstance(a, int) and not isinstance(a, bool) and 0 <= a < max_id
-                    and isinstance(t, (int, float)) and not isinstance(t, bool)
-                    and math.isfinite(t)):
-                return None
-            gone[a] = float(t)
-        ph, wp = d.get("ph"), d.get("wp", [])
-        if ph not in (None, 0, 1) or isinstance(ph, bool) or not (
-                isinstance(wp, list) and len(wp) <= 2 * MAX_WP and len(wp) % 2 == 0
-                and all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                        and math.isfinite(c) for c in wp)):
-            return None
-        return CbbaMsg(sender, out_y, out_z, out_s, clean, list(path), gone,
-                       None if ph is None else bool(ph),
-                       [(float(wp[n]), float(wp[n + 1])) for n in range(0, len(wp), 2)])
-    except (KeyError, TypeError, ValueError):
-        return None
+    ids, y, z, sa, stt = d["ids"], d["y"], d["z"], d["sa"], d["st"]
+    out_y = dict(zip(ids, map(float, y)))
+    out_z = dict(zip(ids, z))
+    out_s = dict(zip(sa, map(float, stt)))
+    clean = []
+    for t in d.get("tasks", ()):
+        task = [t[0], float(t[1]), float(t[2]), float(t[3])]
+        if len(t) >= 6:
+            task += [t[4], float(t[5])]
+        if len(t) == 7:
+            task.append(float(t[6]))
+        clean.append(task)
+    gone = dict(zip(d.get("ga", ()), map(float, d.get("gt", ()))))
+    ph, wp = d.get("ph"), d.get("wp", ())
+    return CbbaMsg(sender, out_y, out_z, out_s, clean, list(d.get("b", ())), gone,
+                   None if ph is None else bool(ph),
+                   [(float(wp[n]), float(wp[n + 1])) for n in range(0, len(wp) - 1, 2)])

@@ -136,7 +136,9 @@ class Allocate(Behaviour):
                          min_progress_m=p.guard_min_progress_m,
                          half_life_s=p.guard_half_life_s)
         # a team of classes: bid only on what the own class can do, with its own speed
-        mine = cbba.class_from_wire(v.mission.params.get("class"))
+        ro = self.roster(v.mission)
+        own = ro.by_agent().get(self.id)
+        mine = cbba.class_of(own[1], own[0]) if own is not None else None
         self.st = cbba.CbbaState(self.id, cbba.CbbaParams(
             capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
             capabilities=mine.capabilities if mine else None,
@@ -151,7 +153,7 @@ class Allocate(Behaviour):
             t0 = v.now - t if isinstance(t, (int, float)) and math.isfinite(t) else v.now
             # the roster bounds each neighbour by its class's top speed; without one every
             # agent flies at most the mission's top speed
-            roster = cbba.roster_from_wire(v.mission.params.get("classes"))
+            roster = cbba.team_classes(ro)
             top = cbba.AgentClass(speed=max([p.speed, v.mission.vmax]
                                             + [c.speed for c in roster.values()]))
             self.guard = ClaimGuard(self.id, dataclasses.replace(gp, t_start=t0),
@@ -159,22 +161,17 @@ class Allocate(Behaviour):
 
     def _links(self, v: View):
         """(range_of, speed_of): each sender's radio range and top speed (its class's from
-        the roster, else the mission's); None where the mission does not say how far the
-        radio reaches."""
-        mp = v.mission.params
-        reach, top = mp.get("link_range"), mp.get("top_speed")
-        if not all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
-                   and a > 0 for a in (reach, top)):
+        the roster, else the run's: ``Mission.radio_range``, ``Mission.max_speed``); None
+        where the mission does not say how far the radio reaches."""
+        m = v.mission
+        reach, top = float(getattr(m, "radio_range", 0.0)), float(getattr(m, "max_speed", 0.0))
+        if not (reach > 0 and top > 0):
             return None
-
-        def num(c, key, default):
-            x = c.get(key) if isinstance(c, dict) else None
-            ok = isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-            return float(x) if ok and x > 0 else default
-        ranges = cbba.roster_of(mp.get("classes"), lambda c: num(c, "radio_range", reach))
-        tops = cbba.roster_of(mp.get("classes"), lambda c: num(c, "max_speed", top))
-        top = max([float(top), v.mission.vmax] + list(tops.values()))
-        return (lambda k: ranges.get(k, float(reach))), (lambda k: tops.get(k, top))
+        by = self.roster(m).by_agent()
+        ranges = {a: c.radio_range for a, (_, c) in by.items() if c.radio_range > 0}
+        tops = {a: c.max_speed for a, (_, c) in by.items()}
+        top = max([top, m.vmax] + list(tops.values()))
+        return (lambda k: ranges.get(k, reach)), (lambda k: tops.get(k, top))
 
     def _detector(self, v: View, p: AllocateParams) -> SilenceDetector | None:
         """The silence detector, bounded by each sender's radio range and top speed."""
@@ -264,8 +261,9 @@ class Allocate(Behaviour):
         if self.adversary is not None:
             d = self.adversary.cbba_ext(st, self.pos, self.now)
         else:
-            d = cbba.with_way(cbba.encode_msg(cbba.make_msg(st), st.path, st.done),
-                              self.flying, self.waypoints)
+            d = cbba.encode_msg(cbba.make_msg(st), st.path, st.done)
+            if self.guard is not None:    # the claim checks are the only reader of the way
+                d = cbba.with_way(d, self.flying, self.waypoints)
         if self.ticks > self.tasks_until and self.ticks % self.TASKS_EVERY != self.id % self.TASKS_EVERY:
             d["tasks"] = []
         return d
@@ -311,7 +309,7 @@ class Allocate(Behaviour):
     def radius_of(self, v: View, k: int) -> float:
         m = v.mission
         if m is not self._bodies_src:
-            self._bodies_src, self._bodies = m, class_bodies(m.params.get("classes"))
+            self._bodies_src, self._bodies = m, class_bodies(self.roster(m))
         return self._bodies.get(k, (m.radius, 0.0))[0]
 
     def park(self, v: View, speed: float, free=None):
@@ -368,7 +366,7 @@ class Allocate(Behaviour):
         self.flying, self.waypoints = cmd is not None, way_of(self.detour)
         if cmd is None:
             cmd = self.park(v, p.speed)
-        elif p.avoid_service:
+        elif p.avoid_service and p.keep_right:
             side = self.params(v.mission, OrcaParams).orca_bias
             vx, vy = keep_right(cmd[0], cmd[1], side, v.mission.vmax)
             cmd = (vx, vy, cmd[2])
@@ -451,7 +449,7 @@ class Cover(Behaviour):
         ext = self.cover_mark(v)
         p = self.params(v.mission, CoverParams)
         g, revisit = self.grid, p.revisit_s
-        if self.target is not None and self._pinned(v):
+        if self.target is not None and p.give_up_s > 0 and self._pinned(v, p.give_up_s):
             # a target it cannot get to (inside an obstacle, behind a wall): given up as if
             # swept, else it pins the drone against the wall for good
             g.mark_disc(*self.target, 0.75 * g.cell, v.now if revisit else None)
@@ -460,10 +458,10 @@ class Cover(Behaviour):
         if (self.target is None or not g.is_due_point(*self.target, v.now, revisit)
                 or v.now - self.target_t > self.RETARGET_S):
             others = [(n.x, n.y) for n in v.neighbours.values()]
-            todo = g.due(v.now, revisit)
-            walls = self.unreachable(g)
+            todo = g.due(v.now, revisit) if revisit else None
+            walls = self.unreachable(g) if p.skip_occupied else None
             if walls is not None:        # cells seen occupied: nobody can sweep them
-                todo = todo & ~walls
+                todo = (g.due(v.now, revisit) if todo is None else todo) & ~walls
             if revisit:
                 age = np.minimum(v.now - g.seen, 3.0 * revisit)
                 self.target = choose_target(g, (v.x, v.y), others, self.heading,
@@ -482,16 +480,15 @@ class Cover(Behaviour):
         """Coverage cells no drone can get into (None: nothing known); ``MapBuild`` knows."""
         return None
 
-    PIN_S = 2.5           # s without getting PIN_M closer to the sweep target: it is pinned
-    PIN_M = 0.3
+    PIN_M = 0.3           # m closer to the sweep target that counts as getting there
 
-    def _pinned(self, v: View) -> bool:
-        """Has the drone got no closer to its sweep target for ``PIN_S``?"""
+    def _pinned(self, v: View, give_up_s: float) -> bool:
+        """Has the drone got no ``PIN_M`` closer to its sweep target for ``give_up_s``?"""
         d = math.dist((v.x, v.y), self.target)
         if self.pin is None or self.pin[0] != self.target or d < self.pin[1] - self.PIN_M:
             self.pin = (self.target, d, v.now)
             return False
-        return v.now - self.pin[2] > self.PIN_S
+        return v.now - self.pin[2] > give_up_s
 
     def step(self, v: View) -> Decision:
         (vx, vy, h), ext = self.cover_tick(v)
@@ -618,7 +615,7 @@ class MissionMode(MapBuild):
             self.alloc.flying, self.alloc.waypoints = cmd is not None, way_of(self.detour)
             if cmd is not None:            # nothing to service (yet): keep sweeping
                 vx, vy, h = cmd
-                if p.avoid:
+                if p.avoid and self.params(v.mission, AllocateParams).keep_right:
                     vx, vy = keep_right(vx, vy, self.params(v.mission, OrcaParams).orca_bias,
                                         v.mission.vmax)
             elif self.target is None:      # nothing to sweep either: out of the way

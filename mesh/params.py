@@ -1,12 +1,22 @@
-"""Typed parameters: one dataclass per behaviour (and, in world/params.py, per world plugin),
-each field with its unit and a one-line doc.
+"""Typed parameters: one dataclass per behaviour and per world plugin and layout, each field
+with its unit, a one-line doc and its allowed values.
 
 Why: read as a free dict through ``.get(key, default)`` all over the code, a typo in a
-scenario's ``[params]`` would be silently ignored. Here every key has one declaration; a
-scenario is checked when it loads (``check``: an unknown or mistyped key is an error that
-names the key and the known ones), and a behaviour reads its parameters once, typed
-(``parse``). The agent-side groups live in ``mesh`` because they are part of the contract
-between the world (which sends ``Mission.params``) and the agents (which fly by them).
+scenario's ``[params]`` would be silently ignored, and a reader that re-supplies a default by
+hand can differ from the world. Here every key has one declaration; a scenario is checked
+when it loads (``check``: an unknown or mistyped key is an error that names the key and the
+known ones); the world resolves each group once (``resolve``) and sends the resolved groups:
+the agents' in their ``Mission.params`` (the groups of the mission's mode), every group in
+``ArenaInfo.config.params`` (what the recorder and ``learn`` read back: the values the run
+used, never a default of their own). Each group has a wire name (``GROUP``) and a wire
+type built from its declaration (``group_type``, a compiled struct: every field present, of
+its type, in its range). The groups live in ``mesh`` because they are the contract between the world
+(which resolves them), the agents (which fly by them) and the recorder (which re-scores with
+them); world/params.py says which of them a scenario may set.
+
+A parameter name means one thing wherever it is declared: a name in several groups (the
+cruise ``speed``, ``service_tol``, ``sensor_r`` ...) is the same quantity in the same unit,
+set by one scenario key (tests/test_typed.py checks it).
 """
 
 from __future__ import annotations
@@ -16,21 +26,52 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgspec
+
+from mesh.codec import UNSET, UnsetType, checked_map, choice, integer, num, text
+
 
 class ParamError(ValueError):
     """A parameter that is unknown, of the wrong type or out of range."""
 
 
+class NotResolved(TypeError):
+    """Parameters handed to a reader of resolved groups as a flat map (a caller's bug)."""
+
+
+_NO_WAS = object()
+
+
 def param(default: Any, unit: str, doc: str, *, lo: float | None = None,
-          hi: float | None = None, choices: tuple | None = None):
-    """A parameter field: its default, unit ("" for none), doc, and the values allowed."""
-    return field(default=default, metadata={"unit": unit, "doc": doc, "lo": lo, "hi": hi,
-                                            "choices": choices})
+          hi: float | None = None, choices: tuple | None = None, was: Any = _NO_WAS):
+    """A parameter field: its default, unit ("" for none), doc, and the values allowed.
+    ``was``: for a field added after groups went on the wire resolved, the value that
+    behaves as the code before it did (what a recording made before it reads as:
+    ``fill_absent``)."""
+    md = {"unit": unit, "doc": doc, "lo": lo, "hi": hi, "choices": choices}
+    if was is not _NO_WAS:
+        md["was"] = was
+    return field(default=default, metadata=md)
+
+
+def group(name: str):
+    """Class decorator: a parameter group (a frozen dataclass of ``param`` fields) with its
+    wire name ``GROUP`` (the key of its resolved values in ``Mission.params`` and
+    ``ArenaInfo.config.params``)."""
+    def wrap(cls):
+        cls = dataclass(frozen=True)(cls)
+        cls.GROUP = name
+        return cls
+    return wrap
+
+
+def _type(f) -> str:
+    return f.type if isinstance(f.type, str) else f.type.__name__
 
 
 def _check(cls, name: str, value: Any, where: str) -> Any:
     f = {x.name: x for x in dataclasses.fields(cls)}[name]
-    md, typ = f.metadata, f.type if isinstance(f.type, str) else f.type.__name__
+    md, typ = f.metadata, _type(f)
     what = f"{where}{name}"
     if typ == "bool":
         if not isinstance(value, bool):
@@ -38,12 +79,13 @@ def _check(cls, name: str, value: Any, where: str) -> Any:
         return value
     if typ == "str":
         if not isinstance(value, str) or (md["choices"] and value not in md["choices"]):
-            raise ParamError(f"{what} must be one of {list(md['choices'])}, got {value!r}")
+            raise ParamError(f"{what} must be one of {list(md['choices'] or ['a string'])}, "
+                             f"got {value!r}")
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamError(f"{what} must be a number ({md['unit'] or 'no unit'}), got {value!r}")
     if typ == "int":
-        if value != int(value):
+        if not math.isfinite(value) or value != int(value):
             raise ParamError(f"{what} must be a whole number, got {value!r}")
         value = int(value)
     else:
@@ -85,7 +127,7 @@ def value_from_text(cls, name: str, text: str) -> Any:
     if name not in names(cls):
         raise ParamError(f"unknown parameter {name!r}; known: {', '.join(sorted(names(cls)))}")
     f = {x.name: x for x in dataclasses.fields(cls)}[name]
-    typ = f.type if isinstance(f.type, str) else f.type.__name__
+    typ = _type(f)
     if typ == "bool":
         if text.lower() not in ("true", "false", "1", "0"):
             raise ParamError(f"{name} must be true or false, got {text!r}")
@@ -107,7 +149,7 @@ def describe(cls) -> list[tuple[str, str, Any, str]]:
 
 
 # ------------------------------------------------------------------ agent behaviours
-@dataclass(frozen=True)
+@group('flock')
 class FlockParams:
     """Vicsek alignment (``flock``, and the first phase of ``mission``)."""
     eta: float = param(0.3, "rad", "width of the uniform heading noise", lo=0.0, hi=2 * math.pi)
@@ -118,11 +160,12 @@ class FlockParams:
                        "flown heading", choices=("state", "actuation"))
 
 
-@dataclass(frozen=True)
+@group('allocate')
 class AllocateParams:
     """CBBA task allocation, then driving to and servicing the won tasks (``allocate``)."""
     speed: float = param(1.0, "m/s", "cruise speed", lo=0.0, hi=10.0)
-    capacity: int = param(1, "tasks", "CBBA bundle length", lo=1, hi=64)
+    capacity: int = param(1, "tasks", "CBBA bundle length: most tasks an agent takes on",
+                          lo=1, hi=64)
     reward: float = param(100.0, "", "a task's reward before time discounting", lo=0.0)
     discount: float = param(0.95, "1/s", "time discount of a task's reward", lo=0.0, hi=1.0)
     settle_s: float = param(1.0, "s", "unchanged local CBBA state before the agent moves",
@@ -133,15 +176,20 @@ class AllocateParams:
     # failures (agent/cbba.py, agent/failure_detector.py): a gone winner's claims are
     # re-auctioned
     lease_s: float = param(30.0, "s", "claims of a winner nobody has newer news of lapse "
-                           "after this (0 = never)", lo=0.0)
+                           "after this (0 = never)", lo=0.0, was=0.0)
     silence_s: float = param(1.5, "s", "a neighbour silent this long while it must be within "
-                             "radio range is declared gone (0 = off)", lo=0.0)
+                             "radio range is declared gone (0 = off)", lo=0.0, was=0.0)
     open_capacity: bool = param(True, "", "a serviced task frees its bundle slot: an agent "
-                                "that has done its work takes tasks nobody holds")
+                                "that has done its work takes tasks nobody holds", was=False)
     park: bool = param(True, "", "an agent with nothing left to do flies to a spot away from "
-                       "open tasks and the others' ways to theirs (agent/parking.py)")
+                       "open tasks and the others' ways to theirs (agent/parking.py)",
+                       was=False)
     detour_agents: bool = param(True, "", "allocate with avoid_service: a stalled approach "
-                                "plans round the drones standing in the way (agent/detour.py)")
+                                "plans round the drones standing in the way (agent/detour.py)",
+                                was=False)
+    keep_right: bool = param(True, "", "a service drive under ORCA (the mission's avoid, "
+                             "allocate's avoid_service) keeps orca_bias m/s to the right: two "
+                             "drones meeting head on both turn right", was=False)
     # hardening against allocation liars (agent/claim_guard.py); any of them on also sets
     # settle_on_bundle (a liar can keep the winner table changing for ever)
     guard_progress: bool = param(False, "", "ignore claimants that do not fly to their claims "
@@ -164,7 +212,7 @@ class AllocateParams:
                                 "mission has its own switch, avoid)")
 
 
-@dataclass(frozen=True)
+@group('cover')
 class CoverParams:
     """Coverage sweep (``cover``, ``map``, and the sweep of ``mission``)."""
     speed: float = param(1.0, "m/s", "cruise speed", lo=0.0, hi=10.0)
@@ -174,9 +222,13 @@ class CoverParams:
                              "swept again (0: sweep once)", lo=0.0, hi=1e6)
     stale_weight: float = param(0.0, "m/s", "persistent coverage: metres of detour worth one "
                                 "second of a cell's staleness", lo=0.0, hi=100.0)
+    give_up_s: float = param(2.5, "s", "a sweep target the drone got no closer to for this "
+                             "long is given up as if swept (0: never)", lo=0.0, hi=1e6, was=0.0)
+    skip_occupied: bool = param(True, "", "never pick a sweep target in a cell the own map "
+                                "shows occupied (map, mission)", was=False)
 
 
-@dataclass(frozen=True)
+@group('map')
 class MapParams:
     """Occupancy mapping and map fusion (``map``, ``mission``)."""
     map_cell: float = param(0.5, "m", "occupancy grid cell", lo=0.05, hi=10.0)
@@ -186,7 +238,7 @@ class MapParams:
                              "reputations (agent/robust_fusion.py) instead of the plain sum")
 
 
-@dataclass(frozen=True)
+@group('mission')
 class MissionParams:
     """The combined mission's phases (``mission``)."""
     flock_s: float = param(10.0, "s", "mission clock spent aligning headings", lo=0.0)
@@ -199,7 +251,7 @@ class MissionParams:
                          "own fused map (agent/detour.py)")
 
 
-@dataclass(frozen=True)
+@group('orca')
 class OrcaParams:
     """ORCA collision avoidance (``orca``, under the ``mission``'s sweep and service, and under
     ``allocate`` with ``avoid_service``)."""
@@ -223,15 +275,7 @@ class OrcaParams:
     orca_bias: float = param(0.1, "m/s", "keep-right symmetry breaker", lo=0.0, hi=2.0)
 
 
-@dataclass(frozen=True)
-class PolicyParams:
-    """A learned actor (``policy``): the exported file and the task rules it was trained on."""
-    policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
-    service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
-    task_service: float = param(1.0, "s", "time to stay on a task", lo=0.0)
-
-
-@dataclass(frozen=True)
+@group("dispatch")
 class DispatchParams:
     """A swarm that picks targets (``dispatch``): a learned actor or the scripted rule on
     the same observation (``agent/macro.py``), flown by the go-to, detour and ORCA."""
@@ -239,13 +283,16 @@ class DispatchParams:
                             "params policy, or the scripted rule on its observation",
                             choices=("policy", "teacher"))
     policy: str = param("", "", "path of the exported actor (.npz; python -m agent --policy)")
-    decide_s: float = param(1.0, "s", "time between target decisions", lo=0.05, hi=60.0)
+    decide_s: float = param(0.5, "s", "time between target decisions (a learned actor brings "
+                            "its own)", lo=0.05, hi=60.0)
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
-    horizon_s: float = param(120.0, "s", "the mission's length (scales the observed time)",
-                             lo=1.0)
-    deadline_s: float = param(30.0, "s", "a task's deadline after it arrives (scales the "
-                              "observed time left)", lo=0.1)
-    radio_range: float = param(6.0, "m", "scale of the observed teammate offsets", lo=0.1)
+    horizon_s: float = param(150.0, "s", "the mission's length (scales the observed time; a "
+                             "learned actor brings its own)", lo=1.0)
+    deadline_scale_s: float = param(20.0, "s", "scale of the observed time left (a task's "
+                                    "deadline after it arrives; a learned actor brings its "
+                                    "own)", lo=0.1)
+    mate_range_m: float = param(6.0, "m", "scale of the observed teammate offsets (the "
+                                "radio's range; a learned actor brings its own)", lo=0.1)
     avoid: bool = param(True, "", "fly every command through ORCA")
 
 
@@ -262,10 +309,206 @@ MODE_PARAMS: dict[str, tuple] = {
     "orca": (OrcaParams,),
     "direct": (),
     "central": (),
-    "policy": (PolicyParams,),
     "dispatch": (CoverParams, MapParams, MissionParams, OrcaParams, DispatchParams),
 }
 
 # the behaviour names an agent flies (agent/registry.py maps each to its class): what the
 # world may put in ``Mission.mode`` and the command lines accept for --mode
 MODES: tuple[str, ...] = tuple(MODE_PARAMS)
+
+
+# ------------------------------------------------------------------ world plugins, layouts
+# (the world resolves them; world/params.py says which a scenario may set; the recorder
+# re-scores a recording with the values its ArenaInfo carries)
+@group("tasks")
+class TaskParams:
+    """Where tasks are, what the task sensor sees, when a task counts as serviced."""
+    tasks: int = param(0, "tasks", "how many tasks (0: tasks_per_agent x agents)", lo=0)
+    tasks_per_agent: float = param(0.0, "tasks", "tasks per agent", lo=0.0)
+    task_near: float = param(3.0, "m", "tasks lie within this of some agent's start", lo=0.0)
+    tasks_anywhere: bool = param(False, "", "tasks lie anywhere on free ground instead")
+    task_sense_r: float = param(3.0, "m", "task sensor radius", lo=0.0)
+    task_service: float = param(1.0, "s", "time an agent must stay on a task", lo=0.0)
+    service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
+    optimum_capacity: int = param(0, "tasks", "most tasks per agent in the optimum's "
+                                  "assignment the claims are scored against (0: the CBBA "
+                                  "bundle length, capacity)", lo=0, hi=64)
+    stop_when_serviced: bool = param(False, "", "end the run once every task is serviced")
+    # a team of classes ([[class]] tables): some tasks need a capability and carry a weight
+    lift_share: float = param(0.0, "", "share of the tasks that need the lift capability "
+                              "(placed near the starts: a depot)", lo=0.0, hi=1.0)
+    lift_cap: str = param("lift", "", "the capability a lift task needs")
+    lift_weight: float = param(0.0, "", "payload a lift task takes", lo=0.0)
+    lift_near: float = param(3.0, "m", "lift tasks lie within this of some agent's start",
+                             lo=0.0)
+    lift_service: float = param(0.0, "s", "time on a lift task (0: task_service)", lo=0.0)
+    # tasks that appear over the run: a seeded Poisson process, anywhere on free ground
+    arrival_rate: float = param(0.0, "tasks/s", "tasks arriving per second (0: none)", lo=0.0,
+                                hi=100.0)
+    arrival_until_s: float = param(0.0, "s", "tasks arrive until this run time (0: the "
+                                   "scenario's duration, 60 s without one)", lo=0.0)
+    deadline_s: float = param(30.0, "s", "an arriving task expires unserviced this long after "
+                              "it arrived (0: never)", lo=0.0)
+
+
+def optimum_capacity(tasks: TaskParams, alloc: AllocateParams) -> int:
+    """Tasks per agent in the optimum's assignment: ``optimum_capacity``, or (0) the CBBA
+    bundle length the agents allocate with, so the cost gap compares like with like."""
+    return tasks.optimum_capacity or alloc.capacity
+
+
+@group("coverage")
+class CoverageParams:
+    """Truth coverage: the cells swept by the agents' sensor footprints."""
+    sensor_r: float = param(1.0, "m", "coverage sensor radius", lo=0.0, hi=50.0)
+    cell: float = param(0.5, "m", "coverage grid cell", lo=0.05, hi=10.0)
+    stop_at_coverage: float = param(0.0, "", "end the run once this fraction of the arena "
+                                    "is covered (0: off)", lo=0.0, hi=1.0)
+
+
+@group("map_score")
+class MapScoreParams:
+    """Map scoring against the truth occupancy."""
+    map_cell: float = param(0.5, "m", "occupancy grid cell", lo=0.05, hi=10.0)
+
+
+@group("consensus_score")
+class ConsensusScoreParams:
+    """The mission's consensus phase, scored from truth."""
+    flock_s: float = param(10.0, "s", "mission clock spent aligning headings", lo=0.0)
+
+
+@group("judge")
+class JudgeParams:
+    """Goal completion judged from truth."""
+    stop_on_complete: bool = param(True, "", "end the run once every agent is at its goal")
+
+
+@group("layout_density")
+class DensityLayout:
+    m2_per_agent: float = param(11.0, "m^2", "spawn area per agent", lo=0.1)
+
+
+@group("layout_antipodal")
+class AntipodalLayout:
+    circle_radius: float = param(0.0, "m", "radius of the start circle (0: half the arena's "
+                                 "short side less 1.5 m)", lo=0.0)
+
+
+@group("layout_crossing")
+class CrossingLayout:
+    gap: float = param(1.0, "m", "spacing in the two groups", lo=0.1)
+    columns: int = param(2, "", "columns per group", lo=1)
+
+
+@group("layout_dense")
+class DenseLayout:
+    min_spacing: float = param(1.0, "m", "minimum spacing of starts and of goals", lo=0.0)
+
+
+@group("layout_lattice")
+class LatticeLayout:
+    lattice_spacing: float = param(4.0, "m", "grid spacing of the start lattice", lo=0.1)
+
+
+BEHAVIOUR_GROUPS: tuple = (FlockParams, AllocateParams, CoverParams, MapParams, MissionParams,
+                           OrcaParams, DispatchParams)
+WORLD_GROUPS: tuple = (TaskParams, CoverageParams, MapScoreParams, ConsensusScoreParams,
+                       JudgeParams, DensityLayout, AntipodalLayout, CrossingLayout, DenseLayout,
+                       LatticeLayout)
+GROUPS: dict[str, type] = {g.GROUP: g for g in BEHAVIOUR_GROUPS + WORLD_GROUPS}
+
+
+# ------------------------------------------------------------------ resolved, on the wire
+def field_type(f):
+    """The wire type of one parameter field (msgspec, compiled), from its declared type
+    and range."""
+    md, typ = f.metadata, _type(f)
+    if typ == "bool":
+        return bool
+    if typ == "str":
+        return choice(*md["choices"]) if md["choices"] else text(4096)
+    lo, hi = md["lo"], md["hi"]
+    if typ == "int":
+        return integer(-2**53 if lo is None else int(math.ceil(lo)),
+                       2**53 if hi is None else int(math.floor(hi)))
+    return num(-math.inf if lo is None else float(lo), math.inf if hi is None else float(hi))
+
+
+def group_type(cls):
+    """The wire type of a resolved group: every field present, each of its declared type and
+    in its range (an undeclared or missing field is a ``schema`` rejection)."""
+    return msgspec.defstruct(f"{cls.__name__}Wire",
+                             [(f.name, field_type(f)) for f in dataclasses.fields(cls)],
+                             forbid_unknown_fields=True, gc=False, module=__name__)
+
+
+def groups_check(groups, name: str = "ResolvedGroups") -> type:
+    """The codec type of a map of resolved groups by wire name, each checked by its
+    ``group_type``; a group may be absent (its readers then have none to read)."""
+    schema = msgspec.defstruct(f"{name}Wire",
+                               [(g.GROUP, group_type(g) | UnsetType, UNSET) for g in groups],
+                               forbid_unknown_fields=True, gc=False, module=__name__)
+    return checked_map(schema, name, "Resolved parameter groups by wire name.")
+
+
+MISSION_PARAMS = groups_check(BEHAVIOUR_GROUPS, "MissionParamsMap")   # Mission.params
+RESOLVED_PARAMS = groups_check(GROUPS.values(), "ResolvedParamsMap")  # ArenaInfo.config.params
+
+
+def resolve(groups, params: dict) -> dict:
+    """The resolved groups of ``groups`` from a flat parameter map (the scenario's
+    ``[params]`` with what the world sets, e.g. the cruise speed): per wire name every field,
+    as the wire carries it. Raises ParamError like ``parse``."""
+    return {g.GROUP: dataclasses.asdict(parse(g, params)) for g in groups}
+
+
+def resolve_mode(mode: str, params: dict) -> dict:
+    """``Mission.params`` of a mission of ``mode``: the resolved groups its behaviour reads."""
+    return resolve(MODE_PARAMS.get(mode, ()), params)
+
+
+def of(params: dict, cls):
+    """The typed group ``cls`` from resolved groups (``Mission.params``,
+    ``ArenaInfo.config.params``): its values as resolved, or where the group is absent its
+    declared defaults. Raises ParamError where a value is mistyped (the codec rejects such a
+    message before anything reads it) or ``params`` is not a map of resolved groups (a flat
+    map: resolve it first, NotResolved)."""
+    if not isinstance(params, dict) or any(not isinstance(v, dict) for v in params.values()):
+        raise NotResolved(f"parameters must be resolved groups by name ({', '.join(GROUPS)}),"
+                          f" not {sorted(params)[:6] if isinstance(params, dict) else params!r}"
+                          f" (mesh.params.resolve)")
+    got = params.get(cls.GROUP)
+    return cls() if got is None else parse(cls, got, f"{cls.GROUP}.")
+
+
+def fill_absent(params):
+    """Resolved groups by wire name as a recording made before some of their fields existed
+    holds them: each absent field that declares what it ``was`` set to that (the value that
+    reproduces the recorded run's behaviour: ``replay-agent`` feeds it to a current agent);
+    anything else as it is (the codec checks it). Not a map of groups: returned as it is."""
+    if not isinstance(params, dict):
+        return params
+    out = dict(params)
+    for name, got in params.items():
+        g = GROUPS.get(name)
+        if g is None or not isinstance(got, dict):
+            continue
+        absent = {f.name: f.metadata["was"] for f in dataclasses.fields(g)
+                  if f.name not in got and "was" in f.metadata}
+        if absent:
+            out[name] = {**got, **absent}
+    return out
+
+
+def override(params: dict, flat: dict, groups) -> dict:
+    """Resolved groups with the flat values ``flat`` set over them (an agent's command-line
+    ``--consensus wmsr``): every group of ``groups`` that declares a key takes its value, a
+    group the mission lacks starts from its defaults. Raises ParamError like ``parse``."""
+    out = dict(params)
+    for g in groups:
+        own = {k: v for k, v in flat.items() if k in names(g)}
+        if own or g.GROUP not in out:
+            base = out.get(g.GROUP) or {}
+            out[g.GROUP] = dataclasses.asdict(parse(g, {**base, **own}))
+    return out

@@ -56,6 +56,11 @@ FIFO = 1 << 20               # samples Zenoh may hold for the receiver thread (G
 RECEIVE_BATCH = 64           # samples taken from one channel before looking at the next
 
 
+# the run's config and its summary: declared structs (mesh/runconfig.py, mesh/summary.py) that
+# metrics, render and replay read back; rare, so always fully checked
+VALUES_CHECKED = (ArenaInfo, Summary)
+
+
 class McapLog:
     """The writing side: channels per (family, kind), JSON messages, time-bounded chunks."""
 
@@ -127,8 +132,10 @@ class McapLog:
                 cls, f = type(msg), {n: getattr(msg, n) for n in type(msg).FIELDS}
             else:
                 cls, f = structural_decode(data)
+                if cls in VALUES_CHECKED:   # what readers read back typed: its values too
+                    decode(data)            # (kept as sent; a bad one goes to /raw, counted)
             if ident is not None:
-                if "id" not in cls.SPEC:
+                if "id" not in cls.FIELDS:
                     extra = {"agent": ident}
                 elif f.get("id") != ident:
                     extra = {"key_id": ident}       # says another id than its key
@@ -142,7 +149,7 @@ class McapLog:
             return
         ch = self._channels.get((topic, cls.KIND))
         if ch is None:
-            spec = ({"agent": {"type": "integer"}} if ident is not None and "id" not in cls.SPEC
+            spec = ({"agent": {"type": "integer"}} if ident is not None and "id" not in cls.FIELDS
                     else {"key_id": {"type": "integer"}} if ident is not None else None)
             ch = self._channel(topic, cls.KIND, f"swarm.{cls.__name__}", json_schema(cls, spec))
         sent_t = f.get("t", f.get("now"))

@@ -25,15 +25,18 @@ from pathlib import Path
 import zenoh
 
 from mesh import PROTOCOL_VERSION
-from mesh.codec import Rejections, encode, take
+from mesh import params as P
+from mesh.codec import CodecError, Rejections, encode, take
 from mesh.keys import Keys
 from mesh.messages import ArenaInfo, Cmd, Status, Summary, Telemetry
+from mesh.runconfig import RunConfig as RunConfigStruct
+from mesh.summary import check_summary
 from mesh.tasks import task_kind
 from mesh.procs import AgentProcesses, die_with_parent, term_with_parent
 from mesh.transport import Transport, undeclare_quietly
 from world.classes import roster_for
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
-from world.core import WorldCore
+from world.core import WorldCore, scenario_params
 from world.plugin import Plugin, RunInfo, Setup
 from world.summary import build_summary
 
@@ -41,6 +44,28 @@ log = logging.getLogger("world")
 ARENA_EVERY = 1.0         # s between ArenaInfo messages (recorders, viewers)
 MISSION_EVERY = 2.0       # s between mission re-sends (a late joiner learns its task)
 INBOX_PER_AGENT = 64      # queued samples per agent before the oldest is lost (counted)
+
+
+def resolved_config(cfg: RunConfig, sc: Scenario, phys: PhysicsConfig,
+                    radio: RadioConfig) -> dict:
+    """The run's resolved configuration as ``ArenaInfo.config`` carries it
+    (mesh/runconfig.py): the run, scenario, physics and radio settings, every parameter
+    group resolved from the scenario's ``[params]`` (the values the run uses, so a recording
+    is re-scored with them) and, in a team of classes, the roster; as JSON types, checked
+    against its declaration (a world bug otherwise, said at start)."""
+    scenario = dataclasses.asdict(sc)
+    for resolved_elsewhere in ("params", "classes"):
+        scenario.pop(resolved_elsewhere)
+    out = {"run": dataclasses.asdict(cfg), "scenario": scenario,
+           "physics": dataclasses.asdict(phys), "radio": dataclasses.asdict(radio),
+           "protocol": PROTOCOL_VERSION,
+           "params": P.resolve(P.GROUPS.values(), scenario_params(sc))}
+    roster = roster_for(sc, phys, cfg.agents)
+    if roster.declared:               # who has which class (the recorder's scene colours them)
+        out["classes"] = roster.describe()
+    out = json.loads(json.dumps(out, default=str))
+    RunConfigStruct.check("config", out)
+    return out
 
 
 class Bus:
@@ -167,6 +192,7 @@ class World:
         self.status: dict[int, Status] = {}
         self.agent_flags: list = []
         self.startup_s = 0.0
+        self._config: dict | None = None     # resolved_config, once
         self._lock = threading.Lock()       # liveliness callback vs the main thread only
 
     # ---------------------------------------------------------------- the shell's edges
@@ -241,13 +267,10 @@ class World:
         return argv
 
     def resolved_config(self) -> dict:
-        out = {"run": dataclasses.asdict(self.cfg), "scenario": dataclasses.asdict(self.sc),
-               "physics": dataclasses.asdict(self.phys), "radio": dataclasses.asdict(self.radio_cfg),
-               "protocol": PROTOCOL_VERSION}
-        roster = roster_for(self.sc, self.phys, self.n)
-        if roster.declared:           # who has which class (the recorder's scene colours them)
-            out["classes"] = roster.describe()
-        return out
+        """The run's resolved configuration (``resolved_config`` above), once."""
+        if self._config is None:
+            self._config = resolved_config(self.cfg, self.sc, self.phys, self.radio_cfg)
+        return self._config
 
     def _arena_info(self) -> ArenaInfo:
         sc, core = self.sc, self.core
@@ -258,7 +281,7 @@ class World:
                          obstacles=[[[float(a), float(b)] for a, b in poly]
                                     for poly in sc.obstacles],
                          radio_range=float(self.radio_cfg.range), radius=float(self.phys.radius),
-                         config=json.loads(json.dumps(self.resolved_config(), default=str)),
+                         config=self.resolved_config(),
                          starts=[[float(x), float(y)] for x, y in core.spawn],
                          goals=[[float(g[0]), float(g[1])] if g is not None else None
                                 for g in core.goals] if core.goals else [],
@@ -448,9 +471,16 @@ class World:
                              tick_ms=self.tick_ms)
 
     def _publish_summary(self, summary: dict) -> None:
-        """The final summary on ``world/summary`` (as JSON types), for the recording."""
+        """The final summary on ``world/summary`` (as JSON types), for the recording. It must
+        match its declared sections (mesh/summary.py): one that does not is a world bug,
+        logged as an error and not published (every receiver would reject it); the
+        ``--summary`` file is written all the same."""
         try:
             data = json.loads(json.dumps(summary, default=str))
+            check_summary(data)
             self.session.put(self.keys.summary, encode(Summary(t=time.time(), data=data)))
+        except CodecError as e:
+            log.error("summary not published: it does not match its declared sections "
+                      "(mesh/summary.py): %s", e)
         except (TypeError, ValueError, zenoh.ZError) as e:
             log.warning("summary not published: %s", e)
