@@ -13,17 +13,21 @@ import math
 import numpy as np
 
 from agent import cbba
-from agent.avoidance import OrcaMode
+from agent.avoidance import OrcaMode, class_bodies
 from agent.behaviour import Behaviour, Decision, View
 from agent.claim_guard import ClaimGuard, GuardParams
 from agent.coverage import CoverageGrid, choose_target
-from agent.detour import Detour
+from agent.detour import OCCUPIED_L, Detour
+from agent.failure_detector import DetectorParams, SilenceDetector
 from agent.flocking import Flock
 from agent.fusion import MapFusion
+from agent.parking import park_spot
+from agent.position_check import out_of_reach, scan_verdict
 from agent.robust_fusion import RobustParams
 from agent.steering import clamp_speed, scan_repulsion
 from mesh.geometry import extrapolate
-from mesh.params import (AllocateParams, CoverParams, FlockParams, MapParams, MissionParams)
+from mesh.params import (AllocateParams, CoverParams, FlockParams, MapParams, MissionParams,
+                         OrcaParams)
 
 SAFE = 0.8            # m, scan distance that pushes an agent off walls and others
 PUSH = 1.2
@@ -44,6 +48,28 @@ def drive_to(v, tx: float, ty: float, speed: float, slow_within: float = 0.0):
         ux, uy = ux / n, uy / n
     vx, vy = clamp_speed(s * ux, s * uy, v.mission.vmax)
     return vx, vy, math.atan2(uy, ux)
+
+
+def keep_right(vx: float, vy: float, side: float, vmax: float) -> tuple[float, float]:
+    """``side`` m/s to the right of the direction of flight (a right-hand rule: two drones
+    meeting head on both turn right, so symmetric approaches do not lock), at most ``vmax``."""
+    s = math.hypot(vx, vy)
+    if s < 0.3 or side <= 0:
+        return vx, vy
+    return clamp_speed(vx + side * vy / s, vy - side * vx / s, vmax)
+
+
+def way_of(detour) -> list:
+    """The waypoints a detour still has to fly before its goal (none without a plan)."""
+    if detour is None or detour.path is None:
+        return []
+    return [tuple(q) for q in detour.path[detour.k:-1]]
+
+
+def standing(v, radius_of, slow: float = 0.2) -> list[tuple[float, float, float]]:
+    """(x, y, radius) of the neighbours heard standing still (parked, or stuck)."""
+    return [(n.x, n.y, radius_of(n.id)) for n in v.neighbours.values()
+            if math.hypot(n.vx, n.vy) < slow]
 
 
 def _new_heard(last_seq: dict, v, key: str):
@@ -68,7 +94,12 @@ class Allocate(Behaviour):
 
     Hardened (any ``guard_*`` param), a ``ClaimGuard`` filters what was heard before CBBA
     sees it, and "stable" means the own bundle and path only (``settle_on_bundle``, also a
-    switch of its own: a liar can keep the winner table changing for ever)."""
+    switch of its own: a liar can keep the winner table changing for ever).
+
+    Failures: a winner nobody has news of for ``lease_s``, or a neighbour silent for
+    ``silence_s`` where it must be within radio range (``agent/failure_detector.py``), is
+    declared gone and its claims are re-auctioned (``agent/cbba.py``); with
+    ``open_capacity`` an agent that has serviced its tasks takes those nobody holds."""
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
@@ -83,6 +114,17 @@ class Allocate(Behaviour):
         self.ticks = 0
         self.tasks_until = 0      # send the task list on every tick up to this one
         self.orca: OrcaMode | None = None     # with avoid_service
+        self.detector: SilenceDetector | None = None
+        self.reach = None                     # sender -> radio range (position checks)
+        self.own_filter = None                # its own filtered pose (agent/estimator.py)
+        self.flying = False                   # on its way to its first task (on the wire)
+        self.waypoints: list = []             # its detour's waypoints before that task
+        self.ways: dict[int, tuple] = {}      # neighbour -> (its position, its next task)
+        self.park_at: tuple | None = None     # where it waits with nothing to do
+        self.park_t = -math.inf
+        self.parks = 0
+        self.detour: Detour | None = None     # allocate with avoid_service: round drones
+        self._bodies_src, self._bodies = None, {}
 
     TASKS_EVERY = 10              # ticks between task-list refreshes once nothing is new
 
@@ -101,7 +143,11 @@ class Allocate(Behaviour):
             capacity=p.capacity, speed=p.speed, reward=p.reward, discount=p.discount,
             capabilities=mine.capabilities if mine else None,
             payload=mine.payload if mine else math.inf,
-            settle_on_bundle=gp.on or p.settle_on_bundle))
+            settle_on_bundle=gp.on or p.settle_on_bundle,
+            lease_s=p.lease_s if p.lease_s > 0 else math.inf,
+            grace_s=max(p.silence_s, 0.5), open_capacity=p.open_capacity))
+        if p.silence_s > 0:
+            self.detector = self._detector(v, p)
         if gp.on:
             t = v.sensed.get("mission_t") if isinstance(v.sensed, dict) else None
             t0 = v.now - t if isinstance(t, (int, float)) and math.isfinite(t) else v.now
@@ -112,6 +158,51 @@ class Allocate(Behaviour):
                                             + [c.speed for c in roster.values()]))
             self.guard = ClaimGuard(self.id, dataclasses.replace(gp, t_start=t0),
                                     self.st.params, classes=roster, default_class=top)
+
+    def _links(self, v: View):
+        """(range_of, speed_of): each sender's radio range and top speed (its class's from
+        the roster, else the run's: ``Mission.radio_range``, ``Mission.max_speed``); None
+        where the mission does not say how far the radio reaches."""
+        m = v.mission
+        reach, top = float(getattr(m, "radio_range", 0.0)), float(getattr(m, "max_speed", 0.0))
+        if not (reach > 0 and top > 0):
+            return None
+        by = self.roster(m).by_agent()
+        ranges = {a: c.radio_range for a, (_, c) in by.items() if c.radio_range > 0}
+        tops = {a: c.max_speed for a, (_, c) in by.items()}
+        top = max([top, m.vmax] + list(tops.values()))
+        return (lambda k: ranges.get(k, reach)), (lambda k: tops.get(k, top))
+
+    def _detector(self, v: View, p: AllocateParams) -> SilenceDetector | None:
+        """The silence detector, bounded by each sender's radio range and top speed."""
+        links = self._links(v)
+        if links is None:
+            return None
+        return SilenceDetector(self.id, *links, DetectorParams(silence_s=p.silence_s))
+
+    def _position_ok(self, v: View, n, msg) -> bool:
+        """Is neighbour ``n``'s heard position possible (``agent/position_check.py``)? The
+        radio's reach always; the own scan for a sender on its way to a task (its heartbeat
+        carries its filtered estimate) when this agent keeps one of its own. The verdicts
+        go to the claim checks (it takes several to catch a sender)."""
+        if self.reach is None:
+            links = self._links(v)
+            self.reach = links[0] if links is not None else (lambda k: math.inf)
+        x, y = extrapolate(n.x, n.y, n.vx, n.vy, v.now - n.sent_t, 0.5)
+        if out_of_reach((v.x, v.y), (x, y), self.reach(n.id)):
+            self.guard.position_lie(n.id, v.now)
+            return False
+        f = self.own_filter
+        scan = getattr(v, "scan", None)
+        if msg.flying and scan and f is not None and f.state is not None:
+            ex, ey, evx, evy = f.state
+            dt = min(0.5, max(0.0, v.now - f.t))
+            verdict = scan_verdict((ex + evx * dt, ey + evy * dt), scan, v.scan_range, (x, y),
+                                   self.radius_of(v, n.id), v.mission.radius)
+            if verdict is not None:
+                self.guard.position_lie(n.id, v.now, scan=verdict)
+                return not verdict
+        return True
 
     def guard_from(self, t: float) -> None:
         """Claims must be earned by motion from wall time ``t`` on (the service phase)."""
@@ -138,8 +229,18 @@ class Allocate(Behaviour):
                 self.bad += 1
                 continue
             msgs.append(msg)
-            if self.guard is not None:
+            nxt = next((j for j in msg.path if j in st.tasks and j not in st.done
+                        and st.y.get(j, 0.0) < cbba.LOCKED - cbba.EPS), None)
+            self.ways[n.id] = ((n.x, n.y), (st.tasks[nxt].x, st.tasks[nxt].y)) \
+                if nxt is not None else None
+            if self.guard is not None and (not self.guard.params.plausible
+                                           or self._position_ok(v, n, msg)):
                 self.guard.observe(n.id, n.x, n.y, v.now)
+            if self.detector is not None:
+                self.detector.heard(n.id, n.x, n.y, v.now)
+        if self.detector is not None:
+            for k in self.detector.tick(v.now, v.x, v.y):
+                cbba.declare_gone(st, k)
         if self.guard is not None:
             msgs = self.guard.check(st, msgs, v.now)
         if st.replan:                 # news: gossip the task list on the next ticks
@@ -161,6 +262,8 @@ class Allocate(Behaviour):
             d = self.adversary.cbba_ext(st, self.pos, self.now)
         else:
             d = cbba.encode_msg(cbba.make_msg(st), st.path, st.done)
+            if self.guard is not None:    # the claim checks are the only reader of the way
+                d = cbba.with_way(d, self.flying, self.waypoints)
         if self.ticks > self.tasks_until and self.ticks % self.TASKS_EVERY != self.id % self.TASKS_EVERY:
             d["tasks"] = []
         return d
@@ -190,10 +293,83 @@ class Allocate(Behaviour):
         tx, ty = (t.x, t.y) if via is None else via(v, t)
         return drive_to(v, tx, ty, speed, slow_within=1.0 if (tx, ty) == (t.x, t.y) else 0.0)
 
+    def disguise(self, v: View, d: Decision) -> Decision:
+        """Chaos: a liar about its own position (``ghost``) puts its false pose into the
+        heartbeat instead of its estimate."""
+        a = self.adversary
+        if a is None or not a.fakes_position or self.st is None:
+            return d
+        return dataclasses.replace(d, est=a.pose(self.st, (v.x, v.y), v.now))
+
+    def idle(self) -> bool:
+        """Nothing left to do: no task of its own that is not serviced."""
+        st = self.st
+        return st is not None and not any(j not in st.done for j in st.path)
+
+    def radius_of(self, v: View, k: int) -> float:
+        m = v.mission
+        if m is not self._bodies_src:
+            self._bodies_src, self._bodies = m, class_bodies(self.roster(m))
+        return self._bodies.get(k, (m.radius, 0.0))[0]
+
+    def park(self, v: View, speed: float, free=None):
+        """Idle: fly to a parking spot (``agent/parking.py``) and wait there; None while it
+        is not idle, parking is off, or no spot qualifies (it holds still). ``free()``
+        gives the own map's ``free(x, y)`` (None: an open arena), asked only when a spot is
+        chosen."""
+        p = self.params(v.mission, AllocateParams)
+        arena = getattr(v.mission, "arena", None)
+        if not p.park or not arena or not self.idle() or (self.adversary is not None
+                                                          and not self.adversary.services):
+            self.park_at = None
+            return None
+        st = self.st
+        open_xy = [(t.x, t.y) for j, t in st.tasks.items()
+                   if j not in st.done and st.y.get(j, 0.0) < cbba.LOCKED - cbba.EPS]
+        others = [(n.x, n.y) for n in v.neighbours.values()]
+        ways = [w for k, w in self.ways.items() if w is not None and k in v.neighbours.table]
+        if self.park_at is None or v.now - self.park_t >= 1.0:
+            self.park_t = v.now
+            spot = park_spot(self.id, (v.x, v.y), tuple(arena), open_xy,
+                             others=[o for o in others
+                                     if self.park_at is None
+                                     or math.dist(o, self.park_at) > 0.3],
+                             ways=ways, free=free() if free is not None else None)
+            keep = self.park_at is not None and spot is not None and \
+                math.dist(spot, self.park_at) < 0.3
+            if spot is not None and not keep:
+                if self.park_at is None or math.dist(spot, (v.x, v.y)) > 0.05:
+                    self.parks += 1
+                self.park_at = spot
+            elif spot is None:
+                self.park_at = None
+        if self.park_at is None:
+            return None
+        return drive_to(v, *self.park_at, speed, slow_within=1.0)
+
+    def _via_agents(self, v: View, task) -> tuple[float, float]:
+        """Round the drones standing in the way (no map: an open arena)."""
+        if self.detour is None:
+            self.detour = Detour()
+        m = v.mission
+        arena = tuple(m.arena)
+        shape = (int(math.ceil(arena[1] / 0.5)), int(math.ceil(arena[0] / 0.5)))
+        return self.detour.target(v.now, v.x, v.y, (task.x, task.y),
+                                  lambda: np.zeros(shape), 0.5, m.radius,
+                                  standing(v, lambda k: self.radius_of(v, k)))
+
     def step(self, v: View) -> Decision:
         self.cbba_tick(v)
         p = self.params(v.mission, AllocateParams)
-        cmd = self.drive(v, p.speed)
+        via = self._via_agents if p.avoid_service and p.detour_agents else None
+        cmd = self.drive(v, p.speed, via=via)
+        self.flying, self.waypoints = cmd is not None, way_of(self.detour)
+        if cmd is None:
+            cmd = self.park(v, p.speed)
+        elif p.avoid_service and p.keep_right:
+            side = self.params(v.mission, OrcaParams).orca_bias
+            vx, vy = keep_right(cmd[0], cmd[1], side, v.mission.vmax)
+            cmd = (vx, vy, cmd[2])
         ext = {"cbba": self.allocation_ext()}
         vx, vy = 0.0, 0.0
         if cmd is not None:
@@ -203,16 +379,23 @@ class Allocate(Behaviour):
             # each neighbour at its own class's size in a team of classes
             if self.orca is None:
                 self.orca = OrcaMode(self.id)
+                self.own_filter = self.orca.filter
             vx, vy, est = self.orca.guard_velocity(v, vx, vy)
-            return Decision(vx, vy, self.heading, ext, est=est)
-        return Decision(vx, vy, self.heading, ext)
+            return self.disguise(v, Decision(vx, vy, self.heading, ext, est=est))
+        return self.disguise(v, Decision(vx, vy, self.heading, ext))
 
     def report(self) -> dict:
         out = {"cbba_bad": self.bad}
+        if self.st is not None and (self.st.gone or self.st.released):
+            out["gone"] = {"agents": sorted(self.st.gone), "released": self.st.released}
         if self.guard is not None:
             out.update(self.guard.report())
         if self.orca is not None:
             out.update(self.orca.report())
+        if self.parks:
+            out["parks"] = self.parks
+        if self.detour is not None:
+            out.update(self.detour.report())
         return out
 
 
@@ -236,6 +419,8 @@ class Cover(Behaviour):
         self.last_seq: dict[int, int] = {}
         self.heading = float(rng.uniform(-math.pi, math.pi))
         self.bad = 0
+        self.pin = None           # (target, best distance, since): a target it cannot reach
+        self.given_up = 0
 
     def cover_mark(self, v: View) -> dict:
         """Update the coverage knowledge from the own sensor, heard positions and heard
@@ -264,16 +449,25 @@ class Cover(Behaviour):
         ext = self.cover_mark(v)
         p = self.params(v.mission, CoverParams)
         g, revisit = self.grid, p.revisit_s
+        if self.target is not None and p.give_up_s > 0 and self._pinned(v, p.give_up_s):
+            # a target it cannot get to (inside an obstacle, behind a wall): given up as if
+            # swept, else it pins the drone against the wall for good
+            g.mark_disc(*self.target, 0.75 * g.cell, v.now if revisit else None)
+            self.given_up += 1
+            self.target = None
         if (self.target is None or not g.is_due_point(*self.target, v.now, revisit)
                 or v.now - self.target_t > self.RETARGET_S):
             others = [(n.x, n.y) for n in v.neighbours.values()]
+            todo = g.due(v.now, revisit) if revisit else None
+            walls = self.unreachable(g) if p.skip_occupied else None
+            if walls is not None:        # cells seen occupied: nobody can sweep them
+                todo = (g.due(v.now, revisit) if todo is None else todo) & ~walls
             if revisit:
                 age = np.minimum(v.now - g.seen, 3.0 * revisit)
                 self.target = choose_target(g, (v.x, v.y), others, self.heading,
-                                            todo=g.due(v.now, revisit), age=age,
-                                            stale_weight=p.stale_weight)
+                                            todo=todo, age=age, stale_weight=p.stale_weight)
             else:
-                self.target = choose_target(g, (v.x, v.y), others, self.heading)
+                self.target = choose_target(g, (v.x, v.y), others, self.heading, todo=todo)
             self.target_t = v.now
         speed = p.speed
         if self.target is None:
@@ -281,6 +475,20 @@ class Cover(Behaviour):
         vx, vy, h = drive_to(v, *self.target, speed)
         self.heading = h
         return (vx, vy, h), ext
+
+    def unreachable(self, g: CoverageGrid):
+        """Coverage cells no drone can get into (None: nothing known); ``MapBuild`` knows."""
+        return None
+
+    PIN_M = 0.3           # m closer to the sweep target that counts as getting there
+
+    def _pinned(self, v: View, give_up_s: float) -> bool:
+        """Has the drone got no ``PIN_M`` closer to its sweep target for ``give_up_s``?"""
+        d = math.dist((v.x, v.y), self.target)
+        if self.pin is None or self.pin[0] != self.target or d < self.pin[1] - self.PIN_M:
+            self.pin = (self.target, d, v.now)
+            return False
+        return v.now - self.pin[2] > give_up_s
 
     def step(self, v: View) -> Decision:
         (vx, vy, h), ext = self.cover_tick(v)
@@ -326,6 +534,20 @@ class MapBuild(Cover):
                 return {"map": out}
         return {}
 
+    def unreachable(self, g: CoverageGrid):
+        """The coverage cells whose centre lies in a cell of the own fused map seen occupied:
+        a sweep target inside an obstacle pins a drone against its wall for good (it sat
+        0.1 m from a task next to one, and serviced it by accident)."""
+        f = self.fusion
+        if f is None:
+            return None
+        occ = f.fused() > OCCUPIED_L
+        c = f.own.cell
+        ny, nx = occ.shape
+        ix = np.minimum(nx - 1, (g.cx / c).astype(int))
+        iy = np.minimum(ny - 1, (g.cy / c).astype(int))
+        return occ[iy, ix]
+
     def step(self, v: View) -> Decision:
         (vx, vy, h), ext = self.cover_tick(v)
         ext.update(self.map_tick(v))
@@ -357,6 +579,7 @@ class MissionMode(MapBuild):
         self.alloc = Allocate(agent_id, rng)
         self.phase = "flock"
         self.guard = OrcaMode(agent_id)       # ORCA under the sweep and service phases
+        self.alloc.own_filter = self.guard.filter
         self.detour = Detour()                # round obstacles when an approach stalls
 
     def compromise(self, adversary) -> None:
@@ -368,8 +591,9 @@ class MissionMode(MapBuild):
         t = v.sensed.get("mission_t", 0.0) if isinstance(v.sensed, dict) else 0.0
         t = t if isinstance(t, (int, float)) else 0.0
         ext = self.map_tick(v)
-        if t >= p.service_after:
-            self.alloc.guard_from(v.now)       # claims must move from the service phase on
+        # every claim must move from the service phase on (before, only those whose
+        # claimants say they are on their way): the wall time the mission clock reaches it
+        self.alloc.guard_from(v.now + max(0.0, p.service_after - t))
         self.alloc.cbba_tick(v)
         ext["cbba"] = self.alloc.allocation_ext()
         if t < p.flock_s:
@@ -380,29 +604,53 @@ class MissionMode(MapBuild):
             self.heading = d.heading
             self.guard.estimate(v)                # keep the own-state filter warm
             self.guard.command = (d.vx, d.vy)
-            return Decision(d.vx, d.vy, d.heading, {**ext, **cext})
+            return self.alloc.disguise(v, Decision(d.vx, d.vy, d.heading, {**ext, **cext}))
         (vx, vy, h), cext = self.cover_tick(v)
         ext.update(cext)
         known = self.grid.fraction()
         if (self.target is None or t >= p.service_after or known >= p.service_at_known):
-            cmd = self.alloc.drive(v, self.params(v.mission, AllocateParams).speed,
-                                   via=self._via if p.detour else None)
+            speed = self.params(v.mission, AllocateParams).speed
+            cmd = self.alloc.drive(v, speed, via=self._via if p.detour else None)
             self.phase = "service" if cmd is not None else "sweep"
+            self.alloc.flying, self.alloc.waypoints = cmd is not None, way_of(self.detour)
             if cmd is not None:            # nothing to service (yet): keep sweeping
                 vx, vy, h = cmd
+                if p.avoid and self.params(v.mission, AllocateParams).keep_right:
+                    vx, vy = keep_right(vx, vy, self.params(v.mission, OrcaParams).orca_bias,
+                                        v.mission.vmax)
+            elif self.target is None:      # nothing to sweep either: out of the way
+                park = self.alloc.park(v, speed, free=self._free)
+                if park is not None:
+                    vx, vy, h = park
+                    self.phase = "park"
         else:
             self.phase = "sweep"
         if p.avoid:
             # the sweep and service targets are the preference; ORCA keeps the drones off each
             # other and off what the scan sees (the reactive scan push alone let them graze)
             vx, vy, est = self.guard.guard_velocity(v, vx, vy)
-            return Decision(vx, vy, h, ext, est=est)
-        return Decision(vx, vy, h, ext)
+            return self.alloc.disguise(v, Decision(vx, vy, h, ext, est=est))
+        return self.alloc.disguise(v, Decision(vx, vy, h, ext))
 
     def _via(self, v: View, task) -> tuple[float, float]:
         f = self.fusion
+        others = standing(v, lambda k: self.alloc.radius_of(v, k)) \
+            if self.params(v.mission, AllocateParams).detour_agents else ()
         return self.detour.target(v.now, v.x, v.y, (task.x, task.y), f.fused, f.own.cell,
-                                  v.mission.radius)
+                                  v.mission.radius, others)
+
+    def _free(self):
+        """``free(x, y)``: nothing seen occupied within 0.6 m of (x, y) on the own fused map
+        (read once per call of this)."""
+        f = self.fusion
+        occ, cell, r = f.fused() > OCCUPIED_L, f.own.cell, 0.6
+        ny, nx = occ.shape
+
+        def free(x: float, y: float) -> bool:
+            i0, i1 = max(0, int((x - r) / cell)), min(nx, int((x + r) / cell) + 1)
+            j0, j1 = max(0, int((y - r) / cell)), min(ny, int((y + r) / cell) + 1)
+            return not occ[j0:j1, i0:i1].any()
+        return free
 
     def report(self) -> dict:
         return {**super().report(), **self.alloc.report(), "phase": self.phase,

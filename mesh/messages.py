@@ -31,6 +31,7 @@ FINITE = num(-float("inf"), float("inf"))
 TASK_ID = integer(0, 2**31)
 SERVICE = num(0.0, 1e6)
 MAX_TASKS = 1024
+MAX_WP = 16          # waypoints a CBBA claimant may state (agent/cbba.py with_way)
 
 
 # -- tasks: positional records ([id, x, y, service, ...])
@@ -71,6 +72,10 @@ def _aligned(d) -> None:
         raise CodecError("schema", "cbba: ids, y and z differ in length")
     if len(d["sa"]) != len(d["st"]):
         raise CodecError("schema", "cbba: sa and st differ in length")
+    if len(d.get("ga", ())) != len(d.get("gt", ())):
+        raise CodecError("schema", "cbba: ga and gt differ in length")
+    if len(d.get("wp", ())) % 2:
+        raise CodecError("schema", "cbba: wp is x0, y0, x1, y1, ...: an odd length")
 
 
 class CbbaPayload(dict):
@@ -87,7 +92,10 @@ class CbbaWire(Struct, forbid_unknown_fields=True, gc=False):
     """CBBA's broadcast state: task ids sorted, with the sender's bids ``y`` and winners
     ``z`` (-1: none) aligned with them; the agents it has news of (``sa``) with the news'
     stamps (``st``); the tasks it knows (``tasks``, sent now and then), its path ``b`` and
-    the tasks it believes done."""
+    the tasks it believes done; the winners it declares gone (crashed: ``ga``, with the
+    information time each declaration is about, ``gt``), its phase (``ph``: 1 = on its way
+    to its first task, 0 = holding claims it does not fly to yet) and its waypoints before
+    that task (``wp``: x0, y0, x1, y1, ..., at most ``MAX_WP`` points)."""
     ids: array(TASK_ID, MAX_TASKS)
     y: array(FINITE, MAX_TASKS)
     z: array(integer(-1, MAX_ID), MAX_TASKS)
@@ -96,6 +104,10 @@ class CbbaWire(Struct, forbid_unknown_fields=True, gc=False):
     tasks: array(SensedTask, MAX_TASKS) | UnsetType = UNSET
     b: array(TASK_ID, MAX_TASKS) | UnsetType = UNSET
     done: array(TASK_ID, MAX_TASKS) | UnsetType = UNSET
+    ga: array(AGENT_ID, MAX_ID + 1) | UnsetType = UNSET
+    gt: array(FINITE, MAX_ID + 1) | UnsetType = UNSET
+    ph: integer(0, 1) | UnsetType = UNSET
+    wp: array(F, 2 * MAX_WP) | UnsetType = UNSET
 
     PLAIN_AS = CbbaPayload
     PLAIN_CHECK = staticmethod(_aligned)
@@ -139,6 +151,11 @@ class SourceWeight(Positional):
     weight: num(0.0, 1.0)
 
 
+class Banned(Positional):
+    id: AGENT_ID
+    bans: COUNT
+
+
 def _counts(*names):
     return {k: COUNT for k in names}
 
@@ -167,11 +184,17 @@ StatusExt = checked_map(optional_keys(
     guard=optional_keys("GuardReport", **{k: bool for k in ("progress", "damping", "plausible")},
                         **_counts("bans", "damped", "caught", "released", "lapsed",
                                   "implausible_bid", "implausible_lock", "capability",
-                                  "future_stamp")),
+                                  "future_stamp", "position_lie"),
+                        # who it banned how often: [[id, bans], ...] (the world judges who lied)
+                        banned=array(Banned, MAX_ID + 1)),
+    # winners declared gone (crashed; agent/cbba.py) and the claims of theirs it reset
+    gone=optional_keys("GoneReport", agents=array(AGENT_ID, MAX_ID + 1), released=COUNT),
     central=optional_keys("CentralReport", missing_reference=COUNT),
     cbba_bad=COUNT, cov_known=num(0.0, 1.0), cov_bad=COUNT,
-    phase=text(32),                     # the mission's phase: flock, sweep, service
-    detour=optional_keys("DetourReport", plans=COUNT, failed=COUNT),   # paths round obstacles
+    phase=text(32),                     # the mission's phase: flock, sweep, service, park
+    parks=COUNT,                        # parking spots chosen with nothing left to do
+    detour=optional_keys("DetourReport", plans=COUNT, failed=COUNT,    # paths round obstacles
+                         round_agents=COUNT),                          # ... round drones
     dispatch=optional_keys("DispatchReport", **_counts("decisions", "n_ms", "known", "done",
                                                        "serviced", "bad"),
                            **_floats("ms_p50", "ms_p99", "ms_max"))),
@@ -321,7 +344,10 @@ class Mission(Message, tag="mission"):
     (``mesh.params.resolve_mode``: ``{"flock": {"eta": ..., ...}, ...}``), every field of a
     group present and checked against its declared type and range. ``roster``: the team of
     classes (``mesh.roster``: class name -> its agents, speeds, body, payload,
-    capabilities), empty without one."""
+    capabilities), empty without one. ``radio_range`` and ``max_speed``: how far the radio
+    reaches and the motors' top speed in this run (a class of the roster has its own),
+    what a failure detector bounds a neighbour's silence by; 0 where the sender does not
+    say (a silence is then never a failure)."""
     id: AGENT_ID
     mode: text(32)
     arena: POINT
@@ -331,6 +357,8 @@ class Mission(Message, tag="mission"):
     vmax: num(0.0, 1e3)
     params: MISSION_PARAMS = msgspec.field(default_factory=dict)
     roster: ROSTER = msgspec.field(default_factory=dict)
+    radio_range: num(0.0, 1e6) = 0.0
+    max_speed: num(0.0, 1e3) = 0.0
 
     ID_FIELDS = ("id",)
 

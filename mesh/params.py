@@ -39,11 +39,19 @@ class NotResolved(TypeError):
     """Parameters handed to a reader of resolved groups as a flat map (a caller's bug)."""
 
 
+_NO_WAS = object()
+
+
 def param(default: Any, unit: str, doc: str, *, lo: float | None = None,
-          hi: float | None = None, choices: tuple | None = None):
-    """A parameter field: its default, unit ("" for none), doc, and the values allowed."""
-    return field(default=default, metadata={"unit": unit, "doc": doc, "lo": lo, "hi": hi,
-                                            "choices": choices})
+          hi: float | None = None, choices: tuple | None = None, was: Any = _NO_WAS):
+    """A parameter field: its default, unit ("" for none), doc, and the values allowed.
+    ``was``: for a field added after groups went on the wire resolved, the value that
+    behaves as the code before it did (what a recording made before it reads as:
+    ``fill_absent``)."""
+    md = {"unit": unit, "doc": doc, "lo": lo, "hi": hi, "choices": choices}
+    if was is not _NO_WAS:
+        md["was"] = was
+    return field(default=default, metadata=md)
 
 
 def group(name: str):
@@ -165,6 +173,23 @@ class AllocateParams:
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
     settle_on_bundle: bool = param(False, "", "move once the own bundle and path (not the whole "
                                    "winner table) were unchanged for settle_s")
+    # failures (agent/cbba.py, agent/failure_detector.py): a gone winner's claims are
+    # re-auctioned
+    lease_s: float = param(30.0, "s", "claims of a winner nobody has newer news of lapse "
+                           "after this (0 = never)", lo=0.0, was=0.0)
+    silence_s: float = param(1.5, "s", "a neighbour silent this long while it must be within "
+                             "radio range is declared gone (0 = off)", lo=0.0, was=0.0)
+    open_capacity: bool = param(True, "", "a serviced task frees its bundle slot: an agent "
+                                "that has done its work takes tasks nobody holds", was=False)
+    park: bool = param(True, "", "an agent with nothing left to do flies to a spot away from "
+                       "open tasks and the others' ways to theirs (agent/parking.py)",
+                       was=False)
+    detour_agents: bool = param(True, "", "allocate with avoid_service: a stalled approach "
+                                "plans round the drones standing in the way (agent/detour.py)",
+                                was=False)
+    keep_right: bool = param(True, "", "a service drive under ORCA (the mission's avoid, "
+                             "allocate's avoid_service) keeps orca_bias m/s to the right: two "
+                             "drones meeting head on both turn right", was=False)
     # hardening against allocation liars (agent/claim_guard.py); any of them on also sets
     # settle_on_bundle (a liar can keep the winner table changing for ever)
     guard_progress: bool = param(False, "", "ignore claimants that do not fly to their claims "
@@ -175,7 +200,7 @@ class AllocateParams:
                                   "the claimant's heard track rule out")
     guard_bound_s: float = param(8.0, "s", "watchdog: flying time without progress (plus the "
                                  "task's service) before a claimant is ignored", lo=0.5)
-    guard_lease_s: float = param(10.0, "s", "watchdog: claims nobody has newer news of lapse "
+    guard_lease_s: float = param(30.0, "s", "watchdog: claims nobody has newer news of lapse "
                                  "after this (longer where the swarm splits up)", lo=0.5)
     guard_ban_s: float = param(30.0, "s", "watchdog and damping: how long a released "
                                "claimant's claims are ignored (doubling at each repeat)", lo=0.5)
@@ -197,6 +222,10 @@ class CoverParams:
                              "swept again (0: sweep once)", lo=0.0, hi=1e6)
     stale_weight: float = param(0.0, "m/s", "persistent coverage: metres of detour worth one "
                                 "second of a cell's staleness", lo=0.0, hi=100.0)
+    give_up_s: float = param(2.5, "s", "a sweep target the drone got no closer to for this "
+                             "long is given up as if swept (0: never)", lo=0.0, hi=1e6, was=0.0)
+    skip_occupied: bool = param(True, "", "never pick a sweep target in a cell the own map "
+                                "shows occupied (map, mission)", was=False)
 
 
 @group('map')
@@ -451,6 +480,25 @@ def of(params: dict, cls):
                           f" (mesh.params.resolve)")
     got = params.get(cls.GROUP)
     return cls() if got is None else parse(cls, got, f"{cls.GROUP}.")
+
+
+def fill_absent(params):
+    """Resolved groups by wire name as a recording made before some of their fields existed
+    holds them: each absent field that declares what it ``was`` set to that (the value that
+    reproduces the recorded run's behaviour: ``replay-agent`` feeds it to a current agent);
+    anything else as it is (the codec checks it). Not a map of groups: returned as it is."""
+    if not isinstance(params, dict):
+        return params
+    out = dict(params)
+    for name, got in params.items():
+        g = GROUPS.get(name)
+        if g is None or not isinstance(got, dict):
+            continue
+        absent = {f.name: f.metadata["was"] for f in dataclasses.fields(g)
+                  if f.name not in got and "was" in f.metadata}
+        if absent:
+            out[name] = {**got, **absent}
+    return out
 
 
 def override(params: dict, flat: dict, groups) -> dict:

@@ -9,7 +9,8 @@ decodes it, so a misspelt or retyped key fails where it is written, not in a rea
 Sections and who writes them: the world's shell (``SHELL_KEYS``), ``radio`` (the radio
 link), ``faults`` / ``honest_agents`` / ``honest_order_parameter`` / ``byzantine`` /
 ``robustness`` (chaos control), ``allocation`` / ``coverage`` / ``mapping`` / ``consensus``
-/ ``radio_tap`` / ``tasks`` (coordination), ``collisions`` / ``avoidance`` (the judge),
+/ ``radio_tap`` / ``tasks`` / ``stuck`` (coordination), ``collisions`` / ``avoidance`` /
+``stuck`` of a goal run (the judge),
 ``central_plan``, ``goal``, ``classes`` (the roster, mesh/roster.py) and ``recording`` (the
 recorder's account, added to the file after the summary is published). Numbers are checked
 finite and in range but kept as written (an int stays an int), so a validated summary is the
@@ -176,6 +177,7 @@ class Faults(Record):
     fuzz_sent: COUNT
     partition_cross_links: array(_Count, LONG)
     adversaries: EVENTS
+    crashed: IDS = None                 # the agents the supervisor killed
 
 
 class HonestOrder(Record):
@@ -220,6 +222,26 @@ class ClassService(Record):
     claimed_unable: COUNT
 
 
+class Reauctions(Record):
+    """Seconds from a claimant's crash to another agent's first claim of each of its open
+    tasks: percentiles and every value."""
+    n: COUNT
+    p50: ONONNEG
+    p99: ONONNEG
+    max: ONONNEG
+    values: array(NONNEG, LONG)
+
+
+class Stuck(Record):
+    """Agents alive at the end that got no closer to where they still had to be (an open
+    claim's task, or their goal) over the last ``window_s`` (mesh/progress.py StuckWatch);
+    ``open_claims``: agents with an open claim (task runs)."""
+    count: COUNT
+    agents: IDS
+    window_s: NONNEG
+    open_claims: COUNT = None
+
+
 class Allocation(Record):
     """Claims (from the broadcasts) against the optimum (``capacity``: tasks per agent in its
     assignment), service judged from truth, convergence; ``by_class`` in a team of classes,
@@ -251,6 +273,17 @@ class Allocation(Record):
     hardening: Hardening
     by_class: table(text(32), ClassService, 64) = None
     guard: table(text(32), COUNT, 64) = None
+    # bans by honest agents judged from truth: of honest agents and of the named liars
+    false_bans: COUNT = None
+    liar_bans: COUNT = None
+    # a crashed claimant's open tasks (mesh/progress.py Reauction) and their new claims
+    orphaned: COUNT = None
+    reauctioned: COUNT = None
+    reauction_latency_s: Reauctions = None
+    # honest agents alive at the end, the tasks they could still get done, done of those
+    survivors: COUNT = None
+    survivor_tasks: COUNT = None
+    survivor_serviced: COUNT = None
 
 
 class Coverage(Record):
@@ -432,6 +465,7 @@ class RunSummary(Record):
     tasks: Tasks | None = None
     collisions: Collisions | None = None
     avoidance: Avoidance | None = None
+    stuck: Stuck | None = None
     central_plan: CentralPlan | None = None
     goal: Goal | None = None
     recording: Free | None = None

@@ -1,10 +1,13 @@
 """Reading recordings made with protocol 2: the wire before the typed config, roster and
 mission parameters, turned into today's shapes at one place.
 
-(Protocol 3 recordings need nothing here: protocol 4 changed the wire, to compiled structs
-and a radio batch with its packets' header, not what a recording holds, which is each
-message's fields as JSON and never a radio batch: those are rebuilt from the broadcasts and
-the broker's log with today's header. ``SAME_AS_TODAY`` are the protocols read as they are.)
+(Protocol 3 recordings need nothing here but what every recording of today's shape needs,
+``fill_config`` and ``fill_mission``: a parameter field added after the recording was made
+reads as the value its declaration says the code before it behaved as. Protocol 4 changed
+the wire, to compiled structs and a radio batch with its packets' header, not what a
+recording holds, which is each message's fields as JSON and never a radio batch: those are
+rebuilt from the broadcasts and the broker's log with today's header. ``SAME_AS_TODAY`` are
+the protocols read as they are.)
 
 Protocol 2's ``ArenaInfo.config`` carried the run's settings and the scenario's own
 ``[params]`` (only the keys the scenario set), its ``Mission.params`` the same flat map with
@@ -58,7 +61,7 @@ def run_config(config) -> RunConfig:
     """The typed config of a recording's ``ArenaInfo.config``, of today's protocol or of
     protocol 2; CodecError where it is neither."""
     if not is_legacy(config):
-        return RunConfig.parse(_without_retired(config))
+        return RunConfig.parse(fill_config(_without_retired(config)))
     if not isinstance(config.get("scenario"), dict):
         raise CodecError("schema", "a protocol 2 config without its scenario")
     sections = {k: _section(cls, config.get(k), k) for k, cls in SECTIONS.items()}
@@ -76,6 +79,23 @@ def run_config(config) -> RunConfig:
         log.warning("protocol 2 config: class table unreadable: %s", e)
         roster = Roster()
     return RunConfig(protocol=OLD, params=groups, classes=roster or None, **sections)
+
+
+def fill_config(config):
+    """A config of protocol 3 or later with the parameter fields added since it was
+    recorded set to what they were before (mesh/params.py ``fill_absent``)."""
+    if not isinstance(config, dict) or not isinstance(config.get("params"), dict):
+        return config
+    return {**config, "params": P.fill_absent(config["params"])}
+
+
+def fill_mission(fields: dict) -> dict:
+    """A Mission of protocol 3 or later, its groups' fields added since it was recorded
+    set to what they were before (``fill_absent``): what a current agent flies the
+    recorded run's behaviour by."""
+    if not isinstance(fields, dict):
+        return fields
+    return {**fields, "params": P.fill_absent(fields.get("params") or {})}
 
 
 def _section(cls, d, name: str):

@@ -375,10 +375,15 @@ def allocation(c: Ctx) -> dict:
     for sn in c.snaps:
         board.judge(sn, dt, sn.sim_t)
     diameter = hop_diameter(np.asarray(starts, dtype=float), c.range) if c.range else None
+    al = c.r.alive_at_summary if c.r.alive_at_summary is not None else c.r.alive
+    # as the world: the living's claims (an agent with no liveliness in the recording, e.g.
+    # one of protocol 2, is not known to be down)
+    alive = {i for i in range(c.n) if al.get(i, True)}
     out = allocation_summary(board, starts, tally(c), c.n,
                              optimum_capacity(tp, c.config.group(AllocateParams)), c.rate,
                              c.end, diameter,
-                             board.all_serviced_s if tp.stop_when_serviced else None)
+                             board.all_serviced_s if tp.stop_when_serviced else None,
+                             alive=alive if len(alive) < c.n else None)
     for echo in ("tasks", "capacity", "task_xy", "starts"):
         out.pop(echo)
     c.needs("allocation", "/radio/tx")            # claims, winners, their bytes

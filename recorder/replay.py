@@ -93,7 +93,7 @@ def load_inputs(path: str, agent: int) -> dict:
     except CodecError as e:
         raise LogError(f"{path}: the recorded world/arena config does not parse: {e}") from None
     old = legacy.is_legacy(config)
-    missions = [(ns, to_wire(legacy.mission(m) if old else m)) for ns, m in missions]
+    missions = [(ns, to_wire(legacy.mission(m) if old else legacy.fill_mission(m))) for ns, m in missions]
     if not cmds:
         raise LogError(f"{path}: agent {agent} made no recorded decision (no /agent/cmd with "
                        f"id {agent}); agents in this file: see `python -m recorder info`")

@@ -345,7 +345,7 @@ def test_watch_area_fraction_sums_each_disc():
         w.start(NS(info=NS(goals=[(1.0, 1.0)] * 3, n=3, spawn=spawn),
                    request_stop=lambda why: None))
         end = NS(pymunk_collisions={"agent_agent": 0, "agent_obstacle": 0}, statuses={},
-                 spawn=spawn)
+                 spawn=spawn, alive=(0, 1, 2), sim_t=0.0)
         got.append(w.summary(end)["avoidance"]["area_fraction"])
     assert got == [round(3 * math.pi * phys.radius ** 2 / area, 5),
                    round(math.pi * (0.4 ** 2 + 0.15 ** 2 + phys.radius ** 2) / area, 5)]

@@ -193,7 +193,9 @@ class WorldCore:
         return Mission(id=i, mode=sc.mode, arena=list(sc.arena),
                        obstacles=[[list(p) for p in o] for o in sc.obstacles] if sc.grant_map else [],
                        goal=list(goal) if goal else None, radius=radius,
-                       vmax=speed, params=self._params_at(speed, flat), roster=roster)
+                       vmax=speed, params=self._params_at(speed, flat), roster=roster,
+                       # what a failure detector bounds a silence by
+                       radio_range=self.radio.range, max_speed=self.phys.speed_max)
 
     def _params_at(self, speed: float, flat: dict) -> dict:
         got = self._mission_params.get(speed)
