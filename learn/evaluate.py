@@ -228,6 +228,11 @@ def run_eval(a: EvalArgs) -> dict:
     return res
 
 
+def _ci_text(ci) -> str:
+    """``[lo, hi]``, or ``[no CI: < 2 seeds]`` (a partial evaluation saved as it goes)."""
+    return "[no CI: < 2 seeds]" if ci is None else f"[{ci[0]:.3f}, {ci[1]:.3f}]"
+
+
 def derive(res: dict) -> dict:
     """Paired differences against the scripted swarm, twin -> mesh drops, the DR ablation,
     the ranking across the crossing."""
@@ -305,7 +310,7 @@ def markdown(res: dict) -> str:
                        ("vs the teacher (twin, paired per seed)", "twin_vs_teacher")):
         if d.get(key):
             lines += ["", f"{title}: " + "; ".join(
-                f"{k} {v['mean_diff']:+.3f} [{f(v['ci'][0])}, {f(v['ci'][1])}] "
+                f"{k} {v['mean_diff']:+.3f} {_ci_text(v['ci'])} "
                 f"({f(v['relative'])} relative, ahead on {v['ahead']}/{v['seeds']})"
                 for k, v in d[key].items() if v.get("mean_diff") is not None)]
     if d.get("twin_to_mesh"):

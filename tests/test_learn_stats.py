@@ -39,3 +39,18 @@ def test_paired_difference_finds_a_consistent_win_that_unpaired_spread_hides():
     assert not p0["ci_above_zero"] and p0["ahead"] == 5 and p0["behind"] == 5
     # a seed only one side has is named
     assert paired({1: 0.5, 2: 0.6}, {1: 0.4})["unpaired"] == [2]
+
+
+def test_a_partial_evaluation_with_one_paired_seed_is_written_without_a_ci():
+    """learn eval saves its table after every mesh run: one paired seed has a difference but
+    no CI, and the table says so instead of failing."""
+    from learn.evaluate import derive, markdown
+    run = {"J": 0.8, "collisions_aa": 0, "collisions_ao": 1, "wait_p50_s": 6.0}
+    res = {"scenario": "learn/scenarios/dispatch.toml",
+           "mesh": {"scripted": {"9001": dict(run, J=0.75), "9002": dict(run, J=0.7)},
+                    "learned_dr": {"9001": run}}}
+    res["derived"] = derive(res)
+    d = res["derived"]["vs_scripted"]["learned_dr"]
+    assert d["seeds"] == 1 and d["ci"] is None
+    md = markdown(res)
+    assert "learned_dr +0.050 [no CI: < 2 seeds]" in md, md
