@@ -2,9 +2,10 @@
 agents fly it (mode dispatch, controller policy), none of them has torch loaded, and it
 services tasks.
 
-A skeleton until ``learn/policies/dispatch.npz`` is committed (skipped without it): the
-completion floor is to be measured on the committed file and put in place of the
-``serviced_in_time > 0`` check."""
+The completion floor is measured on the committed file: in the mesh (``python -m learn
+eval``, held-out seeds 9001-9003, recorder on) it scored J 0.811 / 0.826 / 0.711. The floor,
+0.60, is the lowest of those less 0.11, the spread between those seeds (a run's J moves by a
+task or two of the ~45 that arrive from run to run on one seed, 0.02-0.05)."""
 
 import threading
 import time
@@ -22,6 +23,7 @@ from tests.conftest import (assert_no_orphans, cmdline, load_summary, requires,
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "dispatch.npz"
 SCENARIO = "learn/scenarios/dispatch.toml"
+J_FLOOR = 0.60      # measured J of the committed file, less a margin (the docstring above)
 DECISIONS = 10      # actor decisions every agent reports before its mapped files are read
 
 
@@ -87,6 +89,6 @@ def test_twelve_agents_fly_the_committed_dispatcher_without_torch(procs):
     assert procs.wait(world, 300) == 0, procs.log(world)
     s = load_summary(summary_path)
     t = s["tasks"]
-    assert t["serviced_in_time"] > 0, t          # to become the measured completion floor
+    assert t["completion"] >= J_FLOOR, t
     assert s["rejected_messages"] == 0
     assert_no_orphans(s["agent_pids"])
