@@ -37,8 +37,8 @@ from agent import macro
 from agent.macro import MacroSpec
 from learn.jit import compiled, kernel
 from learn.layout import WorldDraws
-from learn.twin import MAX_LAG, NEIGHBOUR_TIMEOUT, P, PARAMS, TwinSpec, _edges, judge_tasks, \
-    nominal_params, physics, radio_send
+from learn.twin import MAX_LAG, NEIGHBOUR_TIMEOUT, P, TwinSpec, _edges, \
+    episode_deaths, episode_params, judge_tasks, nominal_params, physics, radio_send
 from mesh.geometry import ccw
 from mesh.params import CoverParams, DispatchParams, parse
 from mesh.tasks import task_open, within
@@ -436,19 +436,11 @@ class DispatchTwin:
         if not len(envs):
             return
         spec = self.spec
-        if self.fixed is not None:
-            self.prm[envs] = np.broadcast_to(self.fixed, (len(envs), len(PARAMS)))
-        elif self.dr is not None:
-            self.prm[envs] = self.dr.sample(self.rng, len(envs), spec)
-        else:
-            self.prm[envs] = nominal_params(spec)
-        self.lag[envs] = np.clip(np.round(self.prm[envs, P["act_lag"]] / 1000.0 / spec.period),
-                                 0, 3).astype(np.int64)
+        self.prm[envs], self.lag[envs] = episode_params(self.rng, len(envs), spec, self.dr,
+                                                        self.fixed)
         for e, s in zip(envs.tolist(), self.rng.integers(2**31 - 1, size=len(envs)).tolist()):
             self.set_seed(e, s)
-        die = self.rng.random((len(envs), self.N)) < self.prm[envs, P["die_p"]][:, None]
-        when = self.rng.integers(1, spec.ticks, size=(len(envs), self.N))
-        self.die_at[envs] = np.where(die, when, -1)
+        self.die_at[envs] = episode_deaths(self.rng, self.prm[envs], self.N, spec.ticks)
         self.k0[envs] = 0
 
     def set_seed(self, e: int, seed: int) -> None:

@@ -179,6 +179,28 @@ def nominal_params(spec: TwinSpec) -> np.ndarray:
                      r.base_loss, r.edge_loss, r.delay_ms, r.jitter_ms, 0.0, 0.0])
 
 
+def episode_params(rng, n: int, spec: TwinSpec, dr=None, fixed=None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` episodes' parameter rows (the fixed row, a DR draw, or the world's own values)
+    and their actuation lag in whole control ticks; one place for every twin's reset."""
+    if fixed is not None:
+        prm = np.array(np.broadcast_to(fixed, (n, len(PARAMS))))
+    elif dr is not None:
+        prm = dr.sample(rng, n, spec)
+    else:
+        prm = np.broadcast_to(nominal_params(spec), (n, len(PARAMS)))
+    lag = np.clip(np.round(prm[:, P["act_lag"]] / 1000.0 / spec.period), 0, 3)
+    return prm, lag.astype(np.int64)
+
+
+def episode_deaths(rng, prm: np.ndarray, n_agents: int, ticks: int) -> np.ndarray:
+    """Per episode and agent, the tick at which it dies (-1: it lives): a death with the
+    episode's ``die_p``, at a uniform tick."""
+    die = rng.random((len(prm), n_agents)) < prm[:, P["die_p"]][:, None]
+    when = rng.integers(1, ticks, size=(len(prm), n_agents))
+    return np.where(die, when, -1)
+
+
 def _edges(obstacles) -> tuple[np.ndarray, np.ndarray]:
     """Polygon edges for the integrator's contacts: (K + P, 4) rows x0, y0, x1, y1 of every
     edge (CCW polygons), then one row (cx, cy, bounding radius, 0) per polygon; and (P + 1,)
@@ -530,23 +552,15 @@ class Twin:
         if not len(envs):
             return
         spec = self.spec
-        if self.fixed_params is not None:
-            self.prm[envs] = np.broadcast_to(self.fixed_params, (len(envs), len(PARAMS)))
-        elif self.dr is not None:
-            self.prm[envs] = self.dr.sample(self.rng, len(envs), spec)
-        else:
-            self.prm[envs] = nominal_params(spec)
-        lag_ticks = np.clip(np.round(self.prm[envs, P["act_lag"]] / 1000.0 / spec.period), 0, 3)
-        self.lag[envs] = lag_ticks.astype(np.int64)
+        self.prm[envs], self.lag[envs] = episode_params(self.rng, len(envs), spec, self.dr,
+                                                        self.fixed_params)
         for e, s in zip(envs.tolist(), self.rng.integers(2**31 - 1, size=len(envs)).tolist()):
             self._draw(e, s)
         for a in (self.vel, self.kick):
             a[envs] = 0.0
         self.cmd_q[:, envs] = 0.0
         self.alive[envs] = True
-        die = self.rng.random((len(envs), self.N)) < self.prm[envs, P["die_p"]][:, None]
-        when = self.rng.integers(1, spec.ticks, size=(len(envs), self.N))
-        self.die_at[envs] = np.where(die, when, -1)
+        self.die_at[envs] = episode_deaths(self.rng, self.prm[envs], self.N, spec.ticks)
         self.contact_aa[envs] = False
         self.contact_ao[envs] = False
         self.ev_aa[envs] = 0
