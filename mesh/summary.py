@@ -284,6 +284,13 @@ class Allocation(Record):
     survivors: COUNT = None
     survivor_tasks: COUNT = None
     survivor_serviced: COUNT = None
+    # every dwell of its service time on a task serviced twice, in time order per task
+    doubles: array(_Serviced, LONG) = None
+    # of the tasks serviced twice, those the later servicer could not have known were done
+    # (mesh/tasks.py unknowable_doubles): nobody had said so on the radio yet (the servicer
+    # died first, or never knew), or it had declared the one who said so gone (lease)
+    doubles_untold: COUNT = None
+    doubles_presumed_gone: COUNT = None
 
 
 class Coverage(Record):

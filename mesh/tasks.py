@@ -162,6 +162,7 @@ class TaskBoard:
         self.dwell: dict[tuple[int, int], float] = {}      # (task, agent) -> s within tol
         self.serviced: dict[int, tuple[int, float]] = {}   # task -> (agent, sim time)
         self.done_by: dict[int, set[int]] = {}             # task -> every agent that dwelt
+        self.done_at: dict[tuple[int, int], float] = {}    # (task, agent) -> when it had dwelt
         self.violations: set[tuple[int, int]] = set()      # (task, agent) without capability
         self.all_serviced_s: float | None = None           # when the last one was serviced
 
@@ -216,6 +217,7 @@ class TaskBoard:
                         self.violations.add((j, a))
                         continue
                     self.done_by.setdefault(j, set()).add(a)
+                    self.done_at.setdefault((j, a), round(now, 3))
                     if j not in self.serviced:
                         self.serviced[j] = (a, round(now, 3))
         if self.all_serviced_s is None and self.tasks and len(self.serviced) == len(self.tasks):
@@ -229,6 +231,29 @@ class TaskBoard:
     def double_serviced(self) -> int:
         """Tasks that more than one agent physically serviced (truth's double assignment)."""
         return sum(1 for a in self.done_by.values() if len(a) > 1)
+
+
+def unknowable_doubles(board: TaskBoard, tally: BroadcastTally) -> tuple[int, int]:
+    """Of the tasks serviced twice, those the later servicers could not have known were done:
+    ``untold``, no earlier servicer had said so on the radio by the time a later one had dwelt
+    on it (it was killed in the second after servicing it, or it hovered there by chance and
+    never knew); ``presumed_gone``, the later servicer had declared every earlier one that
+    had said so gone (its lease lapsed across a partition longer than the lease). A task
+    serviced twice in neither class is a protocol defect."""
+    untold = gone = 0
+    for j, by in board.done_by.items():
+        if len(by) < 2:
+            continue
+        order = sorted(by, key=lambda a: board.done_at[(j, a)])
+        tellers = [[a for a in order[:m] if tally.told_done.get((a, j), math.inf)
+                    <= board.done_at[(j, b)]] for m, b in enumerate(order) if m]
+        later = order[1:]
+        if not any(tellers):
+            untold += 1
+        elif all(set(t) <= tally.gone_at(b, board.done_at[(j, b)])
+                 for b, t in zip(later, tellers)):
+            gone += 1
+    return untold, gone
 
 
 def _ball(r: float) -> float:
@@ -339,6 +364,8 @@ class BroadcastTally:
         self.bytes_map = 0
         self.bytes_cbba = 0
         self.upto: dict[int, int] = {}
+        self.told_done: dict[tuple[int, int], float] = {}   # (agent, task) -> first said done
+        self.gone: dict[int, list[tuple[float, frozenset]]] = {}  # agent -> (t, declared gone)
 
     def take(self, agent: int, seq: int, ext: dict, nbytes: int, now: float) -> None:
         if self.t0 is None:
@@ -362,6 +389,26 @@ class BroadcastTally:
                     self.winners[agent] = vec
                     self.last_change = now
                 self.claims[agent] = _path(c)
+            done = c.get("done")
+            if isinstance(done, list):
+                for j in done:
+                    if isinstance(j, int) and not isinstance(j, bool):
+                        self.told_done.setdefault((agent, j), now)
+            ga = c.get("ga")
+            ga = frozenset(a for a in ga if isinstance(a, int)) if isinstance(ga, list) \
+                else frozenset()
+            seen = self.gone.setdefault(agent, [])
+            if (seen[-1][1] if seen else frozenset()) != ga:
+                seen.append((now, ga))
+
+    def gone_at(self, agent: int, t: float) -> frozenset:
+        """Whom ``agent``'s last broadcast by ``t`` declared gone."""
+        out = frozenset()
+        for at, ga in self.gone.get(agent, ()):
+            if at > t:
+                break
+            out = ga
+        return out
 
     def duration(self, end: float) -> float:
         """Run seconds the tally covers (from its first packet to ``end``)."""
@@ -419,6 +466,12 @@ def allocation_summary(board: TaskBoard, starts: list, tally: BroadcastTally, n:
         "all_serviced_s": all_serviced_s,
         "service_times_s": sorted(t for _, t in board.serviced.values()),
         "serviced_by": [[j, a, t] for j, (a, t) in sorted(board.serviced.items())],
+        # every dwell on a task serviced twice: who, and when (the first is the service)
+        "doubles": [[j, a, t] for (j, a), t in sorted(board.done_at.items(),
+                                                     key=lambda kv: (kv[0][0], kv[1]))
+                    if len(board.done_by.get(j, ())) > 1],
+        **dict(zip(("doubles_untold", "doubles_presumed_gone"),
+                   unknowable_doubles(board, tally))),
         "winner_lists_agree": len(set(winners.values())) == 1 and len(winners) == n,
         "converged_s": round(tally.last_change, 3) if tally.last_change else None,
         "network_diameter": diameter,

@@ -387,8 +387,10 @@ def allocation(c: Ctx) -> dict:
     for echo in ("tasks", "capacity", "task_xy", "starts"):
         out.pop(echo)
     c.needs("allocation", "/radio/tx")            # claims, winners, their bytes
-    for key in ("serviced", "double_serviced", "service_times_s", "all_serviced_s"):
+    for key in ("serviced", "double_serviced", "service_times_s", "all_serviced_s", "doubles"):
         c.needs(f"allocation.{key}", "/world/truth")
+    for key in ("doubles_untold", "doubles_presumed_gone"):
+        c.needs(f"allocation.{key}", "/world/truth", "/radio/tx")
     c.needs("allocation.serviced_by_claimant", "/world/truth", "/radio/tx")
     for key, tol in CLOCK_KEYS.items():
         c.rules[key] = ("within", tol)

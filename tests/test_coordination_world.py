@@ -7,8 +7,8 @@ import numpy as np
 
 from mesh.mapping import score_map, truth_labels
 from world.spatial import Snapshot
-from mesh.tasks import (TaskBoard, claims_from_packets, greedy_cost, hop_diameter,
-                         optimal_cost, score_claims)
+from mesh.tasks import (BroadcastTally, TaskBoard, claims_from_packets, greedy_cost,
+                        hop_diameter, optimal_cost, score_claims, unknowable_doubles)
 
 
 def test_claims_from_packets_keeps_last_and_skips_garbage():
@@ -50,6 +50,40 @@ def test_board_senses_judges_and_counts_double_service():
         b.judge(snap, 0.05, 0.05 * k)
     assert 0 in b.serviced and b.double_serviced() == 1
     assert 1 not in b.serviced
+
+
+def test_a_double_service_is_untold_only_if_the_first_servicer_never_said_so_in_time():
+    """Agent 0 services task 0 at 0.2 s, agent 1 dwells its service time there from 1.0 s
+    to 1.2 s. Told on the radio at 0.5 s: the second service is the swarm's fault; never told,
+    or told only after the second, nobody could have known."""
+    def board():
+        b = TaskBoard([(1.0, 1.0, 0.2)], sense_r=2.0, tol=0.3)
+        a0 = Snapshot(0.0, [0], np.array([[1.0, 1.0]]), np.zeros((1, 2)))
+        a1 = Snapshot(0.0, [1], np.array([[1.0, 1.0]]), np.zeros((1, 2)))
+        for k in range(5):
+            b.judge(a0, 0.05, 0.05 * k)
+        for k in range(5):
+            b.judge(a1, 0.05, 1.0 + 0.05 * k)
+        return b
+    b = board()
+    assert b.serviced[0][0] == 0 and b.double_serviced() == 1
+    assert b.done_at[(0, 0)] < 0.5 < 1.0 < b.done_at[(0, 1)]
+
+    def told(at, gone=()):
+        t = BroadcastTally()
+        t.take(1, 0, {"cbba": {"ids": [0], "z": [1], "b": [], "done": []}}, 10, 0.1)
+        if at is not None:
+            t.take(0, 0, {"cbba": {"ids": [0], "z": [0], "b": [0], "done": [0, "x"]}}, 10, at)
+        t.take(1, 1, {"cbba": {"ids": [0], "z": [1], "b": [0], "done": [], "ga": list(gone),
+                               "gt": [0.3] * len(gone)}}, 10, 0.9)
+        return t
+    assert unknowable_doubles(b, told(0.5)) == (0, 0)         # heard of: a defect
+    assert unknowable_doubles(b, told(None)) == (1, 0)
+    assert unknowable_doubles(b, told(1.5)) == (1, 0)
+    assert unknowable_doubles(b, told(0.5, gone=[0])) == (0, 1)   # it thought 0 dead
+    assert told(0.5, gone=[0]).gone_at(1, 0.5) == frozenset()
+    single = TaskBoard([(1.0, 1.0, 0.2)], sense_r=2.0, tol=0.3)
+    assert unknowable_doubles(single, told(None)) == (0, 0)
 
 
 def test_map_labels_and_perfect_map_scores_zero_error():
