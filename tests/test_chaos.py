@@ -46,7 +46,7 @@ def series_between(series, t0, t1):
 @pytest.mark.chaos
 def test_partition_impostor_crash_hang_restart_fuzz(procs):
     """examples/chaos/mixed.toml on 12 agents with W-MSR F=1."""
-    s = chaos_run(procs, PLANS / "mixed.toml", 16.0, "wmsr", 1)
+    s = chaos_run(procs, PLANS / "mixed.toml", 18.0, "wmsr", 1)
     f = s["faults"]
     kinds = [(e["kind"], e["phase"]) for e in f["events"]]
     for k in ("radio", "impostor", "crash", "hang", "restart", "fuzz"):
@@ -62,12 +62,13 @@ def test_partition_impostor_crash_hang_restart_fuzz(procs):
         all(c == 0 for t, c in links if 3.0 <= t <= 3.8), links
     assert max(c for t, c in links if t >= 6.0) > 0, links
     # One again from 8 s on, except while an honest drone passes close to the hung one: the
-    # world holds it still in the flock's path for 3 s, and a flockmate that comes up behind
-    # it sees it late (8 rays) and swerves for about a second. Judged from truth: a sample is
-    # excused when an honest drone was within 1 m of the frozen one then or in the second
-    # before it.
+    # world holds it still in the flock's path for 3 s, and it stays put ~0.5 s after its
+    # SIGCONT until its process catches up; a flockmate that comes up behind it sees it late
+    # (8 rays) and swerves for about a second. Judged from truth: a sample is excused when an
+    # honest drone was within 1 m of the still one since the sample before or in the second
+    # before that (world/control.py near_frozen_m). 18 s: 20 samples from 8 s, up to 7 excused.
     near = [t for t, d in hop["near_frozen_m"] if d is not None and d <= 1.0]
-    clear = [v for t, v in hop["series"] if 8.0 <= t <= 16.0
+    clear = [v for t, v in hop["series"] if 8.0 <= t <= 18.0
              and not any(0.0 <= t - tn <= 1.0 for tn in near)]
     assert len(clear) >= 12 and min(clear) >= 0.9, (hop["series"], hop["near_frozen_m"])
     assert hop["final"] >= 0.95 and hop["steady_mean"] >= 0.95

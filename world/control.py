@@ -138,7 +138,10 @@ class ChaosControl(Plugin):
         self.fuzz_sent = 0                       # malformed messages the floods sent
         self.honest_series: list[tuple[float, float]] = []
         # per series sample: how close the nearest honest drone came to a frozen (hung) one
+        # since the last sample (checked every tick: the closest pass falls between samples)
         self.near_frozen: list[tuple[float, float | None]] = []
+        self._near_min: float | None = None
+        self._still: set[int] = set()   # hung drones released but not yet under way again
         self.heading_series: list[tuple[float, float]] = []   # honest circular-mean heading
         self.heading_at_onset: float | None = None
         self.honest_heading: float | None = None
@@ -203,13 +206,18 @@ class ChaosControl(Plugin):
         if now - self._last_scan >= 0.5:
             self._scan_status(tick)
             self._last_scan = now
+        snap = tick.snap
+        honest = [k for k, i in enumerate(snap.ids) if i not in self.malicious]
+        if self.ctx.agents.stopped or self._still:
+            d = self._near_frozen(snap, honest)
+            if d is not None and (self._near_min is None or d < self._near_min):
+                self._near_min = d
         if tick.sim_t - self._last_series >= SERIES_EVERY - 1e-9:
             self._last_series = tick.sim_t
-            snap = tick.snap
-            honest = [k for k, i in enumerate(snap.ids) if i not in self.malicious]
             vel = snap.vel[honest] if honest else np.zeros((0, 2))
             self.honest_series.append((round(tick.sim_t, 3), round(order_parameter(vel), 4)))
-            self.near_frozen.append((round(tick.sim_t, 3), self._near_frozen(snap, honest)))
+            self.near_frozen.append((round(tick.sim_t, 3), self._near_min))
+            self._near_min = None
             h = heading_of(vel)
             self.honest_heading = h
             if h is not None:
@@ -222,9 +230,24 @@ class ChaosControl(Plugin):
             self.reported_heading = circular_mean(reported)
 
     def _near_frozen(self, snap, honest: list[int]) -> float | None:
-        """Distance (m, centres) from the nearest honest moving drone to a frozen one."""
-        frozen = [k for k, i in enumerate(snap.ids) if i in self.ctx.agents.stopped]
-        movers = [k for k in honest if snap.ids[k] not in self.ctx.agents.stopped]
+        """Distance (m, centres) from the nearest honest moving drone to a frozen one. A hung
+        drone stays an obstacle after its SIGCONT until it is under way again (half the
+        movers' median speed): its process needs ~0.5 s to catch up and command it, and a
+        flockmate that came up behind it swerved round it then (measured: 0.84 m at 9.1 s, the
+        process resumed at 9.0 s, the drone moving again at 9.5 s)."""
+        stopped = self.ctx.agents.stopped
+        self._still |= set(stopped)
+        held = [k for k, i in enumerate(snap.ids) if i in self._still]
+        movers = [k for k in honest if snap.ids[k] not in self._still]
+        if movers and self._still - set(stopped):
+            speed = np.hypot(snap.vel[:, 0], snap.vel[:, 1])
+            under_way = 0.5 * float(np.median(speed[movers]))
+            for k in held:
+                if snap.ids[k] not in stopped and speed[k] >= under_way:
+                    self._still.discard(snap.ids[k])
+            held = [k for k in held if snap.ids[k] in self._still]
+        self._still &= set(snap.ids)            # a drone that left the arena is no obstacle
+        frozen = held
         if not frozen or not movers:
             return None
         d = snap.pos[movers][:, None, :] - snap.pos[frozen][None, :, :]
