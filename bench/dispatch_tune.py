@@ -46,21 +46,29 @@ def js(results) -> list[float]:
             for r in results]
 
 
+def tuned(a) -> tuple:
+    """The sweep's best knobs as overrides (``--tuned SWEEP.json``), or none."""
+    if not a.tuned:
+        return ()
+    return tuple(sorted(json.loads(Path(a.tuned).read_text())["best"].items()))
+
+
 def calibrate(a, runner: Runner) -> dict:
     seeds = list(range(1, a.seeds + 1))
     rows = []
     specs = []
+    knobs = tuned(a)
     for rate in a.rates:
         for dl in a.deadlines:
-            ov = (("arrival_rate", rate), ("deadline_s", dl),
-                  ("arrival_until_s", HORIZON - dl))
+            ov = knobs + (("arrival_rate", rate), ("deadline_s", dl),
+                          ("arrival_until_s", HORIZON - dl))
             for ctrl in ("scripted", "teacher"):
                 specs += [RunSpec(SCENARIO, s, ctrl, overrides=ov) for s in seeds]
     runner.run(specs)
     for rate in a.rates:
         for dl in a.deadlines:
-            ov = (("arrival_rate", rate), ("deadline_s", dl),
-                  ("arrival_until_s", HORIZON - dl))
+            ov = knobs + (("arrival_rate", rate), ("deadline_s", dl),
+                          ("arrival_until_s", HORIZON - dl))
             row = {"arrival_rate": rate, "deadline_s": dl}
             for ctrl in ("scripted", "teacher"):
                 res = [runner.cache.get(RunSpec(SCENARIO, s, ctrl, overrides=ov)) for s in seeds]
@@ -69,7 +77,8 @@ def calibrate(a, runner: Runner) -> dict:
                 row[ctrl]["arrived_mean"] = round(sum((r or {}).get("arrived") or 0
                                                       for r in res) / len(res), 1)
             rows.append(row)
-    out = {"scenario": SCENARIO, "seeds": seeds, "horizon_s": HORIZON, "rows": rows}
+    out = {"scenario": SCENARIO, "seeds": seeds, "horizon_s": HORIZON, "rows": rows,
+           "knobs": dict(knobs)}
     lines = ["| arrival rate /s | deadline s | tasks arrived | scripted J (95 % CI) | "
              "teacher J (95 % CI) |", "|---|---|---|---|---|"]
     for r in rows:
@@ -127,13 +136,17 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--cache", default="runs/tune/cache.jsonl")
     p.add_argument("--out", default="learn/eval")
+    p.add_argument("--tuned", default=None, metavar="SWEEP.json",
+                   help="calibrate: fly the scripted swarm with the sweep's best knobs")
+    p.add_argument("--name", default=None, help="output file stem (default dispatch_WHAT)")
     a = p.parse_args(argv)
     runner = Runner(Cache(a.cache), "runs/tune", workers=a.workers)
     res, md = (calibrate if a.what == "calibrate" else sweep)(a, runner)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / f"dispatch_{a.what}.json").write_text(json.dumps(res, indent=1))
-    (out / f"dispatch_{a.what}.md").write_text(md + "\n")
+    stem = a.name or f"dispatch_{a.what}"
+    (out / f"{stem}.json").write_text(json.dumps(res, indent=1))
+    (out / f"{stem}.md").write_text(md + "\n")
     print(md)
     return 0
 
