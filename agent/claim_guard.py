@@ -86,7 +86,10 @@ class GuardParams:
     lie_window_s: float = 5.0     # ... within this window
     scan_n: int = 3               # scan misses with no hit between them that catch it
     half_life_s: float = 4.0      # damping: the flap penalty halves in this time
-    suppress: float = 6.0         # damping: penalty at which a claimant is released
+    # damping: penalty at which a claimant is released. Honest CBBA churn over a contended
+    # task reached 6.36 (hardened mission, seeds 1-5, no ban); a flipper that flaps every
+    # 0.6 s or faster passes 10 (a slower one is not caught: the price of no false bans)
+    suppress: float = 10.0
     excuse_s: float = 1.0         # damping: no flap against a holder this long without progress
     slack_m: float = 0.5          # m of position noise and lag a bid bound allows
     reach_m: float = 0.5          # m: how near a task a claimant must have been to lock it

@@ -38,22 +38,23 @@ def test_a_mission_with_three_crashes_mid_service_services_every_task(procs):
     # knew; agent 2 serviced it at 57 s. Then, partitioned from 2 for 38 s, 6 let 2's claim
     # lapse (lease 30 s) and serviced it again.)
     # The survivors' last broadcast claims are not checked: when the run ends on the last
-    # service, 0-7 tasks stood in two living agents' claims on seed 1, with no task serviced
-    # twice: a known open defect of stale claims at the end.
+    # service, 0-7 tasks stood in two living agents' claims on seed 1. The same partition
+    # does it (two locks on one task, or a claim not yet told of the other's lock): a known
+    # open defect, docs/MILESTONES.md "Crashes in the mission".
     assert a["double_serviced"] == a["doubles_untold"] + a["doubles_presumed_gone"], \
         (a["doubles"], a)
     assert s["stuck"]["count"] == 0, s["stuck"]
 
 
 @pytest.mark.timeout(400)
-@pytest.mark.xfail(strict=True, reason=(
-    "known defect, measured on seed 2: the claim checks' damping falsely bans 6 honest "
-    "agents, so one serviced task's lock is not heard and it is serviced twice "
-    "(double_serviced 1)"))
-def test_the_hardened_mission_without_liars_bans_nobody():
+@pytest.mark.parametrize("seed", [2, 5])
+def test_the_hardened_mission_without_liars_bans_nobody(seed):
     """mission_hardened, every check on, no liar: nobody honest banned (judged from truth),
-    every task serviced once."""
-    s = inproc(["--agents", 12, "--scenario", "mission_hardened", "--seed", 2])
+    every task serviced once. Seeds 2 and 5 are the two of 1-5 where the damping's old
+    threshold (penalty 6) banned honest agents (6 and 3 false bans): CBBA's own churn over
+    one contended task reached a penalty of 6.36 on seed 2 with no ban at all (the most over
+    seeds 1-5), so the threshold is 10."""
+    s = inproc(["--agents", 12, "--scenario", "mission_hardened", "--seed", seed])
     a = s["allocation"]
     assert a["hardening"]["progress"] and a["hardening"]["plausible"]
     assert a["serviced"] == a["tasks"] == 12 and a["double_serviced"] == 0, a
