@@ -8,7 +8,9 @@ before its claimant died counts; one only a dead class could do does not), the r
 every such task serviced, the time to all serviced (an unfinished run counts at the run's
 end, as a failure: never left out of the mean), the re-auction latency (from the fault to
 the first claim of an orphaned task by another agent, read off the radio by the world;
-pooled p50 / p99 over the seeds), double services, false bans, agents stuck at the end;
+pooled p50 / p99 over the seeds), double services (and how many of them the later
+servicer could not have known of: mesh/tasks.py unknowable_doubles), false bans, agents
+stuck at the end;
 then the largest k at which every task was serviced on every seed.
 
     python bench/mission_faults.py --kind crash --ks 0..6 --seeds 1 2 3 4 5
@@ -114,6 +116,9 @@ def run(args, scenario: str, plan: Path, seed: int, tmp: Path) -> dict:
             "orphaned": a.get("orphaned"), "reauctioned": a.get("reauctioned"),
             "latency": (a.get("reauction_latency_s") or {}).get("values", []),
             "double_serviced": a.get("double_serviced"), "false_bans": a.get("false_bans"),
+            # of those doubles, the ones the later servicer could not have known of
+            "doubles_unknowable": (a.get("doubles_untold") or 0) + (a.get("doubles_presumed_gone")
+                                                                     or 0),
             "liar_bans": a.get("liar_bans"),
             "adversaries": [x["agent"] for x in s.get("faults", {}).get("adversaries", [])],
             "stuck": (s.get("stuck") or {}).get("count"),
@@ -177,7 +182,7 @@ def main() -> int:
           + (f", set {args.set}" if args.set else ""))
     print("| k | serviced of survivors' tasks, per seed | all serviced | time to all "
           "serviced s, mean (min, max) | re-auction latency s p50 / p99 (n) | double "
-          "services | false bans | liar bans | stuck |")
+          "services (of them unknowable) | false bans | liar bans | stuck |")
     print("|---|---|---|---|---|---|---|---|---|")
     best = None
     for k, rs in rows.items():
@@ -195,7 +200,8 @@ def main() -> int:
                  + (f", {failed} unfinished counted at the end" if failed else "")
                  if times else "-") + " | "
               f"{pct(lat, 50)} / {pct(lat, 99)} ({len(lat)}) | "
-              f"{sum(r['double_serviced'] or 0 for r in ok)} | "
+              f"{sum(r['double_serviced'] or 0 for r in ok)} "
+              f"({sum(r.get('doubles_unknowable') or 0 for r in ok)}) | "
               f"{sum(r['false_bans'] or 0 for r in ok)} | {sum(r['liar_bans'] or 0 for r in ok)} | "
               f"{sum(r['stuck'] or 0 for r in ok)} |")
         if n_done == len(rs) and (best is None or k == best + 1):
