@@ -207,12 +207,16 @@ class ChaosControl(Plugin):
             self._scan_status(tick)
             self._last_scan = now
         snap = tick.snap
+        sample = tick.sim_t - self._last_series >= SERIES_EVERY - 1e-9
+        watch = bool(self.ctx.agents.stopped or self._still)
+        if not (sample or watch):
+            return
         honest = [k for k, i in enumerate(snap.ids) if i not in self.malicious]
-        if self.ctx.agents.stopped or self._still:
+        if watch:
             d = self._near_frozen(snap, honest)
             if d is not None and (self._near_min is None or d < self._near_min):
                 self._near_min = d
-        if tick.sim_t - self._last_series >= SERIES_EVERY - 1e-9:
+        if sample:
             self._last_series = tick.sim_t
             vel = snap.vel[honest] if honest else np.zeros((0, 2))
             self.honest_series.append((round(tick.sim_t, 3), round(order_parameter(vel), 4)))
@@ -247,10 +251,9 @@ class ChaosControl(Plugin):
                     self._still.discard(snap.ids[k])
             held = [k for k in held if snap.ids[k] in self._still]
         self._still &= set(snap.ids)            # a drone that left the arena is no obstacle
-        frozen = held
-        if not frozen or not movers:
+        if not held or not movers:
             return None
-        d = snap.pos[movers][:, None, :] - snap.pos[frozen][None, :, :]
+        d = snap.pos[movers][:, None, :] - snap.pos[held][None, :, :]
         return round(float(np.hypot(d[..., 0], d[..., 1]).min()), 3)
 
     def _execute(self, tick: TickView, op: str, i: int, extra: list[str]) -> None:
