@@ -58,17 +58,19 @@ def calibrate(a, runner: Runner) -> dict:
     rows = []
     specs = []
     knobs = tuned(a)
+
+    def ov_of(rate, dl):          # the arrivals end one deadline before the horizon
+        return knobs + (("arrival_rate", rate), ("deadline_s", dl),
+                        ("arrival_until_s", HORIZON - dl))
     for rate in a.rates:
         for dl in a.deadlines:
-            ov = knobs + (("arrival_rate", rate), ("deadline_s", dl),
-                          ("arrival_until_s", HORIZON - dl))
+            ov = ov_of(rate, dl)
             for ctrl in ("scripted", "teacher"):
                 specs += [RunSpec(SCENARIO, s, ctrl, overrides=ov) for s in seeds]
     runner.run(specs)
     for rate in a.rates:
         for dl in a.deadlines:
-            ov = knobs + (("arrival_rate", rate), ("deadline_s", dl),
-                          ("arrival_until_s", HORIZON - dl))
+            ov = ov_of(rate, dl)
             row = {"arrival_rate": rate, "deadline_s": dl}
             for ctrl in ("scripted", "teacher"):
                 res = [runner.cache.get(RunSpec(SCENARIO, s, ctrl, overrides=ov)) for s in seeds]
