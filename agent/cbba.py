@@ -37,12 +37,12 @@ import math
 from dataclasses import dataclass, field, replace
 
 from mesh.codec import CodecError
-from mesh.messages import MAX_WP, CbbaPayload
+from mesh.messages import LOCKED_BID, MAX_WP, CbbaPayload
 from mesh.roster import Roster, TeamClass
 
 NONE = -1           # "no winner"
 EPS = 1e-9
-LOCKED = 1e6        # the bid of a task its winner has serviced: nobody outbids it
+LOCKED = LOCKED_BID  # the bid of a task its winner has serviced: nobody outbids it
 MAX_CAP_LEN = 32    # characters of a capability name on the wire
 
 

@@ -43,7 +43,7 @@ from mesh.procs import respawn_flags
 from mesh.transport import LEASE_MS
 from world.access import Security
 from world.assemble import plugins_for
-from world.broker.core import snapshot_from_truth
+from world.broker.core import LOG_EVERY, snapshot_from_truth
 from world.core import WorldCore
 from world.node import MISSION_EVERY
 from world.plugin import RunInfo
@@ -202,6 +202,7 @@ class Swarm:
         # the plugins a real run assembles, less the process-bound ones; the broker's core
         # in the radio plugin's place
         self.radio = InprocRadio()
+        self._last_log = 0.0
         self.plugins = [self.radio if isinstance(p, RadioLink) else p
                         for p in plugins_for(run, sc, phys, self.keys, insecure=True)
                         if not isinstance(p, Security)]
@@ -297,6 +298,10 @@ class Swarm:
                 if s is not None:
                     self.status[s.id] = s
         self._deliver(wall)
+        # the broker's delivery log, as the broker process publishes it (the world's tally)
+        for msg in b.take_log(wall, force=wall - self._last_log >= LOG_EVERY):
+            bus.publish(keys.radio_log, msg)
+            self._last_log = wall
         if self.faults is not None:
             self.faults.heard(self.alive, {i: s.heading for i, s in self.status.items()})
             self.faults.advance(core.sim_t)

@@ -78,6 +78,11 @@ def _aligned(d) -> None:
         raise CodecError("schema", "cbba: wp is x0, y0, x1, y1, ...: an odd length")
 
 
+# the bid of a task its winner has serviced (agent/cbba.py mark_done): nobody outbids it, and
+# a packet that carries it (own or relayed) says that task was serviced by that winner
+LOCKED_BID = 1e6
+
+
 class CbbaPayload(dict):
     """``Heartbeat.ext["cbba"]`` as the codec checked it (``CbbaWire``, and the aligned
     lists of equal length): agent/cbba.py decode_msg takes such a map without checking it

@@ -26,6 +26,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from mesh.geometry import batched, elementwise, prange, scalar, select
+from mesh.messages import LOCKED_BID as LOCKED
 from mesh.search import hops
 
 
@@ -235,23 +236,28 @@ class TaskBoard:
 
 def unknowable_doubles(board: TaskBoard, tally: BroadcastTally) -> tuple[int, int]:
     """Of the tasks serviced twice, those the later servicers could not have known were done:
-    ``untold``, no earlier servicer had said so on the radio by the time a later one had dwelt
-    on it (it was killed in the second after servicing it, or it hovered there by chance and
-    never knew); ``presumed_gone``, the later servicer had declared every earlier one that
-    had said so gone (its lease lapsed across a partition longer than the lease). A task
-    serviced twice in neither class is a protocol defect."""
+    ``untold``, by the time a later one began its dwell no packet showing an earlier
+    servicer's lock on it (its own ``done``, or a relay of its locked bid) had been delivered
+    to it by the radio (the servicer was killed before anyone heard, or it hovered there by
+    chance and never knew, or the news stood on the far side of a partition); ``presumed_gone``,
+    it had heard, but had declared every earlier servicer it heard of gone (its lease lapsed
+    across a partition longer than the lease). A task serviced twice in neither class is a
+    protocol defect."""
     untold = gone = 0
     for j, by in board.done_by.items():
         if len(by) < 2:
             continue
         order = sorted(by, key=lambda a: board.done_at[(j, a)])
-        tellers = [[a for a in order[:m] if tally.told_done.get((a, j), math.inf)
-                    <= board.done_at[(j, b)]] for m, b in enumerate(order) if m]
-        later = order[1:]
-        if not any(tellers):
+        service = float(board.tasks[j][2])
+        knew = []                         # per later servicer: the earlier ones it heard of
+        for m, b in enumerate(order):
+            if m:
+                began = board.done_at[(j, b)] - service
+                knew.append((b, [a for a in order[:m]
+                                 if tally.heard_lock.get((b, j, a), math.inf) <= began]))
+        if not any(k for _, k in knew):
             untold += 1
-        elif all(set(t) <= tally.gone_at(b, board.done_at[(j, b)])
-                 for b, t in zip(later, tellers)):
+        elif all(set(k) <= tally.gone_at(b, board.done_at[(j, b)]) for b, k in knew):
             gone += 1
     return untold, gone
 
@@ -328,6 +334,10 @@ def greedy_cost(starts, tasks_xy, capacity: int = 1) -> float:
     return total
 
 
+def _is_id(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
+
 def _path(c) -> list[int] | None:
     """The task ids of a CBBA payload's path (``b``), or None if it is malformed."""
     if isinstance(c, dict) and isinstance(c.get("b"), list):
@@ -364,7 +374,12 @@ class BroadcastTally:
         self.bytes_map = 0
         self.bytes_cbba = 0
         self.upto: dict[int, int] = {}
-        self.told_done: dict[tuple[int, int], float] = {}   # (agent, task) -> first said done
+        # what each agent's packets said was serviced, (task, servicer) pairs (its own done
+        # list, and every bid of LOCKED it relays), as change points (seq, pairs) per agent
+        self.locks: dict[int, list[tuple[int, frozenset]]] = {}
+        # (receiver, task, servicer) -> when the radio first delivered it such a packet
+        self.heard_lock: dict[tuple[int, int, int], float] = {}
+        self._credited: dict[tuple[int, int], int] = {}   # (sender, receiver) -> change point
         self.gone: dict[int, list[tuple[float, frozenset]]] = {}  # agent -> (t, declared gone)
 
     def take(self, agent: int, seq: int, ext: dict, nbytes: int, now: float) -> None:
@@ -389,17 +404,52 @@ class BroadcastTally:
                     self.winners[agent] = vec
                     self.last_change = now
                 self.claims[agent] = _path(c)
-            done = c.get("done")
-            if isinstance(done, list):
-                for j in done:
-                    if isinstance(j, int) and not isinstance(j, bool):
-                        self.told_done.setdefault((agent, j), now)
+            self._lock_points(agent, seq, c)
             ga = c.get("ga")
             ga = frozenset(a for a in ga if isinstance(a, int)) if isinstance(ga, list) \
                 else frozenset()
             seen = self.gone.setdefault(agent, [])
             if (seen[-1][1] if seen else frozenset()) != ga:
                 seen.append((now, ga))
+
+    def _lock_points(self, agent: int, seq: int, c: dict) -> None:
+        pairs = set()
+        done = c.get("done")
+        if isinstance(done, list):
+            pairs.update((j, agent) for j in done if _is_id(j))
+        ids, y, z = c.get("ids"), c.get("y"), c.get("z")
+        if isinstance(ids, list) and isinstance(y, list) and isinstance(z, list):
+            pairs.update((j, w) for j, b, w in zip(ids, y, z)
+                         if _is_id(j) and _is_id(w) and isinstance(b, (int, float))
+                         and not isinstance(b, bool) and b >= LOCKED - 1e-6)
+        cps = self.locks.setdefault(agent, [])
+        if (cps[-1][1] if cps else frozenset()) != pairs and (not cps or seq > cps[-1][0]):
+            cps.append((seq, frozenset(pairs)))
+
+    def delivered(self, src, sseq, dst, now: float) -> None:
+        """Deliveries off the broker's ``radio/log`` (entry k: packet ``sseq[k]`` of ``src[k]``
+        reached ``dst[k]``), read at run time ``now``: who has been told of which lock."""
+        src, sseq, dst = (np.asarray(a, dtype=np.int64) for a in (src, sseq, dst))
+        if not len(src) or not self.locks:
+            return
+        for s in np.unique(src).tolist():
+            cps = self.locks.get(s)
+            if not cps:
+                continue
+            sel = src == s
+            k = np.searchsorted(np.array([q for q, _ in cps]), sseq[sel], side="right") - 1
+            best: dict[int, int] = {}
+            for d, i in zip(dst[sel].tolist(), k.tolist()):
+                if i > best.get(d, -1):
+                    best[d] = i
+            for d, i in best.items():
+                had = self._credited.get((s, d), -1)
+                if i <= had:
+                    continue
+                self._credited[(s, d)] = i
+                old = cps[had][1] if had >= 0 else frozenset()
+                for j, w in cps[i][1] - old:
+                    self.heard_lock.setdefault((d, j, w), now)
 
     def gone_at(self, agent: int, t: float) -> frozenset:
         """Whom ``agent``'s last broadcast by ``t`` declared gone."""

@@ -84,6 +84,8 @@ class Loaded:
     tx: list = field(default_factory=list)      # (log ns, id, seq, JSON bytes)
     log_src: list = field(default_factory=list)     # per radio/log message: src, sseq
     log_sseq: list = field(default_factory=list)
+    log_dst: list = field(default_factory=list)
+    log_ns: list = field(default_factory=list)      # its log time
     radio_final: dict | None = None             # the broker's final counters
     status: dict = field(default_factory=dict)  # agent -> {seq: JSON bytes}
     alive: dict = field(default_factory=dict)
@@ -117,6 +119,8 @@ def load(path: str) -> Loaded:
         elif t == "/radio/log":
             r.log_src.append(d.get("src") or [])
             r.log_sseq.append(d.get("sseq") or [])
+            r.log_dst.append(d.get("dst") or [])
+            r.log_ns.append(e.log_time)
         elif t == "/world/truth" and before:
             r.truth.append((e.log_time, d))
         elif t == "/radio/stats" and d.get("final") == 1:
@@ -351,12 +355,30 @@ def tally(c: Ctx) -> BroadcastTally | None:
                        "for the ones the world's tap read")
         upto = {int(k): v for k, v in
                 ((c.summary.get("radio") or {}).get("routed_upto") or {}).items()}
+    # broadcasts and the broker's deliveries in the order they were logged (who heard of a
+    # service: mesh/tasks.py heard_lock)
+    logs = sorted(zip(c.r.log_ns, c.r.log_src, c.r.log_sseq, c.r.log_dst), key=lambda x: x[0])
+    k = 0
     for ns, i, q, raw in c.r.tx:
+        while k < len(logs) and logs[k][0] < ns:
+            _deliver(t, c, *logs[k])
+            k += 1
         if isinstance(q, int) and q <= upto.get(i, -1):
             d = from_json(raw)
             t.take(i, q, d.get("ext") or {}, len(to_wire(d)), c.sim_at(ns))
+    for lg in logs[k:]:
+        _deliver(t, c, *lg)
     c._tally = t
     return t
+
+
+def _deliver(t: BroadcastTally, c: Ctx, ns: int, src, sseq, dst) -> None:
+    if isinstance(src, list) and isinstance(sseq, list) and isinstance(dst, list) \
+            and len(src) == len(sseq) == len(dst):
+        try:
+            t.delivered(src, sseq, dst, c.sim_at(ns))
+        except (TypeError, ValueError):
+            c.notes.append("a radio/log message with malformed entries was skipped")
 
 
 def allocation(c: Ctx) -> dict:
@@ -390,7 +412,7 @@ def allocation(c: Ctx) -> dict:
     for key in ("serviced", "double_serviced", "service_times_s", "all_serviced_s", "doubles"):
         c.needs(f"allocation.{key}", "/world/truth")
     for key in ("doubles_untold", "doubles_presumed_gone"):
-        c.needs(f"allocation.{key}", "/world/truth", "/radio/tx")
+        c.needs(f"allocation.{key}", "/world/truth", "/radio/tx", "/radio/log")
     c.needs("allocation.serviced_by_claimant", "/world/truth", "/radio/tx")
     for key, tol in CLOCK_KEYS.items():
         c.rules[key] = ("within", tol)

@@ -52,10 +52,12 @@ def test_board_senses_judges_and_counts_double_service():
     assert 1 not in b.serviced
 
 
-def test_a_double_service_is_untold_only_if_the_first_servicer_never_said_so_in_time():
+def test_a_double_service_is_untold_only_if_no_packet_had_told_the_second_servicer():
     """Agent 0 services task 0 at 0.2 s, agent 1 dwells its service time there from 1.0 s
-    to 1.2 s. Told on the radio at 0.5 s: the second service is the swarm's fault; never told,
-    or told only after the second, nobody could have known."""
+    to 1.2 s. A packet showing 0's lock delivered to 1 at 0.5 s (0's own, or a relay of its
+    locked bid): the second service is the swarm's fault. Said but heard by nobody, heard only
+    after 1 began its dwell, or heard only of a lock by someone who never serviced it (a
+    liar's): nobody could have told it."""
     def board():
         b = TaskBoard([(1.0, 1.0, 0.2)], sense_r=2.0, tol=0.3)
         a0 = Snapshot(0.0, [0], np.array([[1.0, 1.0]]), np.zeros((1, 2)))
@@ -69,17 +71,27 @@ def test_a_double_service_is_untold_only_if_the_first_servicer_never_said_so_in_
     assert b.serviced[0][0] == 0 and b.double_serviced() == 1
     assert b.done_at[(0, 0)] < 0.5 < 1.0 < b.done_at[(0, 1)]
 
-    def told(at, gone=()):
+    def told(at, gone=(), via=0, winner=0):
         t = BroadcastTally()
-        t.take(1, 0, {"cbba": {"ids": [0], "z": [1], "b": [], "done": []}}, 10, 0.1)
+        t.take(1, 0, {"cbba": {"ids": [0], "y": [0.0], "z": [1], "b": [], "done": []}}, 10, 0.1)
+        if via == 0:          # the servicer's own packet: its done list and its locked bid
+            t.take(0, 4, {"cbba": {"ids": [0], "y": [1e6], "z": [0], "b": [0],
+                                   "done": [0, "x"]}}, 10, 0.3)
+        else:                 # a relay: agent 2 holds the lock of ``winner``
+            t.take(2, 4, {"cbba": {"ids": [0], "y": [1e6], "z": [winner], "b": [],
+                                   "done": []}}, 10, 0.3)
+        t.delivered([via, 1], [3, 0], [1, 0], 0.2)      # an older packet of it: no lock yet
         if at is not None:
-            t.take(0, 0, {"cbba": {"ids": [0], "z": [0], "b": [0], "done": [0, "x"]}}, 10, at)
-        t.take(1, 1, {"cbba": {"ids": [0], "z": [1], "b": [0], "done": [], "ga": list(gone),
-                               "gt": [0.3] * len(gone)}}, 10, 0.9)
+            t.delivered([via, via], [4, 4], [3, 1], at)
+        t.take(1, 1, {"cbba": {"ids": [0], "y": [0.0], "z": [1], "b": [0], "done": [],
+                               "ga": list(gone), "gt": [0.3] * len(gone)}}, 10, 0.9)
         return t
-    assert unknowable_doubles(b, told(0.5)) == (0, 0)         # heard of: a defect
-    assert unknowable_doubles(b, told(None)) == (1, 0)
-    assert unknowable_doubles(b, told(1.5)) == (1, 0)
+    assert unknowable_doubles(b, told(0.5)) == (0, 0)            # heard of: a defect
+    assert told(0.5).heard_lock == {(3, 0, 0): 0.5, (1, 0, 0): 0.5}
+    assert unknowable_doubles(b, told(0.5, via=2)) == (0, 0)     # a relay told it
+    assert unknowable_doubles(b, told(0.5, via=2, winner=2)) == (1, 0)   # not a servicer's
+    assert unknowable_doubles(b, told(None)) == (1, 0)            # said, heard by nobody
+    assert unknowable_doubles(b, told(1.1)) == (1, 0)             # heard after it began
     assert unknowable_doubles(b, told(0.5, gone=[0])) == (0, 1)   # it thought 0 dead
     assert told(0.5, gone=[0]).gone_at(1, 0.5) == frozenset()
     single = TaskBoard([(1.0, 1.0, 0.2)], sense_r=2.0, tol=0.3)

@@ -20,7 +20,7 @@ import numpy as np
 from mesh.codec import CodecError, decode
 from mesh.coverage import TruthCoverage
 from mesh.mapping import mapping_summary, truth_labels
-from mesh.messages import FaultEvent, Heartbeat
+from mesh.messages import FaultEvent, Heartbeat, RadioLog
 from mesh.metrics import consensus_summary
 from mesh.params import AllocateParams, MapParams, optimum_capacity, parse
 from mesh.progress import Reauction, StuckWatch
@@ -77,6 +77,8 @@ class Coordination(Plugin):
         # a ring the world's tick drains: no callback competing with physics for the GIL
         self.tap = ctx.bus.tap(info.keys.radio_tx("*"), max(1024, 64 * info.n))
         self.tally = BroadcastTally()
+        # the broker's deliveries: who was told of which service (mesh/tasks.py heard_lock)
+        self.log_tap = ctx.bus.tap(info.keys.radio_log, 4096) if self.n_tasks else None
         # who was made a liar: the faults process announces it (never the agents' word)
         ctx.bus.subscribe(info.keys.fault_event, FaultEvent, self._on_fault_event)
         if self.n_tasks:
@@ -199,6 +201,14 @@ class Coordination(Plugin):
             self.tally.take(hb.id, hb.seq, hb.ext, len(data), sim_t)
             if self.reauction.orphans and isinstance(hb.ext.get("cbba"), dict):
                 self.reauction.claimed(hb.id, self.tally.claims.get(hb.id, ()), sim_t)
+        if self.log_tap is None:
+            return
+        for _, data in self.log_tap.drain():
+            try:
+                lg = decode(data, expect=RadioLog, max_id=n)
+            except CodecError:
+                continue
+            self.tally.delivered(lg.src, lg.sseq, lg.dst, sim_t)
 
     def on_tick(self, tick: TickView) -> None:
         self._clock = (tick.sim_t, self.ctx.wall())
@@ -227,6 +237,8 @@ class Coordination(Plugin):
         info, sc = self.ctx.info, self.sc
         self._drain(end.sim_t)
         self.tap.close()
+        if self.log_tap is not None:
+            self.log_tap.close()
         tally = self.tally
         # where the tally began and ended: a recording re-counts exactly these broadcasts
         out = {"radio_tap": {"from_s": tally.t0,

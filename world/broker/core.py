@@ -27,6 +27,7 @@ HOLD_S = 0.002                    # due packets wait at most this long to share 
 LOG_MAX = 4096                    # deliveries per RadioLog message
 HEADER_BYTES = 40                 # a packet's share of a batch beside its bytes (bin header,
                                   # delay, sender, sequence number, send stamp)
+LOG_EVERY = 0.1                   # s between RadioLog messages (or when one is full)
 
 
 def lat_summary(a: np.ndarray) -> dict:

@@ -23,7 +23,7 @@ from mesh.keys import Keys
 from mesh.messages import Control, Truth
 from mesh.procs import stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
-from world.broker.core import HOLD_S, BrokerCore, snapshot_from_truth
+from world.broker.core import HOLD_S, LOG_EVERY, BrokerCore, snapshot_from_truth
 from world.config import RadioConfig
 from world.radio import make_model
 
@@ -31,7 +31,6 @@ log = logging.getLogger("world.broker")
 IDLE_WAKE_S = 0.05                # the loop wakes at least this often (truth, control)
 TX_INBOX = 1 << 16                # broadcasts waiting for the loop (newest kept)
 STATS_EVERY = 1.0                 # s
-LOG_EVERY = 0.1                   # s between RadioLog messages (or when one is full)
 
 
 class BrokerProcess:
