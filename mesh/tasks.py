@@ -423,6 +423,10 @@ class BroadcastTally:
                          if _is_id(j) and _is_id(w) and isinstance(b, (int, float))
                          and not isinstance(b, bool) and b >= LOCKED - 1e-6)
         cps = self.locks.setdefault(agent, [])
+        if cps and seq < cps[-1][0]:           # a new incarnation counts from 0 again
+            cps.clear()
+            for key in [key for key in self._credited if key[0] == agent]:
+                del self._credited[key]
         if (cps[-1][1] if cps else frozenset()) != pairs and (not cps or seq > cps[-1][0]):
             cps.append((seq, frozenset(pairs)))
 
