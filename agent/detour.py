@@ -49,8 +49,8 @@ def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float,
                discs=()) -> GridMap:
     """The planning grid of the log-odds map ``L`` (rows = y, columns = x, cell size
     ``cell``): occupied cells grown by ``radius + CLEARANCE``, and ``discs`` (x, y, r: the
-    drones standing in the way) grown the same; the growth lifted within that distance of
-    the start and the goal (what is seen occupied stays blocked there)."""
+    drones standing in the way) grown the same; the growth lifted within that distance (and
+    a cell) of the start and the goal (what is seen occupied stays blocked there)."""
     occ = np.repeat(np.repeat(L > OCCUPIED_L, UPSAMPLE, 0), UPSAMPLE, 1).T   # [ix, iy]
     res = cell / UPSAMPLE
     grow = radius + CLEARANCE
@@ -61,8 +61,12 @@ def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float,
     for x, y, r in discs:
         blocked[_disc(blocked.shape, res, x, y, r + grow)] = True
     grid = GridMap.from_blocked(blocked, res)
-    for p in (start, goal):           # the drone is where it is; the task is where it is
-        near = _disc(blocked.shape, res, p[0], p[1], grow)
+    # the drone is where it is, the task is where it is: the growth is lifted out to where it
+    # ends (k cells) and one cell more, so the lifted disc meets the free space beyond the
+    # band (lifted only to ``grow``, a task 0.45 m from a wall was an island: never planned)
+    lift = (k + 1) * res
+    for p in (start, goal):
+        near = _disc(blocked.shape, res, p[0], p[1], lift)
         blocked[near] = occ[near]
         blocked[grid.cell(p)] = False
     return grid

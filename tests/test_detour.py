@@ -37,6 +37,23 @@ def test_unknown_is_free_and_an_enclosed_goal_gives_no_path():
     assert plan_on_map(L, CELL, (2.0, 5.0), (8.0, 5.0), radius=0.25) is None
 
 
+def test_a_task_in_the_map_cell_of_a_wall_behind_an_obstacle_gets_a_path():
+    """Measured (default mission, seed 1, spread sensor phases): task 11 at y = 19.55 m lies
+    in the map's top row, which the scans mark occupied (the wall at y = 20); agent 8 stalled
+    under the triangle at y = 14.8 planned 18 times and never found a path, since the lifted
+    disc round the goal ended inside the growth band. The same situation on a 10 x 10 map."""
+    L = np.zeros((20, 20), dtype=np.float32)
+    L[19, :] = 3.0                           # the wall's row, y in [9.5, 10]
+    L[12:14, 3:9] = 3.0                      # an obstacle between the drone and the task
+    goal = (3.2, 9.55)
+    path = plan_on_map(L, CELL, (3.0, 5.0), goal, radius=0.25)
+    assert path is not None and path[-1] == goal
+    for a, b in zip(path, path[1:]):         # round the obstacle, not through it
+        for s in np.linspace(0.0, 1.0, 200):
+            x, y = a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s
+            assert not (1.5 <= x <= 4.5 and 6.0 <= y <= 7.0), (x, y)
+
+
 def test_detour_steers_straight_until_the_approach_stalls_then_round():
     d, L = Detour(), _wall_map()
     reads = []
