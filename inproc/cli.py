@@ -30,7 +30,11 @@ def swarm_from_argv(argv, parser=None):
     for attr, flag in PROCESS_ONLY:
         if getattr(args, attr) not in (None, False):
             p.error(f"{flag} needs the process swarm (python -m world)")
+    if args.sensor_phases == "spread":
+        p.error("--sensor-phases spread needs the process swarm (python -m world): in "
+                "lockstep every agent ticks at the control tick")
     run, sc, phys, radio = build_configs(args)
+    run.sensor_phases = "sync"
     plan = None
     if args.chaos is not None:
         try:

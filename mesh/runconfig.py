@@ -37,6 +37,7 @@ class RunSection(Record):
     agent_nice: integer(-40, 40)
     log_dir: text(4096)
     agent_cpu_quota: num(0.0, 4096.0) = 0.0
+    sensor_phases: text(16) = "sync"        # a recording from before phases: all at the tick
 
 
 class ScenarioSection(Record):

@@ -132,6 +132,10 @@ def assert_scans_match(arena: Arena) -> None:
     want = np.array([arena.scan(i) for i in ids])
     assert got.shape == want.shape
     assert np.abs(got - want).max() <= 1e-6, np.argwhere(np.abs(got - want) > 1e-6)
+    # a sensor phase's subset (world/core.py): the same rows, every disc still in the way
+    who = list(range(len(ids)))[::-3][:7]
+    _, part = arena.scan_all(who=who)
+    assert np.array_equal(part, got[who]) if len(ids) else part.shape[0] == 0
 
 
 @pytest.mark.parametrize("name,n,seed", [("flock", 40, 0), ("mission", 30, 1),

@@ -10,7 +10,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
-from world.core import STALE_CMD_S, WorldCore
+from world.core import STALE_CMD_S, WorldCore, sensor_phases
 from world.judge import Watch
 from world.plugin import Plugin, RunInfo
 
@@ -127,3 +127,35 @@ def test_the_judge_sees_every_instant_truth_shows_even_as_bodies_leave():
             if len(pos) > 1:
                 closest = min(closest, cKDTree(pos).query(pos, k=2)[0][:, 1].min() - 0.5)
         assert w.judge.min_separation <= closest + 1e-9, seed
+
+
+def test_sensor_phases_are_stable_per_seed_and_spread_over_the_period():
+    """Spread: every phase of the 5 physics steps of a 20 Hz period holds n / 5 agents, the
+    same ones for the same seed, others for another; sync: all at the tick."""
+    a, b = sensor_phases(7, 23, 5, "spread"), sensor_phases(7, 23, 5, "spread")
+    assert (a == b).all() and not (a == sensor_phases(8, 23, 5, "spread")).all()
+    assert sorted(np.bincount(a, minlength=5).tolist()) == [4, 4, 5, 5, 5]
+    assert (sensor_phases(7, 23, 5, "sync") == 0).all()
+    assert (sensor_phases(7, 23, 1, "spread") == 0).all()
+    with pytest.raises(ValueError):
+        sensor_phases(7, 23, 5, "random")
+
+
+def test_spread_phases_take_each_reading_once_a_period_at_its_own_step():
+    """The shell asks for readings after every step: each live agent gets exactly one per
+    control period, taken at the step of its phase (its sim time), from the state then."""
+    sc, phys = Scenario.load("flock"), PhysicsConfig()
+    cfg = RunConfig(agents=10, seed=3, rate=20.0, sensor_phases="spread")
+    core = WorldCore(cfg, sc, phys, RadioConfig())
+    core.membership(set(range(10)))
+    got: dict[int, list[float]] = {}
+    for k in range(29):                   # the first tick after step 5, then five periods
+        core.command(0, 0.5, 0.0, k * core.dt)
+        core.step(k * core.dt)
+        out = core.tick(k * core.dt).obs if core.tick_due() else core.sense_due(k * core.dt)
+        for o in out:
+            got.setdefault(o.id, []).append(o.sim_t)
+            assert round(o.sim_t / core.dt) % core.steps_per_tick == core.phase[o.id]
+    assert sorted(got) == list(range(10))
+    assert all(len(ts) == 5 and np.allclose(np.diff(ts), 0.05) for ts in got.values()), got
+    assert len(set(core.phase.tolist())) == core.steps_per_tick

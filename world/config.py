@@ -167,6 +167,10 @@ class RunConfig:
     seed: int = 0
     run: str = "main"
     rate: float = 20.0                # Hz, agent control tick and sensor rate
+    # when in the control period each agent's reading is taken (world/core.py sensor_phases):
+    # "sync" every agent at the tick (the core's and the lockstep runner's), "spread" dealt
+    # round the physics steps (python -m world's default)
+    sensor_phases: str = "sync"
     spawn: bool = True                # start agent processes ourselves
     start_timeout: float = 60.0       # s, wait this long for every agent's liveliness
     summary: str | None = None

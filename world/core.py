@@ -35,6 +35,24 @@ def scenario_params(sc) -> dict:
     return {"eta": sc.eta, "speed": sc.speed, **sc.params}
 
 
+def sensor_phases(seed: int, n: int, steps: int, mode: str = "sync") -> np.ndarray:
+    """Each agent's sensor phase: the physics step within the control period (0 ..
+    ``steps`` - 1) at which its reading is taken and sent. ``sync``: all at the tick (0).
+    ``spread``: a seeded, stable permutation of the agents dealt round the steps, so every
+    phase holds n / steps of them. Why: real sensors are not synchronized, and a swarm whose
+    agents all wake on the same instant pushes n agents' work and n broadcasts through the
+    CPUs and the radio in one wave (RFC 5148 jitters periodic transmissions for the same
+    reason); spread, the radio's lag is bounded by the period, not by n times a tick."""
+    if mode == "sync" or steps <= 1 or n <= 0:
+        return np.zeros(max(0, n), dtype=np.int64)
+    if mode != "spread":
+        raise ValueError(f"sensor phases {mode!r}: sync or spread")
+    order = stream(seed, "world", "sensor-phase").permutation(n)
+    out = np.empty(n, dtype=np.int64)
+    out[order] = np.arange(n) % steps
+    return out
+
+
 @dataclass
 class TickOutput:
     """What one control tick hands the shell to publish: truth first (the radio routes
@@ -66,6 +84,9 @@ class WorldCore:
         self.rng_sense = stream(cfg.seed, "world", "sensors")
         self.dt = 1.0 / phys.hz
         self.steps_per_tick = max(1, int(round(phys.hz / cfg.rate)))
+        self.phase = sensor_phases(cfg.seed, self.n, self.steps_per_tick,
+                                   getattr(cfg, "sensor_phases", "sync"))
+        self._view: TickView | None = None
         self.k = 0
         self.seq = 0
         self.sim_t = 0.0
@@ -149,21 +170,8 @@ class WorldCore:
         self.order = order_parameter(vel)
         view = TickView(self.sim_t, self.seq, wall, snap, self.alive,
                         MappingProxyType(dict(statuses or {})), tuple(liveliness), self.order)
-        _, scans = arena.scan_all()          # every agent's rays, in the order of ids
-        scans = scans.tolist()
-        obs = []
-        for k, i in enumerate(ids):
-            if i not in self.alive:
-                continue
-            nx, ny = self.rng_sense.normal(0.0, phys.gps_sigma, 2)
-            nvx, nvy = self.rng_sense.normal(0.0, phys.vel_sigma, 2)
-            ext: dict = {}
-            for p in self.plugins:
-                ext.update(p.sense(i, k, view))
-            obs.append(Obs(id=i, seq=self.seq, t=wall, sim_t=self.sim_t,
-                           x=float(pos[k, 0] + nx), y=float(pos[k, 1] + ny),
-                           vx=float(vel[k, 0] + nvx), vy=float(vel[k, 1] + nvy),
-                           scan=scans[k], scan_range=phys.scan_range, n=self.n, ext=ext))
+        self._view = view
+        obs = self._sense(0, ids, pos, vel, wall)
         self.degree_samples.append(snap.mean_degree(self.radio.range))
         if self.sim_t - self._last_series >= SERIES_EVERY - 1e-9:
             self.order_series.append((round(self.sim_t, 3), round(self.order, 4)))
@@ -172,6 +180,46 @@ class WorldCore:
         for p in self.plugins:
             p.on_tick(view)
         return TickOutput(truth, obs, view)
+
+    def sense_due(self, wall: float) -> list[Obs]:
+        """Between ticks (after a physics step that is not a tick's): the readings of the
+        agents whose sensor phase is this step, taken now; plugins sense with the last
+        tick's view (its mission clock and snapshot)."""
+        g = self.k % self.steps_per_tick
+        if g == 0 or self._view is None or not (self.phase == g).any():
+            return []
+        ids, pos, vel = self.arena.state()
+        return self._sense(g, ids, pos, vel, wall)
+
+    def _sense(self, g: int, ids, pos, vel, wall: float) -> list[Obs]:
+        """Noisy pose, velocity and scan of every live agent of phase ``g`` (in id order)."""
+        phys, view = self.phys, self._view
+        n = self.n
+        rows = [k for k, i in enumerate(ids)
+                if i in self.alive and (self.phase[i] == g if 0 <= i < n else g == 0)]
+        if not rows:
+            return []
+        if len(rows) == len(ids):
+            _, scans = self.arena.scan_all()      # every agent's rays, in the order of ids
+        else:
+            _, scans = self.arena.scan_all(who=rows)
+        scans = scans.tolist()
+        at = view.snap.index if g else None
+        obs = []
+        for m, k in enumerate(rows):
+            i = ids[k]
+            nx, ny = self.rng_sense.normal(0.0, phys.gps_sigma, 2)
+            nvx, nvy = self.rng_sense.normal(0.0, phys.vel_sigma, 2)
+            ext: dict = {}
+            kt = k if at is None else at.get(i)
+            if kt is not None:
+                for p in self.plugins:
+                    ext.update(p.sense(i, kt, view))
+            obs.append(Obs(id=i, seq=self.seq, t=wall, sim_t=self.sim_t,
+                           x=float(pos[k, 0] + nx), y=float(pos[k, 1] + ny),
+                           vx=float(vel[k, 0] + nvx), vy=float(vel[k, 1] + nvy),
+                           scan=scans[m], scan_range=phys.scan_range, n=n, ext=ext))
+        return obs
 
     def body_of(self, i: int) -> Body:
         c = self.roster.of(i)

@@ -425,6 +425,9 @@ class World:
                     self._telemetry(out, wall, time.monotonic() - wall0)
                     last_tel = wall
                 self._publish_arena()
+            else:                      # agents whose sensor phase is this step
+                for o in core.sense_due(time.time()):
+                    self._pub_obs[o.id].put(encode(o))
             if core.k % 10 == 0:       # exit codes need no 100 Hz polling
                 self.agents.poll()
             self.tick_ms.append((time.perf_counter() - tick_start) * 1000.0)

@@ -313,12 +313,14 @@ class Arena:
         vel = np.array([tuple(self.bodies[i].velocity) for i in ids], dtype=float).reshape(-1, 2)
         return ids, pos, vel
 
-    def scan_all(self) -> tuple[list[int], np.ndarray]:
-        """(ids sorted, free distances (n x rays)): ``scan`` of every agent at once."""
+    def scan_all(self, who=None) -> tuple[list[int], np.ndarray]:
+        """(ids sorted, free distances (n x rays)): ``scan`` of every agent at once; with
+        ``who`` (indices into those ids) the rows of only those agents, in that order."""
         ids, pos = self.positions()
         *_, radius, one = self._rows_body()
         radius = one if one is not None else radius[self._sorted]   # the float path if one
-        return ids, scan_all(pos, self._ray_arr, self.cfg.scan_range, radius, self.geometry)
+        return ids, scan_all(pos, self._ray_arr, self.cfg.scan_range, radius, self.geometry,
+                             who=who)
 
     def scan(self, i: int) -> list[float]:
         """Free distance along each world-frame ray from agent i (other agents included): one

@@ -162,21 +162,33 @@ class Geometry:
 
 
 def scan_all(pos: np.ndarray, dirs: np.ndarray, scan_range: float, radius,
-             geom: Geometry) -> np.ndarray:
+             geom: Geometry, who=None) -> np.ndarray:
     """Free distance (n x rays) along each world-frame ray from each agent's centre ``pos``
     (n x 2): to the first wall, obstacle or other agent's disc, less the agent's own radius,
     at least 0; ``scan_range`` where nothing is hit. ``radius`` is every disc's (a float) or
-    one per agent (n): the hit disc's radius for the hit, the scanning agent's for the rest."""
+    one per agent (n): the hit disc's radius for the hit, the scanning agent's for the rest.
+    With ``who`` (indices into ``pos``) only those agents scan (rows in that order); every
+    agent's disc can still be hit."""
     pos = np.asarray(pos, float).reshape(-1, 2)
-    n, k = len(pos), len(dirs)
+    n_all = len(pos)
     if np.ndim(radius):
         rad = np.asarray(radius, float).reshape(-1)
-        if len(rad) != n:
-            raise ValueError(f"{len(rad)} radii for {n} agents")
-        r_max, own = (float(rad.max()) if n else 0.0), rad[:, None]
+        if len(rad) != n_all:
+            raise ValueError(f"{len(rad)} radii for {n_all} agents")
+        r_max = float(rad.max()) if n_all else 0.0
     else:
-        rad, r_max, own = None, radius, radius
-    ax, ay = pos[:, :1], pos[:, 1:]                       # (n, 1)
+        rad, r_max = None, radius
+    if who is None:
+        return _scan(pos, np.arange(n_all), dirs, scan_range, rad, radius, r_max, geom,
+                     subset=False)
+    return _scan(pos, np.asarray(who, dtype=np.int64).reshape(-1), dirs, scan_range, rad,
+                 radius, r_max, geom, subset=True)
+
+
+def _scan(pos, who, dirs, scan_range, rad, radius, r_max, geom, subset: bool) -> np.ndarray:
+    n, k = len(who), len(dirs)
+    own = rad[who][:, None] if rad is not None else radius
+    ax, ay = pos[who, :1], pos[who, 1:]                   # (n, 1)
     bx = ax + dirs[None, :, 0] * scan_range               # (n, rays), px + dx * range
     by = ay + dirs[None, :, 1] * scan_range
     alpha = np.full((n, k), np.inf)
@@ -195,7 +207,21 @@ def scan_all(pos: np.ndarray, dirs: np.ndarray, scan_range: float, radius,
             if len(near):
                 t = poly_t(ax[near], ay[near], bx[near], by[near], verts, normals)
                 alpha[near] = np.minimum(alpha[near], t)
-        if n > 1:
+        if subset and n and len(pos) > 1:          # rays of ``who`` against every disc
+            near = cKDTree(pos).query_ball_point(pos[who], scan_range + r_max + 1e-9)
+            lens = np.fromiter(map(len, near), dtype=np.int64, count=n)
+            src = np.repeat(np.arange(n), lens)
+            dst = np.fromiter((d for ks in near for d in ks), dtype=np.int64,
+                              count=int(lens.sum()))
+            other = dst != who[src]
+            src, dst = src[other], dst[other]
+            if len(src):
+                cx, cy = pos[dst, :1], pos[dst, 1:]
+                r_hit = radius if rad is None else rad[dst, None]
+                t = disc_t(ax[src] - cx, ay[src] - cy, bx[src] - cx, by[src] - cy,
+                           r_hit + 0.0)
+                np.minimum.at(alpha, src, t)
+        elif n > 1:
             pairs = cKDTree(pos).query_pairs(scan_range + r_max + 1e-9, output_type="ndarray")
             if len(pairs):
                 src = np.concatenate([pairs[:, 0], pairs[:, 1]])
