@@ -28,7 +28,13 @@ def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     target, p99 <= 20 ms, is missed on every run (by 1.3-1.8x). With another session's work
     on the same CPUs (0.65-0.7 cores) p99 was 38.7 and 55.1 ms (the latter with 3 % late, so
     failing the late bound too), and under heavier contention 64.5 / 66.2 ms with RTF 0.86
-    (failing the RTF bound)."""
+    (failing the RTF bound).
+
+    Re-measured 2026-12-24 (the same box, slower that day: sync p50 15.8-18.7 ms), with the
+    run's own commands: sync phases p99 41.9-43.8 ms; spread phases (the default since) 22.9-
+    44.0 ms standalone and 50.3 ms once inside the CI suite (its only failure), with the
+    recorder at the world's priority; spread with the recorder 10 nice levels down (the
+    default since) 30.4 and 33.7 ms, and without a recorder 19.8 ms. The bound is unchanged."""
     p, summary, _, _ = procs.world("--agents", "30", "--scenario", "flock", "--duration", "15",
                                    "--seed", "2027", "--record", str(tmp_path / "dense.mcap"))
     assert procs.wait(p, 180) == 0, procs.log(p)[-3000:]
