@@ -185,6 +185,24 @@ def scan_all(pos: np.ndarray, dirs: np.ndarray, scan_range: float, radius,
                  radius, r_max, geom, subset=True)
 
 
+def _ray_disc_pairs(pos, who, reach: float, subset: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(row in ``who``, index into ``pos``) of every other agent's disc within ``reach``."""
+    n = len(who)
+    if not n or len(pos) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    tree = cKDTree(pos)
+    if not subset:                         # every agent scans: rows are indices into pos
+        pairs = tree.query_pairs(reach, output_type="ndarray")
+        return (np.concatenate([pairs[:, 0], pairs[:, 1]]),
+                np.concatenate([pairs[:, 1], pairs[:, 0]]))
+    near = tree.query_ball_point(pos[who], reach)
+    lens = np.fromiter(map(len, near), dtype=np.int64, count=n)
+    src = np.repeat(np.arange(n), lens)
+    dst = np.fromiter((d for ks in near for d in ks), dtype=np.int64, count=int(lens.sum()))
+    other = dst != who[src]
+    return src[other], dst[other]
+
+
 def _scan(pos, who, dirs, scan_range, rad, radius, r_max, geom, subset: bool) -> np.ndarray:
     n, k = len(who), len(dirs)
     own = rad[who][:, None] if rad is not None else radius
@@ -207,30 +225,12 @@ def _scan(pos, who, dirs, scan_range, rad, radius, r_max, geom, subset: bool) ->
             if len(near):
                 t = poly_t(ax[near], ay[near], bx[near], by[near], verts, normals)
                 alpha[near] = np.minimum(alpha[near], t)
-        if subset and n and len(pos) > 1:          # rays of ``who`` against every disc
-            near = cKDTree(pos).query_ball_point(pos[who], scan_range + r_max + 1e-9)
-            lens = np.fromiter(map(len, near), dtype=np.int64, count=n)
-            src = np.repeat(np.arange(n), lens)
-            dst = np.fromiter((d for ks in near for d in ks), dtype=np.int64,
-                              count=int(lens.sum()))
-            other = dst != who[src]
-            src, dst = src[other], dst[other]
-            if len(src):
-                cx, cy = pos[dst, :1], pos[dst, 1:]
-                r_hit = radius if rad is None else rad[dst, None]
-                t = disc_t(ax[src] - cx, ay[src] - cy, bx[src] - cx, by[src] - cy,
-                           r_hit + 0.0)
-                np.minimum.at(alpha, src, t)
-        elif n > 1:
-            pairs = cKDTree(pos).query_pairs(scan_range + r_max + 1e-9, output_type="ndarray")
-            if len(pairs):
-                src = np.concatenate([pairs[:, 0], pairs[:, 1]])
-                dst = np.concatenate([pairs[:, 1], pairs[:, 0]])
-                cx, cy = pos[dst, :1], pos[dst, 1:]
-                r_hit = radius if rad is None else rad[dst, None]    # the disc the ray meets
-                t = disc_t(ax[src] - cx, ay[src] - cy, bx[src] - cx, by[src] - cy,
-                           r_hit + 0.0)
-                np.minimum.at(alpha, src, t)
+        src, dst = _ray_disc_pairs(pos, who, scan_range + r_max + 1e-9, subset)
+        if len(src):                       # rays of src (rows) against the disc of dst
+            cx, cy = pos[dst, :1], pos[dst, 1:]
+            r_hit = radius if rad is None else rad[dst, None]    # the disc the ray meets
+            t = disc_t(ax[src] - cx, ay[src] - cy, bx[src] - cx, by[src] - cy, r_hit + 0.0)
+            np.minimum.at(alpha, src, t)
     return free_distance(alpha, scan_range, own)
 
 
