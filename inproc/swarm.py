@@ -178,7 +178,7 @@ class Context:
     def child_link(self, user=None) -> list[str]:
         return []
 
-    def spawn(self, name, argv, *, term=False, nice=0):
+    def spawn(self, name, argv, *, term=False):
         raise RuntimeError(f"in-process runs start no processes ({name})")
 
     def request_stop(self, reason: str) -> None:

@@ -31,10 +31,10 @@ def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     (failing the RTF bound).
 
     Re-measured 2026-12-24 (the same box, slower that day: sync p50 15.8-18.7 ms), with the
-    run's own commands: sync phases p99 41.9-43.8 ms; spread phases (the default since) 22.9-
-    44.0 ms standalone and 50.3 ms once inside the CI suite (its only failure), with the
-    recorder at the world's priority; spread with the recorder 10 nice levels down (the
-    default since) 30.4 and 33.7 ms, and without a recorder 19.8 ms. The bound is unchanged."""
+    run's own commands: sync phases (the default) p99 41.9-43.8 ms; spread phases 22.9-44.0 ms
+    standalone and 50.3 ms once inside the CI suite; spread with the recorder 10 nice levels
+    down 30.4-42.3 ms standalone, but RTF 0.9545 once inside the CI suite; without a recorder
+    19.8 ms. The bound is unchanged."""
     p, summary, _, _ = procs.world("--agents", "30", "--scenario", "flock", "--duration", "15",
                                    "--seed", "2027", "--record", str(tmp_path / "dense.mcap"))
     assert procs.wait(p, 180) == 0, procs.log(p)[-3000:]

@@ -56,9 +56,10 @@ def build_parser() -> cli.ArgumentParser:
     p.add_argument("--rate", type=cli.positive_float, default=20.0,
                    help="agent control / sensor rate in Hz")
     p.add_argument("--sensor-phases", choices=("spread", "sync"), default=None,
-                   help="when in the control period each agent's reading is taken: spread "
-                        "(seeded, stable, dealt round the physics steps; python -m world's "
-                        "default) or sync (every agent at the tick; python -m inproc's only)")
+                   help="when in the control period each agent's reading is taken: sync "
+                        "(every agent at the tick; the default, python -m inproc's only) or "
+                        "spread (seeded, stable, dealt round the physics steps: a lower median "
+                        "radio lag, about 0.4 core more at 30 dense agents)")
     p.add_argument("--run", default="main", help="run id (namespaces every key)")
     p.add_argument("--summary", default=None, metavar="PATH", help="write the summary JSON here")
     p.add_argument("--no-spawn", action="store_true",
@@ -130,7 +131,7 @@ def build_configs(args) -> tuple[RunConfig, Scenario, PhysicsConfig, RadioConfig
             setattr(radio, attr, getattr(args, flag))
     run = RunConfig(agents=args.agents, duration=args.duration, seed=args.seed, run=args.run,
                     rate=args.rate, spawn=not getattr(args, "no_spawn", False),
-                    sensor_phases=args.sensor_phases or "spread",
+                    sensor_phases=args.sensor_phases or "sync",
                     summary=args.summary, progress=not getattr(args, "no_progress", True),
                     agent_args=args.agent_arg, agent_nice=getattr(args, "agent_nice", 0),
                     log_dir=getattr(args, "log_dir", "runs/logs"),

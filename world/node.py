@@ -152,20 +152,14 @@ class Context:
     def resolved_config(self) -> dict:
         return self._w.resolved_config()
 
-    def spawn(self, name: str, argv: list[str], *, term: bool = False,
-              nice: int = 0) -> subprocess.Popen:
+    def spawn(self, name: str, argv: list[str], *, term: bool = False) -> subprocess.Popen:
         """Start a helper process of the run (its log beside the agents'); it gets SIGKILL,
-        or SIGTERM with ``term``, when the world dies; ``nice`` levels below the world."""
+        or SIGTERM with ``term``, when the world dies."""
         log_dir = self.info.log_dir
         out = open(Path(log_dir) / f"{name}.log", "ab") if log_dir else subprocess.DEVNULL
-        death = term_with_parent if term else die_with_parent
-
-        def setup() -> None:
-            death()
-            if nice:
-                os.nice(nice)
         p = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, preexec_fn=setup,
+                             stdin=subprocess.DEVNULL,
+                             preexec_fn=term_with_parent if term else die_with_parent,
                              env={**os.environ, "PYTHONUNBUFFERED": "1"})
         if out is not subprocess.DEVNULL:
             out.close()

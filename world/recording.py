@@ -39,13 +39,6 @@ QUEUE = {"transport/link/tx/queue/size/data": "16",
          "transport/link/tx/queue/congestion_control/drop/wait_before_drop": "10000"}
 
 
-# The recorder runs this many nice levels below the world, its broker and the agents: it must
-# keep up on average (it has bounded inbound queues, and counts what it misses), but no
-# broadcast should wait for a CPU behind it. Measured (dense 30-agent flock, seed 2027, 2-CPU
-# box): radio p99 42.8 ms recording at the same priority, 19.8 ms not recording at all.
-RECORDER_NICE = 10
-
-
 def default_path(run: str) -> Path:
     return Path("runs") / f"{run}-{time.strftime('%Y%m%d-%H%M%S')}.mcap"
 
@@ -77,7 +70,7 @@ class Recording(Plugin):
         argv = [ctx.info.cfg.python or sys.executable, "-m", "recorder", "record",
                 "--run", ctx.info.keys.run, "-o", str(self.path),
                 *ctx.child_link("recorder")]
-        self.proc = ctx.spawn("recorder", argv, term=True, nice=RECORDER_NICE)
+        self.proc = ctx.spawn("recorder", argv, term=True)
         print(f"recording to {self.path}", flush=True)
         deadline = time.monotonic() + self.ready_timeout
         while self.stats is None:            # its first account: it is subscribed
