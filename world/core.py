@@ -42,7 +42,8 @@ def sensor_phases(seed: int, n: int, steps: int, mode: str = "sync") -> np.ndarr
     phase holds n / steps of them. Why: real sensors are not synchronized, and a swarm whose
     agents all wake on the same instant pushes n agents' work and n broadcasts through the
     CPUs and the radio in one wave (RFC 5148 jitters periodic transmissions for the same
-    reason); spread, the radio's lag is bounded by the period, not by n times a tick."""
+    reason); spread, each wave is a fifth of the swarm (at 20 Hz), at some CPU cost: the
+    world senses every step and the broker's batches are smaller."""
     if mode == "sync" or steps <= 1 or n <= 0:
         return np.zeros(max(0, n), dtype=np.int64)
     if mode != "spread":
@@ -158,7 +159,7 @@ class WorldCore:
     def tick(self, wall: float, statuses=None, liveliness=()) -> TickOutput:
         """The end of a control period: truth, sensing, metrics, plugins' ``on_tick``."""
         self.seq += 1
-        arena, phys = self.arena, self.phys
+        arena = self.arena
         ids, pos, vel = arena.state()
         snap = self.snapshot = Snapshot(self.sim_t, ids, pos, vel)
         hits = (arena.collisions["agent_agent"], arena.collisions["agent_obstacle"])
