@@ -442,11 +442,11 @@ class BroadcastTally:
                 continue
             sel = src == s
             k = np.searchsorted(np.array([q for q, _ in cps]), sseq[sel], side="right") - 1
-            best: dict[int, int] = {}
-            for d, i in zip(dst[sel].tolist(), k.tolist()):
-                if i > best.get(d, -1):
-                    best[d] = i
-            for d, i in best.items():
+            to = dst[sel]
+            best = np.full(int(to.max()) + 1, -1, dtype=np.int64)   # newest point per receiver
+            np.maximum.at(best, to, k)
+            for d in np.flatnonzero(best >= 0).tolist():
+                i = int(best[d])
                 had = self._credited.get((s, d), -1)
                 if i <= had:
                     continue

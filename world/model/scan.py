@@ -178,11 +178,8 @@ def scan_all(pos: np.ndarray, dirs: np.ndarray, scan_range: float, radius,
         r_max = float(rad.max()) if n_all else 0.0
     else:
         rad, r_max = None, radius
-    if who is None:
-        return _scan(pos, np.arange(n_all), dirs, scan_range, rad, radius, r_max, geom,
-                     subset=False)
-    return _scan(pos, np.asarray(who, dtype=np.int64).reshape(-1), dirs, scan_range, rad,
-                 radius, r_max, geom, subset=True)
+    rows = np.arange(n_all) if who is None else np.asarray(who, dtype=np.int64).reshape(-1)
+    return _scan(pos, rows, dirs, scan_range, rad, radius, r_max, geom, subset=who is not None)
 
 
 def _ray_disc_pairs(pos, who, reach: float, subset: bool) -> tuple[np.ndarray, np.ndarray]:
