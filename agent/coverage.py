@@ -96,6 +96,27 @@ class CoverageGrid:
         return now - self.seen > revisit_s
 
 
+def sector_grid(arena: tuple[float, float], n: int) -> tuple[int, int]:
+    """(rows, cols) of ``n`` home sectors: the factor pair whose rectangles are closest to
+    square on this arena (12 on 20 x 20 m: 3 x 4)."""
+    n = max(1, int(n))
+    w, h = arena
+    pairs = [(n // c, c) for c in range(1, n + 1) if n % c == 0]
+    return min(pairs, key=lambda rc: (abs(math.log((w / rc[1]) / (h / rc[0]))), rc[1]))
+
+
+def sector_of(x, y, arena: tuple[float, float], n: int) -> np.ndarray:
+    """The home sector (row-major in ``sector_grid``) of each point. Why sectors: a sweep by
+    Voronoi region of where teammates are now lets them drift together over the same ground;
+    a fixed share that every agent computes from its id and the arena alone keeps every part
+    swept on a period the size of a share, with no message."""
+    rows, cols = sector_grid(arena, n)
+    w, h = arena
+    col = np.clip((np.asarray(x, dtype=float) / (w / cols)).astype(np.int64), 0, cols - 1)
+    row = np.clip((np.asarray(y, dtype=float) / (h / rows)).astype(np.int64), 0, rows - 1)
+    return row * cols + col
+
+
 def choose_target(g: CoverageGrid, me: tuple[float, float], others: list[tuple[float, float]],
                   heading: float = 0.0, turn_cost: float = 0.25, todo: np.ndarray | None = None,
                   age: np.ndarray | None = None, stale_weight: float = 0.0

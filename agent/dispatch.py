@@ -195,7 +195,8 @@ class DispatchMode(MapBuild):
         rel, tgt, age, mval = self._mates(v)
         return macro.decide_inputs(spec, np.array([[v.x, v.y]]), np.array([[v.vx, v.vy]]),
                                    np.array([v.now]), np.array([t_m]), txy, due, serv, tid, val,
-                                   self.grid.seen[None], rel, tgt, age, mval)
+                                   self.grid.seen[None], rel, tgt, age, mval,
+                                   agent_id=np.array([self.id]))
 
     def spec(self, v: View) -> macro.MacroSpec:
         """The observation's scales: a learned actor's own (what it was trained with, in its
@@ -208,7 +209,10 @@ class DispatchMode(MapBuild):
             horizon=float(h.get("horizon_s", p.horizon_s)),
             deadline=float(h.get("deadline_scale_s", p.deadline_scale_s)),
             revisit=float(h.get("revisit_s", self.params(m, CoverParams).revisit_s or 20.0)),
-            cell=self.grid.cell, radio_range=float(h.get("mate_range_m", p.mate_range_m)))
+            cell=self.grid.cell, radio_range=float(h.get("mate_range_m", p.mate_range_m)),
+            # an actor trained before home sectors has none in its header: it saw none
+            sectors=int(h.get("sectors", 0) if self.actor is not None
+                        else self.params(m, CoverParams).home_sectors))
 
     def _actor(self, p) -> MacroActor | None:
         if p.controller != "policy":

@@ -17,9 +17,17 @@ the pose is the noisy fix, tasks are what the own sensor or a teammate's gossip 
 (with their deadlines), the coverage memory is the own + gossiped sweep times, and teammates
 are what arrived over the radio (position, current target, message age).
 
+Home sectors (``MacroSpec.sectors`` > 0): the arena is cut into that many rectangles, and
+agent ``id`` owns sector ``id % sectors``. The first patrol candidate is then the best stale
+block of the own sector; the others are the best blocks anywhere. Why: a greedy "stalest
+near block" patrol lets teammates drift together and sweep the same ground, so a task that
+arrives in a hole waits to be found (in-process, 9 of the 12 tasks a 15 s mission lost were
+never seen by anyone). A fixed share of the ground, known to everyone from the id and
+the arena alone, keeps every part swept on a period the size of a share, with no message.
+
 The scripted rule on this observation (``teacher``): the nearest task that can still be
-serviced in time and that no closer teammate is heading for; else the best stale block
-nobody heads for; else hold. It is the imitation start, not the baseline: the baseline is
+serviced in time and that no closer teammate is heading for; else the own sector's best
+block (with sectors), or the best stale block nobody heads for; else hold. It is the imitation start, not the baseline: the baseline is
 the scripted swarm itself (CBBA + persistent coverage + ORCA).
 """
 
@@ -28,6 +36,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from agent.coverage import sector_grid, sector_of
 
 K_TASKS = 4            # task candidates (nearest open known tasks)
 K_CELLS = 4            # patrol candidates (best stale blocks)
@@ -56,6 +66,7 @@ class MacroSpec:
     revisit: float = 20.0           # s, staleness scale (a cell this old is due again)
     cell: float = 0.5               # m, the coverage memory's cell
     radio_range: float = 6.0
+    sectors: int = 0                # home sectors (0: none; agent id % sectors owns one)
 
     @property
     def blocks(self) -> tuple[int, int]:
@@ -68,6 +79,18 @@ class MacroSpec:
         """(rows, cols) of the coverage memory."""
         return (max(1, int(np.ceil(self.arena[1] / self.cell))),
                 max(1, int(np.ceil(self.arena[0] / self.cell))))
+
+    def sector_grid(self) -> tuple[int, int]:
+        """(rows, cols) of the home sectors (``agent.coverage.sector_grid``)."""
+        return sector_grid(self.arena, self.sectors)
+
+    def block_sector(self) -> np.ndarray:
+        """(rows * cols,) the home sector of each patrol block (by its centre), -1 without
+        sectors."""
+        c = self.block_centres()
+        if self.sectors <= 0:
+            return np.full(len(c), -1, dtype=np.int64)
+        return sector_of(c[:, 0], c[:, 1], self.arena, self.sectors)
 
     def block_centres(self) -> np.ndarray:
         """(rows * cols, 2) centres of the patrol blocks, row-major, clipped to the arena."""
@@ -104,11 +127,12 @@ class DecideInputs:
     mask: np.ndarray       # (B, N_ACTIONS) bool: valid actions (hold always)
     target: np.ndarray     # (B, N_ACTIONS, 2) where each action flies to (hold: own position)
     task_id: np.ndarray    # (B, N_ACTIONS) the task an action heads for (-1: none)
+    homed: bool = False    # the first patrol candidate is the own home sector's best block
 
 
 def decide_inputs(spec: MacroSpec, xy, v, now, t_m, task_xy, task_due, task_service,
-                  task_id, task_valid, seen, mate_rel, mate_tgt_rel, mate_age, mate_valid
-                  ) -> DecideInputs:
+                  task_id, task_valid, seen, mate_rel, mate_tgt_rel, mate_age, mate_valid,
+                  agent_id=None) -> DecideInputs:
     """Candidates and observation for B agents (every input has the leading batch B).
 
     xy, v (B, 2): own position and velocity fixes; now (B,): the clock ``seen`` is on; t_m
@@ -116,7 +140,8 @@ def decide_inputs(spec: MacroSpec, xy, v, now, t_m, task_xy, task_due, task_serv
     (inf: none), task_service (B, M) s, task_id (B, M) int, task_valid (B, M) bool: the known
     open tasks (any order); seen (B, ny, nx) last sweep time per memory cell; mate_rel (B, J,
     2) heard teammate position minus own, mate_tgt_rel (B, J, 2) its current target minus
-    own (nan: none), mate_age (B, J) message age s, mate_valid (B, J) bool.
+    own (nan: none), mate_age (B, J) message age s, mate_valid (B, J) bool; agent_id (B,)
+    int: whose home sector the first patrol candidate is in (with ``spec.sectors``).
     """
     xy = np.asarray(xy, dtype=np.float64)
     B = xy.shape[0]
@@ -188,8 +213,18 @@ def decide_inputs(spec: MacroSpec, xy, v, now, t_m, task_xy, task_due, task_serv
     centres = spec.block_centres()                           # (nb, 2)
     d_b = np.hypot(centres[None, :, 0] - xy[:, None, 0], centres[None, :, 1] - xy[:, None, 1])
     score = stale - d_b / (sp * spec.revisit)
-    best = np.argsort(-score, axis=1, kind="stable")[:, :K_CELLS]
     b = np.arange(B)
+    if spec.sectors > 0 and agent_id is not None:
+        # the first candidate: the own home sector's best block; then the best anywhere
+        home = np.asarray(agent_id, dtype=np.int64).reshape(B) % spec.sectors
+        mine = spec.block_sector()[None, :] == home[:, None]
+        first = np.argmax(np.where(mine, score, -np.inf), axis=1)
+        rest = score.copy()
+        rest[b, first] = -np.inf
+        best = np.concatenate([first[:, None], np.argsort(-rest, axis=1, kind="stable")
+                               [:, :K_CELLS - 1]], axis=1)
+    else:
+        best = np.argsort(-score, axis=1, kind="stable")[:, :K_CELLS]
     for k in range(min(K_CELLS, best.shape[1])):
         q = best[:, k]
         a = K_TASKS + k
@@ -245,13 +280,15 @@ def decide_inputs(spec: MacroSpec, xy, v, now, t_m, task_xy, task_due, task_serv
         xy[:, 0] / w * 2 - 1, xy[:, 1] / h * 2 - 1, vv[:, 0] / sp, vv[:, 1] / sp,
         np.clip(t_m / spec.horizon, 0.0, 1.5), np.minimum(n_open, 8) / 8.0,
         stale.mean(-1) / 3.0, np.minimum(mval.sum(-1), K_MATES) / K_MATES], axis=1)
-    return DecideInputs(obs, mask, target, tid)
+    return DecideInputs(obs, mask, target, tid,
+                        homed=bool(spec.sectors > 0 and agent_id is not None))
 
 
 def teacher(inp: DecideInputs) -> np.ndarray:
     """The scripted rule on this observation, (B,) action indices: the nearest task that can
-    still be serviced in time and that no closer teammate heads for; else the stalest-nearest
-    patrol block nobody heads for; else the best block; else hold."""
+    still be serviced in time and that no closer teammate heads for; else, with home
+    sectors (``inp.homed``), the own sector's best block (the first patrol candidate); else the
+    stalest-nearest patrol block nobody heads for; else the best block; else hold."""
     B = inp.obs.shape[0]
     out = np.full(B, HOLD, dtype=np.int64)
     for b in range(B):
@@ -262,6 +299,9 @@ def teacher(inp: DecideInputs) -> np.ndarray:
                 out[b] = k
                 break
         else:
+            if inp.homed and inp.mask[b, K_TASKS]:
+                out[b] = K_TASKS
+                continue
             for k in range(K_CELLS):
                 base = SELF_F + K_TASKS * TASK_F + k * CELL_F
                 if inp.mask[b, K_TASKS + k] and o[base + 4] == 0.0:

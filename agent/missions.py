@@ -16,7 +16,7 @@ from agent import cbba
 from agent.avoidance import OrcaMode, class_bodies
 from agent.behaviour import Behaviour, Decision, View
 from agent.claim_guard import ClaimGuard, GuardParams
-from agent.coverage import CoverageGrid, choose_target
+from agent.coverage import CoverageGrid, choose_target, sector_of
 from agent.detour import OCCUPIED_L, Detour
 from agent.failure_detector import DetectorParams, SilenceDetector
 from agent.flocking import Flock
@@ -421,6 +421,7 @@ class Cover(Behaviour):
         self.bad = 0
         self.pin = None           # (target, best distance, since): a target it cannot reach
         self.given_up = 0
+        self.home: np.ndarray | None = None   # coverage cells of the own home sector
 
     def cover_mark(self, v: View) -> dict:
         """Update the coverage knowledge from the own sensor, heard positions and heard
@@ -462,6 +463,13 @@ class Cover(Behaviour):
             walls = self.unreachable(g) if p.skip_occupied else None
             if walls is not None:        # cells seen occupied: nobody can sweep them
                 todo = (g.due(v.now, revisit) if todo is None else todo) & ~walls
+            if p.home_sectors > 0:       # the own home sector first, while it has work
+                if self.home is None:
+                    self.home = sector_of(g.cx, g.cy, tuple(v.mission.arena),
+                                          p.home_sectors) == self.id % p.home_sectors
+                base = ~g.covered if todo is None else todo
+                if (base & self.home).any():
+                    todo, others = base & self.home, []
             if revisit:
                 age = np.minimum(v.now - g.seen, 3.0 * revisit)
                 self.target = choose_target(g, (v.x, v.y), others, self.heading,

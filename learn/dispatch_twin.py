@@ -407,7 +407,8 @@ class DispatchTwin:
         return (MacroSpec(arena=tuple(spec.arena), speed=spec.speed, horizon=spec.horizon,
                           deadline=spec.tasks.deadline_s or dp.deadline_scale_s,
                           revisit=cover.revisit_s or 20.0, cell=cover.cell,
-                          radio_range=spec.radio.range),
+                          radio_range=spec.radio.range,
+                          sectors=min(cover.home_sectors, n_agents)),   # as world/core.py
                 dp.decide_s)
 
     # -- the corners' visibility graph (fixed obstacles)
@@ -536,7 +537,8 @@ class DispatchTwin:
                                    t_rep, t_rep, txy, due, serv, tid, ok,
                                    self.seen.reshape(B, *self.seen.shape[2:]),
                                    rel.reshape(B, N, 2), tgt.reshape(B, N, 2),
-                                   age.reshape(B, N), heard.reshape(B, N))
+                                   age.reshape(B, N), heard.reshape(B, N),
+                                   agent_id=np.tile(np.arange(N), E))
 
     def acting(self) -> np.ndarray:
         """(E, N): who decides now (alive, and not servicing a task)."""

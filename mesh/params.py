@@ -226,6 +226,11 @@ class CoverParams:
                              "long is given up as if swept (0: never)", lo=0.0, hi=1e6, was=0.0)
     skip_occupied: bool = param(True, "", "never pick a sweep target in a cell the own map "
                                 "shows occupied (map, mission)", was=False)
+    home_sectors: int = param(0, "", "cut the arena into this many rectangles; agent id % n "
+                              "owns one and sweeps its own first (the dispatcher: its best "
+                              "stale block is the first patrol candidate); 0: none, the "
+                              "sweep goes by Voronoi region (a learned actor brings its own)",
+                              lo=0, hi=4096)
 
 
 @group('map')
@@ -288,9 +293,9 @@ class DispatchParams:
     service_tol: float = param(0.3, "m", "distance from a task that counts as on it", lo=0.0)
     horizon_s: float = param(150.0, "s", "the mission's length (scales the observed time; a "
                              "learned actor brings its own)", lo=1.0)
-    deadline_scale_s: float = param(20.0, "s", "scale of the observed time left (a task's "
-                                    "deadline after it arrives; a learned actor brings its "
-                                    "own)", lo=0.1)
+    deadline_scale_s: float = param(10.0, "s", "scale of the observed time left (a task's "
+                                    "deadline after it arrives, the dispatch mission's; a "
+                                    "learned actor brings its own)", lo=0.1)
     mate_range_m: float = param(6.0, "m", "scale of the observed teammate offsets (the "
                                 "radio's range; a learned actor brings its own)", lo=0.1)
     avoid: bool = param(True, "", "fly every command through ORCA")

@@ -59,3 +59,28 @@ def test_teacher_skips_tasks_out_of_time_and_ones_a_closer_teammate_heads_for():
     inp = _inputs(spec, (3.0, 3.0), [], [], seen=seen)
     a = teacher(inp)[0]
     assert macro.K_TASKS <= a < HOLD and np.allclose(inp.target[0, a], (1.0, 1.0))
+
+
+def test_home_sectors_tile_the_blocks_and_the_first_patrol_candidate_is_the_own_sectors():
+    spec = MacroSpec(arena=(20.0, 20.0), deadline=30.0, revisit=20.0, sectors=12)
+    assert spec.sector_grid() == (3, 4)
+    sec = spec.block_sector()
+    assert sorted(set(sec.tolist())) == list(range(12))           # every sector has blocks
+    ny, nx = spec.cells
+    seen = np.full((1, ny, nx), 9.0)
+    seen[0, :4, :4] = -np.inf                 # the block at (1, 1), sector 0, never swept
+    for me in (5, 17):                         # ids 5 and 17 both own sector 5
+        inp = decide_inputs(spec, np.array([[1.5, 1.5]]), np.zeros((1, 2)), np.array([10.0]),
+                            np.array([10.0]), np.zeros((1, 1, 2)), np.full((1, 1), np.inf),
+                            np.ones((1, 1)), np.zeros((1, 1), int), np.zeros((1, 1), bool),
+                            seen, np.zeros((1, 1, 2)), np.full((1, 1, 2), np.nan),
+                            np.zeros((1, 1)), np.zeros((1, 1), bool), agent_id=np.array([me]))
+        first = inp.target[0, K_TASKS]
+        q = np.argmin(np.hypot(*(spec.block_centres() - first).T))
+        assert inp.homed and sec[q] == me % 12
+        # the stale block next to me is still a candidate, just not the first
+        assert any(np.allclose(inp.target[0, K_TASKS + k], (1.0, 1.0)) for k in range(1, 4))
+        assert teacher(inp)[0] == K_TASKS          # nothing known: the own sector
+    # without an id (or without sectors) the candidates are the best blocks anywhere
+    inp = _inputs(spec, (1.5, 1.5), [], [], seen=seen)
+    assert not inp.homed and np.allclose(inp.target[0, K_TASKS], (1.0, 1.0))

@@ -159,3 +159,13 @@ def test_spread_phases_take_each_reading_once_a_period_at_its_own_step():
     assert sorted(got) == list(range(10))
     assert all(len(ts) == 5 and np.allclose(np.diff(ts), 0.05) for ts in got.values()), got
     assert len(set(core.phase.tolist())) == core.steps_per_tick
+
+
+def test_home_sectors_are_at_most_one_per_agent():
+    """A sector nobody owns is swept only when every owner's own is clean: the world hands
+    out at most one sector per agent (dispatch.toml asks for 12)."""
+    sc = Scenario.load("learn/scenarios/dispatch.toml")
+    for n, want in ((5, 5), (12, 12), (20, 12)):
+        core = WorldCore(RunConfig(agents=n, seed=1), sc, PhysicsConfig(),
+                         RadioConfig(range=sc.radio_range))
+        assert core.mission_for(0).params["cover"]["home_sectors"] == want, n

@@ -239,6 +239,10 @@ class WorldCore:
             radius, speed = c.radius, c.speed
             flat["speed"] = speed
             roster = self._roster_wire
+        if int(flat.get("home_sectors") or 0) > self.n:
+            # a sector nobody owns would be swept only when every owner's is clean: at most
+            # one sector per agent (agent/coverage.py: sector_of)
+            flat["home_sectors"] = self.n
         return Mission(id=i, mode=sc.mode, arena=list(sc.arena),
                        obstacles=[[list(p) for p in o] for o in sc.obstacles] if sc.grant_map else [],
                        goal=list(goal) if goal else None, radius=radius,
