@@ -79,7 +79,7 @@ class Args:
     """PPO epochs per rollout"""
     minibatches: int = 2
     """minibatches per epoch"""
-    ent_coef: float = 0.02
+    ent_coef: float = 0.01
     """entropy bonus weight (valid actions only)"""
     huber_delta: float = 10.0
     """Huber delta of the value loss (on normalized returns)"""
@@ -98,7 +98,11 @@ class Args:
     kl_teacher: float = 0.1
     """initial weight of the cross-entropy to the teacher's choice during PPO"""
     kl_anneal: int = 20
-    """PPO iterations over which that weight falls linearly to 0"""
+    """PPO iterations over which that weight falls linearly to kl_floor"""
+    kl_floor: float = 0.05
+    """the weight the teacher's cross-entropy keeps after the anneal (0: none)"""
+    keep_best: bool = True
+    """export the actor of the evaluation with the best validation J, not the last one"""
     critic_warmup: int = 5
     """PPO iterations after imitation that train the critic only"""
     dr: bool = True
@@ -128,7 +132,7 @@ RANGES = {  # what each numeric setting may be (python -m learn train refuses th
     "gae_lambda": (0.0, 1.0), "clip": (0.0, 1.0), "epochs": (1, 100), "minibatches": (1, 1024),
     "ent_coef": (0.0, 10.0), "huber_delta": (1e-6, 1e6), "max_grad_norm": (1e-6, 1e6),
     "hidden": (4, 4096), "critic_hidden": (4, 4096), "dagger_rounds": (0, 100),
-    "dagger_decisions": (1, 10**9), "dagger_epochs": (1, 100), "kl_teacher": (0.0, 100.0),
+    "dagger_decisions": (1, 10**9), "dagger_epochs": (1, 100), "kl_teacher": (0.0, 100.0), "kl_floor": (0.0, 100.0),
     "kl_anneal": (0, 10**6), "critic_warmup": (0, 10**6), "checkpoint_every": (1, 10**6),
     "eval_every": (0, 10**6),
     "torch_threads": (1, 256)}
@@ -415,6 +419,7 @@ def train(args: Args) -> dict:
     frames = 0
     teacher_j = None
     val = Validation(args) if args.eval_every else None
+    best = None                       # (val_J, iteration, actor state) of the best evaluation
     if val is not None:
         log.note(f"teacher on the validation seeds: J {val.teacher['mean']}")
     try:
@@ -432,8 +437,9 @@ def train(args: Args) -> dict:
             t_collect = time.time() - t0
             log.append_episodes(ro["episodes"])
             warm = args.dagger_rounds > 0 and it <= args.critic_warmup
-            kl_w = args.kl_teacher * max(0.0, 1.0 - max(0, it - args.critic_warmup)
-                                         / max(1, args.kl_anneal)) if args.dagger_rounds else 0.0
+            kl_w = max(args.kl_floor, args.kl_teacher * max(
+                0.0, 1.0 - max(0, it - args.critic_warmup) / max(1, args.kl_anneal))) \
+                if args.dagger_rounds else 0.0
             stats = update(actor, critic, opt_a, opt_c, vnorm, ro, args, actor_on=not warm,
                            kl_w=kl_w)
             # the normalizer moves after the update, so the update saw the rollout's stats
@@ -449,6 +455,9 @@ def train(args: Args) -> dict:
                    "critic_only": warm, **stats}
             if val is not None and it % args.eval_every == 0:
                 row.update(val.run(actor))
+                if best is None or row["val_J"] > best[0]:
+                    best = (row["val_J"], it, {k: v.detach().clone()
+                                               for k, v in actor.state_dict().items()})
             log.row(row)
             log.note(f"iter {it}: {frames / 1e6:.2f} M decisions, J {row['completion']:.3f}, "
                      f"pl {stats['loss/policy']:.3f} vl {stats['loss/value']:.3f} "
@@ -467,6 +476,11 @@ def train(args: Args) -> dict:
                 "vnorm": vnorm.state_dict(), "args": dataclasses.asdict(args)},
                rdir / "checkpoint.pt")
     head = header(args, frames, t_start, len(log.rows))
+    if args.keep_best and best is not None:
+        # early stopping on the validation seeds (1001-1008 by default, never the held-out
+        # evaluation seeds): a later iteration that lost J is not what ships
+        actor.load_state_dict(best[2])
+        head |= {"best_iter": best[1], "best_val_J": best[0]}
     if args.out:
         export_macro(actor, args.out, head)
     plot_curve(log.rows, rdir)
@@ -488,7 +502,8 @@ def header(args: Args, frames: int, t_start: float, iters: int) -> dict:
             "train_wall_s": round(time.time() - t_start, 1),
             "decide_s": decide_s, "horizon_s": spec.horizon,
             "deadline_scale_s": spec.deadline, "revisit_s": spec.revisit,
-            "mate_range_m": spec.radio_range, "command": reproduce_command(args)}
+            "mate_range_m": spec.radio_range, "sectors": spec.sectors,
+            "command": reproduce_command(args)}
 
 
 def reproduce_command(args: Args) -> str:

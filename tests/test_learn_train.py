@@ -53,3 +53,21 @@ def test_dagger_then_ppo_exports_an_actor_the_agent_flies(tmp_path):
 def test_worker_processes_collect_the_same_rollouts_shape(tmp_path):
     s = train(small(tmp_path, workers=2, dagger_rounds=0, total_decisions=2 * 4 * 20 * 12))
     assert s["iters"] == 2 and s["frames"] == 2 * 4 * 20 * 12
+
+
+@pytest.mark.timeout(300)
+def test_the_export_is_the_evaluation_with_the_best_validation_j(tmp_path):
+    """keep_best: the actor that ships is the one of the best validation evaluation (the
+    first, on a tie), not the last iteration's; the header says which, and its home sectors."""
+    import numpy as np
+    s = train(small(tmp_path, eval_every=1, eval_seeds="1001", checkpoint_every=1))
+    run = next((tmp_path / "runs").iterdir())
+    rows = list(csv.DictReader(open(run / "scalars.csv")))
+    vals = [float(r["val_J"]) for r in rows]
+    k = max(range(len(vals)), key=lambda i: (vals[i], -i))
+    h = MacroActor.load(s["out"]).header
+    assert h["best_iter"] == int(rows[k]["iter"]) and h["best_val_J"] == vals[k], (h, vals)
+    assert h["sectors"] == 12
+    with np.load(s["out"]) as shipped, np.load(run / f"actor-{h['best_iter']:04d}.npz") as it:
+        for name in ("l0.w", "l1.w", "l2.w", "obs_mean", "obs_std"):
+            assert np.array_equal(shipped[name], it[name]), name
