@@ -3,9 +3,11 @@ agents fly it (mode dispatch, controller policy), none of them has torch loaded,
 services tasks.
 
 The completion floor is measured on the committed file: in the mesh (``python -m learn
-eval``, held-out seeds 9001-9003, recorder on) it scored J 0.811 / 0.826 / 0.711. The floor,
-0.60, is the lowest of those less 0.11, the spread between those seeds (a run's J moves by a
-task or two of the ~45 that arrive from run to run on one seed, 0.02-0.05)."""
+eval``, held-out seeds 9001-9003, recorder on) it scored J 0.679 / 0.740 / 0.820 on the
+10 s-deadline mission with home sectors. The floor, 0.54, is the lowest of those less 0.14,
+the spread between those seeds (a run's J moves by a task or two of the ~45 that arrive from
+run to run on one seed, 0.02-0.05). The file before it scored 0.811 / 0.826 / 0.711 on the
+20 s mission, floor 0.60: the mission got harder for every controller, not the rule looser."""
 
 import threading
 import time
@@ -23,7 +25,7 @@ from tests.conftest import (assert_no_orphans, cmdline, load_summary, requires,
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "dispatch.npz"
 SCENARIO = "learn/scenarios/dispatch.toml"
-J_FLOOR = 0.60      # measured J of the committed file, less a margin (the docstring above)
+J_FLOOR = 0.54      # measured J of the committed file, less a margin (the docstring above)
 DECISIONS = 10      # actor decisions every agent reports before its mapped files are read
 
 
