@@ -230,7 +230,7 @@ class CoverParams:
                               "owns one and sweeps its own first (the dispatcher: its best "
                               "stale block is the first patrol candidate); 0: none, the "
                               "sweep goes by Voronoi region (a learned actor brings its own)",
-                              lo=0, hi=4096)
+                              lo=0, hi=4096, was=0)
 
 
 @group('map')
