@@ -25,6 +25,7 @@ import time
 
 import zenoh
 
+from mesh.procs import settle_heap
 from mesh.keys import Keys
 from mesh.transport import Transport
 from agent.core import AgentConfig, AgentCore
@@ -91,9 +92,11 @@ class AgentNode:
                 from agent.lockstep import Lockstep
                 Lockstep(self.core, session, keys, self.stop_event).run()
             else:
-                self._loop(session.declare_publisher(keys.cmd(cfg.id), express=True),
-                           session.declare_publisher(keys.radio_tx(cfg.id), express=True),
-                           session.declare_publisher(keys.status(cfg.id)))
+                pubs = (session.declare_publisher(keys.cmd(cfg.id), express=True),
+                        session.declare_publisher(keys.radio_tx(cfg.id), express=True),
+                        session.declare_publisher(keys.status(cfg.id)))
+                settle_heap()
+                self._loop(*pubs)
         finally:
             for s in subs:
                 s.undeclare()

@@ -14,7 +14,7 @@ from world.broker.core import HOLD_S, BrokerCore
 from world.control import radio_effect
 from world.plugin import EndView, Plugin, TickView
 from world.radio import make_model
-from world.radiolink import radio_section, sum_accounts
+from world.radiolink import Lags, radio_section, sum_accounts
 
 log = logging.getLogger("inproc.radio")
 
@@ -25,7 +25,7 @@ class InprocRadio(Plugin):
     def __init__(self):
         self.core: BrokerCore | None = None
         self.ctx = None
-        self.latency_ms: list[float] = []       # the agents' reports over the run
+        self.lags = Lags()                      # the agents' reports over the run
         self._seen: dict[int, int] = {}
         self._stats_seq = 0
 
@@ -53,7 +53,7 @@ class InprocRadio(Plugin):
         for i, st in tick.statuses.items():
             if self._seen.get(i) != st.seq:
                 self._seen[i] = st.seq
-                self.latency_ms.extend(st.lat_ms[:1000])
+                self.lags.add(tick.sim_t, st.lat_ms[:1000])
 
     def live(self) -> dict:
         return {"delivered": self.core.counters().get("delivered", 0)}
@@ -66,4 +66,4 @@ class InprocRadio(Plugin):
         self._stats_seq += 1
         final = self.core.stats(self._stats_seq, self.ctx.wall(), final=True)
         return {"radio": radio_section(self.ctx.info, end, sum_accounts([final]), final, final,
-                                       self.latency_ms)}
+                                       self.lags)}

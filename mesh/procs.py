@@ -11,6 +11,7 @@ a request the same way for every owner; ``AgentProcesses`` executes it the same 
 from __future__ import annotations
 
 import ctypes
+import gc
 import logging
 import os
 import signal
@@ -58,6 +59,16 @@ def stop_on_signals(stop_event) -> None:
         stop_event.set()
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+
+
+def settle_heap() -> None:
+    """Once set up, before the loop: collect what start-up left behind, then freeze the rest
+    (the imported modules, the session, the tables) out of the collector's view. A full
+    collection over ~50 000 start-up objects costs an agent ~17 ms (more on a busy CPU);
+    without the freeze, thirty processes pay it in their first seconds of ticking, the same
+    seconds, and the radio's lag peaks there."""
+    gc.collect()
+    gc.freeze()
 
 
 def free_port() -> int:

@@ -117,6 +117,8 @@ class LivelinessEvent(Record):
 PERCENTILES = optional_keys("Percentiles", p50=ONONNEG, p99=ONONNEG, max=ONONNEG, n=OCOUNT)
 
 # ------------------------------------------------------------------ radio (world/radiolink.py)
+SETTLED_LAGS = optional_keys("SettledLags", p50=ONONNEG, p99=ONONNEG, max=ONONNEG,
+                             after_s=NONNEG)
 LATE_BOUND = optional_keys("LateBound", delay_plus_period=NONNEG)
 AGENTS_RX = optional_keys("AgentsRx", **{k: COUNT for k in ("batches", "packets", "late",
                                                           "superseded", "batch_gaps")})
@@ -161,6 +163,9 @@ class Radio(Record):
     lag_warned: bool
     agents_rx: AGENTS_RX
     broker: BrokerAccount
+    # the same lags once the swarm is past its first ``after_s`` seconds, and per second
+    latency_settled_ms: SETTLED_LAGS = None
+    latency_series_ms: array(array(ONONNEG, 4, 4), 100_000) = None
 
 
 # ------------------------------------------------------------------ chaos (world/control.py)

@@ -4,6 +4,12 @@ The world is the swarm's router (an embedded Zenoh router listening on an explic
 endpoint); every other process is a client with an explicit connect. Multicast scouting is
 off everywhere: nothing goes out of the machine unless an endpoint says so. The transport
 lease is short (1 s) so a hung process (SIGSTOP keeps its socket open) is noticed in ~1 s.
+Shared memory is off: with it, Zenoh copies every message of 3 KB or more (radio batches,
+status reports) into a 16 MB pool per process, and every process that maps a pool faults its
+pages in on first touch. Thirty agents did so in the run's first 3-4 s, the time the broker's
+pool takes to wrap once, and the radio's lag and late drops peaked there (docs/MILESTONES.md,
+"The dense flock's start"). The messages are small; copying them costs less. ``--cfg
+transport/shared_memory/enabled:true`` turns it back on.
 """
 
 from __future__ import annotations
@@ -66,6 +72,7 @@ class Transport:
         conf.insert_json5("transport/link/tx/lease", str(int(self.lease_ms)))
         conf.insert_json5("transport/link/tx/keep_alive", str(KEEP_ALIVE))
         conf.insert_json5("timestamping/enabled", "true")
+        conf.insert_json5("transport/shared_memory/enabled", "false")
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(self.listen))
         if self.connect:

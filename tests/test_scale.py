@@ -25,16 +25,17 @@ def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     alone under the heavy-job lock, the rest of the machine using <= 0.02 cores throughout):
     p99 25.8, 35.4, 27.6, 32.3, 27.2 ms (p50 13.2-14.3 ms, late 0-0.7 %). The bound is the
     quiet worst case 35.4 ms plus 40 %: 50 ms, one control period at 20 Hz. The milestone
-    target, p99 <= 20 ms, is missed on every run (by 1.3-1.8x). With another session's work
-    on the same CPUs (0.65-0.7 cores) p99 was 38.7 and 55.1 ms (the latter with 3 % late, so
-    failing the late bound too), and under heavier contention 64.5 / 66.2 ms with RTF 0.86
-    (failing the RTF bound).
+    target, p99 <= 20 ms, is missed on every run.
 
-    Re-measured 2026-12-24 (the same box, slower that day: sync p50 15.8-18.7 ms), with the
-    run's own commands: sync phases (the default) p99 41.9-43.8 ms; spread phases 22.9-44.0 ms
-    standalone and 50.3 ms once inside the CI suite; spread with the recorder 10 nice levels
-    down 30.4-42.3 ms standalone, but RTF 0.9545 once inside the CI suite; without a recorder
-    19.8 ms. The bound is unchanged."""
+    On 2026-12-24 it failed CI at p99 51.4 and 59.4 ms, then at 2.01 % late. The summary's
+    per-second series (``latency_series_ms``) put all of it in the run's first 3-4 s
+    (per-second p99 39-95 ms there, 25-42 ms after). The cause: Zenoh's shared memory, on
+    by default, copied every message of 3 KB or more into a 16 MB pool per process, and each
+    of the ~33 processes faulted the pools' pages in on first touch while the broker's pool
+    wrapped once (~200 000 page faults a second across the agents). With it off
+    (mesh/transport.py): whole-run p99 32.3 and 32.8 ms in two runs of the same command,
+    then 29.3, 33.5 and 34.4 ms in three of this test (late 0.00-0.02 %), the first second
+    at 41-53 ms and every later one like the rest. The bound is unchanged."""
     p, summary, _, _ = procs.world("--agents", "30", "--scenario", "flock", "--duration", "15",
                                    "--seed", "2027", "--record", str(tmp_path / "dense.mcap"))
     assert procs.wait(p, 180) == 0, procs.log(p)[-3000:]
@@ -44,7 +45,7 @@ def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     assert r["mean_degree"] > 15                       # it is the dense case
     assert r["broker"]["final_account"] and r["broker"]["restarts"] == 0
     lat = r["latency_ms"]
-    assert lat["p99"] is not None and lat["p99"] < 50.0, lat      # 1 period at 20 Hz
+    assert lat["p99"] is not None and lat["p99"] < 50.0, (lat, r["latency_series_ms"])
     assert r["late"]["total"] < 0.02 * r["delivered"], r["late"]
     # every packet and receiver is accounted for exactly once
     assert r["sent"] > 30 * 20 * 10

@@ -32,7 +32,7 @@ from mesh.messages import ArenaInfo, Cmd, Status, Summary, Telemetry
 from mesh.runconfig import RunConfig as RunConfigStruct
 from mesh.summary import check_summary
 from mesh.tasks import task_kind
-from mesh.procs import AgentProcesses, die_with_parent, term_with_parent
+from mesh.procs import AgentProcesses, die_with_parent, settle_heap, term_with_parent
 from mesh.transport import Transport, undeclare_quietly
 from world.classes import roster_for
 from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
@@ -341,6 +341,7 @@ class World:
                 for i in range(self.n):
                     self.agents.spawn(i)
             self._wait_for_agents()
+            settle_heap()
             wall_s = self._loop()
             summary = self._summary(wall_s)
             self._publish_summary(summary)

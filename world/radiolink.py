@@ -21,6 +21,40 @@ from world.plugin import EndView, Plugin, TickView
 
 log = logging.getLogger("world.radiolink")
 
+SETTLED_AFTER_S = 5.0       # run time after which the swarm is past its start (radio lags)
+
+
+class Lags:
+    """The agents' reported sender-to-arrival lags over the run, kept by the second of run
+    time they were reported in: the run's percentiles, those once the swarm is past its start
+    (``SETTLED_AFTER_S``) and a per-second series. A run's first seconds can cost more than
+    its steady state (they did while every process first touched Zenoh's shared-memory
+    pools), and a whole-run p99 of a short run then mostly says how the start went; the
+    summary tells the two apart."""
+
+    def __init__(self):
+        self.by_s: dict[int, list[float]] = {}
+
+    def add(self, sim_t: float, lat_ms) -> None:
+        self.by_s.setdefault(max(0, int(sim_t)), []).extend(lat_ms)
+
+    @property
+    def all(self) -> list[float]:
+        return [x for v in self.by_s.values() for x in v]
+
+    def settled(self) -> list[float]:
+        return [x for s, v in self.by_s.items() if s >= SETTLED_AFTER_S for x in v]
+
+    def series(self) -> list[list[float]]:
+        """[second, reports, p50, p99] per second of run time."""
+        out = []
+        for s in sorted(self.by_s):
+            v = self.by_s[s]
+            if v:
+                p = percentiles(v, (50, 99))
+                out.append([s, len(v), p["p50"], p["p99"]])
+        return out
+
 
 class RadioLink(Plugin):
     """The world's side of the broker process (a plugin): start it before any agent and wait
@@ -40,7 +74,7 @@ class RadioLink(Plugin):
         self.earlier: list[RadioStats] = []         # last accounts of brokers that died
         self.restarts = 0
         self.lag_warned = False
-        self.latency_ms: list[float] = []           # the agents' reports over the run
+        self.lags = Lags()                          # the agents' reports over the run
         self._recent: list[float] = []              # ... since the last live line
         self._seen: dict[int, int] = {}             # agent -> last Status seq taken
         self._ctl_seq = 0
@@ -90,7 +124,7 @@ class RadioLink(Plugin):
         for i, st in tick.statuses.items():
             if self._seen.get(i) != st.seq:
                 self._seen[i] = st.seq
-                self.latency_ms.extend(st.lat_ms[:1000])
+                self.lags.add(tick.sim_t, st.lat_ms[:1000])
                 self._recent.extend(st.lat_ms[:1000])
 
     def _control(self, op: str) -> None:
@@ -157,7 +191,7 @@ class RadioLink(Plugin):
     def summary(self, end: EndView) -> dict:
         final = self.freeze()             # counters final; routed_upto marks where they end
         return {"radio": radio_section(self.ctx.info, end, self.counters(), final,
-                                       final or self.stats, self.latency_ms,
+                                       final or self.stats, self.lags,
                                        lag_warned=self.lag_warned, restarts=self.restarts)}
 
     def stop(self) -> None:
@@ -204,11 +238,11 @@ def agents_rx(statuses) -> dict[str, int]:
 
 
 def radio_section(info, end: EndView, c: dict, final: RadioStats | None,
-                  latest: RadioStats | None, latency_ms: list, *, lag_warned: bool = False,
+                  latest: RadioStats | None, lags: Lags, *, lag_warned: bool = False,
                   restarts: int = 0) -> dict:
     """The summary's ``radio`` section from the broker's account: ``c`` its counters
     (``sum_accounts``), ``final`` its final RadioStats (None if it never came), ``latest``
-    the account its latency percentiles come from, ``latency_ms`` the agents' reported
+    the account its latency percentiles come from, ``lags`` the agents' reported
     sender-to-arrival lags. One function for the process broker (``RadioLink``) and the
     in-process one (inproc/), so both runs write the same keys."""
     radio_cfg, n = info.radio, info.n
@@ -235,7 +269,10 @@ def radio_section(info, end: EndView, c: dict, final: RadioStats | None,
         "all_to_all_per_round": n * (n - 1),
         "connected_fraction": round(float(np.mean([x == 1 for x in comps])), 4)
         if comps else None,
-        "latency_ms": percentiles(latency_ms, (50, 99, 100)),
+        "latency_ms": percentiles(lags.all, (50, 99, 100)),
+        "latency_settled_ms": {**percentiles(lags.settled(), (50, 99, 100)),
+                               "after_s": SETTLED_AFTER_S},
+        "latency_series_ms": lags.series(),
         "broker_latency_ms": dict(latest.latency_ms) if latest is not None else {},
         "lag_warned": lag_warned,
         "agents_rx": rx,

@@ -113,6 +113,9 @@ def print_table(s: dict, out=sys.stdout) -> None:
             ("radio sent / delivered", f"{r['sent']} / {r['delivered']} (range drop "
                                        f"{r['dropped_range']}, loss {r['dropped_loss']})"),
             ("radio latency ms p50 / p99", f"{r['latency_ms']['p50']} / {r['latency_ms']['p99']}"),
+            *([(f"  once settled (after {r['latency_settled_ms']['after_s']:g} s)",
+                f"{r['latency_settled_ms']['p50']} / {r['latency_settled_ms']['p99']}")]
+              if (r.get("latency_settled_ms") or {}).get("p99") is not None else []),
             ("radio late drops / batches", f"{r['late']['total']} "
                                            f"({100.0 * r['late']['total'] / max(1, r['delivered']):.2f} %) / "
                                            f"{r['broker']['batches']}"),

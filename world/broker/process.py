@@ -21,7 +21,7 @@ import zenoh
 from mesh.codec import CodecError, encode, take
 from mesh.keys import Keys
 from mesh.messages import Control, Truth
-from mesh.procs import stop_on_signals
+from mesh.procs import settle_heap, stop_on_signals
 from mesh.transport import add_transport_args, transport_from_args, undeclare_quietly
 from world.broker.core import HOLD_S, LOG_EVERY, BrokerCore, snapshot_from_truth
 from world.config import RadioConfig
@@ -63,7 +63,12 @@ class BrokerProcess:
         sub_truth = session.declare_subscriber(keys.truth, RC(4))
         sub_ctl = session.declare_subscriber(keys.control("radio"), RC(1024))
         sub_me = session.declare_subscriber(keys.control("broker"), RC(64))
-        pubs: dict[int, zenoh.Publisher] = {}
+        # every receiver's publisher up front: declared lazily, the swarm's first flush
+        # would wait for n declarations at once, the radio's worst lag of the run
+        pubs: dict[int, zenoh.Publisher] = {
+            r: session.declare_publisher(keys.radio_rx(r),
+                                         congestion_control=zenoh.CongestionControl.DROP)
+            for r in range(core.n)}
         pub_stats = session.declare_publisher(keys.radio_stats)
         pub_log = session.declare_publisher(keys.radio_log)
         token = session.liveliness().declare_token(keys.radio_alive)
@@ -73,6 +78,7 @@ class BrokerProcess:
         frozen_at: float | None = None
         final_sent = False
         try:
+            settle_heap()
             self._publish_stats(pub_stats, time.time())        # "up": the world waits for it
             while not self.stop_event.is_set():
                 now = time.time()
