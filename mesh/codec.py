@@ -351,19 +351,34 @@ def convert(obj, schema):
 
 # ------------------------------------------------------------------ messages and records
 class _Fields:
-    """``cls.FIELDS``: the field names in order (without the protocol's ``v``)."""
+    """``cls.FIELDS``: the field names in order (without the protocol's ``v``); computed
+    once per class (receivers and the recorder read it per message)."""
+
+    def __init__(self):
+        self._by_cls: dict[type, tuple[str, ...]] = {}
 
     def __get__(self, obj, cls):
-        return tuple(f for f in cls.__struct_fields__ if f != "v")
+        got = self._by_cls.get(cls)
+        if got is None:
+            got = self._by_cls[cls] = tuple(f for f in cls.__struct_fields__ if f != "v")
+        return got
 
 
 class _Required:
-    """``cls.REQUIRED``: the fields without a default (they must be on the wire)."""
+    """``cls.REQUIRED``: the fields without a default (they must be on the wire); computed
+    once per class: ``msgspec.structs.fields`` evaluates the type annotations each call,
+    which cost the recorder a fifth of its CPU when done per message."""
+
+    def __init__(self):
+        self._by_cls: dict[type, frozenset[str]] = {}
 
     def __get__(self, obj, cls):
-        return frozenset(f.name for f in msgspec.structs.fields(cls)
-                         if f.default is msgspec.NODEFAULT
-                         and f.default_factory is msgspec.NODEFAULT)
+        got = self._by_cls.get(cls)
+        if got is None:
+            got = self._by_cls[cls] = frozenset(
+                f.name for f in msgspec.structs.fields(cls)
+                if f.default is msgspec.NODEFAULT and f.default_factory is msgspec.NODEFAULT)
+        return got
 
 
 class Record(Struct, frozen=True, forbid_unknown_fields=True, gc=False):

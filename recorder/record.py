@@ -41,13 +41,15 @@ from mesh import PROTOCOL_VERSION
 from mesh.codec import CodecError, decode, encode
 from mesh.keys import Keys
 from mesh.messages import ArenaInfo, RecorderStats, Summary
+from mesh.procs import settle_heap
 from mesh.transport import Transport, undeclare_quietly
 from recorder import VERSION
 from recorder import scene as scene_mod
 from recorder.fastwrite import FastWriter
 from recorder.census import Census
 from recorder.wire import (ALIVE_SCHEMA, ALIVE_TOPIC, RAW_SCHEMA, RAW_TOPIC,
-                           family, fields_json, json_schema, structural_decode)
+                           family, fields_json, json_schema, scene_json,
+                           structural_decode)
 
 log = logging.getLogger("recorder")
 SCENE_INPUTS = scene_mod.SceneBuilder.TOPICS
@@ -139,7 +141,7 @@ class McapLog:
                     extra = {"agent": ident}
                 elif f.get("id") != ident:
                     extra = {"key_id": ident}       # says another id than its key
-            payload = fields_json(cls, f, extra)
+            payload = fields_json(cls, f, extra, None if self.validate else data)
         except (CodecError, ValueError) as e:
             reason = e.reason if isinstance(e, CodecError) else "nonfinite"
             ch = self._channel(RAW_TOPIC, "raw", "swarm.Raw", RAW_SCHEMA)
@@ -192,7 +194,7 @@ class McapLog:
             ch = self._channel(tp, "scene", scene_mod.SCHEMA_NAME, scene_mod.SCHEMA)
             ts = f.get("t") if topic == "/world/truth" else None
             pub = int(ts * 1e9) if isinstance(ts, (int, float)) else t_ns
-            self._add(ch, t_ns, json.dumps(upd, separators=(",", ":")).encode(), pub,
+            self._add(ch, t_ns, scene_json(upd), pub,
                       int(f.get("seq") or 0) if topic == "/world/truth" else 0)
 
     def liveliness(self, t_ns: int, key: str, up: bool) -> None:
@@ -328,6 +330,7 @@ class Recorder:
         pub = session.declare_publisher(keys.recorder_stats)
         self._account = {"messages": 0, "bytes": 0, "gaps": 0, "rejected": 0, "streams": {},
                          "rejected_by_reason": {}}   # (the writer thread owns mlog)
+        settle_heap()
         self._publish(pub, 0, final=False)      # "subscribed": the world waits for its path
         token = session.liveliness().declare_token(keys.recorder_alive)
         log.info("recording %s to %s", ", ".join(keys.recorded), self.path)

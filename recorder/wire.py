@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import typing
 
 import msgpack
 import msgspec
+import orjson
 
 import mesh.messages  # noqa: F401  (registers every message kind with the codec)
 from mesh import PROTOCOL_VERSION
@@ -102,12 +104,25 @@ def structural_decode(data: bytes) -> tuple[type, dict]:
     return cls, d
 
 
-def fields_json(cls, fields: dict, extra: dict | None = None) -> bytes:
+# a non-finite float in msgpack: float64 (0xcb) or float32 (0xca) with every exponent bit set.
+# A match can also be other bytes that look so (then the exact path decides); no non-finite
+# float escapes it.
+_NONFINITE = re.compile(rb"\xcb[\x7f\xff][\xf0-\xff]|\xca[\x7f\xff][\x80-\xff]")
+
+
+def fields_json(cls, fields: dict, extra: dict | None = None, raw: bytes | None = None) -> bytes:
     """JSON of a structurally decoded message, like ``message_json``. ValueError if a value
-    cannot be JSON (NaN, infinity): the caller keeps such a message raw."""
+    cannot be JSON (NaN, infinity): the caller keeps such a message raw. ``raw`` (the
+    message's msgpack bytes) lets a message that holds no non-finite float take orjson, about
+    8x the standard encoder; bytes or odd keys make orjson refuse, and the exact path runs."""
     d = {"k": cls.KIND, **fields}
     if extra:
         d.update(extra)
+    if raw is not None and _NONFINITE.search(raw) is None:
+        try:
+            return orjson.dumps(d)
+        except TypeError:       # bytes, non-str keys, huge ints: the exact path below
+            pass
     try:
         return _dumps(d)
     except TypeError:       # bytes somewhere
@@ -116,6 +131,11 @@ def fields_json(cls, fields: dict, extra: dict | None = None) -> bytes:
 
 def _dumps(d) -> bytes:
     return json.dumps(d, separators=(",", ":"), allow_nan=False).encode()
+
+
+def scene_json(d: dict) -> bytes:
+    """The recorder's own scene updates (built from validated truth) as JSON."""
+    return orjson.dumps(d, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def _jsonable(x):
