@@ -210,9 +210,20 @@ class DispatchMode(MapBuild):
             deadline=float(h.get("deadline_scale_s", p.deadline_scale_s)),
             revisit=float(h.get("revisit_s", self.params(m, CoverParams).revisit_s or 20.0)),
             cell=self.grid.cell, radio_range=float(h.get("mate_range_m", p.mate_range_m)),
-            # an actor trained before home sectors has none in its header: it saw none
-            sectors=int(h.get("sectors", 0) if self.actor is not None
-                        else self.params(m, CoverParams).home_sectors))
+            sectors=self._sectors(m, h))
+
+    def _sectors(self, m, h: dict) -> int:
+        """The home sectors. The teacher: the mission's (the world clamps them to the agents
+        it runs, so all agree). An actor trained without sectors (none in its header) flies
+        without: it saw none. One trained with them gets no more than a mission that hands
+        sectors out gives (at n < 12 agents the twin cut the arena into n, and so does
+        this); a mission without any (e.g. the static ``service`` task) leaves it the
+        header's count, what it was trained with."""
+        hs = int(self.params(m, CoverParams).home_sectors)
+        if self.actor is None:
+            return hs
+        trained = int(h.get("sectors", 0))
+        return min(trained, hs) if hs > 0 else trained
 
     def _actor(self, p) -> MacroActor | None:
         if p.controller != "policy":

@@ -69,6 +69,9 @@ class EvalArgs:
     """held-out seeds for the headline pair in the mesh (scripted, learned with DR)"""
     mesh_seeds_small: str = "9001-9005"
     """held-out seeds for the teacher and no-DR in the mesh, the service task and quotas"""
+    teacher_seeds: str = ""
+    """held-out mesh seeds for the teacher, to pair it with learned on more of the
+    headline's seeds ('' = --mesh-seeds-small)"""
     quotas: str = "1.0,0.1,0.03"
     """per-agent CPU quotas (cores) of the edge-budget rows ('' to skip; needs root)"""
     mesh: bool = True
@@ -98,7 +101,8 @@ def check_args(a: EvalArgs) -> None:
         if path:
             cli.npz_file(path, flag)
     for flag, text in (("--twin-seeds", a.twin_seeds), ("--mesh-seeds", a.mesh_seeds),
-                       ("--mesh-seeds-small", a.mesh_seeds_small)):
+                       ("--mesh-seeds-small", a.mesh_seeds_small),
+                       ("--teacher-seeds", a.teacher_seeds or a.mesh_seeds_small)):
         try:
             if not seed_list(text):
                 raise ValueError("no seed")
@@ -130,16 +134,27 @@ def twin_rows(scenario: str, seeds: list[int], actors: dict, n_agents: int, para
             tw.set_seed(e, s)
         done: dict[int, dict] = {}
         finished = np.zeros(len(seeds), dtype=bool)
+        # an actor's decisions that differ from what the teacher would choose in its place
+        # (on the actor's own trajectory): how far the RL moved it from its imitation start
+        n_dec = np.zeros(len(seeds))
+        n_diff = np.zeros(len(seeds))
         while not finished.all():
             inp = tw.decide_inputs()
             if actor is None:
                 a = macro.teacher(inp)
             else:
                 a = actor.choose(inp.obs, inp.mask)
+                m = (tw.acting() & ~finished[:, None]).reshape(-1)
+                d = (m & (a != macro.teacher(inp))).reshape(tw.E, tw.N)
+                n_dec += m.reshape(tw.E, tw.N).sum(1)
+                n_diff += d.sum(1)
             res = tw.step(inp, a.reshape(tw.E, tw.N))
             for ep in res["episodes"]:
                 if not finished[ep["env"]]:
                     done[ep["seed"]] = ep
+                    if actor is not None and n_dec[ep["env"]]:
+                        ep["differ_from_teacher"] = float(n_diff[ep["env"]]
+                                                          / n_dec[ep["env"]])
                     finished[ep["env"]] = True
         out[name] = {s: done[s] for s in seeds}
     return out
@@ -154,10 +169,13 @@ def summarize(per_seed: dict) -> dict:
     ao = [r.get("collisions_ao", r.get("hits_ao")) for r in per_seed.values() if r and "error" not in r]
     waits = [r.get("wait_p50_s") for r in per_seed.values() if r and "error" not in r
              and r.get("wait_p50_s") is not None]
+    dft = [r["differ_from_teacher"] for r in per_seed.values()
+           if r and "differ_from_teacher" in r]
     return {"J": describe(list(js.values())), "per_seed": js, "failed": failed,
             "collisions_aa_mean": round(float(np.mean(aa)), 2) if aa else None,
             "collisions_ao_mean": round(float(np.mean(ao)), 2) if ao else None,
-            "wait_p50_s_median": round(float(np.median(waits)), 2) if waits else None}
+            "wait_p50_s_median": round(float(np.median(waits)), 2) if waits else None,
+            "differ_from_teacher_mean": round(float(np.mean(dft)), 4) if dft else None}
 
 
 # ---------------------------------------------------------------------------- all of it
@@ -172,8 +190,10 @@ def run_eval(a: EvalArgs) -> dict:
     actors = {k: MacroActor.load(p) for k, p in policies.items()}
     tseeds, mseeds, msmall = (seed_list(a.twin_seeds), seed_list(a.mesh_seeds),
                               seed_list(a.mesh_seeds_small))
+    teach_seeds = seed_list(a.teacher_seeds) if a.teacher_seeds else msmall
     res: dict = {"scenario": a.scenario, "policies": policies, "twin_seeds": tseeds,
-                 "mesh_seeds": mseeds, "mesh_seeds_small": msmall, "twin": {}, "mesh": {},
+                 "mesh_seeds": mseeds, "mesh_seeds_small": msmall,
+                 "teacher_seeds": teach_seeds, "twin": {}, "mesh": {},
                  "held_out": HELD_OUT, "headers": {k: v.header for k, v in actors.items()}}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -190,8 +210,9 @@ def run_eval(a: EvalArgs) -> dict:
     spec = TwinSpec.from_scenario(a.scenario, n_agents=a.agents)
     res["twin"]["pseudo_realities"] = {}
     for sname, kw in HELD_OUT.items():
-        r = twin_rows(a.scenario, tseeds, actors, a.agents, params=setting(spec, **kw),
-                      teacher=False)
+        # the teacher too: whether the learned actor beats its start where the dynamics
+        # are not the nominal ones (DR trained it there; the teacher is a fixed rule)
+        r = twin_rows(a.scenario, tseeds, actors, a.agents, params=setting(spec, **kw))
         res["twin"]["pseudo_realities"][sname] = {k: summarize(v) for k, v in r.items()}
     res["twin_wall_s"] = round(time.time() - t0, 1)
     save()
@@ -206,8 +227,9 @@ def run_eval(a: EvalArgs) -> dict:
         return RunSpec(scenario, seed, kind, policy=pol, where="mesh", agents=a.agents,
                        cpu_quota=quota)
     plan = [("dispatch", c, s, 0.0) for c in ("scripted", "learned_dr") for s in mseeds]
-    plan += [("dispatch", c, s, 0.0) for c in ("teacher", "learned_nodr") if
-             c == "teacher" or c in policies for s in msmall]
+    plan += [("dispatch", "teacher", s, 0.0) for s in teach_seeds]
+    if "learned_nodr" in policies:
+        plan += [("dispatch", "learned_nodr", s, 0.0) for s in msmall]
     if a.service:
         plan += [("service", c, s, 0.0) for c in ("scripted", "learned_dr") for s in msmall]
     quotas = [float(q) for q in a.quotas.split(",") if q.strip()]
@@ -274,6 +296,14 @@ def derive(res: dict) -> dict:
                 "dr": rows["learned_dr"]["J"]["mean"], "nodr": rows["learned_nodr"]["J"]["mean"],
                 "dr_minus_nodr": paired(rows["learned_dr"]["per_seed"],
                                         rows["learned_nodr"]["per_seed"])}
+    for sname, rows in pr.items():
+        if "teacher" in rows:
+            for k in ("learned_dr", "learned_nodr"):
+                if k in rows:
+                    d.setdefault("pseudo_vs_teacher", {}).setdefault(sname, {})[k] = {
+                        "learned": rows[k]["J"]["mean"], "teacher": rows["teacher"]["J"]["mean"],
+                        "minus_teacher": paired(rows[k]["per_seed"],
+                                                rows["teacher"]["per_seed"])}
     rank_t = sorted([k for k in tw], key=lambda k: -(tw[k]["J"]["mean"] or 0))
     rank_m = sorted([k for k in ("learned_dr", "learned_nodr", "teacher") if k in mesh],
                     key=lambda k: -(summarize(mesh[k]["runs"])["J"]["mean"] or 0)
@@ -304,6 +334,13 @@ def markdown(res: dict) -> str:
         lines.append(f"| {name} | twin | {row['J']['n']} | {ci(row['J'])} | "
                      f"{f(row['collisions_aa_mean'], 1)} / {f(row['collisions_ao_mean'], 1)} | "
                      f"{f(row['wait_p50_s_median'], 1)} |")
+    dft = {k: r.get("differ_from_teacher_mean")
+           for k, r in res.get("twin", {}).get("nominal", {}).items()
+           if r.get("differ_from_teacher_mean") is not None}
+    if dft:
+        lines += ["", "decisions that differ from the teacher's choice in the same place (twin, "
+                  "on the actor's own trajectory): " + "; ".join(
+                      f"{k} {100 * v:.2f} %" for k, v in dft.items())]
     d = res.get("derived", {})
     for title, key in (("vs the scripted swarm (mesh, paired per seed)", "vs_scripted"),
                        ("vs the teacher (mesh, paired per seed)", "vs_teacher"),
@@ -323,6 +360,15 @@ def markdown(res: dict) -> str:
             p = v["dr_minus_nodr"]
             lines.append(f"| {s} | {f(v['dr'])} | {f(v['nodr'])} | {f(p['mean_diff'])} "
                          f"{p['ci']} |")
+    if d.get("pseudo_vs_teacher"):
+        lines += ["", "| pseudo-reality (twin) | controller | J | teacher J | minus the teacher, "
+                  "paired [CI] (ahead / seeds) |", "|---|---|---|---|---|"]
+        for s_, per in d["pseudo_vs_teacher"].items():
+            for k, v in per.items():
+                p = v["minus_teacher"]
+                lines.append(f"| {s_} | {k} | {f(v['learned'])} | {f(v['teacher'])} | "
+                             f"{f(p['mean_diff'])} {_ci_text(p['ci'])} "
+                             f"({p['ahead']} / {p['seeds']}) |")
     if d.get("ranking"):
         r = d["ranking"]
         lines += ["", f"ranking, twin: {' > '.join(r['twin'])}; mesh: {' > '.join(r['mesh'])}; "

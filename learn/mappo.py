@@ -40,8 +40,8 @@ import torch
 import torch.nn as nn
 
 from agent.macro import N_ACTIONS, OBS_DIM
-from learn.ppo_math import (RunningMeanStd, ValueNorm, categorical, gae, huber, policy_loss,
-                            value_loss)
+from learn.ppo_math import (RunningMeanStd, ValueNorm, categorical, gae, huber, imitation_logp,
+                            policy_loss, value_loss)
 
 
 @dataclass
@@ -101,6 +101,9 @@ class Args:
     """PPO iterations over which that weight falls linearly to kl_floor"""
     kl_floor: float = 0.05
     """the weight the teacher's cross-entropy keeps after the anneal (0: none)"""
+    label_smoothing: float = 0.0
+    """share of the imitation target (DAgger and the teacher term) spread over the valid
+    actions (0: the teacher's one-hot choice)"""
     keep_best: bool = True
     """export the actor of the evaluation with the best validation J, not the last one"""
     critic_warmup: int = 5
@@ -133,6 +136,7 @@ RANGES = {  # what each numeric setting may be (python -m learn train refuses th
     "ent_coef": (0.0, 10.0), "huber_delta": (1e-6, 1e6), "max_grad_norm": (1e-6, 1e6),
     "hidden": (4, 4096), "critic_hidden": (4, 4096), "dagger_rounds": (0, 100),
     "dagger_decisions": (1, 10**9), "dagger_epochs": (1, 100), "kl_teacher": (0.0, 100.0), "kl_floor": (0.0, 100.0),
+    "label_smoothing": (0.0, 0.99),
     "kl_anneal": (0, 10**6), "critic_warmup": (0, 10**6), "checkpoint_every": (1, 10**6),
     "eval_every": (0, 10**6),
     "torch_threads": (1, 256)}
@@ -250,7 +254,7 @@ def dagger(actor: ActorNet, critic: CriticNet, onorm: RunningMeanStd, vnorm: Val
             for s in range(0, max(1, len(perm) - mb + 1), mb):
                 idx = perm[s:s + mb]
                 lg, _ = categorical(actor(t_obs[idx]), t_mask[idx])
-                la = -lg.gather(1, t_lab[idx, None]).squeeze(1).mean()
+                la = -imitation_logp(lg, t_mask[idx], t_lab[idx], args.label_smoothing).mean()
                 lv = huber(critic(t_st[idx]) - t_ret[idx], args.huber_delta).mean()
                 opt.zero_grad()
                 (la + lv).backward()
@@ -322,7 +326,8 @@ def update(actor, critic, opt_a, opt_c, vnorm: ValueNorm, ro: dict, args: Args,
             pl, cf, kl = policy_loss(logp, logp_old[idx], adv_t[idx], wpi, args.clip)
             nw = wpi.sum().clamp(min=1.0)
             ent_m = (ent * wpi).sum() / nw
-            tl = -(lg.gather(1, teach[idx, None]).squeeze(1) * wpi).sum() / nw
+            tl = -(imitation_logp(lg, mask[idx], teach[idx], args.label_smoothing)
+                   * wpi).sum() / nw
             if actor_on:
                 loss = pl - args.ent_coef * ent_m + kl_w * tl
                 opt_a.zero_grad()

@@ -55,6 +55,20 @@ def categorical(logits: torch.Tensor, mask: torch.Tensor):
     return lg, ent
 
 
+def imitation_logp(lg: torch.Tensor, mask: torch.Tensor, label: torch.Tensor,
+                   smoothing: float = 0.0) -> torch.Tensor:
+    """Per sample, the log-likelihood of the teacher's choice ``label``, with ``smoothing``
+    of the target spread evenly over the valid actions (0: the one-hot choice). A one-hot
+    target pushes the choice's probability towards 1 without end, leaving PPO a policy with
+    nothing left to explore; a smoothed one keeps the teacher's ranking at a finite margin."""
+    own = lg.gather(1, label[:, None]).squeeze(1)
+    if smoothing <= 0.0:
+        return own
+    valid = mask.float()
+    spread = torch.where(mask, lg, torch.zeros_like(lg)).sum(-1) / valid.sum(-1).clamp(min=1.0)
+    return (1.0 - smoothing) * own + smoothing * spread
+
+
 def policy_loss(logp_new, logp_old, adv, weight, clip: float):
     """PPO clipped surrogate (to minimize), weighted mean over live samples; with the clip
     fraction and the approximate KL for logging."""

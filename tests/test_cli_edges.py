@@ -325,6 +325,8 @@ def test_compose_missing_file_real_launch():
 
 def test_learn_bad_args_and_missing_policy(call):
     assert_refused(call("learn", "eval", "--policy", "/no/p.npz"), "--policy", "no such file")
+    assert_refused(call("learn", "eval", "--teacher-seeds", "soon"), "--teacher-seeds",
+                   "seeds like")
 
 
 def test_learn_unknown_flag_real_launch():

@@ -5,6 +5,7 @@ choice. The twin's beliefs come from flying a few seconds of the dispatch missio
 
 from __future__ import annotations
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -32,12 +33,12 @@ def flown():
     return tw
 
 
-def mission(i: int, mode: str = "dispatch"):
+def mission(i: int, mode: str = "dispatch", agents: int = 12):
     from world.config import PhysicsConfig, RadioConfig, RunConfig, Scenario
     from world.core import WorldCore
     sc = Scenario.load(SCENARIO)
     sc.mode = mode
-    core = WorldCore(RunConfig(agents=12, seed=1), sc, PhysicsConfig(),
+    core = WorldCore(RunConfig(agents=agents, seed=1), sc, PhysicsConfig(),
                      RadioConfig(range=sc.radio_range))
     return core.mission_for(i)
 
@@ -100,3 +101,57 @@ def test_same_beliefs_same_observation_and_same_choice(flown):
     assert checked >= 20
     # the comparison is not empty: agents know tasks, have heard teammates, swept cells
     assert tw.known.any() and (tw.nb_tick >= 0).any() and np.isfinite(tw.seen).any()
+
+
+def _random_actor(header: dict) -> MacroActor:
+    rng = np.random.default_rng(5)
+    arrays = {"l0.w": rng.normal(0, 0.3, (macro.OBS_DIM, 8)), "l0.b": np.zeros(8),
+              "l1.w": rng.normal(0, 0.3, (8, macro.N_ACTIONS)), "l1.b": np.zeros(macro.N_ACTIONS)}
+    return MacroActor(arrays, {"obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS} | header)
+
+
+@pytest.mark.parametrize("agents", [12, 6, 3])
+def test_an_actor_flies_the_home_sectors_the_mission_hands_out(agents):
+    """The twin cuts the arena into min(home_sectors, n) sectors; an agent with a learned
+    actor trained on 12 does the same at n < 12 (else sectors nobody owns go unswept), and
+    one trained without sectors (no ``sectors`` in its header) keeps flying without."""
+    from types import SimpleNamespace
+    m = mission(0, agents=agents)
+    v = SimpleNamespace(mission=m)
+    a = DispatchMode(0, np.random.default_rng(0))
+    a.grid = CoverageGrid(tuple(m.arena), a.params(m, macro_cover()).cell)
+    assert a.spec(v).sectors == min(12, agents)              # the teacher: the mission's
+    a.actor = _random_actor({"sectors": 12})
+    assert a.spec(v).sectors == min(12, agents)
+    a.actor = _random_actor({})
+    assert a.spec(v).sectors == 0
+    # a mission that hands out no sectors (the static service task) leaves the actor its own
+    bare = SimpleNamespace(mission=msgspec.structs.replace(
+        m, params=m.params | {"cover": m.params["cover"] | {"home_sectors": 0}}))
+    a.actor = _random_actor({"sectors": 12})
+    assert a.spec(bare).sectors == 12
+    a.actor = None
+    assert a.spec(bare).sectors == 0
+
+
+class _TeacherAsActor:
+    """An "actor" that chooses what the teacher would (from the same obs and mask)."""
+
+    def choose(self, obs, mask):
+        return macro.teacher(macro.DecideInputs(obs, mask, None, None, homed=True))
+
+
+def test_the_evaluation_counts_an_actors_departures_from_its_teacher():
+    """``learn eval``'s twin rows say how often a learned actor chose otherwise than its
+    teacher would have in its place: an actor that is the teacher departs on no decision and
+    scores the teacher's J on the same seed."""
+    from learn.evaluate import summarize, twin_rows
+    r = twin_rows(SCENARIO, [9001], {"same": _TeacherAsActor()}, 12)
+    s = {k: summarize(v) for k, v in r.items()}
+    assert s["same"]["differ_from_teacher_mean"] == 0.0
+    assert s["teacher"]["differ_from_teacher_mean"] is None
+    assert s["same"]["per_seed"] == s["teacher"]["per_seed"]
+    # an untrained actor departs on most of its decisions
+    rand = summarize(twin_rows(SCENARIO, [9001], {"rand": _random_actor({})}, 12,
+                               teacher=False)["rand"])
+    assert rand["differ_from_teacher_mean"] > 0.3

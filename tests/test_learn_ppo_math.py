@@ -106,3 +106,24 @@ def test_value_norm_tracks_mean_and_std():
     x = np.array([1.0, 9.0])
     assert np.allclose(vn.denormalize(vn.normalize(x)), x)
     assert math.isfinite(ValueNorm().stats()[1])       # before any update
+
+
+def test_imitation_target_smoothed_over_the_valid_actions_only():
+    from learn.ppo_math import categorical, imitation_logp
+    logits = torch.tensor([[2.0, 0.5, -1.0, 7.0]])
+    mask = torch.tensor([[True, True, True, False]])         # the last action is invalid
+    lg, _ = categorical(logits, mask)
+    label = torch.tensor([0])
+    assert torch.allclose(imitation_logp(lg, mask, label), lg[0, 0])
+    got = imitation_logp(lg, mask, label, 0.3)
+    want = 0.7 * lg[0, 0] + 0.3 * lg[0, :3].mean()
+    assert torch.isfinite(got).all() and torch.allclose(got, want)
+    # the smoothed target's optimum is a finite margin, not probability 1 for the label
+    z = torch.zeros(1, 4, requires_grad=True)
+    opt = torch.optim.SGD([z], lr=1.0)
+    for _ in range(500):
+        opt.zero_grad()
+        (-imitation_logp(categorical(z, mask)[0], mask, label, 0.3).mean()).backward()
+        opt.step()
+    p = categorical(z, mask)[0].exp()[0]
+    assert abs(float(p[0]) - 0.8) < 0.01 and abs(float(p[1]) - 0.1) < 0.01
