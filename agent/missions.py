@@ -324,8 +324,10 @@ class Allocate(Behaviour):
             self.park_at = None
             return None
         st = self.st
-        open_xy = [(t.x, t.y) for j, t in st.tasks.items()
-                   if j not in st.done and st.y.get(j, 0.0) < cbba.LOCKED - cbba.EPS]
+        open_xy, done_xy = [], []
+        for j, t in st.tasks.items():
+            done = j in st.done or st.y.get(j, 0.0) >= cbba.LOCKED - cbba.EPS
+            (done_xy if done else open_xy).append((t.x, t.y))
         others = [(n.x, n.y) for n in v.neighbours.values()]
         ways = [w for k, w in self.ways.items() if w is not None and k in v.neighbours.table]
         if self.park_at is None or v.now - self.park_t >= 1.0:
@@ -334,7 +336,8 @@ class Allocate(Behaviour):
                              others=[o for o in others
                                      if self.park_at is None
                                      or math.dist(o, self.park_at) > 0.3],
-                             ways=ways, free=free() if free is not None else None)
+                             ways=ways, free=free() if free is not None else None,
+                             done_tasks=done_xy)
             keep = self.park_at is not None and spot is not None and \
                 math.dist(spot, self.park_at) < 0.3
             if spot is not None and not keep:

@@ -6,9 +6,11 @@ parked side by side (1 m apart, a 0.3 m gap between 0.35 m bodies) wall an appro
 for good (the 24-agent heterogeneous team lost a lift that way). So an idle agent flies to
 a parking spot: the nearest point of its own map's free space (nothing seen occupied near
 it, inside the arena) that is at least ``clear_m`` from every task it knows to be open and
-from the straight way of every neighbour it hears to that neighbour's next task, and at
-least ``spacing_m`` from every neighbour. Candidates lie on rings round the agent, the ring
-turned by the agent's id, so two idle neighbours do not pick the same point. Pure.
+from the straight way of every neighbour it hears to that neighbour's next task, at least
+``done_m`` from every task it knows to be done (a drone waiting on a done task's spot is, to
+the judge, a second servicer of it), and at least ``spacing_m`` from every neighbour.
+Candidates lie on rings round the agent, the ring turned by the agent's id, so two idle
+neighbours do not pick the same point. Pure.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class ParkParams:
     clear_m: float = 2.0        # m from open tasks and from the others' ways to their tasks
+    done_m: float = 1.0         # m from tasks known done (the judge's 0.3 m, a body and more)
     spacing_m: float = 1.2      # m from every neighbour heard
     wall_m: float = 0.6         # m from the arena's edges
     ring_m: float = 0.75        # m between candidate rings
@@ -35,8 +38,9 @@ def _seg_dist(px, py, ax, ay, bx, by) -> float:
 
 
 def park_spot(me: int, pos, arena, open_tasks, others=(), ways=(), free=None,
-              params: ParkParams = ParkParams()):
-    """The parking spot for agent ``me`` at ``pos``: ``open_tasks`` [(x, y)], ``others``
+              params: ParkParams = ParkParams(), done_tasks=()):
+    """The parking spot for agent ``me`` at ``pos``: ``open_tasks`` and ``done_tasks``
+    [(x, y)], ``others``
     [(x, y)] the neighbours heard, ``ways`` [((x0, y0), (x1, y1))] their straight ways to
     their next tasks, ``free(x, y) -> bool`` the own map (None: all free). The own position
     when it already qualifies; None when nothing within reach does."""
@@ -48,6 +52,8 @@ def park_spot(me: int, pos, arena, open_tasks, others=(), ways=(), free=None,
         if not (p.wall_m <= x <= w - p.wall_m and p.wall_m <= y <= h - p.wall_m):
             return False
         if any(math.hypot(x - tx, y - ty) < p.clear_m for tx, ty in open_tasks):
+            return False
+        if any(math.hypot(x - tx, y - ty) < p.done_m for tx, ty in done_tasks):
             return False
         if any(math.hypot(x - ox, y - oy) < p.spacing_m for ox, oy in others):
             return False

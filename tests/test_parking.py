@@ -1,7 +1,7 @@
 """No deadlock, purely: an idle agent's parking spot (out of the arena's edges, off open
-tasks, off the others' ways to theirs, on the own map's free space, spread by id); a
-stalled approach plans round drones standing in the way (and still round walls); a task in
-an obstacle's inflated margin stays reachable; the right-hand rule."""
+tasks and done ones, off the others' ways to theirs, on the own map's free space, spread by
+id); a stalled approach plans round drones standing in the way (and still round walls); a
+task in an obstacle's inflated margin stays reachable; the right-hand rule."""
 
 from __future__ import annotations
 
@@ -26,6 +26,16 @@ def test_an_agent_on_a_task_area_leaves_it_to_the_nearest_clear_spot():
     spot = park_spot(0, (10.2, 10.0), ARENA, tasks)
     assert min(math.dist(spot, t) for t in tasks) >= p.clear_m
     assert math.dist(spot, (10.2, 10.0)) <= p.clear_m + 1.0 + p.ring_m   # nearest ring out
+
+
+def test_a_done_task_is_no_parking_spot():
+    """A drone waiting on a done task's spot is, to the judge, a second servicer of it."""
+    p = ParkParams()
+    done = [(10.0, 10.0)]
+    assert park_spot(0, (10.1, 10.0), ARENA, [], done_tasks=done) != (10.1, 10.0)
+    spot = park_spot(0, (10.1, 10.0), ARENA, [], done_tasks=done)
+    assert p.done_m <= math.dist(spot, done[0]) < p.clear_m    # off it, yet not as far as open
+    assert park_spot(0, (12.0, 10.0), ARENA, [], done_tasks=done) == (12.0, 10.0)
 
 
 def test_spots_keep_off_the_edges_the_neighbours_their_ways_and_what_the_map_shows():
