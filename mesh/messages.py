@@ -267,7 +267,9 @@ class RadioStats(Message, tag="radiostats"):
     """The radio broker's running account (about 1 Hz, and once with ``final=1`` after the
     world froze it): per-packet counters (sent, delivered, dropped by range / loss / fault,
     late at the broker), the latency sender stamp -> broker publish over the run
-    (``latency_ms``: p50/p99/max/n) and over the last second (``recent_ms``), and the last
+    (``latency_ms``: p50/p99/max/n, and the same of its two parts: ``to_broker``, sender
+    stamp -> the bus hands it to the broker, and ``in_broker``, from there -> publish) and
+    over the last second (``recent_ms``), and the last
     routed sequence number per sender (``routed_upto``, final only)."""
     seq: SEQ
     t: TIME

@@ -166,6 +166,10 @@ class Radio(Record):
     # the same lags once the swarm is past its first ``after_s`` seconds, and per second
     latency_settled_ms: SETTLED_LAGS = None
     latency_series_ms: array(array(ONONNEG, 4, 4), 100_000) = None
+    # the broker's latency in two parts: sender stamp -> the bus hands it to the broker;
+    # from there -> publish
+    broker_latency_parts_ms: optional_keys("BrokerLatencyParts", to_broker=PERCENTILES,
+                                           in_broker=PERCENTILES) = None
 
 
 # ------------------------------------------------------------------ chaos (world/control.py)

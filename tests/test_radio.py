@@ -165,6 +165,23 @@ def test_broker_batches_per_receiver_per_flush():
     assert c.flush(now + 0.002) == []
 
 
+def test_broker_latency_splits_into_the_way_to_it_and_its_own_time():
+    """Sender stamp -> publish, and its two parts: -> the bus hands it over, -> publish."""
+    c = core()
+    sent = 1000.0
+    assert c.accept(0, hb(0, 1, sent), sent + 0.004, heard=sent + 0.003)
+    c.flush(sent + 0.009)
+    lat = c.stats(1, sent + 0.01).latency_ms
+    assert lat["n"] == 3 and abs(lat["p50"] - 9.0) < 0.01
+    assert abs(lat["to_broker"]["p50"] - 3.0) < 0.01 and lat["to_broker"]["n"] == 3
+    assert abs(lat["in_broker"]["p50"] - 6.0) < 0.01
+    c = core()                                          # no hand-over time: accepted then
+    assert c.accept(1, hb(1, 1, sent), sent + 0.002)
+    c.flush(sent + 0.005)
+    lat = c.stats(1, sent + 0.005).latency_ms
+    assert abs(lat["to_broker"]["p50"] - 2.0) < 0.01 and abs(lat["in_broker"]["p50"] - 3.0) < 0.01
+
+
 def test_broker_holds_delayed_packets_until_due():
     c = core(RadioConfig(range=10.0, base_loss=0.0, edge_loss=0.0, delay_ms=30.0))
     now = 500.0

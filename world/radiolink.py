@@ -273,7 +273,11 @@ def radio_section(info, end: EndView, c: dict, final: RadioStats | None,
         "latency_settled_ms": {**percentiles(lags.settled(), (50, 99, 100)),
                                "after_s": SETTLED_AFTER_S},
         "latency_series_ms": lags.series(),
-        "broker_latency_ms": dict(latest.latency_ms) if latest is not None else {},
+        "broker_latency_ms": {k: v for k, v in latest.latency_ms.items()
+                              if k in ("n", "p50", "p99", "max")} if latest is not None else {},
+        "broker_latency_parts_ms": {k: latest.latency_ms[k] for k in ("to_broker", "in_broker")
+                                    if isinstance(latest.latency_ms.get(k), dict)}
+        if latest is not None else {},
         "lag_warned": lag_warned,
         "agents_rx": rx,
         "broker": {"batches": c.get("batches", 0), "bytes_out": c.get("bytes_out", 0),

@@ -116,6 +116,13 @@ def print_table(s: dict, out=sys.stdout) -> None:
             *([(f"  once settled (after {r['latency_settled_ms']['after_s']:g} s)",
                 f"{r['latency_settled_ms']['p50']} / {r['latency_settled_ms']['p99']}")]
               if (r.get("latency_settled_ms") or {}).get("p99") is not None else []),
+            *([("  broker: bus to it / in it, p50 / p99",
+                f"{r['broker_latency_parts_ms']['to_broker']['p50']} / "
+                f"{r['broker_latency_parts_ms']['to_broker']['p99']}, "
+                f"{r['broker_latency_parts_ms']['in_broker']['p50']} / "
+                f"{r['broker_latency_parts_ms']['in_broker']['p99']}")]
+              if ((r.get("broker_latency_parts_ms") or {}).get("in_broker") or {}).get("p99")
+              is not None else []),
             ("radio late drops / batches", f"{r['late']['total']} "
                                            f"({100.0 * r['late']['total'] / max(1, r['delivered']):.2f} %) / "
                                            f"{r['broker']['batches']}"),

@@ -38,6 +38,29 @@ def lat_summary(a: np.ndarray) -> dict:
             "max": round(float(a.max()), 3)}
 
 
+class Samples:
+    """The first ``LATENCY_KEEP`` latency samples of a run (ms, float32), grown by doubling."""
+
+    def __init__(self):
+        self._a = np.empty(1 << 16, dtype=np.float32)
+        self._n = 0
+
+    def add(self, a: np.ndarray) -> None:
+        n = self._n
+        if n >= LATENCY_KEEP:
+            return
+        a = a[:LATENCY_KEEP - n]
+        if n + len(a) > len(self._a):
+            grown = np.empty(max(len(self._a) * 2, n + len(a)), dtype=np.float32)
+            grown[:n] = self._a[:n]
+            self._a = grown
+        self._a[n:n + len(a)] = a
+        self._n = n + len(a)
+
+    def values(self) -> np.ndarray:
+        return self._a[:self._n]
+
+
 class BrokerCore:
     """Radio routing on plain data. ``accept`` takes one broadcast as it came off the bus,
     ``flush`` routes everything accepted since the last flush and returns the batches due
@@ -59,10 +82,11 @@ class BrokerCore:
         self.enabled = True
         cfg = model.cfg
         self.bound_in = (cfg.delay_ms + cfg.jitter_ms) / 1000.0 + period_s
-        self._in: list[tuple[bytes, int, int, float]] = []     # (data, id, seq, t_sent)
+        # (data, id, seq, t_sent, t_heard): t_heard when the bus handed it to the broker
+        self._in: list[tuple[bytes, int, int, float, float]] = []
         # routed, not yet published: packet store + one array chunk per routing pass
         self._data: list[bytes] = []                             # packet bytes, by index
-        self._meta: list[np.ndarray] = []                        # (sender, seq, t) chunks
+        self._meta: list[np.ndarray] = []          # (sender, seq, t sent, t heard) chunks
         self._base = 0                                           # index of _data[0]
         self._pend: list[tuple] = []       # (due ms, receiver, packet index, delay s) chunks
         self._npend = 0
@@ -73,16 +97,22 @@ class BrokerCore:
         self.unrouted = 0         # arrived before the first snapshot or after the freeze
         self.batches = 0
         self.bytes_out = 0
-        self._lat = np.empty(1 << 16, dtype=np.float32)
-        self._nlat = 0
+        self._lat = Samples()              # sender stamp -> publish, ms
+        # its two parts: sender stamp -> the bus hands it to the broker (the sender's put,
+        # the router, the broker's Zenoh thread), and from there -> publish (inbox wait,
+        # validation, routing, batching, the hold)
+        self._to_broker = Samples()
+        self._in_broker = Samples()
         self._recent: list[np.ndarray] = []
         self._log: list[np.ndarray] = []   # (src, sseq, dst, bseq, delay ms) rows, published
         self._nlog = 0
         self.log_seq = 0
 
     # -- in
-    def accept(self, key_id: int | None, data: bytes, now: float) -> bool:
-        """One broadcast off ``radio/tx/<key_id>``; False if rejected, late or not routable."""
+    def accept(self, key_id: int | None, data: bytes, now: float,
+               heard: float | None = None) -> bool:
+        """One broadcast off ``radio/tx/<key_id>``, handed over by the bus at ``heard`` (wall
+        time; default ``now``); False if rejected, late or not routable."""
         hb = take(data, Heartbeat, self.rejections, f"radio/tx/{key_id}", max_id=self.n,
                   sender=key_id if key_id is not None else -1)
         if hb is None:
@@ -93,7 +123,7 @@ class BrokerCore:
         if now - hb.t > self.bound_in:
             self.late_in += 1
             return False
-        self._in.append((data, hb.id, hb.seq, hb.t))
+        self._in.append((data, hb.id, hb.seq, hb.t, now if heard is None else heard))
         return True
 
     def add_effect(self, e: RadioEffect) -> None:
@@ -117,9 +147,9 @@ class BrokerCore:
     def _route(self, now: float) -> None:
         pk = self._in
         self._in = []
-        meta = np.array([(p[1], p[2], p[3]) for p in pk], dtype=np.float64)
+        meta = np.array([p[1:] for p in pk], dtype=np.float64)
         senders, seqs = meta[:, 0].astype(np.int64), meta[:, 1].astype(np.int64)
-        for _, i, q, _ in pk:
+        for _, i, q, _, _ in pk:
             if q > self.last_seq.get(i, -1):
                 self.last_seq[i] = q
         d = self.model.route(senders, seqs, self.snapshot, self.sim_now)
@@ -145,12 +175,13 @@ class BrokerCore:
         meta = np.concatenate(self._meta)                  # rows for packets _base, ...
         row = pkt - self._base
         src, sseq, sent_t = meta[row, 0].astype(np.int64), meta[row, 1].astype(np.int64), meta[row, 2]
+        heard = meta[row, 3]
         age = now - sent_t
         late = age > delay + self.period
         self.late_out += int(late.sum())
         ok = ~late
-        rec, pkt, delay, src, sseq, sent_t, age = (a[ok] for a in (rec, pkt, delay, src, sseq,
-                                                                   sent_t, age))
+        rec, pkt, delay, src, sseq, sent_t, age, heard = (
+            a[ok] for a in (rec, pkt, delay, src, sseq, sent_t, age, heard))
         if not len(rec):
             self._drop_published()
             return []
@@ -185,6 +216,8 @@ class BrokerCore:
             out.append(self._batch(r, pks[lo:], dl[lo:], now, [h[a + lo:b] for h in heads]))
             bseq[a + lo:b] = self._batch_seq[r]
         self._record((age * 1000.0).astype(np.float32))
+        self._to_broker.add(((heard - sent_t) * 1000.0).astype(np.float32))
+        self._in_broker.add(((now - heard) * 1000.0).astype(np.float32))
         self._log.append(np.column_stack([src, sseq, rec, bseq]).astype(np.float64))
         self._log[-1] = np.column_stack([self._log[-1], delay_ms])
         self._nlog += len(rec)
@@ -200,7 +233,7 @@ class BrokerCore:
         cut = lowest - self._base
         if cut > 0:
             del self._data[:cut]
-            meta = np.concatenate(self._meta)[cut:] if self._meta else np.zeros((0, 3))
+            meta = np.concatenate(self._meta)[cut:] if self._meta else np.zeros((0, 4))
             self._meta = [meta] if len(meta) else []
             self._base = lowest
 
@@ -219,16 +252,7 @@ class BrokerCore:
     # -- accounting
     def _record(self, a: np.ndarray) -> None:
         self._recent.append(a)
-        n = self._nlat
-        if n >= LATENCY_KEEP:
-            return
-        a = a[:LATENCY_KEEP - n]
-        if n + len(a) > len(self._lat):
-            grown = np.empty(max(len(self._lat) * 2, n + len(a)), dtype=np.float32)
-            grown[:n] = self._lat[:n]
-            self._lat = grown
-        self._lat[n:n + len(a)] = a
-        self._nlat = n + len(a)
+        self._lat.add(a)
 
     def pending(self) -> int:
         return len(self._in) + self._npend
@@ -276,7 +300,9 @@ class BrokerCore:
         self._recent = []
         return RadioStats(seq=seq, t=now, sim_t=self.sim_now, final=int(final),
                           counters=self.counters(),
-                          latency_ms=lat_summary(self._lat[:self._nlat]),
+                          latency_ms={**lat_summary(self._lat.values()),
+                                      "to_broker": lat_summary(self._to_broker.values()),
+                                      "in_broker": lat_summary(self._in_broker.values())},
                           recent_ms=lat_summary(recent),
                           routed_upto={str(i): q for i, q in sorted(self.last_seq.items())}
                           if final else {},

@@ -52,7 +52,7 @@ class BrokerProcess:
     def _on_tx(self, sample) -> None:
         if len(self.inbox) == TX_INBOX:                     # the oldest is lost: counted
             self.core.rejections.add("overflow", "broker inbox full", "radio/tx")
-        self.inbox.append((str(sample.key_expr), sample.payload.to_bytes()))
+        self.inbox.append((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
         self._wake.set()
 
     def run(self) -> int:
@@ -102,8 +102,8 @@ class BrokerProcess:
                         self.stop_event.set()
                 now = time.time()
                 while inbox:
-                    key, data = inbox.popleft()
-                    core.accept(agent_id(key), data, now)
+                    key, data, heard = inbox.popleft()
+                    core.accept(agent_id(key), data, now, heard)
                 for r, data in core.flush(time.time()):
                     pub = pubs.get(r)
                     if pub is None:
