@@ -102,6 +102,10 @@ class DispatchMode(MapBuild):
     """Mode ``dispatch`` (``mesh.params.DispatchParams``)."""
 
     _cache: dict = {}      # path -> MacroActor (one load per process)
+    # the patrol candidates are blocks scored by how long ago they were swept: without the
+    # sweep times (a mission with revisit_s = 0, e.g. the static service task) every block
+    # reads as never swept and each drone patrols the block it is in
+    KEEPS_TIMES = True
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)

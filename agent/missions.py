@@ -411,6 +411,7 @@ class Cover(Behaviour):
     SHARE_EVERY = 10      # ticks between coverage bitmap broadcasts
     SHARE_WINDOW_S = 2.0  # persistent coverage: a broadcast names the cells swept this recently
     RETARGET_S = 0.5
+    KEEPS_TIMES = False   # keep when each cell was swept even without revisits (revisit_s 0)
 
     def __init__(self, agent_id: int, rng: np.random.Generator):
         super().__init__(agent_id, rng)
@@ -435,18 +436,18 @@ class Cover(Behaviour):
             self.grid = CoverageGrid(tuple(m.arena), p.cell)
         g = self.grid
         r = p.sensor_r
-        revisit = p.revisit_s
-        g.mark_disc(v.x, v.y, r, v.now if revisit else None)
+        timed = bool(p.revisit_s) or self.KEEPS_TIMES
+        g.mark_disc(v.x, v.y, r, v.now if timed else None)
         for n in v.neighbours.values():
-            g.mark_disc(n.x, n.y, r, n.sent_t if revisit else None)
+            g.mark_disc(n.x, n.y, r, n.sent_t if timed else None)
         for n, payload in _new_heard(self.last_seq, v, "cov"):
-            at = n.sent_t - self.SHARE_WINDOW_S if revisit else None
+            at = n.sent_t - self.SHARE_WINDOW_S if timed else None
             if not (isinstance(payload, bytes) and g.merge_bits(payload, at)):
                 self.bad += 1
         self.ticks += 1
         ext = {}
         if self.ticks % self.SHARE_EVERY == (self.id % self.SHARE_EVERY):
-            ext["cov"] = g.recent_bits(v.now, self.SHARE_WINDOW_S) if revisit else g.to_bits()
+            ext["cov"] = g.recent_bits(v.now, self.SHARE_WINDOW_S) if timed else g.to_bits()
         return ext
 
     def cover_tick(self, v: View):

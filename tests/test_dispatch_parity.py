@@ -155,3 +155,22 @@ def test_the_evaluation_counts_an_actors_departures_from_its_teacher():
     rand = summarize(twin_rows(SCENARIO, [9001], {"rand": _random_actor({})}, 12,
                                teacher=False)["rand"])
     assert rand["differ_from_teacher_mean"] > 0.3
+
+
+def test_the_dispatchers_memory_dates_its_sweeps_when_the_mission_has_no_revisits():
+    """Its patrol blocks are scored by how long ago they were swept. A mission with
+    ``revisit_s = 0`` (the static service task) had left every cell undated, every block
+    read as never swept, and each drone patrolled the block it was in (coverage 0.22 in
+    60 s). The scripted sweep keeps its undated memory there."""
+    from agent.missions import MapBuild
+    m = mission(0)
+    m = msgspec.structs.replace(m, params=m.params | {"cover": m.params["cover"]
+                                                      | {"revisit_s": 0.0}})
+    for cls, dated in ((DispatchMode, True), (MapBuild, False)):
+        a = cls(0, np.random.default_rng(0))
+        v = View(0, 12.5, 5.0, 5.0, 0.0, 0.0, [4.0] * 8, 4.0, NeighbourTable(0), m,
+                 np.random.default_rng(0), sensed={"mission_t": 12.5})
+        a.cover_mark(v)
+        r, c = int(5.0 / a.grid.cell), int(5.0 / a.grid.cell)
+        assert a.grid.covered[r, c]
+        assert (a.grid.seen[r, c] == 12.5) if dated else np.isneginf(a.grid.seen[r, c])
