@@ -12,8 +12,8 @@ randomization). Rows, fast first:
    and the DR ablation on held-out pseudo-realities (``learn.dr.HELD_OUT``);
 2. mesh: ``python -m world`` runs (real processes, real time, recorder on): the headline pair
    (scripted and learned with DR) on ``mesh_seeds``, the teacher and no-DR on
-   ``mesh_seeds_small``, the static service task, and the edge budget (every agent under a
-   CPU quota of Q cores) for scripted and learned.
+   ``mesh_seeds_small``, the static service task (scripted, the teacher and learned), and
+   the edge budget (every agent under a CPU quota of Q cores) for scripted and learned.
 
 For each controller: mean J (= tasks serviced before their deadline / tasks that arrived)
 with a bootstrap 95 % CI over seeds, the paired per-seed difference against the scripted
@@ -231,7 +231,8 @@ def run_eval(a: EvalArgs) -> dict:
     if "learned_nodr" in policies:
         plan += [("dispatch", "learned_nodr", s, 0.0) for s in msmall]
     if a.service:
-        plan += [("service", c, s, 0.0) for c in ("scripted", "learned_dr") for s in msmall]
+        plan += [("service", c, s, 0.0) for c in ("scripted", "teacher", "learned_dr")
+                 for s in msmall]
     quotas = [float(q) for q in a.quotas.split(",") if q.strip()]
     plan += [("quota", c, s, q) for q in quotas
              for c in ("scripted", "learned_dr") for s in msmall[:3]]
@@ -272,6 +273,11 @@ def derive(res: dict) -> dict:
         for k in ("learned_dr", "learned_nodr"):
             if k in mesh:
                 d["vs_teacher"][k] = paired(js(mesh[k]), js(mesh["teacher"]))
+    if "service:scripted" in mesh:                 # the static task's row, paired the same way
+        for k in ("learned_dr", "teacher"):
+            if f"service:{k}" in mesh:
+                d.setdefault("service_vs_scripted", {})[k] = paired(
+                    js(mesh[f"service:{k}"]), js(mesh["service:scripted"]))
     tw = res.get("twin", {}).get("nominal", {})
     if "teacher" in tw:
         for k in ("learned_dr", "learned_nodr"):
@@ -344,7 +350,9 @@ def markdown(res: dict) -> str:
     d = res.get("derived", {})
     for title, key in (("vs the scripted swarm (mesh, paired per seed)", "vs_scripted"),
                        ("vs the teacher (mesh, paired per seed)", "vs_teacher"),
-                       ("vs the teacher (twin, paired per seed)", "twin_vs_teacher")):
+                       ("vs the teacher (twin, paired per seed)", "twin_vs_teacher"),
+                       ("service task vs the scripted swarm (mesh, paired per seed)",
+                        "service_vs_scripted")):
         if d.get(key):
             lines += ["", f"{title}: " + "; ".join(
                 f"{k} {v['mean_diff']:+.3f} {_ci_text(v['ci'])} "
