@@ -40,10 +40,10 @@ def _seg_dist(px, py, ax, ay, bx, by) -> float:
 def park_spot(me: int, pos, arena, open_tasks, others=(), ways=(), free=None,
               params: ParkParams = ParkParams(), done_tasks=()):
     """The parking spot for agent ``me`` at ``pos``: ``open_tasks`` and ``done_tasks``
-    [(x, y)], ``others``
-    [(x, y)] the neighbours heard, ``ways`` [((x0, y0), (x1, y1))] their straight ways to
-    their next tasks, ``free(x, y) -> bool`` the own map (None: all free). The own position
-    when it already qualifies; None when nothing within reach does."""
+    [(x, y)] the tasks it knows open and done, ``others`` [(x, y)] the neighbours heard,
+    ``ways`` [((x0, y0), (x1, y1))] their straight ways to their next tasks, ``free(x, y) ->
+    bool`` the own map (None: all free). The own position when it already qualifies; None
+    when nothing within reach does."""
     p = params
     w, h = arena
     turn = (me * 0.6180339887) % 1.0          # golden-ratio turn per id: spread the picks

@@ -16,8 +16,8 @@ measures that, and the gap between the two is the in-process-vs-mesh figure in
 docs/MILESTONES.md (``--where mesh`` runs these rows as ``python -m world``, one at a time,
 in real time). Besides J it reports on how many runs every task was serviced, and when (a
 run that did not finish counts at its end, never left out). A failed run counts as J = 0,
-never dropped. Runs are cached by scenario
-bytes, policy bytes, controller and seed (``learn/runs.py``), so the report resumes.
+never dropped. Runs are cached by scenario bytes, policy bytes, controller and seed
+(``learn/runs.py``), so the report resumes.
 """
 
 from __future__ import annotations

@@ -269,8 +269,8 @@ class RadioStats(Message, tag="radiostats"):
     late at the broker), the latency sender stamp -> broker publish over the run
     (``latency_ms``: p50/p99/max/n, and the same of its two parts: ``to_broker``, sender
     stamp -> the bus hands it to the broker, and ``in_broker``, from there -> publish) and
-    over the last second (``recent_ms``), and the last
-    routed sequence number per sender (``routed_upto``, final only)."""
+    over the last second (``recent_ms``), and the last routed sequence number per sender
+    (``routed_upto``, final only)."""
     seq: SEQ
     t: TIME
     sim_t: TIME
