@@ -203,31 +203,17 @@ class DispatchMode(MapBuild):
                                    agent_id=np.array([self.id]))
 
     def spec(self, v: View) -> macro.MacroSpec:
-        """The observation's scales: a learned actor's own (what it was trained with, in its
-        header), else the mission's ``DispatchParams``."""
+        """The observation's scales: the mission's ``DispatchParams`` and coverage params,
+        and a learned actor's own where its header has them (``MacroSpec.flown_by``)."""
         m = v.mission
         p = self.params(m, DispatchParams)
-        h = self.actor.header if self.actor is not None else {}
-        return macro.MacroSpec(
-            arena=tuple(m.arena), speed=float(m.vmax),
-            horizon=float(h.get("horizon_s", p.horizon_s)),
-            deadline=float(h.get("deadline_scale_s", p.deadline_scale_s)),
-            revisit=float(h.get("revisit_s", self.params(m, CoverParams).revisit_s or 20.0)),
-            cell=self.grid.cell, radio_range=float(h.get("mate_range_m", p.mate_range_m)),
-            sectors=self._sectors(m, h))
-
-    def _sectors(self, m, h: dict) -> int:
-        """The home sectors. The teacher: the mission's (the world clamps them to the agents
-        it runs, so all agree). An actor trained without sectors (none in its header) flies
-        without: it saw none. One trained with them gets no more than a mission that hands
-        sectors out gives (at n < 12 agents the twin cut the arena into n, and so does
-        this); a mission without any (e.g. the static ``service`` task) leaves it the
-        header's count, what it was trained with."""
-        hs = int(self.params(m, CoverParams).home_sectors)
-        if self.actor is None:
-            return hs
-        trained = int(h.get("sectors", 0))
-        return min(trained, hs) if hs > 0 else trained
+        cover = self.params(m, CoverParams)
+        base = macro.MacroSpec(
+            arena=tuple(m.arena), speed=float(m.vmax), horizon=float(p.horizon_s),
+            deadline=float(p.deadline_scale_s), revisit=float(cover.revisit_s or 20.0),
+            cell=self.grid.cell, radio_range=float(p.mate_range_m),
+            sectors=int(cover.home_sectors))
+        return base.flown_by(self.actor.header if self.actor is not None else None)
 
     def _actor(self, p) -> MacroActor | None:
         if p.controller != "policy":

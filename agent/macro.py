@@ -33,7 +33,7 @@ the scripted swarm itself (CBBA + persistent coverage + ORCA).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -67,6 +67,23 @@ class MacroSpec:
     cell: float = 0.5               # m, the coverage memory's cell
     radio_range: float = 6.0
     sectors: int = 0                # home sectors (0: none; agent id % sectors owns one)
+
+    def flown_by(self, header: dict | None) -> "MacroSpec":
+        """The scales an exported actor sees on this mission: those it was trained with (its
+        header) where it has them, the mission's elsewhere. Home sectors: an actor trained
+        without any flies without; one trained with them gets no more than the mission hands
+        out (at n < 12 agents the world cuts the arena into n), and a mission without any
+        (e.g. the static ``service`` task) leaves it the count it was trained with. The agent
+        and the twin both call this, so an actor sees the same numbers in both."""
+        if not header:
+            return self
+        trained = int(header.get("sectors", 0))
+        return replace(
+            self, horizon=float(header.get("horizon_s", self.horizon)),
+            deadline=float(header.get("deadline_scale_s", self.deadline)),
+            revisit=float(header.get("revisit_s", self.revisit)),
+            radio_range=float(header.get("mate_range_m", self.radio_range)),
+            sectors=min(trained, self.sectors) if self.sectors > 0 else trained)
 
     @property
     def blocks(self) -> tuple[int, int]:
@@ -196,8 +213,8 @@ def decide_inputs(spec: MacroSpec, xy, v, now, t_m, task_xy, task_due, task_serv
         base = SELF_F + k * TASK_F
         rel = txy[b, j] - xy
         feats = np.stack([rel[:, 0] / w, rel[:, 1] / h, d_me[b, j] / diag,
-                          np.clip(left[b, j] / spec.deadline, -1.0, 3.0),
-                          np.clip(slack[b, j] / spec.deadline, -1.0, 3.0),
+                          np.clip(left[b, j] / spec.deadline, -1.0, 1.0),
+                          np.clip(slack[b, j] / spec.deadline, -1.0, 1.0),
                           np.minimum(n_heads[b, j], 3) / 3.0,
                           np.clip((closest[b, j] - d_me[b, j]) / diag, -1.0, 1.0)
                           * np.isfinite(closest[b, j]),

@@ -315,7 +315,8 @@ class DispatchTwin:
     choices for one period: returns rewards and episode ends)."""
 
     def __init__(self, scenario, n_envs: int, n_agents: int = 12, seed: int = 0,
-                 dr=None, params: np.ndarray | None = None, horizon: float | None = None):
+                 dr=None, params: np.ndarray | None = None, horizon: float | None = None,
+                 header: dict | None = None):
         spec = self.spec = TwinSpec.from_scenario(scenario, n_agents=n_agents, horizon=horizon)
         sc = spec.world_scenario()
         self.cover = parse(CoverParams, sc.params)
@@ -323,7 +324,8 @@ class DispatchTwin:
         self.E, self.N = n_envs, n_agents
         self.M = min(MAX_TASKS, spec.n_tasks)
         self.decide_every = max(1, int(round(self.dp.decide_s / spec.period)))
-        self.macro, _ = self.spec_only(scenario, n_agents)
+        # the observation's scales: an exported actor's own (``header``), as the agent does
+        self.macro = self.spec_only(scenario, n_agents)[0].flown_by(header)
         self.rng = np.random.default_rng(seed)
         self.dr, self.fixed = dr, params
         ph = spec.phys

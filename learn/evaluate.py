@@ -128,7 +128,8 @@ def twin_rows(scenario: str, seeds: list[int], actors: dict, n_agents: int, para
     if teacher:
         ctrls["teacher"] = None
     for name, actor in ctrls.items():
-        tw = DispatchTwin(scenario, n_envs=len(seeds), n_agents=n_agents, seed=0, params=params)
+        tw = DispatchTwin(scenario, n_envs=len(seeds), n_agents=n_agents, seed=0, params=params,
+                          header=getattr(actor, "header", None))
         tw.reset()
         for e, s in enumerate(seeds):
             tw.set_seed(e, s)

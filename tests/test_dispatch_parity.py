@@ -174,3 +174,20 @@ def test_the_dispatchers_memory_dates_its_sweeps_when_the_mission_has_no_revisit
         r, c = int(5.0 / a.grid.cell), int(5.0 / a.grid.cell)
         assert a.grid.covered[r, c]
         assert (a.grid.seen[r, c] == 12.5) if dated else np.isneginf(a.grid.seen[r, c])
+
+
+def test_the_twin_gives_an_actor_the_scales_the_agent_gives_it():
+    """On a mission other than its own (the static service task: 60 s, no sectors) an
+    actor flies with its header's scales in the agent process; the twin's rows for it
+    must use the same, or the twin scores another observation than the mesh flies."""
+    from learn.dispatch_twin import DispatchTwin
+    h = {"horizon_s": 150.0, "deadline_scale_s": 10.0, "revisit_s": 10.0, "mate_range_m": 6.0,
+         "sectors": 12}
+    svc = "learn/scenarios/service.toml"
+    bare = DispatchTwin(svc, n_envs=1, seed=0)
+    flown = DispatchTwin(svc, n_envs=1, seed=0, header=h)
+    assert bare.macro.sectors == 0 and bare.macro.horizon == 60.0
+    assert flown.macro == bare.macro.flown_by(h)
+    assert (flown.macro.sectors, flown.macro.horizon) == (12, 150.0)
+    flown.reset()
+    assert flown.decide_inputs().homed

@@ -84,3 +84,33 @@ def test_home_sectors_tile_the_blocks_and_the_first_patrol_candidate_is_the_own_
     # without an id (or without sectors) the candidates are the best blocks anywhere
     inp = _inputs(spec, (1.5, 1.5), [], [], seen=seen)
     assert not inp.homed and np.allclose(inp.target[0, K_TASKS], (1.0, 1.0))
+
+
+def test_a_task_without_a_deadline_reads_as_one_with_the_whole_scale_ahead():
+    """Time left and slack saturate at the deadline scale: a task with no deadline (the
+    static service task) reads as a fresh one, not as 3 scales ahead where no trained actor
+    has ever looked (the one trained on 10 s deadlines departed from its teacher on 59.6 %
+    of service decisions); the teacher still takes it, and tasks with a deadline inside the
+    scale read as before."""
+    spec = MacroSpec(arena=(20.0, 20.0), deadline=10.0, revisit=20.0)
+    inp = _inputs(spec, (5.0, 5.0), [(9.0, 5.0)], [np.inf], t_m=10.0)
+    left, slack = inp.obs[0, macro.SELF_F + 3], inp.obs[0, macro.SELF_F + 4]
+    assert left == 1.0 and slack == 1.0
+    assert teacher(inp)[0] == 0
+    inp = _inputs(spec, (5.0, 5.0), [(9.0, 5.0)], [18.0], t_m=10.0)      # 8 s of 10 left
+    left, slack = inp.obs[0, macro.SELF_F + 3], inp.obs[0, macro.SELF_F + 4]
+    assert np.isclose(left, 0.8) and np.isclose(slack, (8.0 - 4.0 - 1.0) / 10.0)
+
+
+def test_an_actor_sees_the_scales_it_was_trained_with():
+    """``MacroSpec.flown_by``: the header's horizon, deadline scale, revisit and radio range
+    replace the mission's; home sectors: min(trained, the mission's), the trained count
+    where the mission hands out none, none for an actor trained without."""
+    m = MacroSpec(arena=(20.0, 20.0), horizon=60.0, deadline=10.0, revisit=20.0, sectors=0)
+    h = {"horizon_s": 150.0, "deadline_scale_s": 10.0, "revisit_s": 10.0, "mate_range_m": 6.0,
+         "sectors": 12}
+    s = m.flown_by(h)
+    assert (s.horizon, s.revisit, s.sectors, s.arena, s.cell) == (150.0, 10.0, 12, m.arena, m.cell)
+    assert m.flown_by(None) is m and m.flown_by({}).sectors == 0
+    six = MacroSpec(arena=(20.0, 20.0), sectors=6)
+    assert six.flown_by(h).sectors == 6 and six.flown_by({"horizon_s": 1.0}).sectors == 0
