@@ -669,6 +669,8 @@ class DispatchTwin:
             np.clip(left[eb, order] / self.macro.deadline, 0, 3)[..., None],
             anyone[..., None].astype(float), sel[..., None].astype(float)], axis=-1)
         tasks = np.where(sel[..., None], tasks, 0.0).reshape(E, -1)
+        if order.shape[1] < self.STATE_TASKS:          # fewer task slots than the state holds
+            tasks = np.pad(tasks, ((0, 0), (0, (self.STATE_TASKS - order.shape[1]) * 5)))
         glob = np.concatenate([agents, tasks, (now / self.spec.horizon)[:, None]], axis=-1)
         return np.concatenate([obs.reshape(E, N, -1),
                                np.broadcast_to(glob[:, None], (E, N, glob.shape[-1]))],

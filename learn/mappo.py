@@ -49,6 +49,10 @@ class Args:
     """Every setting of a training run (``python -m learn train --help`` lists them)."""
     scenario: str = "learn/scenarios/dispatch.toml"
     """scenario TOML the twin reads (arena, obstacles, radio, task arrivals, scales)"""
+    mix: str = ""
+    """a second mission to train on beside --scenario, SCENARIO[:SHARE] (SHARE of the envs,
+    default 0.25; e.g. learn/scenarios/service.toml:0.25); its envs see the first mission's
+    observation scales, as the exported actor will"""
     n_agents: int = 12
     """agents per env"""
     n_envs: int = 32
@@ -154,6 +158,18 @@ def check_args(a: Args) -> None:
         raise SystemExit(f"--n-envs {a.n_envs} must split evenly over {a.workers} workers")
     if not os.path.isfile(a.scenario):
         raise SystemExit(f"--scenario {a.scenario}: no such file")
+    if a.mix:
+        from learn.workers import split_mix
+        try:
+            path, share = split_mix(a.mix)
+        except ValueError:
+            raise SystemExit(f"--mix {a.mix!r}: SCENARIO[:SHARE]") from None
+        if not os.path.isfile(path):
+            raise SystemExit(f"--mix {a.mix}: no such file {path!r}")
+        n_mix = int(round(a.n_envs / max(1, a.workers) * share))
+        if not (0.0 < share < 1.0) or n_mix < 1 or n_mix >= a.n_envs // max(1, a.workers):
+            raise SystemExit(f"--mix {a.mix}: SHARE must leave each worker envs of both "
+                             f"missions ({a.n_envs // max(1, a.workers)} envs per worker)")
 
 
 # ---------------------------------------------------------------------------- networks
@@ -502,7 +518,7 @@ def header(args: Args, frames: int, t_start: float, iters: int) -> dict:
     decision period it was trained with (the agent uses these, not its mission's)."""
     from learn.dispatch_twin import DispatchTwin
     spec, decide_s = DispatchTwin.spec_only(args.scenario, args.n_agents)
-    return {"scenario": args.scenario, "n_agents": args.n_agents, "dr": args.dr,
+    return {"scenario": args.scenario, "mix": args.mix, "n_agents": args.n_agents, "dr": args.dr,
             "seed": args.seed, "frames": frames, "iters": iters,
             "train_wall_s": round(time.time() - t_start, 1),
             "decide_s": decide_s, "horizon_s": spec.horizon,

@@ -49,10 +49,21 @@ class Sampler:
     def __init__(self, cfg: dict, n_envs: int, seed: int):
         from learn.dispatch_twin import DispatchTwin
         from learn.dr import TRAIN
-        self.tw = DispatchTwin(cfg["scenario"], n_envs, cfg["n_agents"], seed=seed,
-                               dr=TRAIN if cfg["dr"] else None)
-        self.tw.reset()
-        self.tw.stagger()
+        dr = TRAIN if cfg["dr"] else None
+        mix, share = split_mix(cfg.get("mix", ""))
+        n_mix = int(round(n_envs * share)) if mix else 0
+        self.tws = [DispatchTwin(cfg["scenario"], n_envs - n_mix, cfg["n_agents"], seed=seed,
+                                 dr=dr)]
+        if n_mix:
+            # the second mission's envs see the first one's scales: the actor exported
+            # carries those, and the agent flies it with them on every mission
+            self.tws.append(DispatchTwin(mix, n_mix, cfg["n_agents"], seed=seed + 1, dr=dr,
+                                         header=scales_header(cfg["scenario"],
+                                                              cfg["n_agents"])))
+        for tw in self.tws:
+            tw.reset()
+            tw.stagger()
+        self.tw = self.tws[0]
         self.rng = np.random.default_rng(seed + 7919)
         self.n_steps = cfg["n_steps"]
         self.state_dim = self.tw.state_dim
@@ -61,10 +72,14 @@ class Sampler:
         """One rollout. ``mode``: ``policy`` samples the actor in ``arrays``; ``dagger``
         executes the teacher's choice with probability ``beta`` per agent and decision, the
         actor's otherwise; ``greedy`` the actor's argmax (evaluation). ``teacher`` always
-        holds the teacher's choice (the imitation labels)."""
+        holds the teacher's choice (the imitation labels). With a second mission its envs
+        follow the first one's on the env axis."""
+        parts = [self._collect(tw, arrays, mode, beta) for tw in self.tws]
+        return parts[0] if len(parts) == 1 else _concat(parts)
+
+    def _collect(self, tw, arrays: dict, mode: str, beta: float) -> dict:
         from agent import macro
         from agent.dispatch import MacroActor
-        tw = self.tw
         actor = MacroActor(arrays, {"obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS})
         T, E, N, D, A = self.n_steps, tw.E, tw.N, macro.OBS_DIM, macro.N_ACTIONS
         out = {"obs": np.zeros((T, E, N, D), np.float32),
@@ -138,7 +153,30 @@ def _concat(parts: list[dict]) -> dict:
 
 def cfg_of(args) -> dict:
     return {"scenario": args.scenario, "n_agents": args.n_agents, "dr": args.dr,
-            "n_steps": args.n_steps}
+            "n_steps": args.n_steps, "mix": getattr(args, "mix", "")}
+
+
+def split_mix(text: str) -> tuple[str, float]:
+    """``--mix SCENARIO[:SHARE]`` -> (scenario, share of the envs, default 0.25); ('', 0)
+    for none."""
+    if not text:
+        return "", 0.0
+    path, sep, share = text.rpartition(":")
+    if sep and path:
+        try:
+            return path, float(share)
+        except ValueError:
+            pass
+    return text, 0.25
+
+
+def scales_header(scenario: str, n_agents: int) -> dict:
+    """The observation scales an actor trained on ``scenario`` carries in its header."""
+    from learn.dispatch_twin import DispatchTwin
+    spec, _ = DispatchTwin.spec_only(scenario, n_agents)
+    return {"horizon_s": spec.horizon, "deadline_scale_s": spec.deadline,
+            "revisit_s": spec.revisit, "mate_range_m": spec.radio_range,
+            "sectors": spec.sectors}
 
 
 class LocalSamplers:

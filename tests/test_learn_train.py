@@ -6,6 +6,7 @@ import csv
 import json
 import math
 
+import numpy as np
 import pytest
 
 from tests.conftest import need
@@ -71,3 +72,26 @@ def test_the_export_is_the_evaluation_with_the_best_validation_j(tmp_path):
     with np.load(s["out"]) as shipped, np.load(run / f"actor-{h['best_iter']:04d}.npz") as it:
         for name in ("l0.w", "l1.w", "l2.w", "obs_mean", "obs_std"):
             assert np.array_equal(shipped[name], it[name]), name
+
+
+def test_a_second_mission_gets_its_share_of_the_envs_and_the_first_ones_scales(tmp_path):
+    """``--mix service.toml:0.25``: a quarter of each sampler's envs fly the static service
+    task, observed with the arrivals mission's scales (the ones the header carries and the
+    agent flies the actor with); the rollout holds both, on one env axis."""
+    from agent import macro
+    from learn.workers import Sampler, cfg_of, split_mix
+    assert split_mix("") == ("", 0.0)
+    assert split_mix("a/b.toml") == ("a/b.toml", 0.25)
+    assert split_mix("a/b.toml:0.5") == ("a/b.toml", 0.5)
+    a = small(tmp_path, n_envs=4, mix="learn/scenarios/service.toml:0.25")
+    s = Sampler(cfg_of(a), a.n_envs, 1)
+    main, mix = s.tws
+    assert (main.E, mix.E) == (3, 1)
+    assert mix.macro == main.macro and mix.spec.horizon == 60.0 and main.spec.horizon == 150.0
+    arrays = {"l0.w": np.zeros((macro.OBS_DIM, macro.N_ACTIONS)),
+              "l0.b": np.zeros(macro.N_ACTIONS)}
+    ro = s.collect(arrays, mode="dagger", beta=1.0)
+    assert ro["obs"].shape[:3] == (a.n_steps, 4, 12)
+    assert ro["state"].shape[1] == 4 and ro["teacher"].shape == (a.n_steps, 4, 12)
+    # the last env is the service task's: its labels are its teacher's, on its own tasks
+    assert mix.spec.n_tasks == 12 and (ro["teacher"] == ro["action"]).all()

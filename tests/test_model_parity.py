@@ -12,7 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")
+from tests.conftest import need  # noqa: E402
+
+need("numba")
 
 from learn.layout import WorldDraws  # noqa: E402
 from learn.twin import MAX_LAG, Twin, TwinSpec, link  # noqa: E402
