@@ -83,6 +83,9 @@ def curve(args) -> int:
     shells = [("robust" if maps else "hardened",
                variant(base, {"map_robust": True} if maps else dict.fromkeys(GUARDS, True),
                        tmp / "h")), ("plain", base)]
+    shells = [sh for sh in shells if args.only is None or args.only in sh[0]]
+    if not shells:
+        raise SystemExit(f"--only {args.only!r}: no shell of the curve is named so")
     bid = None if maps else args.bid
     rows = []
     for k in args.ks:
@@ -91,11 +94,15 @@ def curve(args) -> int:
             for seed in args.seeds:
                 dur = 30.0 if maps else 40.0      # the same time for both shells
                 s = run(args, f"{args.curve}-{k}-{shell}", sc, plan, seed, dur)
+                r = {"strategy": args.curve, "bid": bid, "k": k, "shell": shell, "seed": seed}
                 if "error" in s:
+                    # a failed run is counted, as the worst outcome, never left out
                     print(f"k={k} {shell} seed {seed}: {s['error']}", flush=True)
+                    r.update(error=s["error"], error_honest=1.0, honest_serviced=0,
+                             honest_tasks=12 - k, double_serviced=0)
+                    rows.append(r)
                     continue
-                r = {"strategy": args.curve, "bid": bid, "k": k, "shell": shell, "seed": seed,
-                     "adversaries": [a["agent"] for a in s["faults"]["adversaries"]]}
+                r["adversaries"] = [a["agent"] for a in s["faults"]["adversaries"]]
                 if maps:
                     m = s["mapping"]
                     r.update(error_honest=m["error_honest"], error_all=m["error"])
@@ -106,16 +113,17 @@ def curve(args) -> int:
                 rows.append(r)
                 print(json.dumps(r), flush=True)
     what = "honest map error" if maps else "honest tasks serviced / honest tasks"
-    print(f"\n| k of 12 | {shells[0][0]}: {what} | {shells[1][0]}: {what} |")
-    print("|---|---|---|")
+    print("\n| k of 12 | " + " | ".join(f"{sh}: {what}" for sh, _ in shells) + " |")
+    print("|---" * (len(shells) + 1) + "|")
     for k in args.ks:
         cells = []
         for shell, _ in shells:
             rs = [r for r in rows if r["k"] == k and r["shell"] == shell]
-            cells.append(", ".join(f"{r['error_honest']:.4f}" if maps else
-                                   f"{r['honest_serviced']}/{r['honest_tasks']}" for r in rs)
-                         or "-")
-        print(f"| {k} | {cells[0]} | {cells[1]} |")
+            cells.append(", ".join(("failed" if "error" in r else
+                                    f"{r['error_honest']:.4f}" if maps else
+                                    f"{r['honest_serviced']}/{r['honest_tasks']}"
+                                    f" ({r['double_serviced']} double)") for r in rs) or "-")
+        print("| " + " | ".join([str(k), *cells]) + " |")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=1))
     return 0
@@ -126,7 +134,8 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--port", type=int, default=7670)
     ap.add_argument("--only", default=None, metavar="TEXT",
-                    help="only the cases whose name contains TEXT (alloc, map, bundle, ...)")
+                    help="only the cases whose name contains TEXT (alloc, map, bundle, ...; with "
+                         "--curve: the shells, hardened, plain, robust)")
     ap.add_argument("--no-liars", action="store_true",
                     help="the same runs under an empty plan: the reference without liars")
     ap.add_argument("--json", default=None)
@@ -160,7 +169,9 @@ def main() -> int:
         for seed in args.seeds:
             s = run(args, name.replace(" ", "-"), sc, plan, seed, dur)
             if "error" in s:
+                # counted as a failed run in the rows and the JSON, never left out
                 print(f"{name} seed {seed}: {s['error']}", flush=True)
+                rows.append({"case": name, "seed": seed, "error": s["error"]})
                 continue
             r = {"case": name, "seed": seed, "wall_s": s["_wall"], "sim_s": s["duration_s"],
                  "adversaries": [a["agent"] for a in s["faults"]["adversaries"]]}

@@ -107,28 +107,33 @@ def main() -> int:
           "double assigned / serviced | all serviced | stuck at the end |")
     print("|---|---|---|---|---|---|---|")
     for team, _ in TEAMS:
+        crashed = sum(1 for r in rows[team].values() if "error" in r)
         rs = [r for r in rows[team].values() if "error" not in r]
         failed = sum(1 for r in rs if not finished(r))
         print(f"| {team} | {spread(time_of(r) for r in rs)}"
-              + (f", {failed} unfinished counted at the end" if failed else "") + " | "
+              + (f", {failed} unfinished counted at the end" if failed else "")
+              + (f", {crashed} failed runs (no time; counted as not finished)" if crashed
+                 else "") + " | "
               f"{spread(r['tasks_per_min'] for r in rs)} | "
               f"{sum(r['capability_violations'] or 0 for r in rs)} | "
               f"{sum(r['double_assigned'] or 0 for r in rs)} / "
               f"{sum(r['double_serviced'] or 0 for r in rs)} | "
-              f"{sum(1 for r in rs if r['serviced'] == r['tasks'])}/{len(rs)} | "
+              f"{sum(1 for r in rs if r['serviced'] == r['tasks'])}/{len(rows[team])} | "
               f"{sum(r['stuck'] or 0 for r in rs)} |")
-    lifts, ahead = [], 0
+    lifts, ahead, lost = [], 0, []
     for seed in args.seeds:
         m, u = rows["mixed"].get(seed, {}), rows["uniform"].get(seed, {})
         tm, tu = time_of(m), time_of(u)
         if tm is None or tu is None:
+            lost.append(seed)            # a failed run: no lift to average, and not ahead
             continue
         lifts.append(100 * (1 - tm / tu))
         ahead += finished(m) and (not finished(u) or tm < tu)
     if lifts:
         print(f"\ncompletion time lower by {statistics.mean(lifts):.1f} % on the mean over "
               f"{len(lifts)} seeds (per seed {', '.join(f'{x:.1f}' for x in lifts)}); "
-              f"target >= 20 %; mixed ahead on {ahead} of {len(lifts)} seeds")
+              f"target >= 20 %; mixed ahead on {ahead} of {len(args.seeds)} seeds"
+              + (f" (seeds {lost} failed in a team: not ahead, no lift)" if lost else ""))
     if args.json:
         Path(args.json).write_text(json.dumps({"rows": rows, "lift_pct": lifts,
                                                "ahead": ahead}, indent=1))

@@ -135,7 +135,9 @@ def run_one(n: int, rate: float, duration: float, seed: int, record: bool,
 def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
     out = []
     for r in rows:
-        if "error" in r:
+        if "error" in r:           # a failed run misses every target it was run for
+            out.append((f"run {r.get('agents', '?')} agents completes", False,
+                        str(r["error"])[:80]))
             continue
         n, hz, sc = r["agents"], r["rate_hz"], r["scenario"]
         p99 = r["radio_latency_ms"]["p99"] or 0.0
