@@ -74,8 +74,9 @@ class MacroSpec:
         without any flies without; one trained with them gets no more than the mission hands
         out (at n < 12 agents the world cuts the arena into n), and a mission without any
         (e.g. the static ``service`` task) leaves it the count it was trained with. The agent
-        and the twin both call this, so an actor sees the same numbers in both."""
-        if not header:
+        and the twin both call this, so an actor sees the same numbers in both. ``None``: no
+        actor (the teacher), the mission's scales."""
+        if header is None:
             return self
         trained = int(header.get("sectors", 0))
         return replace(

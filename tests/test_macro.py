@@ -114,3 +114,4 @@ def test_an_actor_sees_the_scales_it_was_trained_with():
     assert m.flown_by(None) is m and m.flown_by({}).sectors == 0
     six = MacroSpec(arena=(20.0, 20.0), sectors=6)
     assert six.flown_by(h).sectors == 6 and six.flown_by({"horizon_s": 1.0}).sectors == 0
+    assert six.flown_by({}).sectors == 0 and six.flown_by(None).sectors == 6
