@@ -367,13 +367,17 @@ class Validation:
         from learn.evaluate import seed_list, summarize, twin_rows
         self.args, self.seeds = args, seed_list(args.eval_seeds)
         self._rows, self._summ = twin_rows, summarize
+        from learn.workers import scales_header
+        self.scales = scales_header(args.scenario, args.n_agents)
         t = summarize(twin_rows(args.scenario, self.seeds, {}, args.n_agents)["teacher"])
         self.teacher, self.teacher_per_seed = t["J"], t["per_seed"]
 
     def run(self, actor: ActorNet) -> dict:
         from agent import macro
         from agent.dispatch import MacroActor
-        a = MacroActor(actor.arrays(), {"obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS})
+        # the header the export will carry: the scales the agent flies it with
+        a = MacroActor(actor.arrays(), {"obs_dim": macro.OBS_DIM, "n_actions": macro.N_ACTIONS,
+                                        **self.scales})
         r = self._summ(self._rows(self.args.scenario, self.seeds, {"learned": a},
                                   self.args.n_agents, teacher=False)["learned"])
         return {"val_J": r["J"]["mean"], "val_teacher_J": self.teacher["mean"],
@@ -517,13 +521,12 @@ def header(args: Args, frames: int, t_start: float, iters: int) -> dict:
     """What the exported actor carries: how it was made, and the observation's scales and
     decision period it was trained with (the agent uses these, not its mission's)."""
     from learn.dispatch_twin import DispatchTwin
-    spec, decide_s = DispatchTwin.spec_only(args.scenario, args.n_agents)
+    from learn.workers import scales_header
+    _, decide_s = DispatchTwin.spec_only(args.scenario, args.n_agents)
     return {"scenario": args.scenario, "mix": args.mix, "n_agents": args.n_agents, "dr": args.dr,
             "seed": args.seed, "frames": frames, "iters": iters,
             "train_wall_s": round(time.time() - t_start, 1),
-            "decide_s": decide_s, "horizon_s": spec.horizon,
-            "deadline_scale_s": spec.deadline, "revisit_s": spec.revisit,
-            "mate_range_m": spec.radio_range, "sectors": spec.sectors,
+            "decide_s": decide_s, **scales_header(args.scenario, args.n_agents),
             "command": reproduce_command(args)}
 
 
