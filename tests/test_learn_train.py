@@ -95,3 +95,25 @@ def test_a_second_mission_gets_its_share_of_the_envs_and_the_first_ones_scales(t
     assert ro["state"].shape[1] == 4 and ro["teacher"].shape == (a.n_steps, 4, 12)
     # the last env is the service task's: its labels are its teacher's, on its own tasks
     assert mix.spec.n_tasks == 12 and (ro["teacher"] == ro["action"]).all()
+
+
+@pytest.mark.timeout(300)
+def test_validation_scores_the_committed_actor_as_the_agent_flies_it(tmp_path):
+    """The training curve's val_J flies the actor with the scales its export will carry (its
+    home sectors above all): the committed actor, which departs from its teacher on about
+    1 % of decisions, then scores about the teacher's J (+0.045 on these two seeds). Flown
+    without its sectors it read 0.23 below the teacher here, 0.25 on all eight."""
+    import torch
+    from learn.mappo import ActorNet, Validation
+    z = np.load("learn/policies/dispatch.npz")
+    net = ActorNet(hidden=z["l0.w"].shape[1])
+    with torch.no_grad():
+        for name in ("l0", "l1", "l2"):
+            getattr(net, name).weight.copy_(torch.from_numpy(z[f"{name}.w"].T.copy()))
+            getattr(net, name).bias.copy_(torch.from_numpy(z[f"{name}.b"].copy()))
+        net.obs_mean.copy_(torch.from_numpy(z["obs_mean"]))
+        net.obs_std.copy_(torch.from_numpy(z["obs_std"]))
+    v = Validation(small(tmp_path, eval_seeds="1001-1002"))
+    assert v.scales["sectors"] == 12
+    r = v.run(net)
+    assert r["val_diff"] >= -0.05, r
