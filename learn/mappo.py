@@ -160,10 +160,7 @@ def check_args(a: Args) -> None:
         raise SystemExit(f"--scenario {a.scenario}: no such file")
     if a.mix:
         from learn.workers import split_mix
-        try:
-            path, share = split_mix(a.mix)
-        except ValueError:
-            raise SystemExit(f"--mix {a.mix!r}: SCENARIO[:SHARE]") from None
+        path, share = split_mix(a.mix)
         if not os.path.isfile(path):
             raise SystemExit(f"--mix {a.mix}: no such file {path!r}")
         n_mix = int(round(a.n_envs / max(1, a.workers) * share))
