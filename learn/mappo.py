@@ -163,10 +163,10 @@ def check_args(a: Args) -> None:
         path, share = split_mix(a.mix)
         if not os.path.isfile(path):
             raise SystemExit(f"--mix {a.mix}: no such file {path!r}")
-        n_mix = int(round(a.n_envs / max(1, a.workers) * share))
-        if not (0.0 < share < 1.0) or n_mix < 1 or n_mix >= a.n_envs // max(1, a.workers):
+        per = a.n_envs // max(1, a.workers)
+        if not (0.0 < share < 1.0) or not 1 <= int(round(per * share)) < per:
             raise SystemExit(f"--mix {a.mix}: SHARE must leave each worker envs of both "
-                             f"missions ({a.n_envs // max(1, a.workers)} envs per worker)")
+                             f"missions ({per} envs per worker)")
 
 
 # ---------------------------------------------------------------------------- networks

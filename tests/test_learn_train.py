@@ -117,3 +117,12 @@ def test_validation_scores_the_committed_actor_as_the_agent_flies_it(tmp_path):
     assert v.scales["sectors"] == 12
     r = v.run(net)
     assert r["val_diff"] >= -0.05, r
+
+
+@pytest.mark.parametrize("mix", ["learn/scenarios/service.toml:nan",
+                                 "learn/scenarios/service.toml:1.5",
+                                 "learn/scenarios/service.toml:0.01", "nope.toml:0.25"])
+def test_a_bad_mix_is_one_line_and_exit_2(mix):
+    from learn.mappo import check_args
+    with pytest.raises(SystemExit, match="--mix"):
+        check_args(Args(mix=mix))
