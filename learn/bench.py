@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import time
 
+import numba as nb
 import numpy as np
 
 SERVICE = "learn/scenarios/service.toml"
@@ -35,24 +36,71 @@ DISPATCH = "learn/scenarios/dispatch.toml"
 K_NBR = 6             # neighbour slots of the bench's observation
 
 
-def observe(tw, k: int = K_NBR) -> np.ndarray:
+def observe(tw, k: int = K_NBR, out: np.ndarray | None = None) -> np.ndarray:
     """(E, N, 4 + rays + 5 k) float32: each agent's fix and velocity estimate, its rays, and
     its ``k`` nearest heard teammates' relative positions, velocities and message ages (the
-    neighbour table as ``Twin`` keeps it); dead agents' rows are zero."""
-    E, N = tw.E, tw.N
-    age, held = tw.neighbour_ages()                         # (E, N(recv), N(send))
-    rel = tw.nb_pos - tw.fix[:, :, None, :]
-    d2 = np.where(held, (rel * rel).sum(-1), np.inf)
-    k = min(k, N - 1)
-    idx = np.argsort(d2, axis=-1, kind="stable")[..., :k]   # nearest first
-    ok = np.take_along_axis(held, idx, axis=2)[..., None]
-    nbr = np.concatenate([np.take_along_axis(rel, idx[..., None], axis=2),
-                          np.take_along_axis(tw.nb_vel, idx[..., None], axis=2),
-                          np.take_along_axis(age, idx, axis=2)[..., None]], axis=-1)
-    obs = np.concatenate([tw.fix, tw.fix_v, tw.scan_out,
-                          np.where(ok, nbr, 0.0).reshape(E, N, -1)], axis=-1).astype(np.float32)
-    obs[~tw.alive] = 0.0
-    return obs
+    neighbour table as ``Twin`` keeps it and ``Twin.neighbour_ages`` reads it; nearest first,
+    ties to the lower id); dead agents' rows are zero. Built by a compiled kernel, as VMAS
+    builds its observation in compiled tensor ops: into ``out`` when given."""
+    k = min(k, tw.N - 1)
+    width = 4 + tw.scan_out.shape[2] + 5 * k
+    if out is None:
+        out = np.empty((tw.E, tw.N, width), dtype=np.float32)
+    _observe_kernel()(tw.fix, tw.fix_v, tw.scan_out, tw.nb_pos, tw.nb_vel, tw.nb_tick, tw.alive,
+                      tw.kg, tw.phase, tw.spec.period, k, out)
+    return out
+
+
+def _observe_envs(fix, fix_v, scan, nb_pos, nb_vel, nb_tick, alive, kg, phase, period, k, out):
+    E, N, R = scan.shape[0], scan.shape[1], scan.shape[2]
+    for e in nb.prange(E):
+        near = np.empty(k, dtype=np.int64)          # the k nearest held so far, nearest first
+        dist = np.empty(k)
+        for j in range(N):
+            for q in range(out.shape[2]):
+                out[e, j, q] = 0.0
+            if not alive[e, j]:
+                continue
+            fx, fy = fix[e, j, 0], fix[e, j, 1]
+            out[e, j, 0], out[e, j, 1] = fx, fy
+            out[e, j, 2], out[e, j, 3] = fix_v[e, j, 0], fix_v[e, j, 1]
+            for r in range(R):
+                out[e, j, 4 + r] = scan[e, j, r]
+            n = 0
+            for i in range(N):
+                if nb_tick[e, j, i] < 0:                # not held: never a neighbour
+                    continue
+                rx, ry = nb_pos[e, j, i, 0] - fx, nb_pos[e, j, i, 1] - fy
+                d2 = rx * rx + ry * ry
+                if n == k and not d2 < dist[k - 1]:
+                    continue
+                p = n if n < k else k - 1               # insert after every nearer-or-equal
+                while p > 0 and dist[p - 1] > d2:
+                    if p < k:
+                        near[p], dist[p] = near[p - 1], dist[p - 1]
+                    p -= 1
+                near[p], dist[p] = i, d2
+                n = min(n + 1, k)
+            for s in range(n):
+                best = near[s]
+                q = 4 + R + 5 * s
+                out[e, j, q] = nb_pos[e, j, best, 0] - fx
+                out[e, j, q + 1] = nb_pos[e, j, best, 1] - fy
+                out[e, j, q + 2] = nb_vel[e, j, best, 0]
+                out[e, j, q + 3] = nb_vel[e, j, best, 1]
+                out[e, j, q + 4] = max(((kg - nb_tick[e, j, best]) - phase[e, best]) * period,
+                                       0.0)
+
+
+_compiled: list = []
+
+
+def _observe_kernel():
+    """``_observe_envs`` compiled (numba, parallel over envs), once."""
+    if not _compiled:
+        from learn.jit import kernel
+        _compiled.append(kernel(parallel=True)(_observe_envs))
+    return _compiled[0]
 
 
 def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int = 1) -> dict:

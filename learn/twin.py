@@ -314,6 +314,10 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, body, mass_ref, drag_nom,
                     continue
                 rx = pos[e, j, 0] - pos[e, i, 0]
                 ry = pos[e, j, 1] - pos[e, i, 1]
+                far = body[i, 0] + body[j, 0] + RELEASE
+                if rx * rx + ry * ry > far * far:      # apart by more than RELEASE
+                    contact_aa[e, i, j] = False
+                    continue
                 d = math.sqrt(rx * rx + ry * ry)
                 gap = d - (body[i, 0] + body[j, 0])
                 if gap < 0.0:
@@ -355,8 +359,18 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, body, mass_ref, drag_nom,
                     depth, nx, ny = lo - pos[e, i, 0], 1.0, 0.0
                 else:
                     depth, nx, ny = pos[e, i, 0] - (W - lo), -1.0, 0.0
-                _static_contact(e, i, w, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao, hit_i)
+                if depth < -RELEASE:                  # clear of this wall (the common case)
+                    contact_ao[e, i, w] = False
+                elif depth > 0.0:
+                    _static_contact(e, i, w, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao,
+                                    hit_i)
             for k in range(n_poly):
+                c = edges.shape[0] - n_poly + k       # polygon k's bounding circle
+                gx, gy = pos[e, i, 0] - edges[c, 0], pos[e, i, 1] - edges[c, 1]
+                clear = edges[c, 2] + body[i, 0] + 2.0 * RELEASE
+                if gx * gx + gy * gy > clear * clear:  # far from it: no contact
+                    contact_ao[e, i, 4 + k] = False
+                    continue
                 depth, nx, ny = _poly_push(pos[e, i, 0], pos[e, i, 1], body[i, 0], edges, owner,
                                            k)
                 _static_contact(e, i, 4 + k, depth, nx, ny, e_ao, pos, vel, contact_ao, ev_ao,
@@ -391,31 +405,38 @@ link = compiled(route_link)                      # one radio link (world/model/r
 
 @kernel(parallel=True)
 def radio_deliver(k, alive, lagq, hb_tick, nb_tick, nb_heard, hb_pos, hb_vel, nb_pos, nb_vel,
-                  timeout_ticks):
+                  timeout_ticks, prm, period):
     """Deliveries arriving at tick k: the newest packet of each sender whose scheduled lag
     has run out updates the receiver's neighbour table (the sender's fix and velocity);
-    silent neighbours expire (``NeighbourTable.expire``)."""
+    silent neighbours expire (``NeighbourTable.expire``). Only lags the env's delay and
+    jitter can give are looked at (``radio_send`` schedules at most that; a reset clears
+    an env's ring)."""
     E, N = alive.shape
     L = lagq.shape[0]
     for e in nb.prange(E):
+        got = np.zeros((N, N), dtype=np.bool_)     # (receiver, sender) delivered this tick
+        top = min(int((prm[e, 9] + max(prm[e, 10], 0.0)) / 1000.0 / period), L - 2)
+        for lag in range(top + 1):                 # newest first: the first match wins
+            s = (k - 1 - lag) % L
+            for i in range(N):
+                if hb_tick[s, e, i] != k - 1 - lag:
+                    continue
+                for j in range(N):
+                    if j == i or got[j, i] or not alive[e, j] or lagq[s, e, i, j] != lag:
+                        continue
+                    got[j, i] = True
+                    if hb_tick[s, e, i] > nb_tick[e, j, i]:
+                        nb_tick[e, j, i] = hb_tick[s, e, i]
+                        nb_heard[e, j, i] = k
+                        nb_pos[e, j, i, 0] = hb_pos[s, e, i, 0]
+                        nb_pos[e, j, i, 1] = hb_pos[s, e, i, 1]
+                        nb_vel[e, j, i, 0] = hb_vel[s, e, i, 0]
+                        nb_vel[e, j, i, 1] = hb_vel[s, e, i, 1]
         for j in range(N):
             if not alive[e, j]:
                 continue
             for i in range(N):
-                if i == j:
-                    continue
-                for lag in range(L - 1):
-                    s = (k - 1 - lag) % L
-                    if lagq[s, e, i, j] == lag and hb_tick[s, e, i] == k - 1 - lag:
-                        if hb_tick[s, e, i] > nb_tick[e, j, i]:
-                            nb_tick[e, j, i] = hb_tick[s, e, i]
-                            nb_heard[e, j, i] = k
-                            nb_pos[e, j, i, 0] = hb_pos[s, e, i, 0]
-                            nb_pos[e, j, i, 1] = hb_pos[s, e, i, 1]
-                            nb_vel[e, j, i, 0] = hb_vel[s, e, i, 0]
-                            nb_vel[e, j, i, 1] = hb_vel[s, e, i, 1]
-                        break
-                if nb_tick[e, j, i] >= 0 and k - nb_heard[e, j, i] > timeout_ticks:
+                if i != j and nb_tick[e, j, i] >= 0 and k - nb_heard[e, j, i] > timeout_ticks:
                     nb_tick[e, j, i] = -1
 
 
@@ -527,7 +548,7 @@ class Twin:
         self.env_seed = np.zeros(E, dtype=np.int64)         # the world run each env plays
         self.rkey = np.zeros(E, dtype=np.uint64)            # its radio key
         self.hb_seq = np.zeros((E, N), dtype=np.int64)      # each agent's heartbeat counter
-        self.lagq = np.full((L, E, N, N), -1, dtype=np.int64)
+        self.lagq = np.full((L, E, N, N), -1, dtype=np.int8)    # lag in ticks, -1 none
         self.hb_tick = np.full((L, E, N), -10, dtype=np.int64)
         self.hb_pos = np.zeros((L, E, N, 2))
         self.hb_vel = np.zeros((L, E, N, 2))
@@ -656,7 +677,7 @@ class Twin:
         if deliver:
             radio_deliver(self.kg, self.alive, self.lagq, self.hb_tick, self.nb_tick,
                           self.nb_heard, self.hb_pos, self.hb_vel, self.nb_pos, self.nb_vel,
-                          self.timeout_ticks)
+                          self.timeout_ticks, self.prm, self.spec.period)
         noise = self.rng.standard_normal((E, N, 4), dtype=np.float32)
         self.fix = self.pos + noise[..., :2] * self.prm[:, None, P["gps_sigma"], None]
         self.fix_v = self.vel + noise[..., 2:] * self.prm[:, None, P["vel_sigma"], None]

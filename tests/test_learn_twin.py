@@ -121,3 +121,40 @@ def test_delay_in_ticks_and_message_age():
     assert held[0, 1, 0] and not held[0, 0, 0]
     age = age[0, 1, 0]
     assert spec.period * 2 <= age <= spec.period * 3
+
+
+def _observe_reference(tw, k):
+    """The bench's observation in numpy array ops: the compiled kernel's reference."""
+    E, N = tw.E, tw.N
+    age, held = tw.neighbour_ages()
+    rel = tw.nb_pos - tw.fix[:, :, None, :]
+    d2 = np.where(held, (rel * rel).sum(-1), np.inf)
+    idx = np.argsort(d2, axis=-1, kind="stable")[..., :k]
+    ok = np.take_along_axis(held, idx, axis=2)[..., None]
+    nbr = np.concatenate([np.take_along_axis(rel, idx[..., None], axis=2),
+                          np.take_along_axis(tw.nb_vel, idx[..., None], axis=2),
+                          np.take_along_axis(age, idx, axis=2)[..., None]], axis=-1)
+    obs = np.concatenate([tw.fix, tw.fix_v, tw.scan_out,
+                          np.where(ok, nbr, 0.0).reshape(E, N, -1)], axis=-1).astype(np.float32)
+    obs[~tw.alive] = 0.0
+    return obs
+
+
+def test_bench_observation_kernel_equals_its_array_form():
+    """`python -m learn bench` builds its observation in a compiled kernel; on a twin whose
+    neighbour tables are partly filled (short radio range, losses, two dead agents) it is the
+    array form's, bit for bit: nearest heard first, ties to the lower id, empty slots 0."""
+    from learn.bench import observe
+    sc = Scenario.load(SCENARIO)
+    spec = TwinSpec.from_scenario(sc, n_agents=8, radio=RadioConfig(range=4.0, base_loss=0.3))
+    tw = Twin(spec, 6, seed=3)
+    tw.reset()
+    rng = np.random.default_rng(0)
+    for t in range(40):
+        tw.step(rng.uniform(-1, 1, (6, 8, 2)))
+        if t == 20:
+            tw.alive[1, 2] = tw.alive[4, 0] = False
+    held = (tw.nb_tick >= 0).sum(-1)
+    assert held.min() < 5 < held.max()            # some tables fewer than k, some more
+    for k in (3, 5, 7):
+        np.testing.assert_array_equal(observe(tw, k), _observe_reference(tw, k))

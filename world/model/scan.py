@@ -279,8 +279,16 @@ def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, 
                 dax, day = ax - cx, ay - cy
                 if dax * dax + day * day > cull * cull:
                     continue
+                if disc_inside(dax, day, radius[j] + 0.0):    # disc_t's 0 for every ray
+                    for k in range(R):
+                        alpha[k] = minimum(alpha[k], 0.0)
+                    continue
+                miss = (radius[j] * (1.0 + 1e-6) + 1e-9) ** 2
                 for k in range(R):
-                    t = disc_t(dax, day, bx[k] - cx, by[k] - cy, radius[j] + 0.0)
+                    across = dirs[k, 1] * dax - dirs[k, 0] * day   # centre off the ray's line
+                    if across * across > miss:                # circle_t's inf, sooner
+                        continue
+                    t = circle_t(dax, day, bx[k] - cx, by[k] - cy, radius[j] + 0.0)
                     alpha[k] = minimum(alpha[k], t)
             for k in range(R):
                 out[e, i, k] = free_distance(alpha[k], scan_range, radius[i])
