@@ -2,12 +2,16 @@
 agents fly it (mode dispatch, controller policy), none of them has torch loaded, and it
 services tasks.
 
-The completion floor is measured on the committed file: in the mesh (``python -m learn
-eval``, held-out seeds 9001-9003, recorder on) it scored J 0.679 / 0.740 / 0.820 on the
-10 s-deadline mission with home sectors. The floor, 0.54, is the lowest of those less 0.14,
-the spread between those seeds (a run's J moves by a task or two of the ~45 that arrive from
-run to run on one seed, 0.02-0.05). The file before it scored 0.811 / 0.826 / 0.711 on the
-20 s mission, floor 0.60: the mission got harder for every controller, not the rule looser."""
+The run is the mission's first 75 s (``--duration 75``; the whole mission is 150 s): long
+enough for every agent to fly the actor through ~30 arrivals, half the real time. A task
+still inside its deadline at the end counts as not serviced, so J over 75 s sits below the
+whole mission's. The completion floor is measured on the committed file, as the test runs it
+(``python -m world --agents 12 --scenario learn/scenarios/dispatch.toml --policy
+learn/policies/dispatch.npz --no-record --duration 75 --seed S``, 2026-12-25): J 0.633 /
+0.600 / 0.656 / 0.774 / 0.679 on seeds 9001-9005. The floor, 0.43, is the lowest of those
+less 0.17, the spread between those seeds (a run's J moves by a task or two from run to run
+on one seed). Over the whole 150 s mission the same file scored 0.679 / 0.740 / 0.820 on
+9001-9003 (floor 0.54 then)."""
 
 import threading
 import time
@@ -25,7 +29,8 @@ from tests.conftest import (assert_no_orphans, cmdline, load_summary, requires,
 
 POLICY = Path(__file__).resolve().parent.parent / "learn" / "policies" / "dispatch.npz"
 SCENARIO = "learn/scenarios/dispatch.toml"
-J_FLOOR = 0.54      # measured J of the committed file, less a margin (the docstring above)
+J_FLOOR = 0.43      # measured J of the committed file, less a margin (the docstring above)
+DURATION = "75"     # s of the mission flown (the docstring above)
 DECISIONS = 10      # actor decisions every agent reports before its mapped files are read
 
 
@@ -81,7 +86,7 @@ def test_twelve_agents_fly_the_committed_dispatcher_without_torch(procs):
     sleep); then no agent maps torch or numba, and the run services tasks in time."""
     world, summary_path, port, run = procs.world("--agents", "12", "--scenario", SCENARIO,
                                                  "--seed", "9001", "--policy", str(POLICY),
-                                                 "--no-record")
+                                                 "--no-record", "--duration", DURATION)
     kids = wait_agent_children(world.pid, 12)
     assert len(kids) == 12
     assert all("--policy" in cmdline(p) for p in kids)
