@@ -222,15 +222,8 @@ def _edges(obstacles) -> tuple[np.ndarray, np.ndarray]:
 @kernel(inline="always")
 def _poly_push(px, py, r, edges, owner, k):
     """(overlap depth, normal x, normal y) of a disc (px, py, r) against convex polygon k
-    (edges CCW; ``owner`` holds each polygon's first edge, then its bounding circle in
-    ``edges``' last rows); depth <= 0: apart by at least -depth (far from it: 2 RELEASE,
-    all a contact's end needs)."""
-    n_poly = owner.shape[0] - 1
-    cx, cy, cr = edges[edges.shape[0] - n_poly + k, 0], edges[edges.shape[0] - n_poly + k, 1], \
-        edges[edges.shape[0] - n_poly + k, 2]
-    gx, gy, clear = px - cx, py - cy, cr + r + 2.0 * RELEASE
-    if gx * gx + gy * gy > clear * clear:     # beyond the bounding circle by 2 RELEASE
-        return -2.0 * RELEASE, 0.0, 0.0
+    (edges CCW; ``owner`` holds each polygon's first edge); depth <= 0: apart by -depth.
+    The caller tests the polygon's bounding circle first (``edges``' last rows)."""
     inside = True
     best = 1e18
     bx = by = 0.0
@@ -368,7 +361,7 @@ def _physics_env(e, pos, vel, cmd_q, lagk, alive, prm, body, mass_ref, drag_nom,
                 c = edges.shape[0] - n_poly + k       # polygon k's bounding circle
                 gx, gy = pos[e, i, 0] - edges[c, 0], pos[e, i, 1] - edges[c, 1]
                 clear = edges[c, 2] + body[i, 0] + 2.0 * RELEASE
-                if gx * gx + gy * gy > clear * clear:  # far from it: no contact
+                if gx * gx + gy * gy > clear * clear:  # apart by 2 RELEASE or more
                     contact_ao[e, i, 4 + k] = False
                     continue
                 depth, nx, ny = _poly_push(pos[e, i, 0], pos[e, i, 1], body[i, 0], edges, owner,
