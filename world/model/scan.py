@@ -234,8 +234,8 @@ def _scan(pos, who, dirs, scan_range, rad, radius, r_max, geom, subset: bool) ->
 @batched
 def scan_envs(pos, alive, radius, scan_range, dirs, segs, verts, normals, offs, boxes, out):
     """``scan_all`` for E envs at once: ``pos`` (E, N, 2), ``alive`` (E, N) (a dead agent
-    neither scans nor is hit: its readings are the range), ``radius`` (N,), ``dirs`` (R, 2) unit vectors,
-    the shapes as ``Geometry.arrays`` gives them; writes ``out`` (E, N, R)."""
+    neither scans nor is hit: its readings are the range), ``radius`` (N,), ``dirs`` (R, 2)
+    unit vectors, the shapes as ``Geometry.arrays`` gives them; writes ``out`` (E, N, R)."""
     E, N, R = pos.shape[0], pos.shape[1], dirs.shape[0]
     reach = scan_range + 1e-9
     r_max = 0.0
