@@ -23,6 +23,7 @@ alternate so that load on the machine hits both alike; every repeat is reported.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 
@@ -36,16 +37,14 @@ DISPATCH = "learn/scenarios/dispatch.toml"
 K_NBR = 6             # neighbour slots of the bench's observation
 
 
-def observe(tw, k: int = K_NBR, out: np.ndarray | None = None) -> np.ndarray:
+def observe(tw, k: int = K_NBR) -> np.ndarray:
     """(E, N, 4 + rays + 5 k) float32: each agent's fix and velocity estimate, its rays, and
     its ``k`` nearest heard teammates' relative positions, velocities and message ages (the
     neighbour table as ``Twin`` keeps it and ``Twin.neighbour_ages`` reads it; nearest first,
     ties to the lower id); dead agents' rows are zero. Built by a compiled kernel, as VMAS
-    builds its observation in compiled tensor ops: into ``out`` when given."""
+    builds its observation in compiled tensor ops."""
     k = min(k, tw.N - 1)
-    width = 4 + tw.scan_out.shape[2] + 5 * k
-    if out is None:
-        out = np.empty((tw.E, tw.N, width), dtype=np.float32)
+    out = np.empty((tw.E, tw.N, 4 + tw.scan_out.shape[2] + 5 * k), dtype=np.float32)
     _observe_kernel()(tw.fix, tw.fix_v, tw.scan_out, tw.nb_pos, tw.nb_vel, tw.nb_tick, tw.alive,
                       tw.kg, tw.phase, tw.spec.period, k, out)
     return out
@@ -76,8 +75,7 @@ def _observe_envs(fix, fix_v, scan, nb_pos, nb_vel, nb_tick, alive, kg, phase, p
                     continue
                 p = n if n < k else k - 1               # insert after every nearer-or-equal
                 while p > 0 and dist[p - 1] > d2:
-                    if p < k:
-                        near[p], dist[p] = near[p - 1], dist[p - 1]
+                    near[p], dist[p] = near[p - 1], dist[p - 1]
                     p -= 1
                 near[p], dist[p] = i, d2
                 n = min(n + 1, k)
@@ -92,15 +90,11 @@ def _observe_envs(fix, fix_v, scan, nb_pos, nb_vel, nb_tick, alive, kg, phase, p
                                        0.0)
 
 
-_compiled: list = []
-
-
+@functools.cache
 def _observe_kernel():
-    """``_observe_envs`` compiled (numba, parallel over envs), once."""
-    if not _compiled:
-        from learn.jit import kernel
-        _compiled.append(kernel(parallel=True)(_observe_envs))
-    return _compiled[0]
+    """``_observe_envs`` compiled (numba, parallel over envs), on first use."""
+    from learn.jit import kernel
+    return kernel(parallel=True)(_observe_envs)
 
 
 def bench_twin(n_envs: int, seconds: float, n_agents: int = 12, obs_every: int = 1) -> dict:
