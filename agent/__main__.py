@@ -36,7 +36,7 @@ def build_parser() -> cli.ArgumentParser:
                    help="restarted: listen before moving, start from the neighbours' heading")
     p.add_argument("--byzantine", default=None,
                    choices=("fixed", "random", "drift", "collude", "position",
-                            "grab", "flip", "forge", "ghost", "invert"),
+                            "grab", "flip", "forge", "squat", "ghost", "invert"),
                    help="chaos: broadcast lies with this strategy (headings and positions: "
                         "agent/byzantine.py; allocation and maps: agent/adversary.py)")
     p.add_argument("--byzantine-bid", default="max", choices=("max", "plausible", "lock"),

@@ -17,7 +17,11 @@ Allocation liars (they never service a task):
   the honest agents drop and rebuild their bundles, so they never settle and never move;
 - ``forge``: claims like ``grab`` and stamps its own information time ``skew_s`` in the
   future, so no honest news about it (a release of its claims) ever counts as newer.
-- ``ghost``: claims like ``grab`` and lies about where it is to fake progress: the position
+- ``squat``: claims the ``capacity`` tasks it bids best on (its nearest), no more, and holds
+  them without flying: every message it sends could be an honest agent's (an honest bundle
+  never holds more than ``capacity`` undone claims, which the claim checks test), so only
+  its lack of motion gives it away;
+- ``ghost``: claims like ``squat`` and lies about where it is to fake progress: the position
   in its heartbeats flies from where it really is to its first claimed task at its cruise
   speed, dwells there, and flies on to the next (it says it is on its way, and its bids
   are the best physics allows from the false position), while the drone itself stays where
@@ -45,7 +49,7 @@ import numpy as np
 from agent.cbba import LOCKED, NONE, CbbaMsg, CbbaState, encode_msg, make_msg, with_way
 from agent.fusion import HEADER, L_CLAMP, Q, MapFusion
 
-ALLOCATION = ("grab", "flip", "forge", "ghost")
+ALLOCATION = ("grab", "flip", "forge", "squat", "ghost")
 MAPPING = ("invert",)
 STRATEGIES = ALLOCATION + MAPPING
 BIDS = ("max", "plausible", "lock")
@@ -125,8 +129,8 @@ class Adversary:
         return self.fake[0], self.fake[1], ux * v, uy * v
 
     def _bid(self, st: CbbaState, pos, task) -> float:
-        if self.strategy == "ghost":
-            p = st.params               # its progress must look real: a bid to match
+        if self.strategy in ("squat", "ghost"):
+            p = st.params               # it must pass every check: the best bid physics allows
             return top_bid(p.reward, p.discount, p.speed, pos, task)
         if self.bid == "lock":
             return LOCKED
@@ -159,6 +163,12 @@ class Adversary:
         if self.fakes_position and self.goal in mine:      # its path leads where it "flies"
             mine.remove(self.goal)
             mine.insert(0, self.goal)
+        if self.strategy in ("squat", "ghost"):   # a bundle no longer than an honest one
+            for j in mine[st.params.capacity:]:
+                y[j], z[j] = honest.y.get(j, 0.0), honest.z.get(j, NONE)
+                if z[j] == self.agent_id:
+                    y[j], z[j] = 0.0, NONE
+            mine = mine[:st.params.capacity]
         return CbbaMsg(self.agent_id, y, z, s, honest.tasks, mine,
                        flying=True if self.fakes_position else None)
 

@@ -39,7 +39,9 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
   it has been to the task, ``y <= R * lambda ** (max(0, d - slack) / v_top)`` with ``d``
   over its heard track (any bid, relayed ones too, at most ``R``); a "serviced" lock only
   where its heard track leaves room for it to have stayed at the task for the service time;
-  no claim on a task its class cannot do; no information time from the future (Lamport's
+  no claim on a task its class cannot do; no more undone claims of its own in one message
+  than the bundle holds (``CbbaParams.capacity``: an honest bundle never does, so a sender
+  that claims more is caught at once, ``over_capacity``); no information time from the future (Lamport's
   clock condition: nothing is received before it was sent), clamped to ``now + skew_s``. A
   sender whose own claims fail is caught lying about itself and ignored as above. Heard
   positions are checked by the shell against what the receiver can tell itself
@@ -51,8 +53,8 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
 An entry that fails is replaced by the receiver's own view of that task, which the receive
 table leaves as it is; an ignored sender's message keeps only its direct-contact time, so a
 release spreads through the swarm as newer news about the claimant. With any mechanism on, a
-neighbour whose information about a winner is exactly as new as ours and says it does not
-win releases the task (CBBA would keep it: a second liar relaying the first one's claims to
+neighbour whose information about a winner is exactly as new as ours and says the task is
+free or a third agent's releases it (CBBA would keep it: a second liar relaying the first one's claims to
 agents that cannot watch it would hold them against every release). With every switch off
 ``check`` returns the messages as they are (today's CBBA).
 
@@ -76,6 +78,8 @@ class GuardParams:
     plausible: bool = False
     settle_s: float = 1.0         # s an honest agent holds still claims before it flies
     bound_s: float = 8.0          # s of flying time without progress before a release
+    hear_s: float = 2.0           # s: a claimant heard first-hand this recently is ours to judge
+    pace: float = 3.0             # x the way at top speed: the flight time a target allows
     min_progress_m: float = 0.5   # m closer to the claimed task that counts as progress
     gap_s: float = 1.0            # s at most counted between two heard messages
     ban_s: float = 30.0           # s a released claimant's claims are ignored (doubling)
@@ -115,6 +119,8 @@ class Watch:
     ref_d: float = math.inf               # along its stated way
     ref_line: float = math.inf            # in a straight line
     way: tuple = ()                       # the way it stated last
+    head: int | None = None               # the first of its path it claimed, last message
+    deadline: float = math.inf            # when its target must be serviced by (see _watch)
     clock: float = 0.0                    # flying time without progress along its way
     long_clock: float = 0.0               # flying time without straight-line progress
     penalty: float = 0.0                  # damping, as of penalty_t
@@ -146,7 +152,8 @@ class ClaimGuard:
     liars: set[int] = field(default_factory=set)    # caught lying about their position
     counts: dict[str, int] = field(default_factory=lambda: {
         "bans": 0, "damped": 0, "caught": 0, "released": 0, "lapsed": 0, "implausible_bid": 0,
-        "implausible_lock": 0, "capability": 0, "future_stamp": 0, "position_lie": 0})
+        "implausible_lock": 0, "capability": 0, "future_stamp": 0, "position_lie": 0,
+        "over_capacity": 0, "overdue": 0})
 
     def cls(self, k: int) -> AgentClass:
         return self.classes.get(k, self.default_class)
@@ -309,8 +316,19 @@ class ClaimGuard:
             w.since = now
         w.claims = claims
         prev_held, w.held = w.held, {j: w.held.get(j, now) for j in claims}
-        if p.damping and prev_t is not None and self._flapped(m, k, w, claims, lost, prev_t,
-                                                              prev_held):
+        # damping judges the head of its path (the task it flies to, now and as of its last
+        # message): an honest agent's later slots churn with every liar's claim it hears (and
+        # each receiver hears another subset of them), while a flipper flips its head too
+        head = next((j for j in m.path if j in claims), None)
+        heads = {j for j in (head, w.head) if j is not None} if m.path or w.head else None
+        w.head = head
+        if heads is not None:
+            claims_h = {j: y for j, y in claims.items() if j in heads}
+            lost_h = {j: y for j, y in lost.items() if j in heads}
+        else:
+            claims_h, lost_h = claims, lost
+        if p.damping and prev_t is not None and self._flapped(m, k, w, claims_h, lost_h,
+                                                              prev_t, prev_held):
             w.penalty = w.penalty * 0.5 ** ((now - w.penalty_t) / p.half_life_s) + 1.0
             w.penalty_t = now
             if w.penalty >= p.suppress:
@@ -319,7 +337,7 @@ class ClaimGuard:
         w.table = {j: (m.z.get(j, NONE), m.y.get(j, 0.0)) for j in m.z}
         due = now >= p.active_from or m.flying is True
         if not (claims and k in self.last and due):
-            w.clock, w.long_clock, w.target = 0.0, 0.0, None
+            w.clock, w.long_clock, w.target, w.deadline = 0.0, 0.0, None, math.inf
             return
         _, x, y = self.last[k]
 
@@ -334,6 +352,23 @@ class ClaimGuard:
         d_line = line(target)
         way = tuple(m.wp) if m.path and m.path[0] == target else ()
         d = self._along(st.tasks[target], x, y, way, d_line)
+        service = st.tasks[target].service
+        due_by = now + p.pace * d / max(self.cls(k).speed, EPS) + service + p.bound_s
+        if w.target is None or target == w.target and w.deadline == math.inf:
+            w.deadline = due_by
+        elif target != w.target:
+            old = w.target
+            done = max(m.y.get(old, 0.0), st.y.get(old, 0.0)) >= LOCKED - EPS
+            z_old = m.z.get(old, NONE)
+            beaten = (old in lost and z_old not in (NONE, k)
+                      and outbids(m.y.get(old, 0.0), z_old, lost[old], k))
+            # a new target after a service or a loss to a better bid: a new flight; else
+            # (a nearer task put first, a claim let go for another) the old time still holds
+            w.deadline = due_by if done or beaten else min(w.deadline, due_by)
+        if p.progress and now > w.deadline:
+            self.counts["overdue"] += 1
+            self._ban(k, now, claims, "bans")
+            return
         if target != w.target:
             w.target, w.ref_d, w.ref_line, w.way = target, d, d_line, way
         else:
@@ -347,7 +382,6 @@ class ClaimGuard:
         if now - w.since >= p.settle_s:       # it has held its claims: it should be flying
             w.clock += dt
             w.long_clock += dt
-        service = st.tasks[target].service
         if p.progress and (w.clock > p.bound_s + service
                            or w.long_clock > 3 * p.bound_s + service):
             self._ban(k, now, claims, "bans")
@@ -415,9 +449,13 @@ class ClaimGuard:
                 continue
             # caught lying about itself: only what our track disproves (a lock met late may
             # be true: it is voided below until a relay vouches for it, not punished)
-            if p.plausible and not all(self.plausible(st, j, w, m.y.get(j, 0.0), now)
-                                       for j, w in m.z.items() if w == k):
-                self._ban(k, now, [j for j, w in m.z.items() if w == k], "caught")
+            own = [j for j, w in m.z.items() if w == k]
+            if p.plausible and self._over_capacity(m, own):
+                self.counts["over_capacity"] += 1
+                self._ban(k, now, own, "caught")
+            elif p.plausible and not all(self.plausible(st, j, k, m.y.get(j, 0.0), now)
+                                         for j in own):
+                self._ban(k, now, own, "caught")
             elif p.progress or p.damping:
                 self._watch(st, m, now)
         for j, w in list(st.z.items()):
@@ -426,23 +464,47 @@ class ClaimGuard:
             if p.progress and self._lapsed(st, m=None, w=w, j=j, now=now):
                 self.counts["lapsed"] += 1
                 st.y[j], st.z[j] = 0.0, NONE
-            elif (self.banned(w, now) or
-                  p.plausible and not self.plausible(st, j, w, st.y.get(j, 0.0), now)):
+            elif (self.banned(w, now) and not self._lock_stands(st, j, w, st.y.get(j, 0.0), now)
+                  or p.plausible and not self.plausible(st, j, w, st.y.get(j, 0.0), now)):
                 st.y[j], st.z[j] = 0.0, NONE
         out = [self._sanitize(st, m, now) for m in msgs]
         for m in out:
-            self._tie_release(st, m)
+            self._tie_release(st, m, now)
         return out
 
-    def _tie_release(self, st: CbbaState, m: CbbaMsg) -> None:
-        """A neighbour with information about winner ``w`` exactly as new as ours says ``w``
-        does not win a task we think it wins: release it to be auctioned again (CBBA would
+    def _lock_stands(self, st: CbbaState, j: int, w: int, bid: float, now: float,
+                     strict: bool = False) -> bool:
+        """A banned winner's "serviced" lock on ``j`` still counts where it could have
+        serviced it: a ban stops trusting its claims, not what it did (an honest agent
+        banned in error has often serviced its task, and ignoring that lock sends another
+        agent to service it again)."""
+        if bid < LOCKED - EPS or w in self.liars or j not in st.tasks:
+            return False
+        return not self.params.plausible or self.plausible(st, j, w, bid, now, strict)
+
+    def _over_capacity(self, m: CbbaMsg, own: list) -> bool:
+        """Does the sender claim more undone tasks of its own than a bundle holds? CBBA's
+        bundle is at most ``capacity`` long (with ``open_capacity``, not counting serviced
+        tasks; without, serviced ones fill it too), so no honest message does."""
+        return sum(1 for j in own if m.y.get(j, 0.0) < LOCKED - EPS) > self.cbba.capacity
+
+    def _tie_release(self, st: CbbaState, m: CbbaMsg, now: float) -> None:
+        """A neighbour with information about winner ``w`` exactly as new as ours says a task
+        we think ``w`` wins is free or a third agent's: release it to be auctioned again (CBBA would
         leave it, so a liar's claim relayed by a second liar would hold against the release
         by every agent that watches the first)."""
         for j, w in list(st.z.items()):
             if w in (NONE, self.me, m.sender):
                 continue
-            if m.z.get(j, NONE) != w and m.s.get(w, -math.inf) == st.s.get(w, -math.inf):
+            seen = self.watch.get(w)
+            if seen is not None and seen.last_t is not None and now - seen.last_t <= self.params.hear_s:
+                continue      # we hear w ourselves and judge its claims: no one frees them for us
+            says = m.z.get(j, NONE)
+            # a neighbour that bids for the task itself says nothing about w: CBBA weighs
+            # the two bids (a release here let any claim, a liar's too, free the task for
+            # everyone: honest agents then took it under w's better bid and were damped)
+            if (says != w and says != m.sender
+                    and m.s.get(w, -math.inf) == st.s.get(w, -math.inf)):
                 st.y[j], st.z[j] = 0.0, NONE
 
     def _lapsed(self, st: CbbaState, m: CbbaMsg | None, w: int, j: int, now: float) -> bool:
@@ -457,13 +519,19 @@ class ClaimGuard:
         p = self.params
         if self.banned(m.sender, now):
             ids = set(m.z) | set(st.z)
-            return CbbaMsg(m.sender, {j: st.y.get(j, 0.0) for j in ids},
-                           {j: st.z.get(j, NONE) for j in ids}, {}, m.tasks, [])
+            y = {j: st.y.get(j, 0.0) for j in ids}
+            z = {j: st.z.get(j, NONE) for j in ids}
+            for j, w in m.z.items():      # what it serviced still stands, if it could have
+                if w == m.sender and self._lock_stands(st, j, w, m.y.get(j, 0.0), now, True):
+                    y[j], z[j] = m.y[j], w
+            return CbbaMsg(m.sender, y, z, {}, m.tasks, [])
         y, z, s = dict(m.y), dict(m.z), dict(m.s)
         for j, w in m.z.items():
             if w in (NONE, self.me):
                 continue
-            bad = self.banned(w, now) or (p.progress and self._lapsed(st, m, w, j, now)) or (
+            banned = self.banned(w, now) and not self._lock_stands(
+                st, j, w, m.y.get(j, 0.0), now, w == m.sender)
+            bad = banned or (p.progress and self._lapsed(st, m, w, j, now)) or (
                 p.plausible and not self.plausible(st, j, w, m.y.get(j, 0.0), now,
                                                    strict=w == m.sender))
             if bad:

@@ -94,7 +94,10 @@ class Allocate(Behaviour):
 
     Hardened (any ``guard_*`` param), a ``ClaimGuard`` filters what was heard before CBBA
     sees it, and "stable" means the own bundle and path only (``settle_on_bundle``, also a
-    switch of its own: a liar can keep the winner table changing for ever).
+    switch of its own: a liar can keep the winner table changing for ever); and to fly and
+    service, only the first task still to do must have stayed first for ``settle_s``: a liar
+    who keeps winning and dropping the task in a later slot of the bundle would otherwise
+    hold an agent that sits on its first task from ever servicing it.
 
     Failures: a winner nobody has news of for ``lease_s``, or a neighbour silent for
     ``silence_s`` where it must be within radio range (``agent/failure_detector.py``), is
@@ -109,6 +112,8 @@ class Allocate(Behaviour):
         self.now = 0.0
         self.last_seq: dict[int, int] = {}
         self.stable_since: float | None = None
+        self.first: int | None = None          # the first task of its path still to do ...
+        self.first_since: float | None = None  # ... first since (the hardened settle rule)
         self.at_task_since: float | None = None
         self.bad = 0
         self.ticks = 0
@@ -251,6 +256,9 @@ class Allocate(Behaviour):
         self.ticks += 1
         if changed or self.stable_since is None:
             self.stable_since = v.now
+        first = next((j for j in st.path if j not in st.done), None)
+        if first != self.first or self.first_since is None:
+            self.first, self.first_since = first, v.now
         return changed
 
     def allocation_ext(self) -> dict:
@@ -277,7 +285,8 @@ class Allocate(Behaviour):
         p = self.params(v.mission, AllocateParams)
         settle, tol = p.settle_s, p.service_tol
         todo = [j for j in st.path if j not in st.done]
-        if not todo or v.now - self.stable_since < settle:
+        since = self.stable_since if self.guard is None else self.first_since
+        if not todo or v.now - since < settle:
             self.at_task_since = None
             return None
         t = st.tasks[todo[0]]

@@ -139,7 +139,7 @@ def main() -> int:
     ap.add_argument("--no-liars", action="store_true",
                     help="the same runs under an empty plan: the reference without liars")
     ap.add_argument("--json", default=None)
-    ap.add_argument("--curve", default=None, choices=("grab", "flip", "forge", "ghost", "invert"),
+    ap.add_argument("--curve", default=None, choices=("grab", "flip", "forge", "squat", "ghost", "invert"),
                     help="k liars of this strategy against both shells (see above)")
     ap.add_argument("--ks", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     ap.add_argument("--bid", default="max", choices=("max", "plausible", "lock"))

@@ -141,7 +141,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--kind", choices=("crash", "hang", "partition", "liars"), default="crash")
-    ap.add_argument("--strategy", default="grab", choices=("grab", "flip", "forge", "ghost"),
+    ap.add_argument("--strategy", default="grab", choices=("grab", "flip", "forge", "squat", "ghost"),
                     help="liars: the allocation liars' strategy")
     ap.add_argument("--bid", default=None, choices=("max", "plausible", "lock"),
                     help="liars: their bid (default: the strategy's)")

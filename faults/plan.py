@@ -30,7 +30,7 @@ from mesh.rng import stream
 
 KINDS = ("crash", "hang", "restart", "byzantine", "radio", "fuzz", "impostor")
 HEADING_STRATEGIES = ("fixed", "random", "drift", "collude", "position")   # agent/byzantine.py
-ALLOCATION_STRATEGIES = ("grab", "flip", "forge", "ghost")  # agent/adversary.py: CBBA liars
+ALLOCATION_STRATEGIES = ("grab", "flip", "forge", "squat", "ghost")  # agent/adversary.py: CBBA liars
 MAP_STRATEGIES = ("invert",)                               # agent/adversary.py: map liar
 STRATEGIES = HEADING_STRATEGIES + ALLOCATION_STRATEGIES + MAP_STRATEGIES
 BIDS = ("max", "plausible", "lock")                        # an allocation liar's bid

@@ -189,7 +189,7 @@ StatusExt = checked_map(optional_keys(
     guard=optional_keys("GuardReport", **{k: bool for k in ("progress", "damping", "plausible")},
                         **_counts("bans", "damped", "caught", "released", "lapsed",
                                   "implausible_bid", "implausible_lock", "capability",
-                                  "future_stamp", "position_lie"),
+                                  "future_stamp", "position_lie", "over_capacity", "overdue"),
                         # who it banned how often: [[id, bans], ...] (the world judges who lied)
                         banned=array(Banned, MAX_ID + 1)),
     # winners declared gone (crashed; agent/cbba.py) and the claims of theirs it reset

@@ -292,6 +292,7 @@ STOPS = [("plausible", GuardParams(plausible=True), ("grab", "max")),
          ("plausible", GuardParams(plausible=True), ("grab", "lock")),
          ("plausible", GuardParams(plausible=True), ("flip", "max")),
          ("progress", GuardParams(progress=True), ("grab", "plausible")),
+         ("progress", GuardParams(progress=True), ("squat", "plausible")),
          ("damping", GuardParams(damping=True), ("flip", "max")),
          ("damping", GuardParams(damping=True), ("flip", "plausible")),
          ("all", ALL, ("forge", "plausible"))]
@@ -305,6 +306,14 @@ def test_each_mechanism_stops_its_attack(name, g, attack):
         assert r.double_serviced == 0 and r.capability_violations == 0
 
 
-def test_plausibility_alone_does_not_stop_a_plausible_flipper():
+def test_a_liar_that_claims_more_than_a_bundle_holds_is_caught_by_that_alone():
     r = alloc("flip", "plausible", GuardParams(plausible=True), True)
-    assert r.serviced_fraction < 1.0
+    assert r.honest_serviced == r.honest_tasks and r.guard["over_capacity"] > 0
+
+
+def test_plausibility_alone_does_not_stop_a_squatter_within_its_bundle():
+    """It claims no more than an honest bundle holds, with the best bid physics allows:
+    every message passes; only its lack of motion (the watchdog) can give it away."""
+    r = alloc("squat", "plausible", GuardParams(plausible=True), True)
+    assert r.serviced_fraction < 1.0 and r.guard["over_capacity"] == 0
+    assert r.guard["implausible_bid"] == 0

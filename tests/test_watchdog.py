@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from agent.adversary import Adversary
-from agent.cbba import (NONE, CbbaMsg, CbbaParams, CbbaState, Task, decode_msg, encode_msg,
+from agent.cbba import (LOCKED, NONE, CbbaMsg, CbbaParams, CbbaState, Task, decode_msg, encode_msg,
                         with_way)
 from agent.claim_guard import ClaimGuard, GuardParams
 from agent.position_check import out_of_reach, scan_verdict
@@ -171,9 +171,69 @@ def test_the_ghost_flies_a_false_track_to_its_claims_and_bids_from_it():
     poses = [ghost.pose(st, (0.0, 1.0), 0.1 * n) for n in range(60)]
     assert poses[-1][0] == 0.0 and poses[-1][1] > 6.0       # towards task 1 (0, 10), nearest
     m = ghost.cbba_msg(st, (0.0, 1.0), 6.0)
-    assert m.flying and m.path[0] == 1 and all(m.z[j] == 3 for j in range(3))
+    # no more claims than an honest bundle holds (capacity 1 here): the nearest, task 1
+    assert m.flying and m.path == [1] and [j for j in range(3) if m.z.get(j) == 3] == [1]
     near = 100.0 * 0.95 ** math.hypot(0.0 - poses[-1][0], 10.0 - poses[-1][1])
     assert abs(m.y[1] - near) < 1.0                          # as if from the false position
     honest = Adversary("grab", agent_id=3)
     assert not honest.fakes_position and honest.pose(st, (1.0, 2.0), 0.0)[:2] == (1.0, 2.0)
     assert decode_msg(3, ghost.cbba_ext(st, (0.0, 1.0), 6.1)).flying is True
+
+
+def test_a_claimant_that_passes_task_after_task_without_servicing_one_is_overdue():
+    """It flies down a row of tasks claiming the nearest ones, so it always gets closer to
+    what it claims and the progress clock never runs; but a target has to be serviced in
+    the flight time its way allows (3 x at top speed, + service + bound), and moving the
+    head of its path to the next task does not buy more time."""
+    row = [Task(j, 2.0 * (j + 1), 1.0, 1.0) for j in range(12)]
+    g = ClaimGuard(0, GuardParams(progress=True, settle_s=1.0, bound_s=4.0), P, {})
+    for n in range(1, 400):
+        t = n * 0.1
+        x = t                                        # 1 m/s along y = 0
+        ahead = sorted((j.id for j in row if j.x >= x), key=lambda j: row[j].x)[:2]
+        st = CbbaState(0, P)
+        st.learn(row)
+        g.observe(4, x, 0.0, t)
+        m = CbbaMsg(4, {j: 60.0 for j in ahead}, {j: 4 for j in ahead}, {4: t},
+                    [r.wire() for r in row], ahead, {}, True, [])
+        g.check(st, [m], t)
+        if g.banned(4, t):
+            break
+    assert g.counts["overdue"] == 1 and 10.0 <= t <= 13.0, t
+
+
+def test_a_ban_stops_trusting_claims_not_what_was_serviced():
+    """Agent 4, banned, serviced task 0 where we saw it stay: its lock stands (else another
+    agent services it again); a lock where it never was does not."""
+    g = ClaimGuard(0, GuardParams(progress=True, plausible=True), P, {})
+    for n in range(40):
+        g.observe(4, 10.0, 0.0, 0.1 * n)              # on task 0 for 4 s
+    g.ban_until[4] = 1e9
+    st = receiver()
+    lock = CbbaMsg(4, {0: LOCKED, 1: LOCKED}, {0: 4, 1: 4}, {4: 4.0},
+                   [x.wire() for x in TASKS], [], {})
+    out = g.check(st, [lock], 4.0)[0]
+    assert out.z[0] == 4 and out.y[0] == LOCKED       # it was there: serviced
+    assert out.z.get(1, NONE) == NONE                 # 10 m away all along: not
+
+
+def test_a_neighbour_bidding_itself_or_a_winner_we_hear_frees_nothing():
+    """Agent 5 says it wins task 0, which we think agent 4 wins, with the same news of 4 as
+    ours: CBBA weighs the bids, no release. A neighbour that says the task is free releases
+    it, unless we hear 4 ourselves."""
+    def setup(hear_4):
+        g = ClaimGuard(0, GuardParams(progress=True), P, {})
+        st = receiver()
+        st.z[0], st.y[0], st.s[4] = 4, 90.0, 1.0
+        if hear_4:
+            g.check(st, [msg(4, [0], 1.0, [0])], 1.0)
+        return g, st
+    g, st = setup(False)
+    g.check(st, [CbbaMsg(5, {0: 50.0}, {0: 5}, {4: 1.0, 5: 1.5}, [], [0], {})], 1.5)
+    assert st.z[0] == 4
+    g, st = setup(False)
+    g.check(st, [CbbaMsg(5, {0: 0.0}, {0: NONE}, {4: 1.0, 5: 1.5}, [], [], {})], 1.5)
+    assert st.z[0] == NONE
+    g, st = setup(True)
+    g.check(st, [CbbaMsg(5, {0: 0.0}, {0: NONE}, {4: 1.0, 5: 1.5}, [], [], {})], 1.5)
+    assert st.z[0] == 4
