@@ -109,7 +109,8 @@ def curve(args) -> int:
                 else:
                     a = s["allocation"]
                     r.update(honest_serviced=a["honest_serviced"], honest_tasks=a["honest_tasks"],
-                             double_serviced=a["double_serviced"], guard=a.get("guard"))
+                             double_serviced=a["double_serviced"], guard=a.get("guard"),
+                             false_bans=a.get("false_bans"), liar_bans=a.get("liar_bans"))
                 rows.append(r)
                 print(json.dumps(r), flush=True)
     what = "honest map error" if maps else "honest tasks serviced / honest tasks"
