@@ -21,6 +21,7 @@ from agent.detour import OCCUPIED_L, Detour
 from agent.failure_detector import DetectorParams, SilenceDetector
 from agent.flocking import Flock
 from agent.fusion import MapFusion
+from agent.neighbours import NeighbourTable
 from agent.parking import park_spot
 from agent.position_check import out_of_reach, scan_verdict
 from agent.robust_fusion import RobustParams
@@ -302,6 +303,19 @@ class Allocate(Behaviour):
         tx, ty = (t.x, t.y) if via is None else via(v, t)
         return drive_to(v, tx, ty, speed, slow_within=1.0 if (tx, ty) == (t.x, t.y) else 0.0)
 
+    def trusted_view(self, v: View) -> View:
+        """The view without the neighbours caught lying about their position, for flying:
+        ORCA and the detour would give way to a phantom where the liar says it is (a ghost
+        dwelling on the task it claims kept every honest agent 0.6-1 m off that task). Its
+        real body is still in the own scan, avoided as a surface."""
+        liars = self.guard.liars if self.guard is not None else ()
+        table = getattr(v.neighbours, "table", None)
+        if not liars or table is None or not any(k in liars for k in table):
+            return v
+        nt = NeighbourTable(v.neighbours.own, v.neighbours.timeout)
+        nt.table = {k: n for k, n in table.items() if k not in liars}
+        return dataclasses.replace(v, neighbours=nt)
+
     def disguise(self, v: View, d: Decision) -> Decision:
         """Chaos: a liar about its own position (``ghost``) puts its false pose into the
         heartbeat instead of its estimate."""
@@ -372,6 +386,7 @@ class Allocate(Behaviour):
 
     def step(self, v: View) -> Decision:
         self.cbba_tick(v)
+        v = self.trusted_view(v)
         p = self.params(v.mission, AllocateParams)
         via = self._via_agents if p.avoid_service and p.detour_agents else None
         cmd = self.drive(v, p.speed, via=via)
@@ -617,6 +632,7 @@ class MissionMode(MapBuild):
         self.alloc.guard_from(v.now + max(0.0, p.service_after - t))
         self.alloc.cbba_tick(v)
         ext["cbba"] = self.alloc.allocation_ext()
+        v = self.alloc.trusted_view(v)
         if t < p.flock_s:
             self.phase = "flock"
             fp = self.flock.params(v.mission, FlockParams)
