@@ -237,3 +237,26 @@ def test_a_neighbour_bidding_itself_or_a_winner_we_hear_frees_nothing():
     g, st = setup(True)
     g.check(st, [CbbaMsg(5, {0: 0.0}, {0: NONE}, {4: 1.0, 5: 1.5}, [], [], {})], 1.5)
     assert st.z[0] == 4
+
+
+def test_a_drone_caught_lying_about_its_position_is_not_flown_round():
+    """ORCA and the detour fly by the trusted view: without the neighbour caught lying
+    about where it is (its phantom may sit on a task), and the very same view when nobody
+    was caught."""
+    import numpy as np
+
+    from agent.behaviour import View
+    from agent.missions import Allocate
+    from agent.neighbours import Neighbour, NeighbourTable
+    a = Allocate(0, np.random.default_rng(0))
+    a.guard = ClaimGuard(0, GuardParams(plausible=True), P, {})
+    nt = NeighbourTable(0)
+    for k in (4, 5):
+        nt.table[k] = Neighbour(k, 1, 0.0, 0.0, 10.0, 0.0, 0.0, 0.0, 0.0, {})
+    v = View(0, 1.0, 0.0, 0.0, 0.0, 0.0, [], 4.0, nt, None, np.random.default_rng(0))
+    assert a.trusted_view(v) is v
+    for t in (1.0, 2.0):                           # the radio's reach contradicts it twice
+        a.guard.position_lie(4, t)
+    tv = a.trusted_view(v)
+    assert [n.id for n in tv.neighbours.values()] == [5]
+    assert [n.id for n in v.neighbours.values()] == [4, 5]      # the CBBA side still hears it
