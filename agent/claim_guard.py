@@ -19,8 +19,13 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
   it becomes due and when it states a new way (the clock does not). A switch of target
   while the old one is still claimed counts only towards a nearer task (a task put in
   front on the way); a claimant touring its claims without servicing any keeps being
-  measured against the first. Otherwise the receiver releases its claims and ignores it
-  for ``ban_s`` (doubled at every repeat). Claims of an agent that nobody has newer
+  measured against the first. And the target must be serviced by a deadline set when it
+  becomes the target: ``pace`` x its stated way at top speed, plus the service time and
+  ``bound_s`` (``overdue``). Putting a nearer task first or letting a claim go does not
+  move it; a service, or the loss of the target to a better bid, starts a new flight (a
+  liar sweeping past task after task, claiming the nearest, always gets closer to what it
+  claims). Otherwise the receiver releases its claims and ignores it for ``ban_s``
+  (doubled at every repeat). Claims of an agent that nobody has newer
   information about than ``lease_s`` lapse (a crashed one never gives its claims back;
   CBBA's own lease and the failure detector, agent/cbba.py, do this for every shell). The
   honest shell must settle on its own bundle (``CbbaParams.settle_on_bundle``): a liar whose
@@ -31,8 +36,11 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
   ignored as above. An honest agent loses a claim only to a better bid that was not there
   when it claimed, and takes a task from a better bid only once that bidder let it go; a
   claim given up otherwise, or taken under a bid that its holder (heard first-hand, or the
-  receiver itself) has held unbroken, is a flap. A bidder that flips its claims to stall
-  convergence never holds them still long enough for the watchdog and is caught here.
+  receiver itself) has held unbroken, is a flap; judged on the head of its path only (now,
+  and as of its last message: an honest bundle's later slots churn with every liar's claim
+  its owner hears, and each receiver hears a different subset of them). A bidder that
+  flips its claims to stall convergence never holds them still long enough for the
+  watchdog and is caught here.
 - ``plausible`` (physical plausibility checks, as vehicular networks check beacons, e.g.
   Leinmueller et al. 2006, "Position verification approaches for vehicular ad hoc networks"):
   no bid better than the claimant could make flying its class's top speed from the nearest
@@ -41,8 +49,9 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
   where its heard track leaves room for it to have stayed at the task for the service time;
   no claim on a task its class cannot do; no more undone claims of its own in one message
   than the bundle holds (``CbbaParams.capacity``: an honest bundle never does, so a sender
-  that claims more is caught at once, ``over_capacity``); no information time from the future (Lamport's
-  clock condition: nothing is received before it was sent), clamped to ``now + skew_s``. A
+  that claims more is caught at once, ``over_capacity``); no information time from the
+  future (Lamport's clock condition: nothing is received before it was sent), clamped to
+  ``now + skew_s``. A
   sender whose own claims fail is caught lying about itself and ignored as above. Heard
   positions are checked by the shell against what the receiver can tell itself
   (``agent/position_check.py``: a packet heard first-hand comes from within the sender's
@@ -54,8 +63,10 @@ An entry that fails is replaced by the receiver's own view of that task, which t
 table leaves as it is; an ignored sender's message keeps only its direct-contact time, so a
 release spreads through the swarm as newer news about the claimant. With any mechanism on, a
 neighbour whose information about a winner is exactly as new as ours and says the task is
-free or a third agent's releases it (CBBA would keep it: a second liar relaying the first one's claims to
-agents that cannot watch it would hold them against every release). With every switch off
+free or a third agent's releases it (CBBA would keep it: a second liar relaying the first
+one's claims to agents that cannot watch it would hold them against every release), unless
+the receiver hears that winner itself (``hear_s``). A banned winner's "serviced" lock still
+stands where the receiver's track of it allows the service (``_lock_stands``). With every switch off
 ``check`` returns the messages as they are (today's CBBA).
 
 Positions come from ``observe`` (what the claimant reports in its heartbeats, or what the
@@ -490,14 +501,16 @@ class ClaimGuard:
 
     def _tie_release(self, st: CbbaState, m: CbbaMsg, now: float) -> None:
         """A neighbour with information about winner ``w`` exactly as new as ours says a task
-        we think ``w`` wins is free or a third agent's: release it to be auctioned again (CBBA would
-        leave it, so a liar's claim relayed by a second liar would hold against the release
-        by every agent that watches the first)."""
+        we think ``w`` wins is free or a third agent's: release it to be auctioned again
+        (CBBA would leave it, so a liar's claim relayed by a second liar would hold against
+        the release by every agent that watches the first). Not where the neighbour bids for
+        the task itself, and not for a ``w`` we hear ourselves within ``hear_s``."""
         for j, w in list(st.z.items()):
             if w in (NONE, self.me, m.sender):
                 continue
             seen = self.watch.get(w)
-            if seen is not None and seen.last_t is not None and now - seen.last_t <= self.params.hear_s:
+            if (seen is not None and seen.last_t is not None
+                    and now - seen.last_t <= self.params.hear_s):
                 continue      # we hear w ourselves and judge its claims: no one frees them for us
             says = m.z.get(j, NONE)
             # a neighbour that bids for the task itself says nothing about w: CBBA weighs
