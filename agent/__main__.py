@@ -40,7 +40,8 @@ def build_parser() -> cli.ArgumentParser:
                    help="chaos: broadcast lies with this strategy (headings and positions: "
                         "agent/byzantine.py; allocation and maps: agent/adversary.py)")
     p.add_argument("--byzantine-bid", default="max", choices=("max", "plausible", "lock"),
-                   help="chaos: the bid of an allocation liar (grab, flip, forge)")
+                   help="chaos: the bid of an allocation liar (grab, flip, forge; squat and "
+                        "ghost always bid the best physics allows)")
     p.add_argument("--byzantine-value", type=cli.finite_float, default=None,
                    help="chaos: the heading colluders push (rad)")
     p.add_argument("--policy", default=None, metavar="FILE",
