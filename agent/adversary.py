@@ -92,6 +92,12 @@ class Adversary:
         return self.strategy not in ALLOCATION
 
     @property
+    def within_bundle(self) -> bool:
+        """Does it pass every check a single message can face: no more claims than an honest
+        bundle holds, each with the best bid physics allows?"""
+        return self.strategy in ("squat", "ghost")
+
+    @property
     def fakes_position(self) -> bool:
         return self.strategy == "ghost"
 
@@ -129,7 +135,7 @@ class Adversary:
         return self.fake[0], self.fake[1], ux * v, uy * v
 
     def _bid(self, st: CbbaState, pos, task) -> float:
-        if self.strategy in ("squat", "ghost"):
+        if self.within_bundle:
             p = st.params               # it must pass every check: the best bid physics allows
             return top_bid(p.reward, p.discount, p.speed, pos, task)
         if self.bid == "lock":
@@ -163,7 +169,7 @@ class Adversary:
         if self.fakes_position and self.goal in mine:      # its path leads where it "flies"
             mine.remove(self.goal)
             mine.insert(0, self.goal)
-        if self.strategy in ("squat", "ghost"):   # a bundle no longer than an honest one
+        if self.within_bundle:          # a bundle no longer than an honest one
             for j in mine[st.params.capacity:]:
                 y[j], z[j] = honest.y.get(j, 0.0), honest.z.get(j, NONE)
                 if z[j] == self.agent_id:
