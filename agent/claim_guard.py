@@ -504,9 +504,10 @@ class ClaimGuard:
         we think ``w`` wins is free or a third agent's: release it to be auctioned again
         (CBBA would leave it, so a liar's claim relayed by a second liar would hold against
         the release by every agent that watches the first). Not where the neighbour bids for
-        the task itself, and not for a ``w`` we hear ourselves within ``hear_s``."""
+        the task itself, not for a ``w`` we hear ourselves within ``hear_s``, and never for a
+        lock: a task serviced is done, and freeing it sends another agent to service it again."""
         for j, w in list(st.z.items()):
-            if w in (NONE, self.me, m.sender):
+            if w in (NONE, self.me, m.sender) or st.y.get(j, 0.0) >= LOCKED - EPS:
                 continue
             seen = self.watch.get(w)
             if (seen is not None and seen.last_t is not None

@@ -239,6 +239,19 @@ def test_a_neighbour_bidding_itself_or_a_winner_we_hear_frees_nothing():
     assert st.z[0] == 4
 
 
+def test_the_tie_release_never_frees_a_serviced_lock():
+    """Agent 4 serviced task 0 (its lock is in our table); a neighbour with the same news of
+    4 says the task is free: the lock stays, or a second agent would service it again."""
+    g = ClaimGuard(0, GuardParams(progress=True), P, {})
+    st = receiver()
+    st.z[0], st.y[0], st.s[4] = 4, LOCKED, 1.0
+    st.z[1], st.y[1] = 4, 90.0
+    g.check(st, [CbbaMsg(5, {0: 0.0, 1: 0.0}, {0: NONE, 1: NONE}, {4: 1.0, 5: 1.5}, [], [], {})],
+            1.5)
+    assert st.z[0] == 4 and st.y[0] == LOCKED
+    assert st.z[1] == NONE                # a claim not yet serviced is released as before
+
+
 def test_a_drone_caught_lying_about_its_position_is_not_flown_round():
     """ORCA and the detour fly by the trusted view: without the neighbour caught lying
     about where it is (its phantom may sit on a task), and the very same view when nobody
