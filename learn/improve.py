@@ -154,7 +154,6 @@ def branch_values(src, e: int, branch, policy, horizon_s: float = 20.0,
     return out
 
 
-
 def label(scenario: str, seeds: list[int], every: int = 10, horizon_s: float = 15.0,
           commit_s: float = 10.0, reps: int = 3, n_agents: int = 12, branch_envs: int = 144,
           log=print) -> dict:
@@ -197,11 +196,10 @@ def improved_labels(q: np.ndarray, teacher: np.ndarray, margin: float) -> np.nda
     """The improved choice per row: the choice with the best mean value over the futures,
     where it beats the teacher's by at least ``margin`` tasks; the teacher's otherwise."""
     ok = ~np.isnan(q).any(-1)
-    m = np.where(ok, np.nanmean(np.where(ok[..., None], q, 0.0), axis=-1), -np.inf)
+    m = np.where(ok, np.where(ok[..., None], q, 0.0).mean(-1), -np.inf)
     best = np.argmax(m, axis=-1)
     rows = np.arange(len(q))
     return np.where(m[rows, best] - m[rows, teacher] >= margin, best, teacher)
-
 
 
 def heldout_gain(q: np.ndarray, teacher: np.ndarray, margin: float = 0.0) -> np.ndarray:
