@@ -51,8 +51,8 @@ mechanisms sit between the radio and ``cbba.step``, each a filter on what the ag
   than the bundle holds (``CbbaParams.capacity``: an honest bundle never does, so a sender
   that claims more is caught at once, ``over_capacity``); no information time from the
   future (Lamport's clock condition: nothing is received before it was sent), clamped to
-  ``now + skew_s``. A
-  sender whose own claims fail is caught lying about itself and ignored as above. Heard
+  ``now + skew_s``. A sender whose own claims fail is caught lying about itself and
+  ignored as above. Heard
   positions are checked by the shell against what the receiver can tell itself
   (``agent/position_check.py``: a packet heard first-hand comes from within the sender's
   radio range; a ray of the own scan that passed freely through where the sender says it
@@ -65,9 +65,10 @@ release spreads through the swarm as newer news about the claimant. With any mec
 neighbour whose information about a winner is exactly as new as ours and says the task is
 free or a third agent's releases it (CBBA would keep it: a second liar relaying the first
 one's claims to agents that cannot watch it would hold them against every release), unless
-the receiver hears that winner itself (``hear_s``). A banned winner's "serviced" lock still
-stands where the receiver's track of it allows the service (``_lock_stands``). With every switch off
-``check`` returns the messages as they are (today's CBBA).
+the receiver hears that winner itself (``hear_s``); a "serviced" lock is never released so. A
+banned winner's lock still stands where the receiver's track of it allows the service
+(``_lock_stands``). With every switch off ``check`` returns the messages as they are
+(today's CBBA).
 
 Positions come from ``observe`` (what the claimant reports in its heartbeats, or what the
 receiver senses of it), after the shell's cross-check (``position_lie`` for one that failed).
