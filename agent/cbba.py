@@ -150,6 +150,9 @@ class CbbaState:
         deadline is never (re-)learned: neighbours may still gossip it."""
         new = False
         for t in tasks:
+            known = t.id if isinstance(t, Task) else t[0]
+            if known in self.tasks or known in self.expired:
+                continue              # (what a neighbour repeats every beat: nothing new)
             if not isinstance(t, Task):
                 t = Task.of(t)
             if t.id in self.expired or t.due < self.now_m:
@@ -301,15 +304,16 @@ def receive(st: CbbaState, m: CbbaMsg, now: float) -> None:
             for j in dead:
                 y[j], z[j] = 0.0, NONE
             m = replace(m, y=y, z=z)
+    def newer(a):          # sender's information about agent a is newer than ours
+        return m.s.get(a, -math.inf) > st.s.get(a, -math.inf)
+
     for j in set(m.z) | set(st.z):
         if j not in st.tasks:
             continue
         zk, yk = m.z.get(j, NONE), m.y.get(j, 0.0)
         zi, yi = st.z.get(j, NONE), st.y.get(j, 0.0)
-
-        def newer(a):      # sender's information about agent a is newer than ours
-            return m.s.get(a, -math.inf) > st.s.get(a, -math.inf)
-
+        if zk == zi and yk == yi:
+            continue        # we agree: every rule of the table below leaves it as it is
         if zk == k:
             if zi == i:
                 if outbids(yk, zk, yi, zi):

@@ -53,6 +53,30 @@ class CoverageGrid:
             seen[sub] = np.maximum(seen[sub], now)
         return int(self.covered[r0:r1, c0:c1].sum()) - before
 
+    def mark_discs(self, xs, ys, r: float, times=None) -> None:
+        """``mark_disc`` for many centres at once (times per centre, or None): the same cells
+        and sweep times as one call each, in one pass (a tick marks every heard neighbour)."""
+        if not len(xs):
+            return
+        c = self.cell
+        xs, ys = np.asarray(xs, dtype=float), np.asarray(ys, dtype=float)
+        c0 = np.maximum(0, ((xs - r) / c).astype(np.int64))    # int(): toward zero, as there
+        c1 = np.minimum(self.nx, ((xs + r) / c).astype(np.int64) + 1)
+        r0 = np.maximum(0, ((ys - r) / c).astype(np.int64))
+        r1 = np.minimum(self.ny, ((ys + r) / c).astype(np.int64) + 1)
+        w = np.arange(int(2 * r / c) + 3)
+        cols, rows = c0[:, None] + w, r0[:, None] + w          # (k, w) each
+        cc, rr = np.minimum(cols, self.nx - 1), np.minimum(rows, self.ny - 1)
+        dx2 = (self.cx[0, cc] - xs[:, None]) ** 2                # by column
+        dy2 = (self.cy[rr, 0] - ys[:, None]) ** 2                # by row
+        inside = ((dx2[:, None, :] + dy2[:, :, None] <= r * r)
+                  & (cols < c1[:, None])[:, None, :] & (rows < r1[:, None])[:, :, None])
+        flat = (rr[:, :, None] * self.nx + cc[:, None, :])[inside]
+        self.covered.reshape(-1)[flat] = True
+        if times is not None:
+            t = np.broadcast_to(np.asarray(times, dtype=float)[:, None, None], inside.shape)
+            np.maximum.at(self.seen.reshape(-1), flat, t[inside])
+
     def is_covered_point(self, x: float, y: float) -> bool:
         c = min(self.nx - 1, max(0, int(x / self.cell)))
         r = min(self.ny - 1, max(0, int(y / self.cell)))

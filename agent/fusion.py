@@ -76,22 +76,58 @@ class OccupancyLayer:
 
         A hit within ``mover_r`` of one of ``movers`` (world (x, y) of the drones heard
         nearby) is that drone, not a wall: it marks no obstacle (measured: drones painted
-        into the maps, at the spawn and where they passed, were up to half the wrong cells)."""
-        touched = set()
+        into the maps, at the spawn and where they passed, were up to half the wrong cells).
+
+        The updates, floats and the touched set's order are ``integrate_ray``'s, ray after
+        ray, to the bit (tests/test_fusion.py): its loop, with the per-step calls inlined."""
         n = len(scan)
+        if n == 0:
+            return set()
         r2 = mover_r * mover_r
+        step = self.cell * 0.5
+        rays = []        # (ux, uy, dist, hit, end cell or None, stop)
         for k, d in enumerate(scan):
             hit = d < scan_range - 1e-6
             dist = d + radius if hit else scan_range
             a = 2 * math.pi * k / n
-            mover = False
+            ux, uy = math.cos(a), math.sin(a)
+            if hit:                 # as integrate_ray: hit against its own max range
+                hit = dist < scan_range + radius - 1e-6
+            end_cell = self.cell_of(x + ux * dist, y + uy * dist) if hit else None
             if hit and movers:
                 hx, hy = x + dist * math.cos(a), y + dist * math.sin(a)
-                mover = any((hx - qx) ** 2 + (hy - qy) ** 2 < r2 for qx, qy in movers)
-            touched |= self.integrate_ray(x, y, a, dist,
-                                          scan_range + radius if hit else scan_range,
-                                          start=radius, mover=mover)
+                if any((hx - qx) ** 2 + (hy - qy) ** 2 < r2 for qx, qy in movers):
+                    hit = False
+            rays.append((ux, uy, dist, hit, end_cell, dist - (step * 0.5 if hit else 0.0)))
+        L = self.L
+        touched: set = set()
+        for ux, uy, dist, hit, end_cell, stop in rays:
+            cells = self._ray_cells(x, y, ux, uy, radius, stop, end_cell)
+            for rc in cells:
+                L[rc] = max(-L_CLAMP, L[rc] + L_MISS)
+            if end_cell is not None and hit:
+                L[end_cell] = min(L_CLAMP, L[end_cell] + L_HIT)
+                cells.add(end_cell)
+            touched |= cells
         return touched
+
+    def _ray_cells(self, x, y, ux, uy, t, stop, end_cell) -> set:
+        """The cells ``integrate_ray``'s walk passes from ``t`` to ``stop`` (end cell left
+        out), added in the same order: the same loop with ``cell_of`` inlined."""
+        cell, nx, ny, floor = self.cell, self.nx, self.ny, math.floor
+        step = cell * 0.5
+        cells: set = set()
+        add = cells.add
+        last = None
+        while t < stop:
+            c, r = floor((x + ux * t) / cell), floor((y + uy * t) / cell)
+            if 0 <= c < nx and 0 <= r < ny:
+                rc = (r, c)
+                if rc != last and rc != end_cell:
+                    add(rc)
+                last = rc
+            t += step
+        return cells
 
 
 def quantize(a: np.ndarray) -> bytes:
@@ -117,6 +153,15 @@ class MapFusion:
         self.max_sources = max_sources
         # (source, tile) -> (version, int8 bytes); own tiles are here too (as sent)
         self.tiles: dict[tuple[int, int], tuple[int, bytes]] = {}
+        self.sources: set[int] = set()             # every source in ``tiles``
+        # each tile's rows, columns, shape and size, computed once (they are read per record)
+        self._slices = []
+        for t in range(self.tx * self.ty):
+            r, c = divmod(t, self.tx)
+            self._slices.append((slice(r * TILE, min(self.ny, (r + 1) * TILE)),
+                                 slice(c * TILE, min(self.nx, (c + 1) * TILE))))
+        self._shapes = [(rs.stop - rs.start, cs.stop - cs.start) for rs, cs in self._slices]
+        self._sizes = [h * w for h, w in self._shapes]
         self.others_sum = np.zeros((self.ny, self.nx), dtype=np.float32)
         self.own_ver: dict[int, int] = {}
         self.own_dirty: dict[int, float] = {}      # tile -> time first changed since sent
@@ -132,13 +177,10 @@ class MapFusion:
 
     # -- geometry of tiles ------------------------------------------------------------------
     def tile_slice(self, t: int):
-        r, c = divmod(t, self.tx)
-        return (slice(r * TILE, min(self.ny, (r + 1) * TILE)),
-                slice(c * TILE, min(self.nx, (c + 1) * TILE)))
+        return self._slices[t]
 
     def tile_shape(self, t: int):
-        rs, cs = self.tile_slice(t)
-        return rs.stop - rs.start, cs.stop - cs.start
+        return self._shapes[t]
 
     # -- own evidence -----------------------------------------------------------------------
     def integrate_scan(self, x, y, scan, scan_range, radius, now: float, movers=(),
@@ -155,7 +197,7 @@ class MapFusion:
         already have (or older) changes nothing."""
         if src == self.me:
             return False
-        if not (0 <= t < self.tx * self.ty) or len(data) != int(np.prod(self.tile_shape(t))):
+        if not (0 <= t < self.tx * self.ty) or len(data) != self._sizes[t]:
             self.rejected += 1
             return False
         key = (src, t)
@@ -163,7 +205,7 @@ class MapFusion:
         if old is not None and old[0] >= ver:
             self.duplicates += 1
             return False
-        if old is None and len({s for s, _ in self.tiles}) >= self.max_sources:
+        if old is None and len(self.sources) >= self.max_sources:
             self.rejected += 1
             return False
         shape = self.tile_shape(t)
@@ -173,6 +215,7 @@ class MapFusion:
             self.others_sum[rs, cs] -= np.clip(dequantize(old[1], shape), -L_CLAMP, L_CLAMP)
         else:
             self.rr.append(key)
+            self.sources.add(src)
         self.others_sum[rs, cs] += new
         self.tiles[key] = (ver, bytes(data))
         self.outbox[key] = True            # relay what is new to us
@@ -194,7 +237,7 @@ class MapFusion:
             k += HEADER.size
             if not 0 <= t < self.tx * self.ty:
                 return out, False
-            size = int(np.prod(self.tile_shape(t)))
+            size = self._sizes[t]
             if k + size > len(data):
                 return out, False
             out.append((src, t, ver, data[k:k + size]))
@@ -222,6 +265,7 @@ class MapFusion:
             key = (self.me, t)
             if key not in self.tiles:
                 self.rr.append(key)
+                self.sources.add(self.me)
             self.tiles[key] = (ver, quantize(self.own.L[rs, cs]))
             self.outbox[key] = True
             self.outbox.move_to_end(key, last=False)     # own news first
@@ -297,4 +341,4 @@ class MapFusion:
                         "self": np.packbits(self.self_seen.ravel()).tobytes(),
                         "bytes_sent": self.bytes_sent, "received": self.received,
                         "duplicates": self.duplicates, "rejected": self.rejected,
-                        "sources": len({s for s, _ in self.tiles}), **extra}}
+                        "sources": len(self.sources), **extra}}

@@ -450,6 +450,7 @@ class Cover(Behaviour):
         self.pin = None           # (target, best distance, since): a target it cannot reach
         self.given_up = 0
         self.home: np.ndarray | None = None   # coverage cells of the own home sector
+        self.marked: dict[int, tuple] = {}     # neighbour -> the report its disc was marked at
 
     def cover_mark(self, v: View) -> dict:
         """Update the coverage knowledge from the own sensor, heard positions and heard
@@ -462,8 +463,15 @@ class Cover(Behaviour):
         r = p.sensor_r
         timed = bool(p.revisit_s) or self.KEEPS_TIMES
         g.mark_disc(v.x, v.y, r, v.now if timed else None)
+        marked, xs, ys, ts = self.marked, [], [], []
         for n in v.neighbours.values():
-            g.mark_disc(n.x, n.y, r, n.sent_t if timed else None)
+            # a report is marked once: marking the same disc again changes nothing (the
+            # grid only ever gains cells and later sweep times)
+            rep = (n.x, n.y, n.sent_t, r, timed)
+            if marked.get(n.id) != rep:
+                marked[n.id] = rep
+                xs.append(n.x), ys.append(n.y), ts.append(n.sent_t)
+        g.mark_discs(xs, ys, r, ts if timed else None)
         for n, payload in _new_heard(self.last_seq, v, "cov"):
             at = n.sent_t - self.SHARE_WINDOW_S if timed else None
             if not (isinstance(payload, bytes) and g.merge_bits(payload, at)):

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 EPS = 1e-5
 
 Line = tuple[float, float, float, float]
@@ -293,17 +295,20 @@ class SurfaceMemory:
         pts = self.points
         for hx, hy, _ in hits_world:
             pts[(int(math.floor(hx / c)), int(math.floor(hy / c)))] = (hx, hy, now)
+        if not pts:
+            return []
         old = now - self.keep_s
         r2, i2 = reach * reach, ignore_r * ignore_r
-        out = []
-        drop = []
-        for key, (px, py, t) in pts.items():
-            if t < old or any((px - qx) ** 2 + (py - qy) ** 2 < i2 for qx, qy in neighbours_world):
-                drop.append(key)
-            elif (px - x) ** 2 + (py - y) ** 2 < r2:
-                out.append((px, py, 0.0))
-        for key in drop:
-            del pts[key]
+        keys = list(pts)
+        px, py, t = np.array(list(pts.values())).T      # (the same float64 arithmetic)
+        drop = t < old
+        if len(neighbours_world):
+            q = np.asarray(neighbours_world, dtype=float).reshape(-1, 2)
+            drop |= (((px[:, None] - q[:, 0]) ** 2 + (py[:, None] - q[:, 1]) ** 2) < i2).any(1)
+        near = ~drop & ((px - x) ** 2 + (py - y) ** 2 < r2)
+        out = [(px_, py_, 0.0) for px_, py_ in zip(px[near].tolist(), py[near].tolist())]
+        for n in np.flatnonzero(drop).tolist():
+            del pts[keys[n]]
         if len(pts) > self.max_points:           # keep the newest
             for key, _ in sorted(pts.items(), key=lambda kv: kv[1][2])[:len(pts) - self.max_points]:
                 del pts[key]

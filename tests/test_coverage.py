@@ -7,6 +7,7 @@ import numpy as np
 
 from agent.coverage import CoverageGrid, choose_target
 from mesh.coverage import TruthCoverage, random_search_fraction
+from mesh.rng import stream
 
 
 def test_mark_disc_and_fraction():
@@ -99,3 +100,22 @@ def test_truth_coverage_floor_and_obstacles():
     xs = np.array([[x + 0.5, y + 0.5] for x in range(8) for y in range(8)])
     assert tc.sweep(xs, 7.0) == 1.0 and tc.t95 == 7.0
     assert math.isclose(random_search_fraction(3.0), 0.9502, abs_tol=1e-3)
+
+
+def test_marking_many_discs_at_once_is_marking_each():
+    """The batched mark (a tick's heard neighbours) gives the same cells and the same sweep
+    times as one call per disc, at the edges of the arena too."""
+    rng = stream(3, "test", "mark-discs")
+    for trial in range(40):
+        one, many = CoverageGrid((10.0, 7.3), 0.5), CoverageGrid((10.0, 7.3), 0.5)
+        k = int(rng.integers(1, 14))
+        xs, ys = rng.uniform(-1.0, 11.0, k), rng.uniform(-1.0, 8.3, k)
+        ts = rng.uniform(0.0, 50.0, k)
+        r = float(rng.choice([0.3, 1.0, 1.5, 2.2]))
+        timed = trial % 2 == 0
+        for x, y, t in zip(xs, ys, ts):
+            one.mark_disc(float(x), float(y), r, float(t) if timed else None)
+        many.mark_discs(list(xs), list(ys), r, list(ts) if timed else None)
+        assert np.array_equal(one.covered, many.covered)
+        assert np.array_equal(one.seen, many.seen)
+        assert one.covered.any()

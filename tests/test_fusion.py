@@ -132,3 +132,41 @@ def test_a_heard_drone_in_the_scan_is_no_obstacle():
     assert aware.own.L[wall] > 0 and aware.own.L[wall] == plain.own.L[wall]
     between = plain.own.cell_of(4.6, 4.0)
     assert aware.own.L[between] < 0                                   # the free run stays
+
+
+def ray_by_ray(layer, x, y, scan, scan_range, radius, movers=(), mover_r=0.0):
+    """The scan as ``integrate_ray`` takes it, one ray after another (the reference the
+    vectorized walk must match bit for bit)."""
+    touched, n, r2 = set(), len(scan), mover_r * mover_r
+    for k, d in enumerate(scan):
+        hit = d < scan_range - 1e-6
+        dist = d + radius if hit else scan_range
+        a = 2 * math.pi * k / n
+        mover = hit and any((x + dist * math.cos(a) - qx) ** 2
+                            + (y + dist * math.sin(a) - qy) ** 2 < r2 for qx, qy in movers)
+        touched |= layer.integrate_ray(x, y, a, dist, scan_range + radius if hit else scan_range,
+                                       start=radius, mover=mover)
+    return touched
+
+
+def test_the_vectorized_scan_makes_the_ray_by_ray_updates_to_the_bit():
+    """Many scans from random poses (near walls, rays of every length, drones heard near the
+    hits, 8 and 24 rays, layers driven into the clamp): the same cells, the same floats."""
+    from agent.fusion import OccupancyLayer
+    rng = stream(7, "test", "vector-scan")
+    clamped = 0
+    for trial in range(60):
+        n_rays = 8 if trial % 3 else 24
+        fast, slow = OccupancyLayer((10.0, 7.5), 0.5), OccupancyLayer((10.0, 7.5), 0.5)
+        for _ in range(25 if trial % 5 else 150):        # 150 scans: into the clamp
+            x, y = rng.uniform(-0.5, 10.5), rng.uniform(-0.5, 8.0)
+            scan = [float(s) for s in rng.uniform(0.0, 4.5, n_rays)]
+            scan = [4.0 if s > 4.0 else s for s in scan]
+            movers = [(x + rng.uniform(-3, 3), y + rng.uniform(-3, 3)) for _ in range(3)]
+            a = fast.integrate_scan(x, y, scan, 4.0, 0.25, movers, 0.5)
+            b = ray_by_ray(slow, x, y, scan, 4.0, 0.25, movers, 0.5)
+            assert a == b and list(a) == list(b)     # the same cells, iterated alike
+        assert np.array_equal(fast.L, slow.L)
+        assert fast.L.min() >= -L_CLAMP and fast.L.max() <= L_CLAMP
+        clamped += int(np.isclose(fast.L.min(), -L_CLAMP))
+    assert clamped >= 5             # the clamp's order of updates was exercised
