@@ -12,6 +12,7 @@ the world's summary.
     python bench/mesh_scale.py                                  # the milestone set below
     python bench/mesh_scale.py --configs 96@20 192@10 --duration 20 --json out.json
     python bench/mesh_scale.py --configs 30@20:flock            # fixed arena, dense (degree ~20)
+    python bench/mesh_scale.py --configs 12@20:mission 30@20:mission --duration 60   # the default mission
 
 A config is ``N@HZ`` (constant density: the flock_scale scenario, 11 m^2 per agent) or
 ``N@HZ:SCENARIO`` (that scenario's arena, e.g. ``flock``: 30 agents in 40 x 40 m starting in
@@ -19,7 +20,10 @@ an 8 x 8 m square, everyone within range of nearly everyone). Recorder and secur
 (``--no-record`` to leave the recorder out), agents at the world's priority.
 
 Targets: 30 dense @ 20 Hz radio p99 <= 20 ms and order >= 0.95; 96 @ 20 Hz RTF >= 0.99, radio
-p99 <= 20 ms, order >= 0.95; 192 @ 10 Hz RTF >= 0.99, radio p99 <= 50 ms.
+p99 <= 20 ms, order >= 0.95; 192 @ 10 Hz RTF >= 0.99, radio p99 <= 50 ms. The default
+mission (``N@HZ:mission``, the run ends when every task is serviced): at 30 agents RTF >= 0.99,
+radio p99 <= 25 ms, every task serviced, 0 agent-agent collisions; an agent process <= 0.02
+core at 20 Hz.
 """
 
 from __future__ import annotations
@@ -121,6 +125,10 @@ def run_one(n: int, rate: float, duration: float, seed: int, record: bool,
         "deliveries_per_round": r["deliveries_per_round"], "n_times_degree": r["n_times_degree"],
         "all_to_all_per_round": r["all_to_all_per_round"],
         "order_steady": s["order_parameter"]["steady_mean"],
+        # the mission's own figures (None where the scenario has no tasks)
+        "tasks_serviced": (s.get("allocation") or {}).get("serviced"),
+        "tasks_total": len((s.get("allocation") or {}).get("task_xy") or []) or None,
+        "all_serviced_s": (s.get("allocation") or {}).get("all_serviced_s"),
         "collisions": s.get("collisions", {}).get("judge_agent_agent"),
         "agents_alive_end": s["agents_alive_end"],
         "recording": {k: (s.get("recording") or {}).get(k) for k in ("messages", "gaps", "lost")},
@@ -151,6 +159,20 @@ def targets(rows: list[dict]) -> list[tuple[str, bool, str]]:
             out.append(("96 @ 20 Hz radio p99 <= 20 ms", p99 <= 20.0, f"{p99:.1f} ms"))
             out.append(("96 @ 20 Hz order >= 0.95", (r["order_steady"] or 0) >= 0.95,
                         f"{r['order_steady']}"))
+        if sc == "mission" and n in (30, 48):
+            out.append((f"mission {n} @ {hz:.0f} Hz RTF >= 0.99", r["real_time_factor"] >= 0.99,
+                        f"{r['real_time_factor']}"))
+            if n == 30:
+                out.append(("mission 30 radio p99 <= 25 ms", p99 <= 25.0, f"{p99:.1f} ms"))
+                out.append(("mission 30 every task serviced",
+                            r["tasks_total"] is not None
+                            and r["tasks_serviced"] == r["tasks_total"],
+                            f"{r['tasks_serviced']}/{r['tasks_total']}"))
+                out.append(("mission 30 agent-agent collisions 0", r["collisions"] == 0,
+                            f"{r['collisions']}"))
+        if sc == "mission":
+            out.append((f"mission {n}: agent process <= 0.02 core", r["agent_core_each"] <= 0.02,
+                        f"{r['agent_core_each']:.4f}"))
         if sc == "flock_scale" and (n, hz) == (192, 10):
             out.append(("192 @ 10 Hz RTF >= 0.99", r["real_time_factor"] >= 0.99,
                         f"{r['real_time_factor']}"))
@@ -191,6 +213,9 @@ def main(argv=None) -> int:
               f"{r['cores_total']:>5.2f} {c.get('agent', 0):>5.2f} {c.get('world', 0):>5.2f} "
               f"{c.get('broker', 0):>6.2f} {c.get('recorder', 0):>5.2f} "
               f"{r['agent_core_each']:>7.4f} {r['pss_mb_per_agent']:>6.1f}", flush=True)
+        if r["tasks_total"]:
+            print(f"{'':>14} tasks serviced {r['tasks_serviced']}/{r['tasks_total']}, all by "
+                  f"{r['all_serviced_s']} s; agent-agent collisions {r['collisions']}", flush=True)
     for name, ok, got in targets(rows):
         print(f"target {name}: {'MET' if ok else 'NOT MET'} ({got})")
     if args.json:
