@@ -552,10 +552,10 @@ def decode_msg(sender: int, d) -> CbbaMsg | None:
             d = CbbaPayload.validate(d)
         except CodecError:
             return None
-    ids, y, z, sa, stt = d["ids"], d["y"], d["z"], d["sa"], d["st"]
-    out_y = dict(zip(ids, map(float, y)))
-    out_z = dict(zip(ids, z))
-    out_s = dict(zip(sa, map(float, stt)))
+    ids = d["ids"]
+    out_y = dict(zip(ids, d["y"]))      # (checked: floats already, an int read as a float)
+    out_z = dict(zip(ids, d["z"]))
+    out_s = dict(zip(d["sa"], d["st"]))
     clean = []
     for t in d.get("tasks", ()):
         task = [t[0], float(t[1]), float(t[2]), float(t[3])]
