@@ -47,7 +47,8 @@ class OccupancyLayer:
     def integrate_ray(self, x, y, ang, dist, max_range, start=0.0, mover=False) -> set:
         """Misses along the ray up to ``dist``, a hit at ``dist`` if it ended before
         ``max_range``. Each cell gets at most one update per ray. Returns touched cells.
-        ``mover``: the ray ended on a drone, not a wall: misses up to its cell, no hit."""
+        ``mover``: the ray ended on a drone, not a wall: misses up to its cell, no hit.
+        (The reference walk: ``integrate_scan`` makes the same updates for a whole scan.)"""
         ux, uy = math.cos(ang), math.sin(ang)
         hit = dist < max_range - 1e-6
         end_cell = self.cell_of(x + ux * dist, y + uy * dist) if hit else None
