@@ -82,11 +82,10 @@ class OccupancyLayer:
         The updates, floats and the touched set's order are ``integrate_ray``'s, ray after
         ray, to the bit (tests/test_fusion.py): its loop, with the per-step calls inlined."""
         n = len(scan)
-        if n == 0:
-            return set()
         r2 = mover_r * mover_r
         step = self.cell * 0.5
-        rays = []        # (ux, uy, dist, hit, end cell or None, stop)
+        L = self.L
+        touched: set = set()
         for k, d in enumerate(scan):
             hit = d < scan_range - 1e-6
             dist = d + radius if hit else scan_range
@@ -96,13 +95,10 @@ class OccupancyLayer:
                 hit = dist < scan_range + radius - 1e-6
             end_cell = self.cell_of(x + ux * dist, y + uy * dist) if hit else None
             if hit and movers:
-                hx, hy = x + dist * math.cos(a), y + dist * math.sin(a)
+                hx, hy = x + dist * ux, y + dist * uy
                 if any((hx - qx) ** 2 + (hy - qy) ** 2 < r2 for qx, qy in movers):
                     hit = False
-            rays.append((ux, uy, dist, hit, end_cell, dist - (step * 0.5 if hit else 0.0)))
-        L = self.L
-        touched: set = set()
-        for ux, uy, dist, hit, end_cell, stop in rays:
+            stop = dist - (step * 0.5 if hit else 0.0)
             cells = self._ray_cells(x, y, ux, uy, radius, stop, end_cell)
             for rc in cells:
                 L[rc] = max(-L_CLAMP, L[rc] + L_MISS)
