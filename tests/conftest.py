@@ -155,6 +155,19 @@ def load_summary(path: Path) -> dict:
         return json.load(f)
 
 
+def cpu_ticks() -> tuple[int, int]:
+    """(stolen, all) CPU ticks of this machine so far (/proc/stat): "stolen" is the time the
+    hypervisor ran something else while this VM's CPUs had work (the steal column)."""
+    vals = [int(v) for v in open("/proc/stat").readline().split()[1:9]]
+    return vals[7], sum(vals)
+
+
+def stolen_since(before: tuple[int, int]) -> float:
+    """The fraction of this machine's CPU time the hypervisor took since ``before``."""
+    now = cpu_ticks()
+    return (now[0] - before[0]) / max(1, now[1] - before[1])
+
+
 def assert_no_orphans(pids, timeout: float = 5.0) -> None:
     deadline = time.monotonic() + timeout
     alive = [p for p in pids if pid_alive(p)]

@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from tests.conftest import assert_no_orphans, load_summary
+from tests.conftest import assert_no_orphans, cpu_ticks, load_summary, stolen_since
 
 HOG = "import time\nend = time.time() + {s}\nwhile time.time() < end:\n    pass\n"
 
@@ -35,23 +35,39 @@ def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     wrapped once (~200 000 page faults a second across the agents). With it off
     (mesh/transport.py): whole-run p99 32.3 and 32.8 ms in two runs of the same command,
     then 29.3, 33.5 and 34.4 ms in three of this test (late 0.00-0.02 %), the first second
-    at 41-53 ms and every later one like the rest. The bound is unchanged."""
-    p, summary, _, _ = procs.world("--agents", "30", "--scenario", "flock", "--duration", "15",
-                                   "--seed", "2027", "--record", str(tmp_path / "dense.mcap"))
-    assert procs.wait(p, 180) == 0, procs.log(p)[-3000:]
-    s = load_summary(summary)
-    r = s["radio"]
+    at 41-53 ms and every later one like the rest. The bound is unchanged.
+
+    On 2026-12-25 it failed CI at p99 69.0 ms with p50 23.0 ms, the whole run slow. The
+    cause was the host: /proc/stat's steal column. Two runs of this test, back to back: 25 %
+    of the box's CPU taken by the hypervisor, p99 83.0 ms (fail); 3 % taken, a pass. A
+    2-CPU bound means nothing on a box that had 1.5, so a run with more than 10 % stolen is
+    run once more, and the bounds apply to that run, with what was stolen in the message."""
+    for attempt in (1, 2):
+        before = cpu_ticks()
+        p, summary, _, _ = procs.world("--agents", "30", "--scenario", "flock", "--duration",
+                                       "15", "--seed", "2027",
+                                       "--record", str(tmp_path / f"dense-{attempt}.mcap"))
+        assert procs.wait(p, 180) == 0, procs.log(p)[-3000:]
+        stolen = stolen_since(before)
+        s = load_summary(summary)
+        r = s["radio"]
+        lat = r["latency_ms"]
+        timely = (lat["p99"] is not None and lat["p99"] < 50.0
+                  and r["late"]["total"] < 0.02 * r["delivered"]
+                  and s["real_time_factor"] > 0.97)
+        if timely or stolen <= 0.10:
+            break
     assert s["agents_alive_end"] == 30
     assert r["mean_degree"] > 15                       # it is the dense case
     assert r["broker"]["final_account"] and r["broker"]["restarts"] == 0
-    lat = r["latency_ms"]
-    assert lat["p99"] is not None and lat["p99"] < 50.0, (lat, r["latency_series_ms"])
-    assert r["late"]["total"] < 0.02 * r["delivered"], r["late"]
+    assert lat["p99"] is not None and lat["p99"] < 50.0, (lat, f"stolen {stolen:.1%}",
+                                                          r["latency_series_ms"])
+    assert r["late"]["total"] < 0.02 * r["delivered"], (r["late"], f"stolen {stolen:.1%}")
     # every packet and receiver is accounted for exactly once
     assert r["sent"] > 30 * 20 * 10
     assert r["broker"]["batches"] < r["delivered"] / 2   # batched: several packets per message
     assert s["order_parameter"]["steady_mean"] >= 0.95
-    assert s["real_time_factor"] > 0.97
+    assert s["real_time_factor"] > 0.97, f"stolen {stolen:.1%}"
     assert_no_orphans(s["agent_pids"])
 
 
