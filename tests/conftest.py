@@ -155,17 +155,18 @@ def load_summary(path: Path) -> dict:
         return json.load(f)
 
 
-def cpu_ticks() -> tuple[int, int]:
-    """(stolen, all) CPU ticks of this machine so far (/proc/stat): "stolen" is the time the
-    hypervisor ran something else while this VM's CPUs had work (the steal column)."""
-    vals = [int(v) for v in open("/proc/stat").readline().split()[1:9]]
-    return vals[7], sum(vals)
+def cpu_ticks() -> tuple[float, float]:
+    """(stolen, all) CPU seconds of this machine so far: "stolen" is the time the hypervisor
+    ran something else while this VM's CPUs had work (/proc/stat's steal column)."""
+    t = psutil.cpu_times()
+    return t.steal, (t.user + t.nice + t.system + t.idle + t.iowait + t.irq + t.softirq
+                     + t.steal)
 
 
 def stolen_since(before: tuple[int, int]) -> float:
     """The fraction of this machine's CPU time the hypervisor took since ``before``."""
     now = cpu_ticks()
-    return (now[0] - before[0]) / max(1, now[1] - before[1])
+    return (now[0] - before[0]) / max(1e-9, now[1] - before[1])
 
 
 def assert_no_orphans(pids, timeout: float = 5.0) -> None:
