@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.ndimage import binary_dilation
 
 from agent.planner import GridMap, plan_on_grid
 
@@ -45,6 +44,28 @@ def _disc(shape, res: float, x: float, y: float, r: float) -> tuple:
     return ii[near], jj[near]
 
 
+def dilate_disc(occ: np.ndarray, k: int) -> np.ndarray:
+    """``occ`` grown by the disc of ``k`` cells (offsets with di^2 + dj^2 <= k^2; outside the
+    grid counts as free): scipy's ``binary_dilation`` with that structure, in numpy, so an
+    agent process does not import scipy.ndimage (a quarter of a second at every start).
+    Row offset by row offset: a 1-D dilation along the row from a cumulative sum."""
+    nx, ny = occ.shape
+    c = np.zeros((nx, ny + 1), np.int32)
+    np.cumsum(occ, axis=1, out=c[:, 1:])
+    j = np.arange(ny)
+    out = np.zeros(occ.shape, bool)
+    for di in range(-k, k + 1):
+        if abs(di) >= nx:
+            continue
+        w = math.isqrt(k * k - di * di)
+        h = c[:, np.minimum(j + w + 1, ny)] > c[:, np.maximum(j - w, 0)]
+        if di >= 0:
+            out[:nx - di] |= h[di:]
+        else:
+            out[-di:] |= h[:nx + di]
+    return out
+
+
 def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float,
                discs=()) -> GridMap:
     """The planning grid of the log-odds map ``L`` (rows = y, columns = x, cell size
@@ -55,9 +76,7 @@ def grown_grid(L: np.ndarray, cell: float, start, goal, radius: float,
     res = cell / UPSAMPLE
     grow = radius + CLEARANCE
     k = int(math.ceil(grow / res))
-    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
-    blocked = binary_dilation(occ, structure=(xx * xx + yy * yy) <= k * k) if occ.any() \
-        else occ.copy()
+    blocked = dilate_disc(occ, k) if occ.any() else occ.copy()
     for x, y, r in discs:
         blocked[_disc(blocked.shape, res, x, y, r + grow)] = True
     grid = GridMap.from_blocked(blocked, res)

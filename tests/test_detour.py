@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from agent.detour import STALL_S, Detour, plan_on_map
+from agent.detour import STALL_S, Detour, dilate_disc, plan_on_map
 
 CELL = 0.5
 
@@ -17,6 +17,20 @@ def _wall_map() -> np.ndarray:
     L = np.zeros((20, 20), dtype=np.float32)
     L[4:16, 10] = 3.0
     return L
+
+
+def test_the_disc_growth_is_scipys_binary_dilation():
+    """The agent grows obstacles in numpy (no scipy.ndimage at start-up); scipy's dilation
+    with the same disc structure is the reference, on grids of every shape and density."""
+    from scipy.ndimage import binary_dilation
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        nx, ny = (int(v) for v in rng.integers(1, 60, 2))
+        k = int(rng.integers(0, 9))
+        occ = rng.random((nx, ny)) < rng.choice([0.005, 0.02, 0.1, 0.5])
+        yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+        want = binary_dilation(occ, structure=(xx * xx + yy * yy) <= k * k)
+        assert np.array_equal(dilate_disc(occ, k), want), (nx, ny, k)
 
 
 def test_plan_goes_round_the_wall_and_keeps_clear_of_it():
