@@ -205,24 +205,50 @@ def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:
 
 
 # ------------------------------------------------------------------ the suite on two workers
-# `python -m pytest -q` runs on two pytest-xdist workers (pyproject.toml: addopts). Pure and
-# in-process tests run side by side. A test that runs real processes (it uses the procs or
-# compose fixture, or is marked real, chaos or root) runs alone: it waits until the other
-# worker is between tests and keeps it waiting until it is done, so its radio latencies,
-# real-time factor, detection times and collision counts are measured on a quiet machine, as
-# their bounds were. Those tests form one xdist group (--dist loadgroup): one worker runs
-# them back to back, holding the lock across them, while the other waits; then both share
-# the rest. A real run that several tests read is built once per session, alone
-# (``shared_run``), and read by tests that need not run alone themselves.
+# `python -m pytest -q` runs on two pytest-xdist workers (pyproject.toml: addopts). A test
+# that runs real processes (it uses the procs or compose fixture, or is marked real, chaos or
+# root) is in one xdist group (--dist loadgroup): one worker runs them one after another, so
+# two real swarms never share the machine. The other worker goes on with the pure and
+# in-process tests beside it, but at the lowest CPU priority there is (SCHED_IDLE, every
+# thread of the worker): it runs only on what the swarm leaves idle, so the swarm's
+# processes are scheduled as on an empty box. The real tests' bounds (all tasks serviced,
+# 0 collisions, detection within 1.5 s, the recorder's timing, the crowd's radio) were
+# checked that way: they pass with two SCHED_IDLE busy loops beside them.
+# Two kinds still need the whole machine, and the other worker waits while they run (the
+# lock below, taken exclusively): a test marked ``quiet`` (its bounds are radio latencies of
+# a swarm that uses both cores: the dense flock's p99 broke with two SCHED_IDLE loops beside
+# it, 52 s instead of 33 s and the bound missed), and the build of a real run that several
+# tests read (``shared_run``), which happens inside whichever test asks first.
+# Leaving SCHED_IDLE again takes root (RLIMIT_NICE), so a suite run without root makes every
+# real test quiet: the other worker waits, as it always did before.
 
 ALONE_MARKS = ("real", "chaos", "root")
 ALONE_FIXTURES = ("procs", "compose")
+IDLE_OK = os.geteuid() == 0 and hasattr(os, "SCHED_IDLE")
 
 
 def runs_alone(item) -> bool:
-    """Whether ``item`` runs alone (see above)."""
+    """Whether ``item`` runs real processes: the one-after-another group (see above)."""
     return (any(item.get_closest_marker(m) for m in ALONE_MARKS)
             or any(f in getattr(item, "fixturenames", ()) for f in ALONE_FIXTURES))
+
+
+def needs_quiet(item) -> bool:
+    """Whether the other worker waits while ``item`` runs (see above)."""
+    return runs_alone(item) and (item.get_closest_marker("quiet") is not None or not IDLE_OK)
+
+
+def set_priority(normal: bool) -> None:
+    """Every thread of this process to SCHED_OTHER (``normal``) or SCHED_IDLE; the processes
+    a test starts inherit it. A no-op without root (see above)."""
+    if not IDLE_OK:
+        return
+    policy = os.SCHED_OTHER if normal else os.SCHED_IDLE
+    for t in psutil.Process().threads():
+        try:
+            os.sched_setscheduler(t.id, policy, os.sched_param(0))
+        except (ProcessLookupError, PermissionError):
+            pass                                   # a thread that has just ended
 
 
 class SuiteLock:
@@ -255,10 +281,11 @@ class SuiteLock:
 
     @contextlib.contextmanager
     def alone(self):
-        """Run a block alone from within a test that holds the lock shared (a shared run's
-        build, below); back to the test's own mode afterwards."""
+        """Run a block alone, at normal priority, from within a test that holds the lock
+        shared (a shared run's build, below); back to the test's own mode afterwards."""
         before = self.mode
         self.take("alone")
+        set_priority(True)
         try:
             yield
         finally:
@@ -266,6 +293,7 @@ class SuiteLock:
                 self.drop()
                 if before is not None:
                     self.take(before)
+            set_priority(_PRIORITY["normal"])
 
 
 class Suite:
@@ -310,6 +338,7 @@ def pytest_collection_modifyitems(config, items):
 
 
 _THREADS: dict[str, int] = {}
+_PRIORITY = {"normal": True}                       # the running test's (set_priority)
 
 
 def cores_for(alone: bool) -> None:
@@ -329,14 +358,16 @@ def cores_for(alone: bool) -> None:
 def pytest_runtest_protocol(item, nextitem):
     """Outside pytest-timeout's timer: a test's time limit starts once it holds the lock."""
     lock = item.config.stash[SUITE].lock
-    alone = runs_alone(item)
-    lock.take("alone" if alone else "shared")
-    cores_for(alone)
+    quiet, real = needs_quiet(item), runs_alone(item)
+    lock.take("alone" if quiet else "shared")
+    _PRIORITY["normal"] = real
+    set_priority(real)
+    cores_for(quiet)
     try:
         yield
     finally:
-        if not (alone and nextitem is not None and runs_alone(nextitem)):
-            lock.drop()                            # kept across back-to-back alone tests
+        if not (quiet and nextitem is not None and needs_quiet(nextitem)):
+            lock.drop()                            # kept across back-to-back quiet tests
 
 
 @pytest.fixture(scope="session")

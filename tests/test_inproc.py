@@ -61,7 +61,7 @@ def test_bus_key_expressions_match_as_zenoh_does():
     assert ring.drain() == [(keys.radio_tx(1), b"\x01"), (keys.radio_tx(2), b"\x02")]
 
 
-@pytest.mark.real          # its real-time factor is a wall-clock bound: alone
+@pytest.mark.real          # its real-time factor is a wall-clock bound: at normal priority
 @pytest.mark.timeout(240)
 def test_mission_services_every_task_without_a_collision():
     """The README's mission (12 agents, seed 1), every stage, in-process: the bounds of

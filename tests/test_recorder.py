@@ -430,7 +430,7 @@ def test_replay_agent_reports_first_divergence(run):
 
 
 @pytest.mark.slow
-@pytest.mark.real          # message timing against the recording's: alone
+@pytest.mark.real          # message timing against the recording's: at normal priority
 def test_play_is_seen_live_with_original_timing(run):
     """A plain Zenoh router + subscriber; ``play`` connects and republishes truth and
     liveliness under a new run id at four times the speed."""

@@ -16,6 +16,7 @@ HOG = "import time\nend = time.time() + {s}\nwhile time.time() < end:\n    pass\
 
 
 @pytest.mark.slow
+@pytest.mark.quiet         # the other worker waits (tests/conftest.py: the suite on two workers)
 def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
     """30 agents starting in an 8 x 8 m square (radio degree ~20, recorder and secure bus
     on): the radio's lag stays within a control period, nearly nothing is dropped as late,
