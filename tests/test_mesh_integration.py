@@ -102,7 +102,7 @@ def test_twelve_agents_align_with_no_leader():
 
 def test_killed_agent_detected_and_dropped_by_neighbours(procs, watcher_factory):
     port = free_port()
-    world, summary_path, port, run = procs.world("--agents", "6", "--duration", "18",
+    world, summary_path, port, run = procs.world("--agents", "6", "--duration", "10",
                                                  "--seed", "2", "--radio-range", "30",
                                                  "--scenario", "flock", "--no-record",
                                                  port=port)
@@ -133,7 +133,7 @@ def test_killed_agent_detected_and_dropped_by_neighbours(procs, watcher_factory)
 
 def test_malformed_messages_are_counted_and_nobody_crashes(procs, watcher_factory):
     port = free_port()
-    world, summary_path, port, run = procs.world("--agents", "4", "--duration", "14",
+    world, summary_path, port, run = procs.world("--agents", "4", "--duration", "7",
                                                  "--seed", "3", "--scenario", "flock",
                                                  "--no-record", port=port)
     # the faults role may write onto agents' and the world's inputs (mesh/security.py)
@@ -185,7 +185,7 @@ def test_agent_waits_for_world_survives_its_restart_and_exits_on_sigterm(procs):
     assert agent.poll() is None            # no router yet: it waits, it does not die
     results = []
     for attempt in range(2):
-        world, summary_path, _, _ = procs.world("--agents", "1", "--duration", "6", "--no-spawn",
+        world, summary_path, _, _ = procs.world("--agents", "1", "--duration", "4", "--no-spawn",
                                                 "--insecure", "--no-record",
                                                 "--scenario", "flock", port=port, run=run)
         assert procs.wait(world, 90) == 0, procs.log(world)

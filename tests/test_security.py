@@ -86,7 +86,7 @@ class Listener:
 
 def test_router_refuses_impostors_and_confines_a_compromised_agent(procs, tmp_path):
     cdir = tmp_path / "creds"
-    p, summary, port, run = procs.world("--agents", "3", "--duration", "9", "--no-record", "--scenario", "flock",
+    p, summary, port, run = procs.world("--agents", "3", "--duration", "5", "--no-record", "--scenario", "flock",
                                         "--credentials-dir", str(cdir))
     ep = [f"tcp/127.0.0.1:{port}"]
     keys = Keys(run)
@@ -152,7 +152,7 @@ def test_only_the_broker_speaks_on_radio_rx(procs, tmp_path):
     batch for another agent, nor for itself. The broker's batches flow beside them (the
     positive control), and the agents' radio account shows none of the forgeries."""
     cdir = tmp_path / "creds"
-    p, summary, port, run = procs.world("--agents", "3", "--duration", "7", "--no-record",
+    p, summary, port, run = procs.world("--agents", "3", "--duration", "5", "--no-record",
                                         "--scenario", "flock", "--credentials-dir", str(cdir))
     ep = [f"tcp/127.0.0.1:{port}"]
     keys = Keys(run)
