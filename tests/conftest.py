@@ -215,10 +215,12 @@ def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:
 # 0 collisions, detection within 1.5 s, the recorder's timing, the crowd's radio) were
 # checked that way: they pass with two SCHED_IDLE busy loops beside them.
 # Two kinds still need the whole machine, and the other worker waits while they run (the
-# lock below, taken exclusively): a test marked ``quiet`` (its bounds are radio latencies of
-# a swarm that uses both cores: the dense flock's p99 broke with two SCHED_IDLE loops beside
-# it, 52 s instead of 33 s and the bound missed), and the build of a real run that several
-# tests read (``shared_run``), which happens inside whichever test asks first.
+# lock below, taken exclusively): a test marked ``quiet``, and the build of a real run that
+# several tests read (``shared_run``), which happens inside whichever test asks first.
+# ``quiet`` marks a swarm that uses both cores: the dense flock, whose radio p99 bound broke
+# with two SCHED_IDLE loops beside it (52 s instead of 33 s); and the tests that fill both
+# cores themselves (the crowd with its two hogs, 30 interpreters starting), beside which a
+# SCHED_IDLE test would only starve into its own timeouts.
 # Leaving SCHED_IDLE again takes root (RLIMIT_NICE), so a suite run without root makes every
 # real test quiet: the other worker waits, as it always did before.
 

@@ -73,6 +73,7 @@ def test_dense_flock_of_30_keeps_the_radio_timely(procs, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.quiet         # it fills both cores itself: what ran beside it would only starve
 def test_antipodal_crowd_does_not_collide_with_cpu_hogs_beside_it(procs, tmp_path):
     """24 agents swap sides through the centre while two busy processes (at the swarm's own
     priority) compete for both CPUs: agents may run late and slow down, never collide."""

@@ -41,7 +41,10 @@ def test_scenario_starts_with_n_agents(scenario, n):
 
 @pytest.mark.slow
 @pytest.mark.timeout(240)
-@pytest.mark.parametrize("scenario,n", REAL, ids=[f"{s}-{n}-real" for s, n in REAL])
+@pytest.mark.parametrize("scenario,n", [
+    # 30 interpreters starting take both cores: the other worker waits (tests/conftest.py)
+    pytest.param(s, n, id=f"{s}-{n}-real", marks=[pytest.mark.quiet] if n >= 24 else [])
+    for s, n in REAL])
 def test_scenario_starts_with_n_agent_processes(procs, scenario, n):
     p, summary, _, _ = procs.world("--agents", str(n), "--scenario", scenario, "--seed", "1",
                                    "--duration", "3", "--no-record")
