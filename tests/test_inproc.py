@@ -61,11 +61,12 @@ def test_bus_key_expressions_match_as_zenoh_does():
     assert ring.drain() == [(keys.radio_tx(1), b"\x01"), (keys.radio_tx(2), b"\x02")]
 
 
-@pytest.mark.real          # its real-time factor is a wall-clock bound: at normal priority
 @pytest.mark.timeout(240)
 def test_mission_services_every_task_without_a_collision():
     """The README's mission (12 agents, seed 1), every stage, in-process: the bounds of
-    the real run's test (tests/test_coordination_real.py)."""
+    the real run's test (tests/test_coordination_real.py). Faster than real time even at
+    SCHED_IDLE beside a real 12-agent mission (RTF 2.6 measured so; 3.7 alone), so it runs
+    with the pure tests (tests/conftest.py)."""
     s = inproc(["--agents", 12, "--seed", 1])
     assert s["scenario"] == "mission" and s["ended_by"] == "every task serviced"
     assert s["duration_s"] < 120.0
