@@ -1,14 +1,21 @@
 """The lock that lets real-process tests run alone while the rest of the suite runs on two
 workers (tests/conftest.py: SuiteLock): an exclusive holder overlaps nobody, shared holders
 overlap each other, a waiting exclusive holder gets in while another worker keeps taking
-the lock shared back to back, and nobody deadlocks."""
+the lock shared back to back, and nobody deadlocks. And the pure tests' CPU priority
+(SCHED_IDLE beside the real ones) reaches every thread and child."""
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import subprocess
+import sys
+import threading
 import time
 
-from tests.conftest import SuiteLock
+import psutil
+
+from tests.conftest import _PRIORITY, IDLE_OK, SuiteLock, requires, set_priority
 
 
 def _worker(directory, plan, out):
@@ -59,3 +66,29 @@ def test_a_waiting_alone_holder_is_not_starved_by_back_to_back_shared_holds(tmp_
     start = min(a for _, a, _ in holds)
     (a0, _), = [(a, b) for m, a, b in holds if m == "alone"]
     assert a0 - start < 1.0, f"the alone holder waited {a0 - start:.2f} s"
+
+
+@requires(IDLE_OK, "needs root and SCHED_IDLE (the suite's priorities, tests/conftest.py)")
+def test_the_pure_tests_priority_reaches_every_thread_and_child():
+    """``set_priority(False)`` puts every thread of the worker (those started before it too,
+    e.g. a kernel's pool) at SCHED_IDLE, and a process started then inherits it;
+    ``set_priority(True)`` brings them all back."""
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()
+    child = [sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"]
+    try:
+        set_priority(False)
+        assert {os.sched_getscheduler(x.id) for x in psutil.Process().threads()} == \
+            {os.SCHED_IDLE}
+        assert int(subprocess.run(child, capture_output=True, text=True).stdout) == \
+            os.SCHED_IDLE
+        set_priority(True)
+        assert {os.sched_getscheduler(x.id) for x in psutil.Process().threads()} == \
+            {os.SCHED_OTHER}
+        assert int(subprocess.run(child, capture_output=True, text=True).stdout) == \
+            os.SCHED_OTHER
+    finally:
+        stop.set()
+        t.join()
+        set_priority(_PRIORITY["normal"])           # this test's own, as the suite set it
