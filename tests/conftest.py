@@ -212,7 +212,7 @@ def wait_agent_children(pid: int, n: int, timeout: float = 60.0) -> list[int]:
 # in-process tests beside it, but at the lowest CPU priority there is (SCHED_IDLE, every
 # thread of the worker): it runs only on what the swarm leaves idle, so the swarm's
 # processes are scheduled as on an empty box. The real tests' bounds (all tasks serviced,
-# 0 collisions, detection within 1.5 s, the recorder's timing, the crowd's radio) were
+# 0 collisions, detection within 1.5 s, the recorder's timing against the recording) were
 # checked that way: they pass with two SCHED_IDLE busy loops beside them.
 # Two kinds still need the whole machine, and the other worker waits while they run (the
 # lock below, taken exclusively): a test marked ``quiet``, and the build of a real run that
@@ -229,7 +229,7 @@ ALONE_FIXTURES = ("procs", "compose")
 IDLE_OK = os.geteuid() == 0 and hasattr(os, "SCHED_IDLE")
 
 
-def runs_alone(item) -> bool:
+def runs_real(item) -> bool:
     """Whether ``item`` runs real processes: the one-after-another group (see above)."""
     return (any(item.get_closest_marker(m) for m in ALONE_MARKS)
             or any(f in getattr(item, "fixturenames", ()) for f in ALONE_FIXTURES))
@@ -237,7 +237,7 @@ def runs_alone(item) -> bool:
 
 def needs_quiet(item) -> bool:
     """Whether the other worker waits while ``item`` runs (see above)."""
-    return runs_alone(item) and (item.get_closest_marker("quiet") is not None or not IDLE_OK)
+    return runs_real(item) and (item.get_closest_marker("quiet") is not None or not IDLE_OK)
 
 
 def set_priority(normal: bool) -> None:
@@ -335,7 +335,7 @@ def pytest_configure_node(node):
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if runs_alone(item):
+        if runs_real(item):
             item.add_marker(pytest.mark.xdist_group("alone"))
 
 
@@ -360,7 +360,7 @@ def cores_for(alone: bool) -> None:
 def pytest_runtest_protocol(item, nextitem):
     """Outside pytest-timeout's timer: a test's time limit starts once it holds the lock."""
     lock = item.config.stash[SUITE].lock
-    quiet, real = needs_quiet(item), runs_alone(item)
+    quiet, real = needs_quiet(item), runs_real(item)
     lock.take("alone" if quiet else "shared")
     _PRIORITY["normal"] = real
     set_priority(real)
