@@ -285,7 +285,7 @@ class SuiteLock:
     def alone(self):
         """Run a block alone, at normal priority, from within a test that holds the lock
         shared (a shared run's build, below); back to the test's own mode afterwards."""
-        before = self.mode
+        before, idle = self.mode, os.sched_getscheduler(0) == getattr(os, "SCHED_IDLE", None)
         self.take("alone")
         set_priority(True)
         try:
@@ -295,7 +295,7 @@ class SuiteLock:
                 self.drop()
                 if before is not None:
                     self.take(before)
-            set_priority(_PRIORITY["normal"])
+            set_priority(not idle)
 
 
 class Suite:
@@ -340,7 +340,6 @@ def pytest_collection_modifyitems(config, items):
 
 
 _THREADS: dict[str, int] = {}
-_PRIORITY = {"normal": True}                       # the running test's (set_priority)
 
 
 def cores_for(alone: bool) -> None:
@@ -362,7 +361,6 @@ def pytest_runtest_protocol(item, nextitem):
     lock = item.config.stash[SUITE].lock
     quiet, real = needs_quiet(item), runs_real(item)
     lock.take("alone" if quiet else "shared")
-    _PRIORITY["normal"] = real
     set_priority(real)
     cores_for(quiet)
     try:

@@ -15,7 +15,7 @@ import time
 
 import psutil
 
-from tests.conftest import _PRIORITY, IDLE_OK, SuiteLock, requires, set_priority
+from tests.conftest import IDLE_OK, SuiteLock, requires, set_priority
 
 
 def _worker(directory, plan, out):
@@ -77,6 +77,7 @@ def test_the_pure_tests_priority_reaches_every_thread_and_child():
     t = threading.Thread(target=stop.wait, daemon=True)
     t.start()
     child = [sys.executable, "-c", "import os; print(os.sched_getscheduler(0))"]
+    idle = os.sched_getscheduler(0) == os.SCHED_IDLE          # this test's, as the suite set it
     try:
         set_priority(False)
         assert {os.sched_getscheduler(x.id) for x in psutil.Process().threads()} == \
@@ -91,4 +92,4 @@ def test_the_pure_tests_priority_reaches_every_thread_and_child():
     finally:
         stop.set()
         t.join()
-        set_priority(_PRIORITY["normal"])           # this test's own, as the suite set it
+        set_priority(not idle)
